@@ -1,0 +1,145 @@
+"""File output: atomic writes, OpenEXR images with header metadata, 16-bit PNG, previews.
+
+Every writer goes through :func:`atomic_path`, so an interrupted run never leaves a
+half-written file behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path):
+    """Yield a temporary path next to ``path``; move it into place only on success."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part" + path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return Path(path)
+
+
+def write_json(path: str | Path, data: Any) -> Path:
+    return write_text(path, json.dumps(data, indent=2, sort_keys=True, default=_json_default) + "\n")
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"cannot write {type(value).__name__} to JSON")
+
+
+def write_npy(path: str | Path, array: np.ndarray) -> Path:
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.save(fh, np.asarray(array))
+    return Path(path)
+
+
+def _header_value(value):
+    if isinstance(value, (bool, np.bool_)):
+        return str(bool(value))
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value)
+    if isinstance(value, str):
+        return value
+    return json.dumps(value, default=_json_default)
+
+
+def write_exr(
+    path: str | Path, channels: dict[str, np.ndarray] | np.ndarray, header: dict[str, Any] | None = None
+) -> Path:
+    """Write float32 channels of equal shape ``(H, W)`` to an OpenEXR file.
+
+    Parameters
+    ----------
+    path : path
+        Output file.
+    channels : dict of name -> (H, W) array, or one (H, W) array (channel ``Y``)
+        Pixel data; stored as 32-bit float, ZIP compressed.
+    header : dict, optional
+        Extra header attributes (numbers and strings stored natively, the rest as JSON).
+    """
+    import OpenEXR
+
+    if not isinstance(channels, dict):
+        channels = {"Y": channels}
+    data = {name: np.ascontiguousarray(np.asarray(arr, dtype=np.float32)) for name, arr in channels.items()}
+    shapes = {arr.shape for arr in data.values()}
+    if len(shapes) != 1 or len(next(iter(shapes))) != 2:
+        raise ValueError(f"channels must be 2-D arrays of one shape, got shapes {sorted(shapes)}")
+    hdr = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    for key, value in (header or {}).items():
+        hdr[key] = _header_value(value)
+    with atomic_path(path) as tmp:
+        with OpenEXR.File(hdr, data) as exr:
+            exr.write(str(tmp))
+    return Path(path)
+
+
+def read_exr(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Read an OpenEXR file: ``(channels, header)`` with float32 ``(H, W)`` channels."""
+    import OpenEXR
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"EXR file {str(path)!r} does not exist")
+    with OpenEXR.File(str(path), separate_channels=True) as exr:
+        channels = {name: np.array(ch.pixels, dtype=np.float32) for name, ch in exr.channels().items()}
+        header = dict(exr.header())
+    return channels, header
+
+
+def to_uint16(image: np.ndarray, *, scale: float | None = None) -> np.ndarray:
+    """Scale a non-negative float image to uint16 (``scale`` maps to 65535; default the maximum)."""
+    image = np.asarray(image, dtype=np.float64)
+    top = float(scale) if scale is not None else float(image.max(initial=0.0))
+    if top <= 0:
+        return np.zeros(image.shape, np.uint16)
+    return np.clip(np.round(image / top * 65535.0), 0, 65535).astype(np.uint16)
+
+
+def write_png(path: str | Path, image: np.ndarray) -> Path:
+    """Write a uint8 or uint16 image (or a float image in [0, 1], stored as 8 bit) as PNG."""
+    import imageio.v3 as iio
+
+    image = np.asarray(image)
+    if image.dtype.kind == "f":
+        image = np.clip(np.round(image * 255.0), 0, 255).astype(np.uint8)
+    with atomic_path(path) as tmp:
+        iio.imwrite(tmp, image, extension=".png")
+    return Path(path)
+
+
+def write_gif(path: str | Path, video: np.ndarray, *, fps: float = 8.0) -> Path:
+    """Write a ``(T, H, W)`` video in [0, 1] as a looping GIF preview."""
+    import imageio.v3 as iio
+
+    frames = np.clip(np.round(np.asarray(video) * 255.0), 0, 255).astype(np.uint8)
+    with atomic_path(path) as tmp:
+        iio.imwrite(tmp, frames, extension=".gif", duration=1000.0 / fps, loop=0)
+    return Path(path)

@@ -1,0 +1,49 @@
+"""Image-quality metrics over videos, from scikit-image, with the data range stated."""
+
+from __future__ import annotations
+
+import numpy as np
+from skimage.metrics import peak_signal_noise_ratio, structural_similarity
+
+
+def _pair(truth, estimate):
+    truth = np.asarray(truth, dtype=np.float64)
+    estimate = np.asarray(estimate, dtype=np.float64)
+    if truth.shape != estimate.shape or truth.ndim != 3:
+        raise ValueError(f"truth and estimate must be (T, H, W) of one shape, got {truth.shape} and {estimate.shape}")
+    return truth, estimate
+
+
+def psnr_per_frame(truth, estimate, *, data_range: float = 1.0) -> np.ndarray:
+    """PSNR in dB of each frame of ``(T, H, W)`` videos for signals spanning ``data_range``."""
+    truth, estimate = _pair(truth, estimate)
+    return np.array(
+        [peak_signal_noise_ratio(t, e, data_range=data_range) for t, e in zip(truth, estimate, strict=True)]
+    )
+
+
+def ssim_per_frame(truth, estimate, *, data_range: float = 1.0) -> np.ndarray:
+    """SSIM (Gaussian-weighted, sigma 1.5, as Wang et al.) of each frame."""
+    truth, estimate = _pair(truth, estimate)
+    return np.array(
+        [
+            structural_similarity(
+                t, e, data_range=data_range, gaussian_weights=True, sigma=1.5, use_sample_covariance=False
+            )
+            for t, e in zip(truth, estimate, strict=True)
+        ]
+    )
+
+
+def video_metrics(truth, estimate, *, data_range: float = 1.0) -> dict:
+    """Mean and per-frame PSNR (dB) and SSIM; the estimate is clipped to [0, data_range] first."""
+    estimate = np.clip(np.asarray(estimate, dtype=np.float64), 0.0, data_range)
+    psnr = psnr_per_frame(truth, estimate, data_range=data_range)
+    ssim = ssim_per_frame(truth, estimate, data_range=data_range)
+    return {
+        "psnr_db": float(psnr.mean()),
+        "ssim": float(ssim.mean()),
+        "psnr_per_frame": [float(v) for v in psnr],
+        "ssim_per_frame": [float(v) for v in ssim],
+        "data_range": float(data_range),
+    }

@@ -1,0 +1,77 @@
+"""Scene registry: procedural scenes by name, video files by path, one entry point."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from . import procedural
+from ._validate import SceneError, check_int
+from .loaders import FRAME_SUFFIXES, VIDEO_SUFFIXES, load_video
+
+#: Name -> generator ``(size, frames, *, seed=0, **options) -> (T, H, W) float32``.
+SCENES: dict[str, Callable[..., np.ndarray]] = {
+    "fan": procedural.fan,
+    "spinner": procedural.spinner,
+    "lightning": procedural.lightning,
+    "bars": procedural.bars,
+    "moving_disc": procedural.moving_disc,
+    "static_blocks": procedural.static_blocks,
+}
+
+_PATH_SUFFIXES = {".mat", ".npy", *VIDEO_SUFFIXES, *FRAME_SUFFIXES}
+
+
+def list_scenes() -> list[str]:
+    """Names of the procedural scenes, sorted."""
+    return sorted(SCENES)
+
+
+def _looks_like_path(text: str) -> bool:
+    path = Path(text)
+    return path.exists() or path.suffix.lower() in _PATH_SUFFIXES or len(path.parts) > 1
+
+
+def load_scene(
+    name_or_path, *, size=None, frames: int | None = None, seed: int = 0, **options
+) -> np.ndarray:
+    """A procedural scene by name, or a video from a file or folder.
+
+    Parameters
+    ----------
+    name_or_path : str or path-like
+        A name from :func:`list_scenes`, or a path accepted by :func:`scenes.load_video`.
+    size : (H, W), int or str such as ``"256x256"``
+        Frame size in pixels; required for procedural scenes, ``None`` keeps a file's size.
+    frames : int
+        Number of frames T; required for procedural scenes, ``None`` takes all of a file.
+    seed : int
+        Seed of a procedural scene; ignored for files (they are deterministic).
+    **options
+        Passed on to the generator (e.g. ``blades=3`` for ``fan``) or to
+        :func:`scenes.load_video` (e.g. ``start=10``).
+
+    Returns
+    -------
+    video : (T, H, W) ndarray of float32 in [0, 1]
+    """
+    if isinstance(name_or_path, str) and name_or_path in SCENES:
+        if size is None:
+            raise SceneError("size", size, f"procedural scene {name_or_path!r} needs a size (H, W)")
+        if frames is None:
+            raise SceneError(
+                "frames", frames, f"procedural scene {name_or_path!r} needs a frame count"
+            )
+        generator = SCENES[name_or_path]
+        return generator(size, frames, seed=check_int("seed", seed), **options)
+    if not isinstance(name_or_path, (str, Path)):
+        raise SceneError("name_or_path", name_or_path, "expected a scene name or a path")
+    if not _looks_like_path(str(name_or_path)):
+        raise SceneError(
+            "scene",
+            name_or_path,
+            "not a known scene name or an existing path; scenes: " + ", ".join(list_scenes()),
+        )
+    return load_video(name_or_path, size=size, frames=frames, **options)

@@ -1,0 +1,84 @@
+"""Procedural scenes: deterministic, in range, dynamic, any size."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scenes import SCENES, SceneError, procedural
+
+DYNAMIC = [name for name in SCENES if name != "static_blocks"]
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+@pytest.mark.parametrize("size", [(17, 23), (24, 9), (1, 1)])
+def test_shape_dtype_range(name, size):
+    video = SCENES[name](size, 3, seed=1)
+    assert video.shape == (3, *size) and video.dtype == np.float32
+    assert np.all(np.isfinite(video)) and video.min() >= 0.0 and video.max() <= 1.0
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+def test_deterministic_and_seeded(name):
+    first, again = SCENES[name]((21, 27), 4, seed=5), SCENES[name]((21, 27), 4, seed=5)
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, SCENES[name]((21, 27), 4, seed=6))
+
+
+@pytest.mark.parametrize("name", DYNAMIC)
+def test_frames_differ(name):
+    video = SCENES[name]((32, 40), 8, seed=0)
+    # Lightning grows over the first 3/4 of the video by default, so look at those frames.
+    change = np.abs(np.diff(video[:6], axis=0)).max(axis=(1, 2))
+    assert np.all(change > 0.05), f"{name}: largest change per frame {change}"
+
+
+@pytest.mark.parametrize("name", ["fan", "spinner", "bars", "moving_disc"])
+def test_edges_are_anti_aliased(name):
+    video = SCENES[name]((48, 48), 2, seed=0)
+    hard = SCENES[name]((48, 48), 2, seed=0, supersample=1)
+    # Supersampling creates intermediate grey levels along edges that point sampling lacks.
+    assert len(np.unique(video)) > len(np.unique(hard))
+
+
+def test_static_blocks_is_static_and_piecewise_constant():
+    video = procedural.static_blocks((20, 30), 4, seed=2, block_px=5, levels=4)
+    assert np.all(video == video[0])
+    blocks = video[0].reshape(4, 5, 6, 5)
+    assert np.all(blocks == blocks[:, :1, :, :1])
+    np.testing.assert_allclose(np.unique(video), 0.1 + 0.8 * np.arange(4) / 3, atol=1e-6)
+
+
+def test_bars_move_by_the_speed():
+    video = procedural.bars((4, 64), 3, period_px=16, speed_px_per_frame=2, supersample=1)
+    np.testing.assert_array_equal(np.roll(video[0], 2, axis=1)[:, 2:], video[1][:, 2:])
+
+
+def test_lightning_grows_monotonically_without_fade():
+    video = procedural.lightning((40, 40), 8, seed=3)
+    lit = [(frame > 0.6).sum() for frame in video]
+    assert lit[0] < lit[-1] and all(a <= b for a, b in zip(lit, lit[1:], strict=False))
+
+
+def test_spinner_spins_down():
+    video = procedural.spinner((40, 40), 8, seed=0, spin_down_per_frame=0.3)
+    change = [np.abs(video[k + 1] - video[k]).mean() for k in range(7)]
+    assert change[-1] < change[0]
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: procedural.fan((8, 8), 0), "frames=0"),
+        (lambda: procedural.fan((8, 8), 2, blades=0), "blades"),
+        (lambda: procedural.spinner((8, 8), 2, lobes=9), "lobes=9"),
+        (lambda: procedural.lightning((8, 8), 2, growth_fraction=0), "growth_fraction"),
+        (lambda: procedural.bars((8, 8), 2, duty=2), "duty"),
+        (lambda: procedural.moving_disc((8, 8), 2, velocity_per_frame=3), "velocity_per_frame"),
+        (lambda: procedural.static_blocks("8y8", 2), "size"),
+        (lambda: procedural.fan((8, 8), 2, supersample=0), "supersample"),
+    ],
+)
+def test_bad_parameters_name_themselves(call, match):
+    with pytest.raises(SceneError, match=match):
+        call()

@@ -1,0 +1,58 @@
+"""scenes.load_scene dispatch and scenes layering."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import scenes
+from scenes import SCENES, SceneError, list_scenes, load_scene
+
+
+def test_list_scenes_has_the_required_ones():
+    assert {"fan", "spinner", "lightning", "bars", "moving_disc", "static_blocks"} <= set(
+        list_scenes()
+    )
+    assert list_scenes() == sorted(SCENES)
+
+
+def test_name_dispatches_to_the_generator():
+    video = load_scene("fan", size="16x20", frames=3, seed=4, blades=3)
+    np.testing.assert_array_equal(video, SCENES["fan"]((16, 20), 3, seed=4, blades=3))
+
+
+def test_path_dispatches_to_load_video(tmp_path):
+    data = np.random.default_rng(0).random((6, 8, 8)).astype(np.float32)
+    np.save(tmp_path / "v.npy", data)
+    np.testing.assert_array_equal(load_scene(tmp_path / "v.npy", frames=2, start=1), data[1:3])
+    assert load_scene(str(tmp_path / "v.npy"), size=4, frames=6).shape == (6, 4, 4)
+
+
+def test_unknown_name_lists_the_scenes():
+    with pytest.raises(SceneError, match="fan.*lightning.*spinner"):
+        load_scene("fann", size=8, frames=2)
+
+
+def test_missing_path_is_not_taken_for_a_name(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        load_scene(tmp_path / "gone.npy", size=8, frames=2)
+
+
+def test_procedural_scene_needs_size_and_frames():
+    with pytest.raises(SceneError, match="size"):
+        load_scene("fan", frames=2)
+    with pytest.raises(SceneError, match="frames"):
+        load_scene("fan", size=8)
+
+
+def test_scenes_imports_nothing_of_ours():
+    for source in Path(scenes.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(source.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            if isinstance(node, ast.ImportFrom) and node.level == 0:
+                names = [node.module or ""]
+            for name in names:
+                assert name.split(".")[0] not in {"optics_sim", "reconstruct"}, source.name

@@ -1,0 +1,82 @@
+import json
+
+import numpy as np
+
+from optics_sim.cli import main
+from optics_sim.io import read_exr
+
+
+def test_mask_command_writes_description(tmp_path):
+    assert main(["mask", "--T", "16", "--size", "64x80", "--lattice", "diamond", "--out", str(tmp_path)]) == 0
+    info = json.loads((tmp_path / "mask.json").read_text())
+    for key in ("T", "kind", "lattice", "alpha", "beta", "min_sq_distance", "density", "transmittance"):
+        assert key in info
+    assert info["min_sq_distance"] == 6.0
+    assert np.load(tmp_path / "mask.npy").shape == (64, 80)
+    assert (tmp_path / "coverage.png").stat().st_size > 0
+
+
+def test_run_then_reconstruct_round_trip(tmp_path):
+    run_dir, rec_dir = tmp_path / "run", tmp_path / "rec"
+    assert main(["run", "--scene", "moving_disc", "--T", "8", "--size", "48x40", "--out", str(run_dir)]) == 0
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert {"psnr_db", "ssim", "psnr_per_frame", "seconds"} <= set(metrics)
+    assert len(metrics["psnr_per_frame"]) == 8
+    for name in (
+        "config.toml",
+        "measurement.exr",
+        "measurement.png",
+        "reconstruction.exr",
+        "reconstruction.gif",
+        "comparison.png",
+    ):
+        assert (run_dir / name).stat().st_size > 0
+    channels, header = read_exr(run_dir / "reconstruction.exr")
+    assert len(channels) == 8 and header["T"] == 8
+    assert (
+        main(
+            [
+                "reconstruct",
+                str(run_dir / "measurement.exr"),
+                "--mask",
+                str(run_dir / "mask.npy"),
+                "--out",
+                str(rec_dir),
+            ]
+        )
+        == 0
+    )
+    again, _ = read_exr(rec_dir / "reconstruction.exr")
+    np.testing.assert_allclose(again["frame003"], channels["frame003"], atol=1e-6)
+    # Rerunning from the saved configuration reproduces the metrics.
+    assert main(["run", "--config", str(run_dir / "config.toml"), "--out", str(tmp_path / "again")]) == 0
+    assert json.loads((tmp_path / "again" / "metrics.json").read_text())["psnr_db"] == metrics["psnr_db"]
+
+
+def test_cli_errors_name_the_parameter(tmp_path, capsys):
+    assert main(["run", "--T", "1", "--out", str(tmp_path)]) == 2
+    assert "mask.T" in capsys.readouterr().err
+    assert main(["run", "--size", "12xA", "--out", str(tmp_path)]) == 2
+    assert "--size" in capsys.readouterr().err
+    assert main(["reconstruct", str(tmp_path / "none.exr"), "--mask", "m.npy", "--out", str(tmp_path)]) == 2
+    assert "measurement" in capsys.readouterr().err
+    assert not list(tmp_path.glob("**/*.part*"))
+
+
+def test_reconstruct_checks_T(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    assert main(["run", "--scene", "bars", "--T", "4", "--size", "16x16", "--out", str(run_dir)]) == 0
+    code = main(
+        [
+            "reconstruct",
+            str(run_dir / "measurement.npy"),
+            "--mask",
+            str(run_dir / "mask.npy"),
+            "--T",
+            "7",
+            "--out",
+            str(tmp_path / "rec"),
+        ]
+    )
+    assert code == 2
+    assert "T=7" in capsys.readouterr().err
