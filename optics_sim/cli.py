@@ -59,7 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", help="DMD region as ROWSxCOLS (default 256x256)")
     p.add_argument("--ca", choices=KINDS, help="coded aperture (default spca)")
     p.add_argument("--lattice", choices=LATTICES)
-    p.add_argument("--model", choices=("ideal",), help="forward model (default ideal)")
+    p.add_argument("--model", choices=("bench", "ideal"), help="forward model (default bench)")
+    p.add_argument("--quality", choices=("draft", "default", "high"), help="bench render quality (default default)")
     p.add_argument("--noise-sigma", type=float, help="Gaussian noise std in scene full-scale units")
     p.add_argument("--photons", type=float, help="photons per unit sample for Poisson noise (0: off)")
     p.add_argument("--seed", type=int, help="noise and mask seed")
@@ -68,6 +69,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_recon_args(p)
     p.add_argument("--out", type=Path, default=Path("out/run"), help="output folder (default out/run)")
+
+    p = sub.add_parser("optics", help="lens report: EFL/BFL, magnification, spots, distortion, PSFs")
+    p.add_argument("--config", type=Path, help="a config.toml whose [bench] (and scene size) to analyse")
+    p.add_argument("--out", required=True, type=Path)
+
+    p = sub.add_parser("render", help="render the bench's per-time-step sensor images (EXR), no sensor noise")
+    p.add_argument("--config", type=Path, help="a config.toml; flags override it")
+    p.add_argument("--scene", help="procedural scene name or video path")
+    p.add_argument("--T", type=int, help="number of frames")
+    p.add_argument("--size", help="DMD region as ROWSxCOLS")
+    p.add_argument("--ca", choices=KINDS, help="coded aperture")
+    p.add_argument("--quality", choices=("draft", "default", "high"))
+    p.add_argument("--set", action="append", metavar="DOTTED=VALUE")
+    p.add_argument("--out", required=True, type=Path)
+
+    p = sub.add_parser("study", help="run (or resume) a sensitivity study from a TOML file")
+    p.add_argument("file", type=Path, help="study file (see docs/studies.md)")
+    p.add_argument("--out", required=True, type=Path, help="study folder; an existing one is resumed")
+    p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
+                   help="run on Ray: no value for a local Ray, 'auto' or an address for a cluster")
+    p.add_argument("--workers", type=int, help="local worker processes (default: the cores)")
+    p.add_argument("--retry-failed", action="store_true", help="run failed points again")
+
+    p = sub.add_parser("plot", help="draw a study folder's figures (PNG and PDF)")
+    p.add_argument("dir", type=Path, help="study folder written by 'optics-sim study'")
 
     p = sub.add_parser("reconstruct", help="reconstruct a saved measurement")
     p.add_argument("measurement", type=Path, help="measurement .exr/.npy/.png")
@@ -87,12 +113,13 @@ def _run_config(args):
         "scene.name": args.scene,
         "mask.T": args.T,
         "mask.kind": args.ca,
-        "mask.lattice": args.lattice,
-        "model": args.model,
-        "noise.sigma": args.noise_sigma,
-        "noise.photons": args.photons,
-        "seed": args.seed,
-        "mask.seed": args.seed,
+        "mask.lattice": getattr(args, "lattice", None),
+        "model": getattr(args, "model", None),
+        "camera.quality": args.quality,
+        "noise.sigma": getattr(args, "noise_sigma", None),
+        "noise.photons": getattr(args, "photons", None),
+        "seed": getattr(args, "seed", None),
+        "mask.seed": getattr(args, "seed", None),
     }
     if args.size:
         rows, cols = parse_size("--size", args.size)
@@ -103,6 +130,8 @@ def _run_config(args):
     for pair in args.set or []:
         key, value = next(iter(_parse_options([pair]).items()))
         config = replace_dotted(config, key, value)
+    if not hasattr(args, "method"):
+        return config
     options = {**config.recon.options, **_parse_options(args.option)}
     return replace_dotted(config, "recon", ReconConfig(args.method, options))
 
@@ -122,6 +151,28 @@ def main(argv: list[str] | None = None) -> int:
             )
         elif args.command == "run":
             pipeline.run(_run_config(args), args.out)
+        elif args.command == "optics":
+            from .pipeline import RunConfig, optics_command
+
+            config = load_toml(RunConfig, args.config) if args.config else RunConfig()
+            summary = optics_command(config, args.out)
+            print(f"relay-1 magnification {summary['relay1_magnification']:.4f}, galvo shear "
+                  f"{summary['galvo_shear_mm_per_rad']:.2f} mm/rad -> {args.out}")
+        elif args.command == "render":
+            pipeline.render_command(_run_config(args), args.out)
+        elif args.command == "study":
+            from .study import run_study
+
+            summary = run_study(args.file, args.out, executor="ray" if args.ray else "local",
+                                ray_address=None if args.ray in (None, "local") else args.ray,
+                                workers=args.workers, retry_failed=args.retry_failed)
+            print(f"{summary['ok']} ok, {summary['failed']} failed of {summary['points']} points "
+                  f"({summary['skipped']} already done) -> {summary['results']}")
+        elif args.command == "plot":
+            from .study_plots import plot_study
+
+            for path in plot_study(args.dir):
+                print(path)
         elif args.command == "reconstruct":
             from .pipeline import ReconConfig
 

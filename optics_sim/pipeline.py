@@ -18,10 +18,15 @@ from . import io
 from ._validate import ParameterError, check_choice, check_int
 from .coded_aperture import MaskConfig, coverage_map, make_mask, sampling_statistics
 from .config import config_hash, dump_toml, to_dict
+from .bench_model import CameraConfig
+from .exposure import ExposureConfig
 from .noise import NoiseConfig, add_noise
+from .optics.bench import BenchConfig
+from .render.render import RenderConfig
+from .sensor import SensorConfig
 from .streak import StreakOperator
 
-MODELS = ("ideal",)
+MODELS = ("ideal", "bench")
 
 
 @dataclass(frozen=True)
@@ -69,21 +74,31 @@ class RunConfig:
     scene : SceneConfig
     mask : MaskConfig
         The coded aperture; ``mask.T`` is the number of frames.
-    model : {'ideal'}
-        Forward model: the discrete eq. 1 model.
+    model : {'bench', 'ideal'}
+        Forward model: ``bench`` renders the physical bench (Mitsuba: LED, DMD, real
+        relay lenses, galvo sweep) and takes a raw frame with the sensor model, then
+        calibrates; ``ideal`` is the discrete eq. 1 model.
     noise : NoiseConfig
-        Ideal-model noise.
+        Ideal-model noise (the bench's noise is the sensor's).
     recon : ReconConfig
     seed : int
         Seed of the measurement noise.
+    bench, render, exposure, sensor, camera
+        The bench model's optics, rendering, timing, camera sensor and shot settings
+        (see :mod:`optics_sim.bench_model` for the values it derives from the scene).
     """
 
     scene: SceneConfig = field(default_factory=SceneConfig)
     mask: MaskConfig = field(default_factory=MaskConfig)
-    model: Literal["ideal"] = "ideal"
+    model: Literal["bench", "ideal"] = "bench"
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     recon: ReconConfig = field(default_factory=ReconConfig)
     seed: int = 0
+    bench: BenchConfig = field(default_factory=BenchConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+    exposure: ExposureConfig = field(default_factory=ExposureConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
 
     def __post_init__(self):
         check_choice("model", self.model, MODELS)
@@ -92,10 +107,10 @@ class RunConfig:
 
 @dataclass
 class Simulation:
-    """A measurement and the forward model that explains it."""
+    """A measurement, the forward model that explains it, and what the bench model produced on the way."""
 
     measurement: np.ndarray
-    operator: StreakOperator
+    operator: object
     extras: dict = field(default_factory=dict)
 
 
@@ -107,8 +122,14 @@ def load_scene_video(config: SceneConfig, T: int) -> np.ndarray:
     return scenes.load_scene(config.name, size=(config.rows, config.cols), frames=T, seed=config.seed, **options)
 
 
-def simulate(config: RunConfig, video: np.ndarray, mask: np.ndarray) -> Simulation:
+def simulate(config: RunConfig, video: np.ndarray, mask: np.ndarray, *, log=print) -> Simulation:
     """Measure ``video`` (T, H, W) through coded aperture ``mask`` (H, W) with the configured model."""
+    if config.model == "bench":
+        from .bench_model import BenchSetup, simulate_bench
+
+        setup = BenchSetup(config.bench, config.render, config.exposure, config.sensor, config.camera)
+        shot = simulate_bench(setup, video, mask, seed=config.seed, log=log)
+        return Simulation(shot.pop("measurement"), shot.pop("operator"), shot)
     operator = StreakOperator(mask, config.mask.T)
     clean = operator.forward(video.astype(np.float32))
     noisy = add_noise(clean, config.noise, np.random.default_rng(config.seed))
@@ -144,8 +165,9 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, log=print) -> d
     seconds["mask"] = time.perf_counter() - tic
 
     tic = time.perf_counter()
-    sim = simulate(config, video, aperture.mask)
+    sim = simulate(config, video, aperture.mask, log=log)
     seconds["measurement"] = time.perf_counter() - tic
+    seconds.update({f"measurement.{k}": v for k, v in sim.extras.get("seconds", {}).items()})
     log(f"measurement ({config.model} model): {sim.measurement.shape[0]}x{sim.measurement.shape[1]}")
 
     tic = time.perf_counter()
@@ -199,6 +221,8 @@ def write_run_outputs(out_dir: Path, config: RunConfig, video, aperture, sim: Si
     write_config(out_dir, config)
     write_mask(out_dir, aperture.mask, config.mask, aperture.info)
     write_measurement(out_dir, sim.measurement, header)
+    if "frame" in sim.extras:
+        write_bench_outputs(out_dir, sim.extras, header)
     write_reconstruction(out_dir, estimate, {**header, "method": config.recon.method})
     image_figure(
         out_dir / "measurement_preview.png",
@@ -213,6 +237,20 @@ def write_run_outputs(out_dir: Path, config: RunConfig, video, aperture, sim: Si
         title=f"{config.scene.name}: {config.recon.method}, {config.mask.kind}, "
         f"PSNR {metrics['psnr_db']:.2f} dB, SSIM {metrics['ssim']:.3f}",
     )
+
+
+def write_bench_outputs(out_dir: Path, extras: dict, header: dict) -> None:
+    """The bench shot's per-step irradiance EXRs, the raw camera frame, the calibration and effective setup."""
+    from .calibration import save_calibration
+    from .render.outputs import write_steps
+    from .sensor import write_frame_exr, write_raw16
+
+    write_steps(out_dir / "steps", extras["render"], extra_header=header)
+    setup = extras["setup"]
+    write_raw16(out_dir / "raw.png", extras["frame"], setup.sensor)
+    write_frame_exr(out_dir / "raw.exr", extras["frame"], setup.sensor, extra=header)
+    save_calibration(out_dir / "calibration.npz", extras["calibration"])
+    io.write_text(out_dir / "bench_effective.toml", dump_toml(setup))
 
 
 def write_mask(out_dir: Path, mask: np.ndarray, mask_config: MaskConfig, info: dict) -> dict:
@@ -239,6 +277,43 @@ def mask_command(mask_config: MaskConfig, size: tuple[int, int], out_dir: Path) 
     """Build a coded aperture and write it with its coverage map and description."""
     aperture = make_mask(mask_config, size)
     return write_mask(Path(out_dir), aperture.mask, mask_config, aperture.info)
+
+
+def _bench_setup(config: RunConfig):
+    from .bench_model import BenchSetup, effective_setup
+
+    setup = BenchSetup(config.bench, config.render, config.exposure, config.sensor, config.camera)
+    return effective_setup(setup, (config.scene.rows, config.scene.cols), config.mask.T)
+
+
+def optics_command(config: RunConfig, out_dir: Path) -> dict:
+    """Write the lens report of the bench that ``config`` sets up (its DMD region is the scene's)."""
+    from .optics.report import write_optics_report
+
+    setup = _bench_setup(config)
+    summary = write_optics_report(setup.bench, out_dir)
+    io.write_text(Path(out_dir) / "bench_effective.toml", dump_toml(setup.bench))
+    return summary
+
+
+def render_command(config: RunConfig, out_dir: Path, *, log=print) -> None:
+    """Render the per-time-step sensor images of the configured scene and mask (no sensor)."""
+    from .bench_model import BenchCamera
+    from .render.outputs import write_steps
+
+    video = load_scene_video(config.scene, config.mask.T)
+    aperture = make_mask(config.mask, video.shape[1:])
+    setup = _bench_setup(config)
+    camera = BenchCamera(setup)
+    tic = time.perf_counter()
+    result, _ = camera.render_shot(video, aperture.mask)
+    log(f"rendered {len(result.images)} steps of {result.images.shape[1]}x{result.images.shape[2]} in "
+        f"{time.perf_counter() - tic:.1f} s")
+    out_dir = Path(out_dir)
+    write_config(out_dir, config)
+    write_steps(out_dir, result, extra_header={"config_hash": config_hash(config), "T": config.mask.T})
+    io.write_text(out_dir / "bench_effective.toml", dump_toml(setup))
+    log(f"per-step images written to {out_dir}")
 
 
 def load_measurement(path: str | Path) -> np.ndarray:

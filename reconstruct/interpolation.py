@@ -98,7 +98,8 @@ def _interpolation_method(kind: str):
 
     method.__name__ = kind
     method.__doc__ = f"""{kind.capitalize()} scattered-data interpolation of each frame's samples ({
-        'Delaunay, piecewise linear' if kind == 'linear' else 'Clough-Tocher, C1 piecewise cubic'}).
+        "Delaunay, piecewise linear" if kind == "linear" else "Clough-Tocher, C1 piecewise cubic"
+    }).
 
     Parameters
     ----------

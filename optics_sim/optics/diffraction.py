@@ -1,0 +1,220 @@
+"""Incoherent diffraction PSF of the relay, sampled on the sensor pixel grid.
+
+The relay's image-side working NA (about 0.115 for the catalogue bench: lens 2's
+clear aperture is the stop) makes the first Airy zero ``0.61 lambda / NA`` about
+2.8 um at 525 nm, half a 5.5 um pixel. The geometric image the tracer renders
+already holds the aberrations; convolving it with the aberration-free Airy
+pattern of the same pupil adds the diffraction blur. The kernel is integrated
+over each pixel's area (``oversample^2`` sub-samples per pixel), so it is the
+blur a point image suffers *as recorded* by the pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import j1
+
+from .._validate import check_int, check_positive
+from .bench import BenchConfig
+
+
+def airy_intensity(r_mm, wavelength_nm: float, na: float) -> np.ndarray:
+    """Normalised Airy intensity ``[2 J1(x) / x]^2``, ``x = 2 pi NA r / lambda`` (peak 1).
+
+    Parameters
+    ----------
+    r_mm : array_like
+        Radial distance in the image plane (mm).
+    wavelength_nm : float
+        Wavelength (nm).
+    na : float
+        Image-side numerical aperture.
+    """
+    x = 2.0 * np.pi * na * np.asarray(r_mm, dtype=float) / (wavelength_nm * 1e-6)
+    safe = np.where(x == 0, 1.0, x)
+    return np.where(x == 0, 1.0, (2.0 * j1(safe) / safe) ** 2)
+
+
+def airy_zero_um(wavelength_nm: float, na: float) -> float:
+    """Radius of the first dark ring, ``0.61 lambda / NA`` (um)."""
+    return 0.6098 * wavelength_nm * 1e-3 / na
+
+
+def psf_kernel(bench: BenchConfig, wavelength_nm: float, *, oversample: int = 8,
+               size: int | None = None, na: float | None = None) -> np.ndarray:
+    """Pixel-integrated Airy PSF at the bench's working NA.
+
+    Parameters
+    ----------
+    bench : BenchConfig
+        Supplies the sensor pitch and (through the tracer) the working NA.
+    wavelength_nm : float
+        Wavelength (nm).
+    oversample : int
+        Sub-samples per pixel along each axis for the area integration.
+    size : int, optional
+        Odd kernel size in pixels; default covers 4 dark rings (at least 3).
+    na : float, optional
+        Override the image-side NA (default: the traced bench's, see
+        :func:`optics_sim.optics.analysis.working_na`).
+
+    Returns
+    -------
+    (size, size) ndarray
+        float64 kernel summing to 1, centred on the middle pixel; rows run
+        towards -v like the sensor's.
+    """
+    check_positive("wavelength_nm", wavelength_nm)
+    check_int("oversample", oversample, low=1, high=64)
+    if na is None:
+        from .analysis import working_na
+        from .tracer import cached_tracer
+
+        na = working_na(cached_tracer(bench))
+    na = check_positive("na", na)
+    pitch = bench.pitch_mm
+    if size is None:
+        rings = 4 * 1.1 * airy_zero_um(wavelength_nm, na) * 1e-3
+        size = max(3, 2 * int(np.ceil(rings / pitch)) + 1)
+    size = check_int("size", size, low=1)
+    if size % 2 == 0:
+        size += 1
+    sub = (np.arange(size * oversample) + 0.5) / oversample - size / 2.0
+    x = sub * pitch
+    r = np.hypot(x[None, :], x[:, None])
+    fine = airy_intensity(r, wavelength_nm, na)
+    kernel = fine.reshape(size, oversample, size, oversample).sum(axis=(1, 3))
+    return kernel / kernel.sum()
+
+
+@dataclass(frozen=True)
+class WavefrontPSF:
+    """Diffraction PSF of one field point from the traced wavefront.
+
+    Attributes
+    ----------
+    kernel : (size, size) ndarray
+        Pixel-integrated PSF summing to 1, centred on the chief ray's landing
+        pixel; rows run towards -v.
+    pupil_xy : (2, K) ndarray
+        Transverse ray coordinates on the reference sphere (mm, from its centre).
+    opd_waves : (K,) ndarray
+        Optical path difference against the chief ray on the reference sphere
+        (waves), piston and tilt removed.
+    rms_opd_waves : float
+        RMS of ``opd_waves``.
+    strehl : float
+        Peak of the aberrated PSF over the peak of the same pupil without
+        aberration (on the oversampled grid).
+    radius_mm : float
+        Radius of the reference sphere (mm).
+    """
+
+    kernel: np.ndarray
+    pupil_xy: np.ndarray
+    opd_waves: np.ndarray
+    rms_opd_waves: float
+    strehl: float
+    radius_mm: float
+
+
+def wavefront_psf(tracer, field_mm, wavelength_nm: float, *, n_pupil: int = 96,
+                  oversample: int = 4, size: int | None = None) -> WavefrontPSF:
+    """PSF from the optical path differences of rays traced through the real lenses.
+
+    Rays spread uniformly over the real stop (:meth:`RelayTracer.trace_to_lens4_exit`,
+    float64) are followed to a reference sphere centred on the chief ray's
+    landing point ``P0`` on the sensor plane, passing through the chief ray's
+    exit from lens 4. The field near ``P0`` is the Fraunhofer sum
+    ``U(r) = sum_i exp(i k (W_i - xi_i . r / R))`` over the rays (equal stop areas,
+    uniform amplitude: pupil distortion of the amplitude is neglected), ``W`` the
+    OPD, ``xi`` the ray's point on the sphere of radius ``R``. ``|U|^2`` is sampled
+    ``oversample`` times per pixel and integrated over each pixel.
+
+    This PSF holds the aberrations: it is the whole blur of a point, to compare
+    with the geometric spot, not a kernel to convolve a ray-traced image with
+    (that one already holds the aberrations: use :func:`psf_kernel`).
+
+    Parameters
+    ----------
+    tracer : RelayTracer
+        A real-lens tracer (ideal lenses have no optical path to trace: their PSF
+        is :func:`psf_kernel`).
+    field_mm : (float, float)
+        DMD point (mm).
+    wavelength_nm : float
+        Wavelength (nm).
+    n_pupil : int
+        Pupil grid per side (phase must change by less than pi between samples
+        across the kernel: 96 suffices for kernels up to ~70 um half width).
+    oversample : int
+        Sub-samples per pixel along each axis.
+    size : int, optional
+        Odd kernel size in pixels; default covers three times the geometric RMS
+        spot radius plus four Airy rings.
+
+    Returns
+    -------
+    WavefrontPSF
+    """
+    from .._validate import ParameterError
+    from .analysis import spot, working_na
+    from .tracer import Array2f64, Float64
+
+    if tracer.ideal:
+        raise ParameterError("tracer", "ideal", "a real-lens tracer; an ideal relay's PSF is "
+                             "the Airy pattern of psf_kernel")
+    check_int("n_pupil", n_pupil, low=8, high=512)
+    check_int("oversample", oversample, low=1, high=32)
+    for lens in tracer.layout.lenses.values():
+        lens.check_wavelength(wavelength_nm)
+    bench = tracer.bench
+    pitch = bench.pitch_mm
+    g = (np.arange(n_pupil) + 0.5) / n_pupil
+    px, py = (a.ravel() for a in np.meshgrid(g, g))
+    px, py = np.concatenate([[0.5], px]), np.concatenate([[0.5], py])  # ray 0: chief ray
+    n = px.size
+    xy = Array2f64(np.full(n, float(field_mm[0])), np.full(n, float(field_mm[1])))
+    o, d, valid, opl = tracer.trace_to_lens4_exit(xy, Array2f64(px, py), Float64(wavelength_nm),
+                                                  Float64(0.0), aim="stop")
+    o, d, opl = np.asarray(o), np.asarray(d), np.asarray(opl)
+    ok = np.asarray(valid)
+    z_sensor = tracer.s_sensor_mm - tracer.layout.s_galvo_mm
+    t0 = (z_sensor - o[2, 0]) / d[2, 0]
+    p0 = o[:, 0] + t0 * d[:, 0]
+    radius = t0
+    f = o - p0[:, None]
+    fd = np.sum(f * d, axis=0)
+    t = -fd - np.sqrt(np.maximum(fd * fd - (np.sum(f * f, axis=0) - radius * radius), 0.0))
+    on_sphere = o + t * d
+    path = opl + t
+    lam = wavelength_nm * 1e-6
+    keep = ok.copy()
+    keep[0] = False
+    xi = (on_sphere - p0[:, None])[:2, keep]
+    w = (path[keep] - path[0]) / lam
+    # Remove piston and tilt (least squares) so the RMS is the usual wavefront error;
+    # the PSF keeps the tilt, which places it relative to the chief ray.
+    basis = np.stack([np.ones(w.size), xi[0], xi[1]], axis=1)
+    coef, *_ = np.linalg.lstsq(basis, w, rcond=None)
+    w_flat = w - basis @ coef
+    if size is None:
+        geo = spot(tracer, field_mm, wavelengths_nm=[wavelength_nm], n_pupil=24).rms_radius_um
+        reach = 3.0 * geo * 1e-3 + 4 * 1.1 * airy_zero_um(wavelength_nm, working_na(tracer)) * 1e-3
+        size = max(3, 2 * int(np.ceil(reach / pitch)) + 1)
+    size = check_int("size", size, low=1)
+    if size % 2 == 0:
+        size += 1
+    sub = ((np.arange(size * oversample) + 0.5) / oversample - size / 2.0) * pitch
+    k = 2.0 * np.pi / lam
+    # exp(-i k xi.r / R) factorises into an x and a y part, so U is a matrix product.
+    ex = np.exp(-1j * (k / radius) * np.outer(sub, xi[0]))
+    ey = np.exp(-1j * (k / radius) * np.outer(sub[::-1], xi[1]))  # rows from +v to -v
+    intensity = np.abs((ey * np.exp(2j * np.pi * w)) @ ex.T) ** 2
+    peak0 = float(np.max(np.abs(ey @ ex.T) ** 2))
+    kernel = intensity.reshape(size, oversample, size, oversample).sum(axis=(1, 3))
+    return WavefrontPSF(kernel=kernel / kernel.sum(), pupil_xy=xi, opd_waves=w_flat,
+                        rms_opd_waves=float(np.sqrt(np.mean(w_flat ** 2))),
+                        strehl=float(intensity.max() / peak0), radius_mm=float(radius))

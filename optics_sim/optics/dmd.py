@@ -1,0 +1,131 @@
+"""The DMD in the object plane: mirror pitch, square or diamond layout, fill factor, tilt.
+
+The DMD surface is the plane z = 0 of the DMD frame (docs/architecture.md).
+Pixel (m, n) of an M x N pattern has its centre at
+``x = (n - (N - 1) / 2) * pitch``, ``y = ((M - 1) / 2 - m) * pitch``; in the diamond
+layout odd rows are displaced by half a pitch along +x. ``pitch_um`` is the centre
+spacing along a row: 10.8 um for the DLP4500, whose 7.6 um mirrors sit on a
+45-degree grid (7.6 * sqrt 2 = 10.8), the paper's "10.8 um pixel".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from .._validate import check_choice, check_int, check_positive, check_range
+
+
+@dataclass(frozen=True)
+class DMDConfig:
+    """Geometry of the DMD pattern region.
+
+    Parameters
+    ----------
+    pitch_um : float
+        Pixel centre spacing along a row (um).
+    layout : {'square', 'diamond'}
+        Square grid, or the DLP4500's diamond grid (odd rows shifted by half a pitch).
+    fill_factor : float
+        Reflecting fraction of a pixel's area, in (0, 1].
+    tilt_deg : float
+        Micromirror tilt of the "on" state (degrees).
+    rows, cols : int
+        Size of the pattern region in pixels (M, N).
+    window_transmission : float
+        Transmission of the DMD's cover window, in (0, 1].
+    """
+
+    pitch_um: float = 10.8
+    layout: Literal["square", "diamond"] = "diamond"
+    fill_factor: float = 0.92
+    tilt_deg: float = 12.0
+    rows: int = 256
+    cols: int = 256
+    window_transmission: float = 0.96
+
+    def __post_init__(self):
+        check_positive("dmd.pitch_um", self.pitch_um)
+        check_choice("dmd.layout", self.layout, ("square", "diamond"))
+        check_range("dmd.fill_factor", self.fill_factor, 1e-6, 1.0)
+        check_range("dmd.tilt_deg", self.tilt_deg, -45.0, 45.0)
+        check_int("dmd.rows", self.rows, low=1)
+        check_int("dmd.cols", self.cols, low=1)
+        check_range("dmd.window_transmission", self.window_transmission, 1e-6, 1.0)
+
+    @property
+    def pitch_mm(self) -> float:
+        """Pixel centre spacing (mm)."""
+        return self.pitch_um * 1e-3
+
+    @property
+    def half_extent_mm(self) -> tuple[float, float]:
+        """Half width and half height (x, y) of the pattern region (mm), pixel edges included."""
+        shift = 0.5 if self.layout == "diamond" and self.rows > 1 else 0.0
+        return (0.5 * (self.cols + shift) * self.pitch_mm, 0.5 * self.rows * self.pitch_mm)
+
+    def pixel_centres_mm(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centres of all pattern pixels in the DMD frame.
+
+        Returns
+        -------
+        x, y : (rows, cols) ndarray
+            Centre coordinates in mm.
+        """
+        m, n = np.meshgrid(np.arange(self.rows), np.arange(self.cols), indexing="ij")
+        x = (n - (self.cols - 1) / 2) * self.pitch_mm
+        if self.layout == "diamond":
+            x = x + 0.5 * self.pitch_mm * (m % 2)
+        y = ((self.rows - 1) / 2 - m) * self.pitch_mm
+        return x, y
+
+    def mirror_outline_mm(self) -> np.ndarray:
+        """Corners of one mirror around its centre, in mm, counter-clockwise.
+
+        The mirror's area is ``fill_factor`` times the pixel cell (pitch^2);
+        square layout: axis-aligned square; diamond: the square rotated by 45 degrees.
+
+        Returns
+        -------
+        (4, 2) ndarray
+        """
+        half = 0.5 * self.pitch_mm * math.sqrt(self.fill_factor)
+        square = np.array([[half, half], [-half, half], [-half, -half], [half, -half]])
+        if self.layout == "square":
+            return square
+        return np.array([[half * math.sqrt(2), 0.0], [0.0, half * math.sqrt(2)],
+                         [-half * math.sqrt(2), 0.0], [0.0, -half * math.sqrt(2)]])
+
+
+def footprint_samples(dmd: DMDConfig, per_pitch: int = 6) -> np.ndarray:
+    """Points of one mirror's reflecting area, as (row, col) offsets in pixel units.
+
+    A regular ``per_pitch`` x ``per_pitch`` grid per pitch is kept where it lies inside
+    :meth:`DMDConfig.mirror_outline_mm` and nearer to this mirror's centre than to a
+    neighbour's (the diamond outlines reach past their cell). Each point stands for an
+    equal share of the mirror's light; used by the sensor-grid forward model.
+
+    Returns
+    -------
+    (K, 2) ndarray
+        Offsets (row, col); rows grow downwards (-y), columns along +x.
+    """
+    per_pitch = int(per_pitch)
+    grid = (np.arange(-per_pitch, per_pitch) + 0.5) / per_pitch
+    dy, dx = np.meshgrid(-grid, grid, indexing="ij")
+    points = np.stack([dx.ravel(), dy.ravel()], axis=1) * dmd.pitch_mm
+    outline = dmd.mirror_outline_mm()
+    inside = np.ones(len(points), bool)
+    for a, b in zip(outline, np.roll(outline, -1, axis=0), strict=True):
+        edge = b - a
+        inside &= edge[0] * (points[:, 1] - a[1]) - edge[1] * (points[:, 0] - a[0]) >= 0
+    shift = 0.5 if dmd.layout == "diamond" else 0.0
+    neighbours = np.array([(dn + (shift if dm % 2 else 0.0), -dm) for dm in (-1, 0, 1) for dn in (-1, 0, 1)
+                           if (dm, dn) != (0, 0)]) * dmd.pitch_mm
+    own = np.linalg.norm(points, axis=1)
+    nearest = np.min(np.linalg.norm(points[:, None] - neighbours[None], axis=-1), axis=1)
+    keep = inside & (own <= nearest)
+    return np.stack([-points[keep, 1], points[keep, 0]], axis=1) / dmd.pitch_mm

@@ -1,0 +1,127 @@
+"""The galvanometer fold mirror at the Fourier plane of relay 2, and its drive (time -> angle).
+
+The mirror folds the axis by 90 degrees (45 degrees nominal incidence). A drive
+angle ``theta`` rotates it about the axis normal to the fold plane, which turns
+the reflected beam by ``2 theta`` and moves the image on the sensor by about
+``2 f4 theta`` towards +u (docs/architecture.md). :meth:`GalvoConfig.angle_at`
+works on numpy arrays and on Dr.Jit arrays alike, so the render can evaluate the
+drive per ray inside its kernel.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from .._validate import check_choice, check_int, check_positive, check_range
+
+_JITTER_TONES = 8
+
+
+def _sin(x):
+    if type(x).__module__.startswith("drjit"):
+        import drjit as dr
+
+        return dr.sin(x)
+    return np.sin(x)
+
+
+@dataclass(frozen=True)
+class GalvoConfig:
+    """The fold mirror and its drive.
+
+    Parameters
+    ----------
+    mirror_diameter_mm : float
+        Diameter of the (round) mirror; rays landing outside are clipped.
+    fold_deg : float
+        Nominal angle of incidence on the mirror (degrees); 45 folds the axis by 90.
+    drive : {'linear', 'sinusoidal'}
+        ``'linear'``: a constant-speed ramp from ``-span/2`` to ``+span/2`` over
+        ``duration_s``; ``'sinusoidal'``: the central ``sine_duty`` fraction of a
+        sine half-period spanning the same angles.
+    span_rad : float
+        Mechanical angle swept during the exposure (rad).
+    duration_s : float
+        Duration of the sweep (s).
+    sine_duty : float
+        Fraction of the sine half-period used by the sinusoidal drive, in (0, 1].
+    nonlinearity : float
+        Quadratic bow: the angle gets ``nonlinearity * span/2 * (1 - x^2)`` added,
+        ``x = 2 t / duration - 1``, so the end points stay fixed.
+    jitter_rad : float
+        RMS of a smooth random angle error (rad), a sum of 8 sinusoids up to
+        ``jitter_max_hz`` with phases drawn from ``jitter_seed``.
+    jitter_max_hz : float
+        Highest jitter frequency (Hz).
+    jitter_seed : int
+        Seed of the jitter's frequencies and phases.
+    """
+
+    mirror_diameter_mm: float = 30.0
+    fold_deg: float = 45.0
+    drive: Literal["linear", "sinusoidal"] = "linear"
+    span_rad: float = 1.0e-3
+    duration_s: float = 1.6e-3
+    sine_duty: float = 0.5
+    nonlinearity: float = 0.0
+    jitter_rad: float = 0.0
+    jitter_max_hz: float = 20.0e3
+    jitter_seed: int = 0
+
+    def __post_init__(self):
+        check_positive("galvo.mirror_diameter_mm", self.mirror_diameter_mm)
+        check_range("galvo.fold_deg", self.fold_deg, 10.0, 80.0)
+        check_choice("galvo.drive", self.drive, ("linear", "sinusoidal"))
+        check_range("galvo.span_rad", self.span_rad, 0.0, 0.2)
+        check_positive("galvo.duration_s", self.duration_s)
+        check_range("galvo.sine_duty", self.sine_duty, 1e-3, 1.0)
+        check_range("galvo.nonlinearity", self.nonlinearity, -1.0, 1.0)
+        check_positive("galvo.jitter_rad", self.jitter_rad, allow_zero=True)
+        check_positive("galvo.jitter_max_hz", self.jitter_max_hz)
+        check_int("galvo.jitter_seed", self.jitter_seed, low=0)
+
+    @property
+    def speed_rad_per_s(self) -> float:
+        """Mean angular speed of the sweep (rad/s)."""
+        return self.span_rad / self.duration_s
+
+    def _jitter_tones(self):
+        rng = np.random.default_rng(self.jitter_seed)
+        freq = rng.uniform(0.05, 1.0, _JITTER_TONES) * self.jitter_max_hz
+        phase = rng.uniform(0.0, 2.0 * math.pi, _JITTER_TONES)
+        # Each tone has RMS a / sqrt 2; together they give jitter_rad.
+        amp = self.jitter_rad * math.sqrt(2.0 / _JITTER_TONES)
+        return freq, phase, amp
+
+    def angle_at(self, t_s):
+        """Drive angle (rad) at time ``t_s`` (s) after the start of the sweep.
+
+        Parameters
+        ----------
+        t_s : float, numpy array or Dr.Jit Float
+            Time in seconds, nominally in ``[0, duration_s]``.
+
+        Returns
+        -------
+        Same type as ``t_s``: the mirror's rotation from its nominal position (rad).
+        """
+        if not type(t_s).__module__.startswith("drjit"):
+            t_s = np.asarray(t_s, dtype=float)
+        half = 0.5 * self.span_rad
+        x = t_s * (2.0 / self.duration_s) - 1.0
+        if self.drive == "linear":
+            angle = half * x
+        else:
+            a = 0.5 * math.pi * self.sine_duty
+            angle = (half / math.sin(a)) * _sin(x * a)
+        if self.nonlinearity:
+            angle = angle + (self.nonlinearity * half) * (1.0 - x * x)
+        if self.jitter_rad:
+            freq, phase, amp = self._jitter_tones()
+            for f, p in zip(freq, phase, strict=True):
+                angle = angle + amp * _sin(t_s * float(2.0 * math.pi * f) + float(p))
+        return angle

@@ -1,0 +1,124 @@
+"""Run control shared by the iterative methods: input checks, the stop rule, progress, threads.
+
+An iterative method loops over :class:`Iterations`, which stops after ``iterations``
+steps or once ``time_budget_s`` seconds have passed, whichever comes first, and shows
+a tqdm bar when ``progress`` is on and stderr is a terminal.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from optics_sim._validate import ParameterError, check_array, check_int, check_positive
+
+
+def check_measurement(y, operator) -> np.ndarray:
+    """Return ``y`` as float32 after checking it is finite and fits ``operator``.
+
+    Raises
+    ------
+    ParameterError
+        ``y`` with NaN/Inf or the wrong number of dimensions; ``T`` when the
+        measurement is narrower than the operator's T frames need; ``mask`` when the
+        rows (or the width) of the measurement do not match the operator's mask.
+    """
+    y = check_array("y", y, ndim=2).astype(np.float32)
+    want = tuple(operator.measurement_shape)
+    T, H, W = operator.video_shape
+    if y.shape == want:
+        return y
+    if y.shape[0] != want[0]:
+        raise ParameterError(
+            "mask", (H, W), f"its {want[0]} sensor rows do not match the measurement's {y.shape[0]} rows"
+        )
+    if y.shape[1] < want[1]:
+        raise ParameterError(
+            "T",
+            T,
+            f"too large: {T} frames of a {H}x{W} mask need a measurement "
+            f"{want[1]} columns wide, this one has {y.shape[1]}",
+        )
+    raise ParameterError("mask", (H, W), f"with T={T} it gives a {want} measurement, not {y.shape}")
+
+
+def check_budget(iterations, time_budget_s) -> tuple[int, float | None]:
+    """Validate an iteration count (>= 1) and an optional time budget (seconds, > 0)."""
+    iterations = check_int("iterations", iterations, low=1)
+    if time_budget_s is not None:
+        time_budget_s = check_positive("time_budget_s", time_budget_s)
+    return iterations, time_budget_s
+
+
+class Iterations:
+    """Iterate ``0, 1, ...`` until ``iterations`` steps or ``time_budget_s`` seconds are spent.
+
+    Parameters
+    ----------
+    iterations : int
+        Maximum number of steps (>= 1).
+    time_budget_s : float or None
+        Wall-clock budget in seconds (> 0), checked before each step; ``None``: none.
+    progress : bool or None
+        Show a tqdm bar; ``None``: only when stderr is a terminal.
+    desc : str
+        Label of the bar.
+
+    Attributes
+    ----------
+    count : int
+        Steps taken.
+    seconds : float
+        Wall time from the first step to the end of the last.
+    loss : float
+        The last value given to :meth:`report`.
+    """
+
+    def __init__(
+        self, iterations: int, time_budget_s: float | None = None, *, progress: bool | None = None, desc: str = ""
+    ):
+        self.iterations, self.time_budget_s = check_budget(iterations, time_budget_s)
+        self.show = sys.stderr.isatty() if progress is None else bool(progress)
+        self.desc = desc
+        self.count, self.seconds, self.loss = 0, 0.0, float("nan")
+        self._bar = None
+
+    def __iter__(self):
+        start = time.perf_counter()
+        self._bar = tqdm(total=self.iterations, desc=self.desc, disable=not self.show, leave=False)
+        try:
+            for i in range(self.iterations):
+                if self.time_budget_s is not None and time.perf_counter() - start >= self.time_budget_s:
+                    break
+                yield i
+                self.count = i + 1
+                self.seconds = time.perf_counter() - start
+                self._bar.update(1)
+        finally:
+            self._bar.close()
+
+    def report(self, loss: float, every: int = 10) -> None:
+        """Record the current loss (shown on the bar every ``every`` steps)."""
+        self.loss = float(loss)
+        if self.show and self.count % every == 0:
+            self._bar.set_postfix(loss=f"{self.loss:.3g}")
+
+
+@contextlib.contextmanager
+def torch_threads(threads: int | None):
+    """Run the block with ``threads`` torch CPU threads (``None``: leave as is), then restore.
+
+    A fixed count makes CPU reductions, hence seeded results, reproducible.
+    """
+    before = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(check_int("threads", threads, low=1))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)

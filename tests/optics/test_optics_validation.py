@@ -1,0 +1,108 @@
+"""The relay against Optiland and against its own paraxial data."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+from optics_sim.optics import analysis
+from optics_sim.optics.bench import BenchConfig
+from optics_sim.optics.lenses import CATALOGUE
+from optics_sim.optics.tracer import RelayTracer
+
+optiland_models = pytest.importorskip("optiland_models")
+WAVELENGTHS = (486.1, 525.0, 656.3)
+
+
+@pytest.fixture(scope="module")
+def tracer():
+    return RelayTracer(BenchConfig())
+
+
+@pytest.mark.parametrize("name", sorted(CATALOGUE))
+@pytest.mark.parametrize("wavelength", WAVELENGTHS)
+def test_efl_bfl_match_optiland(name, wavelength):
+    lens = CATALOGUE[name]
+    back = 100.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        o = optiland_models.lens_optic(lens, wavelength, back_mm=back)
+        efl, bfl = float(o.paraxial.f2()), float(o.paraxial.F2()) + back
+    ours = lens.paraxial(wavelength)
+    assert ours.efl_mm == pytest.approx(efl, rel=1e-3)
+    assert ours.bfl_mm == pytest.approx(bfl, rel=1e-3)
+
+
+def test_relay1_magnification_from_chief_rays(tracer):
+    traced = analysis.relay1_magnification(tracer)
+    assert traced < 0  # inverted intermediate image
+    assert traced == pytest.approx(tracer.layout.relay1_magnification, rel=5e-3)
+    assert tracer.layout.relay1_magnification == pytest.approx(-50.0 / 75.0, rel=5e-3)
+
+
+def test_galvo_shear_is_twice_f4(tracer):
+    shear = analysis.galvo_shear_mm_per_rad(tracer)
+    assert shear > 0  # positive drive moves the image towards +u
+    assert shear == pytest.approx(2.0 * tracer.layout.f4_mm, rel=1e-2)
+
+
+def test_rms_spots_match_optiland_unfolded(tracer):
+    fields = analysis.field_points_mm(tracer.bench)
+    ours = analysis.rms_spots_um(tracer, n_pupil=48)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        o = optiland_models.relay_optic(tracer.layout, tracer.s_sensor_mm, 525.0,
+                                        tracer.stop_s_mm, [xy[0] for xy in fields.values()])
+        theirs = optiland_models.rms_spots_um(o, num_points=48)
+    for (name, value), ref in zip(ours.items(), theirs, strict=True):
+        assert value == pytest.approx(ref, rel=0.1), name
+
+
+def test_identical_rays_land_where_optiland_lands_them(tracer):
+    from optiland.rays import RealRays
+
+    from optics_sim.optics.tracer import Array2f64, Float64
+
+    fields = analysis.field_points_mm(tracer.bench)
+    g = (np.arange(8) + 0.5) / 8
+    px, py = (a.ravel() for a in np.meshgrid(g, g))
+    x0 = np.full(px.size, fields["edge"][0])
+    xy = Array2f64(x0, np.zeros_like(x0))
+    d = tracer.directions_from_dmd(xy, Array2f64(px, py), Float64(656.3), Float64(0.0))
+    uv, _, valid = tracer.trace_from_dmd(xy, Array2f64(px, py), Float64(656.3), Float64(0.0),
+                                         aim="stop")
+    d = np.asarray(d)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        o = optiland_models.relay_optic(tracer.layout, tracer.s_sensor_mm, 656.3,
+                                        tracer.stop_s_mm, [0.0])
+        z0 = float(np.asarray(o.surface_group.positions).ravel()[0])
+        rays = RealRays(x0, np.zeros_like(x0), np.full_like(x0, z0), d[0], d[1], d[2],
+                        np.ones_like(x0), np.full_like(x0, 0.6563))
+        o.surface_group.trace(rays)
+        xo = np.asarray(o.surface_group.x[-1])
+    ok = np.asarray(valid)
+    assert ok.all()
+    np.testing.assert_allclose(np.asarray(uv.x), xo, atol=1e-8)
+
+
+def test_ideal_lenses_give_point_spots():
+    tracer = RelayTracer(BenchConfig(), ideal=True)
+    spots = analysis.rms_spots_um(tracer, wavelengths_nm=[505.0, 525.0, 545.0], n_pupil=16)
+    assert max(spots.values()) < 0.1
+    real = analysis.rms_spots_um(RelayTracer(BenchConfig()), n_pupil=16)
+    assert min(real.values()) > 1.0  # the aberrations are really switched off
+
+
+def test_best_focus_beats_paraxial_focus():
+    best = RelayTracer(BenchConfig())
+    par = RelayTracer(dataclasses.replace(BenchConfig(), focus="paraxial"))
+    wls = [505.0, 525.0, 545.0]
+    b = analysis.rms_spots_um(best, wavelengths_nm=wls, n_pupil=16, aim="paraxial")
+    p = analysis.rms_spots_um(par, wavelengths_nm=wls, n_pupil=16, aim="paraxial")
+    assert sum(v * v for v in b.values()) < sum(v * v for v in p.values())
+    shifted = RelayTracer(dataclasses.replace(BenchConfig(), defocus_um=100.0))
+    assert shifted.s_sensor_mm - best.s_sensor_mm == pytest.approx(0.1, abs=1e-9)

@@ -1,0 +1,64 @@
+import numpy as np
+import pytest
+from recon_cases import setup
+
+from reconstruct import reconstruct
+
+
+def psnr_on(truth, estimate, where):
+    err = np.mean((truth[where] - estimate[where]) ** 2)
+    return 10 * np.log10(1.0 / err)
+
+
+@pytest.mark.parametrize(
+    ("method", "options"),
+    [
+        ("inr-paper", {"iterations": 400}),
+        ("inr-paper", {"setting": "experimental", "iterations": 400, "batch_size": 128}),
+        ("inr", {"iterations": 300, "batch_size": 256, "lr": 1e-3, "lr_final": 1e-4}),
+    ],
+)
+def test_overfits_its_samples(method, options):
+    video, operator, y = setup("spca", T=4, size=16)
+    out = reconstruct(y, operator, method, time_budget_s=None, seed=0, threads=1, progress=False, **options)
+    known = operator.expand(y).known
+    assert psnr_on(video, out.video, known) > 40
+    info = out.info
+    assert info["iterations"] == options["iterations"]
+    assert info["train_seconds"] > 0 and info["inference_seconds"] > 0
+    assert np.isfinite(info["final_loss"])
+
+
+@pytest.mark.parametrize("kind", ["spca", "random"])
+def test_physics_reproduces_the_measurement(kind):
+    _, operator, y = setup(kind, T=4, size=16)
+    out = reconstruct(
+        y,
+        operator,
+        "inr-physics",
+        time_budget_s=None,
+        iterations=200,
+        lr=1e-3,
+        lr_final=1e-5,
+        bf16=False,
+        seed=0,
+        threads=1,
+        progress=False,
+    )
+    relative = np.linalg.norm(operator.forward(out.video) - y) / np.linalg.norm(y)
+    assert relative < 1e-3
+    assert out.info["relative_residual"] == pytest.approx(relative, rel=1e-3)
+
+
+@pytest.mark.parametrize("method", ["inr", "inr-physics", "inr-paper", "gaptv"])
+def test_seeded_runs_are_identical(method):
+    _, operator, y = setup("random", T=4, size=16)
+    options = {"iterations": 15, "progress": False}
+    if method != "gaptv":
+        options.update(time_budget_s=None, seed=3, threads=1)
+    a = reconstruct(y, operator, method, **options).video
+    b = reconstruct(y, operator, method, **options).video
+    assert np.array_equal(a, b)
+    if method != "gaptv":
+        options["seed"] = 4
+        assert not np.array_equal(a, reconstruct(y, operator, method, **options).video)

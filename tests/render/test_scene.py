@@ -1,0 +1,90 @@
+"""DMD rasterisation, scene dictionaries and render-config validation (no rendering)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import render_cfg, small_bench
+
+from optics_sim._validate import ParameterError
+from optics_sim.config import from_dict, to_dict
+from optics_sim.optics.dmd import DMDConfig
+from optics_sim.render.render import RenderConfig
+from optics_sim.render.scene import DMD_ID, LED_ID, SENSOR_ID, build_scene, led_placement, mirror_raster
+
+
+@pytest.mark.parametrize("layout", ["square", "diamond"])
+@pytest.mark.parametrize("fill", [1.0, 0.5, 0.92])
+def test_raster_coverage_per_mirror_is_the_fill_factor(layout, fill):
+    dmd = DMDConfig(rows=6, cols=5, layout=layout, fill_factor=fill)
+    raster = mirror_raster(dmd, 8)
+    texel_area = (dmd.pitch_mm / 8) ** 2
+    area = np.bincount(raster.index[raster.index >= 0], raster.coverage[raster.index >= 0], minlength=30)
+    # Interior mirrors only: edge mirrors of the diamond lattice have no neighbours to share with.
+    inner = area.reshape(6, 5)[1:-1, 1:-1] * texel_area / dmd.pitch_mm**2
+    expected = fill if layout == "square" or fill <= 0.5 else None
+    if expected is None:  # diamond outlines overlap their row neighbours beyond f = 0.5
+        assert np.all(inner < fill) and np.all(inner > 0.5)
+    else:
+        np.testing.assert_allclose(inner, expected, rtol=2e-3)
+
+
+def test_raster_index_follows_the_dmd_pixel_centres():
+    dmd = DMDConfig(rows=4, cols=6, layout="diamond", fill_factor=0.5)
+    raster = mirror_raster(dmd, 8)
+    x0, x1, y0, y1 = raster.extent_mm
+    rows, cols = raster.index.shape
+    x, y = dmd.pixel_centres_mm()
+    for m, n in [(0, 0), (1, 0), (3, 5), (2, 3)]:
+        c = int((x[m, n] - x0) / (x1 - x0) * cols)
+        r = int((y1 - y[m, n]) / (y1 - y0) * rows)
+        assert raster.index[r, c] == m * 6 + n
+        assert raster.coverage[r, c] == 1.0
+
+
+def test_pattern_texture_zero_off_the_region():
+    dmd = DMDConfig(rows=3, cols=3, layout="square")
+    raster = mirror_raster(dmd, 4)
+    pattern = np.arange(9, dtype=np.float32).reshape(3, 3) / 8
+    tex = raster.pattern_texture(pattern)
+    assert tex.shape == (12, 12)
+    np.testing.assert_array_equal(tex[::4, ::4], pattern)
+
+
+def test_scene_dict_has_dmd_led_and_sensor():
+    bench = small_bench()
+    raster = mirror_raster(bench.dmd, 4)
+    lit = build_scene(render_cfg(), bench, raster, "relay-x")
+    assert {DMD_ID, LED_ID, SENSOR_ID} <= set(lit)
+    assert lit[SENSOR_ID]["film"]["width"] == bench.roi_cols
+    emissive = build_scene(render_cfg(emissive_dmd=True), bench, raster, "relay-x")
+    assert LED_ID not in emissive and "emitter" in emissive[DMD_ID]
+    assert emissive["integrator"]["max_depth"] == 1 and lit["integrator"]["max_depth"] == 2
+
+
+def test_led_is_at_the_configured_incidence():
+    bench = small_bench()
+    centre, half = led_placement(bench, render_cfg())
+    cos_incidence = centre[2] / np.linalg.norm(centre)
+    assert np.degrees(np.arccos(cos_incidence)) == pytest.approx(24.0)
+    assert half > 0
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("spp", 0), ("sampler", "sobol"), ("variant", "scalar_rgb"), ("sub_steps", 0), ("mirror_reflectance", 1.5),
+     ("max_depth", 0)],
+)
+def test_render_config_rejects_bad_values(field, value):
+    with pytest.raises(ParameterError, match=f"render.{field}"):
+        RenderConfig(**{field: value})
+
+
+def test_ldsampler_needs_power_of_two():
+    with pytest.raises(ParameterError, match="power of two"):
+        RenderConfig(sampler="ldsampler", spp=24)
+
+
+def test_render_config_round_trips():
+    cfg = RenderConfig(spp=32, emissive_dmd=True)
+    assert from_dict(RenderConfig, to_dict(cfg)) == cfg

@@ -1,0 +1,84 @@
+"""EMVA 1288 photon transfer on simulated flat fields recovers the configured sensor."""
+
+import numpy as np
+import pytest
+
+from optics_sim._validate import ParameterError
+from optics_sim.emva import (
+    analyse_dark_current,
+    analyse_photon_transfer,
+    pair_statistics,
+    simulate_dark_pairs,
+    simulate_flat_pairs,
+)
+from optics_sim.sensor import Sensor, SensorConfig
+
+PHOTONS = np.linspace(0.0, 30_000.0, 25)[1:]
+
+
+def photon_transfer(cfg, seed=1):
+    sensor = Sensor(cfg)
+    bright = simulate_flat_pairs(sensor, PHOTONS, exposure_s=1e-3, rng=seed)
+    dark = simulate_flat_pairs(sensor, [0.0], exposure_s=1e-3, rng=seed + 100)[0]
+    return analyse_photon_transfer(bright, dark, photons=PHOTONS), bright
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {},
+        {"adc_bits": 10},
+        {"analog_gain": 2.0, "read_noise_e": 6.0},
+        {"adc_bits": 14, "offset_dn": 200.0},
+    ],
+)
+def test_gain_read_noise_and_qe_within_5_percent(changes):
+    cfg = SensorConfig(**changes)
+    result, _ = photon_transfer(cfg)
+    assert result.conversion_gain_dn_per_e == pytest.approx(cfg.system_gain_dn_per_e, rel=0.05)
+    assert result.read_noise_e == pytest.approx(cfg.read_noise_e, rel=0.05)
+    assert result.quantum_efficiency == pytest.approx(cfg.qe, rel=0.05)
+
+
+def test_saturation_is_the_full_well_at_12_bit_and_the_adc_at_10_bit():
+    cfg12 = SensorConfig()
+    result12, _ = photon_transfer(cfg12)
+    assert 0.9 * cfg12.full_well_e < result12.saturation_capacity_e <= cfg12.full_well_e
+    cfg10 = SensorConfig(adc_bits=10)
+    result10, bright10 = photon_transfer(cfg10)
+    adc_limit_e = (cfg10.dn_max - cfg10.offset_dn) / cfg10.system_gain_dn_per_e
+    assert adc_limit_e < cfg10.full_well_e
+    assert 0.9 * adc_limit_e < result10.saturation_capacity_e <= adc_limit_e
+    # Beyond saturation the ADC output is pinned at its maximum and the variance vanishes.
+    assert np.all(bright10[-1] == cfg10.dn_max)
+    assert result10.variance_dn2[-1] == pytest.approx(-result10.dark_variance_dn2)
+
+
+@pytest.mark.parametrize("temperature_c, factor", [(25.0, 1.0), (31.5, 2.0)])
+def test_dark_signal_slope_is_the_dark_current(temperature_c, factor):
+    cfg = SensorConfig(temperature_c=temperature_c)
+    times = np.array([0.01, 0.5, 1.0, 2.0])
+    dark = simulate_dark_pairs(Sensor(cfg), times, rng=3)
+    result = analyse_dark_current(dark, times, conversion_gain_dn_per_e=cfg.system_gain_dn_per_e)
+    expected = cfg.dark_current_e_per_s * factor
+    assert result.dark_current_e_per_s == pytest.approx(expected, rel=0.03)
+    assert result.dark_current_from_variance_e_per_s == pytest.approx(expected, rel=0.05)
+    assert result.offset_dn == pytest.approx(cfg.offset_dn, abs=0.5)
+
+
+def test_pair_statistics_remove_fixed_patterns():
+    rng = np.random.default_rng(0)
+    pattern = 50.0 * rng.standard_normal((64, 64))
+    a = pattern + rng.normal(0.0, 2.0, (64, 64))
+    b = pattern + rng.normal(0.0, 2.0, (64, 64)) + 1.0
+    mean, variance = pair_statistics(a, b)
+    assert variance == pytest.approx(4.0, rel=0.1)
+    assert mean == pytest.approx(pattern.mean() + 0.5, abs=0.1)
+
+
+def test_too_few_levels_below_saturation_is_an_error():
+    sensor = Sensor(SensorConfig())
+    bright = simulate_flat_pairs(sensor, [1e6, 2e6], exposure_s=1e-3, rng=0)
+    dark = simulate_flat_pairs(sensor, [0.0], exposure_s=1e-3, rng=1)[0]
+    with pytest.raises(ParameterError, match="bright_pairs"):
+        analyse_photon_transfer(bright, dark)

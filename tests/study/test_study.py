@@ -1,0 +1,294 @@
+"""Study files: parsing, validation before running, grid expansion, resume, executors, plots."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from optics_sim._validate import ParameterError
+from optics_sim.config import config_hash
+from optics_sim.study import (
+    artifact_cache,
+    load_study,
+    parse_study,
+    range_values,
+    read_parts,
+    run_study,
+)
+
+BASE = {"model": "ideal", "scene": {"rows": 32, "cols": 32}, "mask": {"T": 4}}
+
+
+def study_text(extra: str = "", axes: str = '"noise.sigma" = [0.0, 0.02]') -> str:
+    return textwrap.dedent(
+        f"""
+        masks = ["spca", "random"]
+        repeats = 2
+        {extra}
+        [study]
+        name = "tiny"
+        [base]
+        model = "ideal"
+        scene = {{ rows = 32, cols = 32 }}
+        mask = {{ T = 4 }}
+        [axes]
+        {axes}
+        """
+    )
+
+
+def write(tmp_path: Path, text: str, name: str = "study.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_grid_is_the_product_with_the_last_dimension_fastest(tmp_path):
+    study = load_study(write(tmp_path, study_text(axes='"noise.sigma" = [0.0, 0.02]\n"mask.T" = [4, 6, 8]')))
+    points = study.points()
+    assert len(points) == 2 * 2 * 3 * 2
+    assert [p.params["repeat"] for p in points[:2]] == [0, 1]
+    assert points[0].params == {"mask.kind": "spca", "noise.sigma": 0.0, "mask.T": 4, "repeat": 0}
+    assert points[-1].params == {"mask.kind": "random", "noise.sigma": 0.02, "mask.T": 8, "repeat": 1}
+    # Each point's configuration carries its coordinates, the repeat its noise seed, the key its hash.
+    last = points[-1].config
+    assert (last.mask.kind, last.noise.sigma, last.mask.T, last.seed) == ("random", 0.02, 8, 1)
+    assert all(p.key == config_hash(p.config) for p in points)
+    assert len({p.key for p in points}) == len(points)
+
+
+def test_identical_points_are_kept_once(tmp_path):
+    study = load_study(write(tmp_path, study_text(axes='"noise.sigma" = [0.0, 0, 0.02]')))
+    assert len(study.points()) == 2 * 2 * 2
+
+
+def test_linked_axis_sets_every_key(tmp_path):
+    axes = '"mask.T" = { start = 4, stop = 8, step = 2, keys = ["mask.T", "scene.rows"] }'
+    points = load_study(write(tmp_path, study_text(axes=axes))).points()
+    assert sorted({(p.config.mask.T, p.config.scene.rows) for p in points}) == [(4, 4), (6, 6), (8, 8)]
+
+
+@pytest.mark.parametrize(
+    ("spec", "expected"),
+    [
+        ({"start": 4, "stop": 16, "step": 4}, (4, 8, 12, 16)),
+        ({"start": 4, "stop": 15, "step": 4}, (4, 8, 12)),
+        ({"start": 0.0, "stop": 0.3, "step": 0.1}, (0.0, 0.1, 0.2, 0.3)),
+        ({"start": 1.0, "stop": 2.0, "num": 3}, (1.0, 1.5, 2.0)),
+        ({"start": 1.0, "stop": 100.0, "num": 3, "log": True}, (1.0, 10.0, 100.0)),
+        ({"start": 3, "stop": 1, "step": -1}, (3, 2, 1)),
+    ],
+)
+def test_ranges(spec, expected):
+    assert range_values("axes.x", spec) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize(
+    ("axes", "extra", "key"),
+    [
+        ('"noise.sigmaa" = [0.0]', "", "noise.sigmaa"),
+        ('"noise.sigma" = [0.0, -1.0]', "", "noise.sigma"),
+        ('"mask.T" = [4, 2.5]', "", "mask.T"),
+        ('"scene.nme" = ["fan"]', "", "scene.nme"),
+        ('"noise.sigma" = { start = 0, stop = 1 }', "", "axes.noise.sigma"),
+        ('"noise.sigma" = { start = 0, stop = 1, step = -0.1 }', "", "axes.noise.sigma.step"),
+        ('"noise.sigma" = [0.0]', 'methods = ["no_such_method"]', "methods[0].method"),
+        ('"noise.sigma" = [0.0]', 'scenes = ["no_such_scene"]', "scenes[0]"),
+        ('"mask.kind" = ["spca", "hexagonal"]', "", "mask.kind"),
+        ('"noise.sigma" = [0.0]', "repetitions = 3", "repetitions"),
+        ('"noise.sigma" = [0.0]\n[plot]\nx = ["noise.photons"]', "", "plot.x"),
+        ('"noise.sigma" = [0.0]\nrepeats = 3', "", "axes.repeats"),
+    ],
+)
+def test_bad_study_is_an_error_naming_the_key_before_any_point_runs(tmp_path, axes, extra, key):
+    path = write(tmp_path, study_text(extra=extra, axes=axes))
+    with pytest.raises(ParameterError) as info:
+        run_study(path, tmp_path / "out", workers=1, progress=False)
+    assert info.value.name == key
+    assert key in str(info.value)
+    assert not (tmp_path / "out" / "parts").exists()
+
+
+def test_base_from_a_config_file(tmp_path):
+    from optics_sim.config import dump_toml, from_dict
+    from optics_sim.pipeline import RunConfig
+
+    (tmp_path / "config.toml").write_text(dump_toml(from_dict(RunConfig, {**BASE, "noise": {"photons": 50.0}})))
+    study = parse_study({"base": "config.toml", "axes": {"seed": [1, 2]}}, root=tmp_path)
+    assert [p.config.noise.photons for p in study.points()] == [50.0, 50.0]
+    assert [p.config.seed for p in study.points()] == [1, 2]
+
+
+def test_run_writes_one_row_per_point_and_records_failures(tmp_path):
+    import pyarrow.parquet as pq
+
+    import reconstruct
+
+    @reconstruct.register_method("test_fails")
+    def _fails(y, operator, **options):
+        raise RuntimeError("solver diverged")
+
+    try:
+        text = study_text(extra='methods = ["nni", "test_fails"]')
+        summary = run_study(write(tmp_path, text), tmp_path / "out", workers=1, progress=False)
+    finally:
+        del reconstruct.METHODS["test_fails"]
+    assert (summary["points"], summary["ok"], summary["failed"]) == (16, 8, 8)
+    table = pq.read_table(summary["results"]).to_pylist()
+    assert len(table) == 16
+    by_method = {m: [r for r in table if r["recon.method"] == m] for m in ("nni", "test_fails")}
+    assert all(r["status"] == "ok" and r["psnr_db"] > 10 and 0 < r["ssim"] <= 1 for r in by_method["nni"])
+    assert all(r["status"] == "error" and "solver diverged" in r["error"] for r in by_method["test_fails"])
+    row = by_method["nni"][0]
+    assert row["seconds.total"] >= row["seconds.reconstruction"] > 0
+    assert row["versions.numpy"] and row["versions.python"]
+    assert {"grid.mask.kind", "grid.noise.sigma", "grid.repeat", "noise.sigma", "seed", "mask.T"} <= set(row)
+    assert len(row["psnr_per_frame"]) == 4
+    # The noise seed differs between repeats, so their PSNRs differ for sigma > 0.
+    noisy = [r for r in by_method["nni"] if r["noise.sigma"] > 0 and r["mask.kind"] == "spca"]
+    assert {r["seed"] for r in noisy} == {0, 1} and noisy[0]["psnr_db"] != noisy[1]["psnr_db"]
+
+
+KILLER = textwrap.dedent(
+    """
+    import os, sys
+    import reconstruct
+    from optics_sim.study import run_study
+
+    @reconstruct.register_method("test_dies")
+    def _dies(y, operator, **options):
+        os._exit(9)  # the process is killed in the middle of this point
+
+    run_study(sys.argv[1], sys.argv[2], workers=1, progress=False)
+    """
+)
+
+
+def test_resume_after_a_kill_redoes_only_the_unfinished_point(tmp_path):
+    import reconstruct
+
+    path = write(tmp_path, study_text(extra='methods = ["nni", "test_dies"]', axes='"noise.sigma" = [0.01]'))
+    out = tmp_path / "out"
+    script = write(tmp_path, KILLER, "killer.py")
+    done = subprocess.run([sys.executable, str(script), str(path), str(out)], capture_output=True, text=True)
+    assert done.returncode == 9, done.stderr
+    parts = read_parts(out)
+    # Grid order is mask, method, repeat: the two spca/nni points finished before the kill in
+    # point 2; the point in flight left nothing, not even a temporary file.
+    assert sorted(r["point"] for r in parts.values()) == [0, 1]
+    assert {r["recon.method"] for r in parts.values()} == {"nni"}
+    assert not [p for p in (out / "parts").iterdir() if p.name.startswith(".")]
+    before = {k: (out / "parts" / f"{k}.json").read_text() for k in parts}
+
+    reconstruct.register_method("test_dies")(reconstruct.METHODS["nni"])
+    try:
+        summary = run_study(path, out, workers=1, progress=False)
+    finally:
+        del reconstruct.METHODS["test_dies"]
+    assert (summary["skipped"], summary["ran"], summary["ok"]) == (2, 6, 8)
+    after = read_parts(out)
+    assert {k: (out / "parts" / f"{k}.json").read_text() for k in parts} == before
+    assert {after[k]["pid"] for k in after if k not in parts} == {os.getpid()}
+
+
+def test_failed_points_are_kept_unless_retried(tmp_path):
+    import reconstruct
+
+    @reconstruct.register_method("test_flaky")
+    def _flaky(y, operator, **options):
+        raise RuntimeError("transient")
+
+    path = write(tmp_path, study_text(extra='methods = ["test_flaky"]', axes='"noise.sigma" = [0.0]'))
+    try:
+        assert run_study(path, tmp_path / "out", workers=1, progress=False)["failed"] == 4
+        assert run_study(path, tmp_path / "out", workers=1, progress=False)["ran"] == 0
+        reconstruct.METHODS["test_flaky"] = reconstruct.METHODS["nni"]
+        summary = run_study(path, tmp_path / "out", workers=1, retry_failed=True, progress=False)
+    finally:
+        del reconstruct.METHODS["test_flaky"]
+    assert (summary["ran"], summary["ok"], summary["failed"]) == (4, 4, 0)
+
+
+RESULT_COLUMNS = ("key", "status", "psnr_db", "ssim", "psnr_per_frame", "noise.sigma", "mask.kind", "seed")
+
+
+def _results(out: Path) -> list[tuple]:
+    return sorted(tuple(json.dumps(r[c]) for c in RESULT_COLUMNS) for r in read_parts(out).values())
+
+
+def test_process_pool_gives_the_same_rows_as_in_process(tmp_path):
+    path = write(tmp_path, study_text())
+    one = run_study(path, tmp_path / "one", workers=1, progress=False)
+    two = run_study(path, tmp_path / "two", workers=2, progress=False)
+    assert one["ok"] == two["ok"] == 8
+    assert _results(tmp_path / "one") == _results(tmp_path / "two")
+    pids = {r["pid"] for r in read_parts(tmp_path / "two").values()}
+    assert os.getpid() not in pids
+
+
+@pytest.mark.ray
+def test_ray_gives_the_same_rows_as_the_local_executor(tmp_path):
+    ray = pytest.importorskip("ray")
+    path = write(tmp_path, study_text())
+    run_study(path, tmp_path / "local", workers=1, progress=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        summary = run_study(path, tmp_path / "ray", executor="ray", progress=False)
+    finally:
+        ray.shutdown()
+    assert summary["ok"] == 8
+    assert _results(tmp_path / "local") == _results(tmp_path / "ray")
+
+
+def test_artifact_cache_builds_once_per_key(tmp_path):
+    from optics_sim.noise import NoiseConfig
+
+    calls = []
+
+    def build():
+        calls.append(1)
+        return {"n": len(calls)}
+
+    first = artifact_cache(NoiseConfig(sigma=0.5), build, name="test", cache_dir=tmp_path)
+    again = artifact_cache(NoiseConfig(sigma=0.5), build, name="test", cache_dir=tmp_path)
+    other = artifact_cache(NoiseConfig(sigma=0.25), build, name="test", cache_dir=tmp_path)
+    assert first == again == {"n": 1} and other == {"n": 2} and len(calls) == 2
+    # Another process finds the artefact on disk instead of building it.
+    code = (
+        "import sys; from optics_sim.noise import NoiseConfig; from optics_sim.study import artifact_cache;"
+        f"print(artifact_cache(NoiseConfig(sigma=0.5), lambda: sys.exit(3), name='test', cache_dir={str(tmp_path)!r}))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "{'n': 1}"
+
+
+def test_plots_show_the_mean_over_repeats(tmp_path):
+    from optics_sim.study_plots import heatmap_grid, line_series, plot_study
+
+    path = write(tmp_path, study_text(axes='"noise.sigma" = [0.0, 0.05]\n"mask.T" = [4, 6]'))
+    run_study(path, tmp_path / "out", workers=1, progress=False)
+    rows = list(read_parts(tmp_path / "out").values())
+    series = {s.label: s for s in line_series(rows, "noise.sigma", [0.0, 0.05], "psnr_db")}
+    assert set(series) == {"nni / spca", "nni / random"}
+    spca = [r["psnr_db"] for r in rows if r["mask.kind"] == "spca" and r["noise.sigma"] == 0.05]
+    assert series["nni / spca"].mean[1] == pytest.approx(sum(spca) / len(spca))
+    assert list(series["nni / spca"].count) == [4, 4]
+    grid = heatmap_grid(rows, "mask.T", [4, 6], "noise.sigma", [0.0, 0.05], "ssim")["nni / spca"]
+    cell = [r["ssim"] for r in rows if r["mask.kind"] == "spca" and r["noise.sigma"] == 0.0 and r["mask.T"] == 6]
+    assert grid.shape == (2, 2) and grid[0, 1] == pytest.approx(sum(cell) / len(cell))
+    files = plot_study(tmp_path / "out")
+    names = sorted(f.name for f in files)
+    assert "vs_noise_sigma.png" in names and "vs_mask_T.pdf" in names
+    assert "heatmap_psnr_db_noise_sigma_mask_T.png" in names
+    assert all(f.stat().st_size > 1000 for f in files)
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).parents[2] / "docs" / "studies").glob("*.toml")),
+                         ids=lambda p: p.name)
+def test_shipped_example_studies_validate(path):
+    assert load_study(path).points()

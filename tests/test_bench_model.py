@@ -1,0 +1,82 @@
+"""The bench model end to end: render -> sensor -> calibration -> operator (small, draft renders)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from optics_sim.bench_model import BenchSetup, CameraConfig, effective_setup, nominal_geometry, simulate_bench
+from optics_sim.coded_aperture import MaskConfig, make_mask
+from optics_sim.optics.bench import BenchConfig, build_layout
+from optics_sim.optics.analysis import galvo_shear_mm_per_rad, spot
+from optics_sim.optics.dmd import DMDConfig
+from optics_sim.optics.tracer import cached_tracer
+from optics_sim.render.render import RenderConfig
+from optics_sim.sensor import SensorConfig
+from scenes import load_scene
+
+QUIET = SensorConfig(read_noise_e=0.0, prnu_rms=0.0, dsnu_rms_e_per_s=0.0, dark_current_e_per_s=0.0)
+
+
+def _setup(*, ideal: bool, spp: int, sensor=QUIET, **bench):
+    return BenchSetup(
+        bench=BenchConfig(ideal=ideal, **bench),
+        render=RenderConfig(spp=spp, diffraction=False, emissive_dmd=True),
+        sensor=sensor,
+        camera=CameraConfig(quality="custom", signal_e=12000.0),
+    )
+
+
+def test_ideal_optics_integer_ratio_recovers_equation_one_samples():
+    # Sensor pitch = the DMD pixel's image: one DMD pixel per sensor pixel, shear 1 px per frame.
+    T, shape = 4, (24, 24)
+    layout = build_layout(BenchConfig(ideal=True))
+    pitch = abs(layout.magnification) * 10.8
+    setup = _setup(ideal=True, spp=144, sensor_pitch_um=pitch,
+                   dmd=DMDConfig(layout="square", fill_factor=1.0))
+    video = load_scene("moving_disc", size=shape, frames=T)
+    mask = make_mask(MaskConfig("spca", T), shape).mask
+    shot = simulate_bench(setup, video, mask, seed=0, log=lambda *_: None)
+    assert shot["calibration"].magnification_px == pytest.approx(1.0, rel=5e-3)
+    samples = shot["operator"].expand(shot["measurement"], iterations=100)
+    err = samples.values[samples.known] - video[samples.known]
+    # Monte Carlo noise of 144 spp plus shot noise at 12 ke- full scale: a few percent of full scale.
+    assert np.sqrt(np.mean(err**2)) < 0.05
+
+
+@pytest.mark.parametrize("layout", ["diamond"])
+def test_real_bench_calibration_matches_tracer_analysis(layout):
+    T, shape = 8, (96, 96)  # 6 x 6 calibration dots, far enough apart for the 15 um RMS spots
+    setup = _setup(ideal=False, spp=144, dmd=DMDConfig(layout=layout))
+    video = np.ones((T, *shape), np.float32)
+    mask = make_mask(MaskConfig("spca", T), shape).mask
+    shot = simulate_bench(setup, video, mask, seed=1, log=lambda *_: None)
+    eff = effective_setup(setup, shape, T)
+    tracer = cached_tracer(eff.bench, ideal=False)
+    # The tracer's analysis: spot-centroid magnification in the actual sensor plane, and galvo shear.
+    x = 0.5 * eff.bench.dmd.half_extent_mm[0]
+    magnification = spot(tracer, (x, 0.0)).centroid_mm[0] / x
+    expected_mag = magnification * eff.bench.dmd.pitch_um / eff.bench.sensor_pitch_um
+    expected_shear = (galvo_shear_mm_per_rad(tracer) * eff.bench.galvo.speed_rad_per_s
+                      * eff.exposure.frame_period_s / eff.bench.pitch_mm)
+    cal = shot["calibration"]
+    assert cal.magnification_px == pytest.approx(expected_mag, rel=5e-3)
+    assert cal.geometry.shear_per_frame[1] == pytest.approx(expected_shear, rel=5e-3)
+    assert nominal_geometry(eff).matrix[0][0] == pytest.approx(expected_mag, rel=0.02)
+
+
+def test_calibration_file_is_reused_only_for_the_same_configuration(tmp_path):
+    T, shape = 4, (16, 16)
+    path = tmp_path / "cal.npz"
+    base = _setup(ideal=True, spp=9)
+    setup = dataclasses.replace(base, camera=dataclasses.replace(base.camera, calibration_file=str(path)))
+    video = np.ones((T, *shape), np.float32)
+    mask = make_mask(MaskConfig("spca", T), shape).mask
+    messages = []
+    simulate_bench(setup, video, mask, seed=0, log=messages.append)
+    assert path.is_file()
+    simulate_bench(setup, video, mask, seed=1, log=messages.append)
+    assert any("reused" in m for m in messages)
+    other = dataclasses.replace(setup, bench=dataclasses.replace(setup.bench, defocus_um=20.0))
+    simulate_bench(other, video, mask, seed=0, log=messages.append)
+    assert any("not reused" in m and "calibration" in m for m in messages)
