@@ -25,4 +25,6 @@ def load_cacti(name: str, T: int) -> np.ndarray:
 
 def machine_line() -> str:
     """Date, CPU count and processor, for the header of a results table."""
-    return f"{date.today().isoformat()}, {os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}), no GPU"
+    return (
+        f"{date.today().isoformat()}, {os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}), no GPU"
+    )

@@ -4,8 +4,9 @@ Runs tiny studies (32 x 32 DMD pixels, T = 4) in fresh temporary folders:
 
 - the ideal model with the local process pool (1 worker, then every core);
 - the bench model (draft quality) in-process, with the calibration rebuilt for every
-  point, and with it wrapped in :func:`optics_sim.study.artifact_cache` keyed by the
-  setup hash, so that repeats with other noise seeds reuse it.
+  point (the artefact cache bypassed), and as the pipeline runs it: through
+  :func:`optics_sim.cache.artifact_cache`, keyed by what the calibration depends on,
+  so that repeats with other noise seeds reuse it.
 
 Usage: ``python benchmarks/study_throughput.py [--points N]``. Prints a table.
 """
@@ -17,7 +18,7 @@ import contextlib
 import tempfile
 from pathlib import Path
 
-from optics_sim.study import artifact_cache, default_workers, parse_study, run_study
+from optics_sim.study import default_workers, parse_study, run_study
 
 
 def _study(model: str, points: int) -> dict:
@@ -36,21 +37,16 @@ def _run(model: str, points: int, workers: int) -> dict:
 
 
 @contextlib.contextmanager
-def _cached_calibration():
-    """Route the bench model's calibration through the artefact cache (the proposed pipeline hook)."""
+def _no_artifact_cache():
+    """Make the bench model rebuild its calibration for every point."""
     from optics_sim import bench_model
 
-    original = bench_model.calibrate_camera
-
-    def cached(camera, T, setup_hash):
-        return artifact_cache({"setup": setup_hash, "T": T}, lambda: original(camera, T, setup_hash),
-                              name="calibration")
-
-    bench_model.calibrate_camera = cached
+    original = bench_model.artifact_cache
+    bench_model.artifact_cache = lambda key, build, **_: build()
     try:
         yield
     finally:
-        bench_model.calibrate_camera = original
+        bench_model.artifact_cache = original
 
 
 def main() -> None:
@@ -76,10 +72,10 @@ def main() -> None:
         except RuntimeError as err:
             print(f"bench model skipped: its points fail ({err}); see parts/*.json of a study for the error")
         else:
-            s = _run("bench", args.bench_points, 1)
-            rows.append(("bench", "in-process", "rebuilt per point", s["ran"], s["seconds"]))
-            with _cached_calibration():
+            with _no_artifact_cache():
                 s = _run("bench", args.bench_points, 1)
+            rows.append(("bench", "in-process", "rebuilt per point", s["ran"], s["seconds"]))
+            s = _run("bench", args.bench_points, 1)
             rows.append(("bench", "in-process", "artifact_cache", s["ran"], s["seconds"]))
 
     print(f"{'model':<6} {'executor':<20} {'calibration':<18} {'points':>6} {'seconds':>8} {'points/min':>10}")

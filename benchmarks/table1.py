@@ -199,11 +199,11 @@ def main(argv=None) -> None:
     )
     parser.add_argument("--paper-batch", type=int, default=8192, help="inr-paper minibatch (the paper: full batch)")
     parser.add_argument("--gaptv-budget-s", type=float, default=None)
-    parser.add_argument("--results", type=Path, default=ROOT / "benchmarks" / "table1_results.json")
+    parser.add_argument("--results", type=Path, default=Path("table1_results.json"))
     parser.add_argument("--report", action="store_true", help="only print the table from --results")
     parser.add_argument("--more-frames", action="store_true", help="the T = 32, 64, 128 study instead")
     parser.add_argument("--scenes", default="fan,spinner,lightning", help="scenes of --more-frames")
-    parser.add_argument("--plot", type=Path, default=ROOT / "benchmarks" / "more_frames.png")
+    parser.add_argument("--plot", type=Path, default=Path("more_frames.png"))
     args = parser.parse_args(argv)
     methods, videos = args.methods.split(","), args.videos.split(",")
     masks, Ts = args.masks.split(","), [int(t) for t in args.T.split(",")]

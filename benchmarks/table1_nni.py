@@ -16,8 +16,12 @@ from optics_sim.streak import StreakOperator
 from reconstruct import reconstruct, video_metrics
 
 PAPER = {  # Table 1 of the paper, NNI row, on its own 10 videos
-    ("random", 16): (28.03, 0.85), ("random", 25): (26.17, 0.82), ("random", 31): (26.19, 0.81),
-    ("spca", 16): (28.83, 0.86), ("spca", 25): (27.48, 0.84), ("spca", 31): (25.97, 0.81),
+    ("random", 16): (28.03, 0.85),
+    ("random", 25): (26.17, 0.82),
+    ("random", 31): (26.19, 0.81),
+    ("spca", 16): (28.83, 0.86),
+    ("spca", 25): (27.48, 0.84),
+    ("spca", 31): (25.97, 0.81),
 }
 
 
@@ -50,7 +54,9 @@ def main() -> None:
         mean = np.mean(scores, axis=0)
         paper = PAPER.get((kind, T))
         paper_cell = f"{paper[0]:.2f} / {paper[1]:.2f}" if paper else "-"
-        print(f"| {kind} | {T} | " + " | ".join(cells) + f" | {mean[0]:.2f} / {mean[1]:.3f} | {sec:.3f} | {paper_cell} |")
+        print(
+            f"| {kind} | {T} | " + " | ".join(cells) + f" | {mean[0]:.2f} / {mean[1]:.3f} | {sec:.3f} | {paper_cell} |"
+        )
 
 
 if __name__ == "__main__":

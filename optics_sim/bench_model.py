@@ -17,6 +17,8 @@ saved with the outputs.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -26,8 +28,9 @@ from typing import Literal
 import numpy as np
 
 from ._validate import ParameterError, check_choice, check_int, check_positive
+from .cache import artifact_cache
 from .calibration import Calibration, calibrate, load_calibration, save_calibration
-from .config import config_hash
+from .config import to_dict
 from .exposure import ExposureConfig, build_timeline
 from .optics.bench import BenchConfig, build_layout
 from .optics.dmd import footprint_samples
@@ -36,11 +39,12 @@ from .sensor import SensorConfig
 from .sensor_grid import Geometry
 
 QUALITIES = {
-    # spp per time step; footprint sub-samples per DMD pixel side and per frame in the operator
-    # (square spp counts: the multijitter sampler rounds others up)
-    "draft": {"spp": 9, "supersample": 3, "time_samples": 3},
-    "default": {"spp": 36, "supersample": 4, "time_samples": 4},
-    "high": {"spp": 144, "supersample": 5, "time_samples": 6},
+    # spp per time step (Mitsuba engine) or light-tracing rays per lit mirror; footprint
+    # sub-samples per DMD pixel side and per frame in the operator (square spp counts:
+    # the multijitter sampler rounds others up)
+    "draft": {"spp": 9, "rays_per_mirror": 256, "supersample": 3, "time_samples": 3},
+    "default": {"spp": 36, "rays_per_mirror": 1024, "supersample": 4, "time_samples": 4},
+    "high": {"spp": 144, "rays_per_mirror": 4096, "supersample": 5, "time_samples": 6},
 }
 
 
@@ -51,8 +55,9 @@ class CameraConfig:
     Attributes
     ----------
     quality : {'draft', 'default', 'high'}
-        Render samples per pixel and operator integration density (see ``QUALITIES``);
-        ``'custom'`` keeps ``render.spp``.
+        Render samples per pixel (or light-tracing rays per mirror) and operator
+        integration density (see ``QUALITIES``); ``'custom'`` keeps ``render.spp`` and
+        ``render.rays_per_mirror``.
     shear_dmd_px_per_frame : float
         Galvo sweep per DMD frame, in DMD pixel images (1: the non-multiplexed design).
     signal_e : float
@@ -100,7 +105,8 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int) -> BenchS
     exposure = dataclasses.replace(setup.exposure, n_frames=T, substeps=1)
     render = setup.render
     if camera.quality != "custom":
-        render = dataclasses.replace(render, spp=QUALITIES[camera.quality]["spp"])
+        q = QUALITIES[camera.quality]
+        render = dataclasses.replace(render, spp=q["spp"], rays_per_mirror=q["rays_per_mirror"])
     bench = dataclasses.replace(bench, dmd=dataclasses.replace(bench.dmd, rows=H, cols=W))
     layout = build_layout(dataclasses.replace(bench, roi_rows=bench.sensor_rows, roi_cols=bench.sensor_cols))
     scale = abs(layout.magnification) * bench.dmd.pitch_um / bench.sensor_pitch_um
@@ -109,11 +115,17 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int) -> BenchS
     galvo = dataclasses.replace(bench.galvo, duration_s=exposure.exposure_s, span_rad=speed * exposure.exposure_s)
     diamond = 0.5 if bench.dmd.layout == "diamond" else 0.0
     rows = math.ceil(H * scale) + 2 * camera.margin_px
-    streak = (W + diamond) * scale + (exposure.exposure_s / exposure.frame_period_s) * camera.shear_dmd_px_per_frame * scale
+    streak = (W + diamond) * scale + (
+        exposure.exposure_s / exposure.frame_period_s
+    ) * camera.shear_dmd_px_per_frame * scale
     cols = math.ceil(streak) + 2 * camera.margin_px
     if rows > bench.sensor_rows or cols > bench.sensor_cols:
-        raise ParameterError("scene size", shape, f"its streak needs {rows} x {cols} sensor pixels, more than the "
-                             f"{bench.sensor_rows} x {bench.sensor_cols} chip")
+        raise ParameterError(
+            "scene size",
+            shape,
+            f"its streak needs {rows} x {cols} sensor pixels, more than the "
+            f"{bench.sensor_rows} x {bench.sensor_cols} chip",
+        )
     bench = dataclasses.replace(bench, galvo=galvo, roi_rows=rows, roi_cols=cols)
     return dataclasses.replace(setup, bench=bench, exposure=exposure, render=render)
 
@@ -131,8 +143,13 @@ def nominal_geometry(setup: BenchSetup) -> Geometry:
     t0_frames = exposure.exposure_start_s / exposure.frame_period_s
     offset_i = (bench.roi_rows - 1) / 2 - s * (H - 1) / 2 + dv / p
     offset_j = (bench.roi_cols - 1) / 2 - s * (W - 1) / 2 - span_px / 2 - shear * t0_frames - du / p
-    return Geometry(matrix=((s, 0.0), (0.0, s)), offset=(offset_i, offset_j), shear_per_frame=(0.0, shear),
-                    footprint=(math.sqrt(bench.dmd.fill_factor),) * 2, diamond=bench.dmd.layout == "diamond")
+    return Geometry(
+        matrix=((s, 0.0), (0.0, s)),
+        offset=(offset_i, offset_j),
+        shear_per_frame=(0.0, shear),
+        footprint=(math.sqrt(bench.dmd.fill_factor),) * 2,
+        diamond=bench.dmd.layout == "diamond",
+    )
 
 
 class BenchCamera:
@@ -153,8 +170,10 @@ class BenchCamera:
         self.sensor = Sensor(setup.sensor)
         sensor_cfg = setup.sensor
         if sensor_cfg.qe_curve:
+
             def qe(wl):
                 return self.sensor.quantum_efficiency(wl)[0]
+
             flat_qe = 1.0
         else:
             qe, flat_qe = None, float(self.sensor.quantum_efficiency()[0, 0])
@@ -184,6 +203,23 @@ class BenchCamera:
         return result, np.clip(result.exposure_j_per_mm2, 0.0, None) * self.electrons_per_j_mm2
 
 
+def calibration_key(setup: BenchSetup) -> str:
+    """Hash of what a calibration depends on: the optics, rendering and timing, not noise seeds or the scene.
+
+    The sensor enters only through its QE (the wavelength sampling); its noise and its
+    fixed-pattern seed do not change the noise-free calibration captures.
+    """
+    sensor = setup.sensor
+    key = {
+        "bench": to_dict(setup.bench),
+        "render": to_dict(dataclasses.replace(setup.render, seed=0)),
+        "exposure": to_dict(setup.exposure),
+        "qe": [sensor.qe, list(sensor.qe_curve_nm), [list(r) for r in sensor.qe_curve], sensor.cfa],
+        "camera": [setup.camera.shear_dmd_px_per_frame, setup.camera.dot_spacing],
+    }
+    return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
 def calibrate_camera(camera: BenchCamera, T: int, setup_hash: str) -> Calibration:
     """Simulated lab calibration through the same renderer (noise-free captures)."""
     ex = camera.setup.exposure
@@ -193,14 +229,22 @@ def calibrate_camera(camera: BenchCamera, T: int, setup_hash: str) -> Calibratio
         step[0] += 1
         return camera.exposure_image(pattern, t0, t1, seed=7_000_001 + step[0])
 
-    return calibrate(capture, dmd_shape=(camera.setup.bench.dmd.rows, camera.setup.bench.dmd.cols), T=T,
-                     sensor_shape=(camera.setup.bench.roi_rows, camera.setup.bench.roi_cols),
-                     frame_period_s=ex.frame_period_s, t0_s=0.0, nominal=nominal_geometry(camera.setup),
-                     fill_factor=math.sqrt(camera.setup.bench.dmd.fill_factor), config_hash=setup_hash,
-                     # Small DMD regions still get a 4 x 4 grid of dots.
-                     dot_spacing=min(camera.setup.camera.dot_spacing,
-                                     max(4, min(camera.setup.bench.dmd.rows, camera.setup.bench.dmd.cols) // 4)),
-                     footprint_samples=footprint_samples(camera.setup.bench.dmd))
+    return calibrate(
+        capture,
+        dmd_shape=(camera.setup.bench.dmd.rows, camera.setup.bench.dmd.cols),
+        T=T,
+        sensor_shape=(camera.setup.bench.roi_rows, camera.setup.bench.roi_cols),
+        frame_period_s=ex.frame_period_s,
+        t0_s=0.0,
+        nominal=nominal_geometry(camera.setup),
+        fill_factor=math.sqrt(camera.setup.bench.dmd.fill_factor),
+        config_hash=setup_hash,
+        # Small DMD regions still get a 4 x 4 grid of dots.
+        dot_spacing=min(
+            camera.setup.camera.dot_spacing, max(4, min(camera.setup.bench.dmd.rows, camera.setup.bench.dmd.cols) // 4)
+        ),
+        footprint_samples=footprint_samples(camera.setup.bench.dmd),
+    )
 
 
 def simulate_bench(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: int, log=print) -> dict:
@@ -243,27 +287,36 @@ def simulate_bench(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, se
     seconds["sensor"] = time.perf_counter() - tic
 
     tic = time.perf_counter()
-    setup_hash = config_hash(dataclasses.replace(setup, camera=dataclasses.replace(setup.camera, calibration_file="")))
+    key = calibration_key(setup)
     path = Path(setup.camera.calibration_file) if setup.camera.calibration_file else None
     calibration = None
     if path is not None and path.is_file():
         try:
-            calibration = load_calibration(path, expected_hash=setup_hash)
+            calibration = load_calibration(path, expected_hash=key)
             log(f"calibration reused from {path}")
         except ParameterError as err:
             log(f"calibration file not reused: {err}")
     if calibration is None:
-        calibration = calibrate_camera(camera, T, setup_hash)
+        calibration = artifact_cache(key, lambda: calibrate_camera(camera, T, key), name="calibration")
         if path is not None:
             save_calibration(path, calibration)
     seconds["calibration"] = time.perf_counter() - tic
-    log(f"calibration: {calibration.magnification_px:.4f} sensor px per DMD px, shear "
-        f"{calibration.geometry.shear_per_frame[1]:.4f} px/frame, residual {calibration.residual_px:.3f} px")
+    log(
+        f"calibration: {calibration.magnification_px:.4f} sensor px per DMD px, shear "
+        f"{calibration.geometry.shear_per_frame[1]:.4f} px/frame, residual {calibration.residual_px:.3f} px"
+    )
 
     tic = time.perf_counter()
     q = QUALITIES.get(setup.camera.quality, QUALITIES["default"])
     operator = calibration.operator(mask, supersample=q["supersample"], time_samples=q["time_samples"])
     seconds["operator"] = time.perf_counter() - tic
     measurement = (linear_e / calibration.throughput).astype(np.float32)
-    return {"measurement": measurement, "operator": operator, "frame": frame, "render": result,
-            "calibration": calibration, "setup": setup, "seconds": seconds}
+    return {
+        "measurement": measurement,
+        "operator": operator,
+        "frame": frame,
+        "render": result,
+        "calibration": calibration,
+        "setup": setup,
+        "seconds": seconds,
+    }

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
 from . import io
 from ._validate import ParameterError, check_int
@@ -72,8 +71,15 @@ class Calibration:
         """The sensor-grid forward model of ``mask`` through this calibration."""
         if tuple(mask.shape) != tuple(self.dmd_shape):
             raise ParameterError("mask", mask, f"expected the calibrated DMD shape {self.dmd_shape}")
-        return SensorGridOperator(mask, self.T, self.geometry, self.sensor_shape, gain=self.gain,
-                                  footprint_samples=self.footprint_samples, **options)
+        return SensorGridOperator(
+            mask,
+            self.T,
+            self.geometry,
+            self.sensor_shape,
+            gain=self.gain,
+            footprint_samples=self.footprint_samples,
+            **options,
+        )
 
 
 def save_calibration(path: str | Path, calibration: Calibration) -> Path:
@@ -97,10 +103,17 @@ def load_calibration(path: str | Path, *, expected_hash: str | None = None) -> C
         gain = data["gain"]
         footprint = data["footprint_samples"] if "footprint_samples" in data else None
     if expected_hash is not None and meta["config_hash"] != expected_hash:
-        raise ParameterError("calibration", str(path), f"was made for configuration {meta['config_hash']}, "
-                             f"not this one ({expected_hash}); recalibrate")
-    geometry = Geometry(**{k: tuple(map(tuple, v)) if k == "matrix" else (tuple(v) if isinstance(v, list) else v)
-                           for k, v in meta.pop("geometry").items()})
+        raise ParameterError(
+            "calibration",
+            str(path),
+            f"was made for configuration {meta['config_hash']}, not this one ({expected_hash}); recalibrate",
+        )
+    geometry = Geometry(
+        **{
+            k: tuple(map(tuple, v)) if k == "matrix" else (tuple(v) if isinstance(v, list) else v)
+            for k, v in meta.pop("geometry").items()
+        }
+    )
     meta["dmd_shape"], meta["sensor_shape"] = tuple(meta["dmd_shape"]), tuple(meta["sensor_shape"])
     return Calibration(geometry=geometry, gain=gain, footprint_samples=footprint, **meta)
 
@@ -143,8 +156,14 @@ def spot_centroids(image: np.ndarray, predicted: np.ndarray, radius: float) -> t
     return centroids, variances
 
 
-def fit_geometry(dmd_points: np.ndarray, sensor_points: np.ndarray, *, diamond: bool = False,
-                 centre: tuple[float, float] | None = None, distortion: bool = True):
+def fit_geometry(
+    dmd_points: np.ndarray,
+    sensor_points: np.ndarray,
+    *,
+    diamond: bool = False,
+    centre: tuple[float, float] | None = None,
+    distortion: bool = True,
+):
     """Least-squares fit of ``sensor = offset + A (m, n') [+ k1 radial]`` to matched points.
 
     ``n'`` is the column with the diamond half-pixel shift applied. Returns
@@ -183,10 +202,21 @@ def fit_geometry(dmd_points: np.ndarray, sensor_points: np.ndarray, *, diamond: 
     return matrix, offset, k1, c, rms
 
 
-def calibrate(capture: Capture, *, dmd_shape: tuple[int, int], T: int, sensor_shape: tuple[int, int],
-              frame_period_s: float, t0_s: float, nominal: Geometry, fill_factor: float = 1.0,
-              config_hash: str, dot_spacing: int = 16, distortion: bool = True,
-              footprint_samples: np.ndarray | None = None) -> Calibration:
+def calibrate(
+    capture: Capture,
+    *,
+    dmd_shape: tuple[int, int],
+    T: int,
+    sensor_shape: tuple[int, int],
+    frame_period_s: float,
+    t0_s: float,
+    nominal: Geometry,
+    fill_factor: float = 1.0,
+    config_hash: str,
+    dot_spacing: int = 16,
+    distortion: bool = True,
+    footprint_samples: np.ndarray | None = None,
+) -> Calibration:
     """Estimate the sensor <-> DMD geometry and the flat field from simulated captures.
 
     Parameters
@@ -226,9 +256,11 @@ def calibrate(capture: Capture, *, dmd_shape: tuple[int, int], T: int, sensor_sh
 
     first, variances = centroids_at(0, nominal)
     matrix, offset_mid, k1, centre, rms = fit_geometry(dots, first, diamond=nominal.diamond, distortion=distortion)
-    last, _ = centroids_at(T - 1, nominal)
+    last, _ = centroids_at(T - 1, nominal) if T > 1 else (first, None)
     both = np.all(np.isfinite(first) & np.isfinite(last), axis=1)
-    shear = np.median((last[both] - first[both]) / max(T - 1, 1), axis=0) if T > 1 else np.asarray(nominal.shear_per_frame)
+    shear = (
+        np.median((last[both] - first[both]) / max(T - 1, 1), axis=0) if T > 1 else np.asarray(nominal.shear_per_frame)
+    )
     # A dot's centroid during frame 0 sits half a frame of sweep past the frame's start.
     offset = offset_mid - 0.5 * shear
 
@@ -238,15 +270,21 @@ def calibrate(capture: Capture, *, dmd_shape: tuple[int, int], T: int, sensor_sh
     var = np.nanmedian(variances, axis=0)
     psf_sigma = float(np.sqrt(max(np.min(var - box), 0.0)))
 
-    geometry = Geometry(matrix=tuple(map(tuple, matrix.tolist())), offset=tuple(offset.tolist()),
-                        shear_per_frame=tuple(np.asarray(shear, float).tolist()), footprint=(fill_factor, fill_factor),
-                        diamond=nominal.diamond, distortion_k1=k1, centre=tuple(centre.tolist()),
-                        psf_sigma_px=psf_sigma)
+    geometry = Geometry(
+        matrix=tuple(map(tuple, matrix.tolist())),
+        offset=tuple(offset.tolist()),
+        shear_per_frame=tuple(np.asarray(shear, float).tolist()),
+        footprint=(fill_factor, fill_factor),
+        diamond=nominal.diamond,
+        distortion_k1=k1,
+        centre=tuple(centre.tolist()),
+        psf_sigma_px=psf_sigma,
+    )
 
     open_image = capture(np.ones(dmd_shape, np.float32), t0_s, t0_s + frame_period_s)
-    model = SensorGridOperator(np.ones(dmd_shape, np.float32), 1, geometry, sensor_shape,
-                               footprint_samples=footprint_samples).forward(
-        np.ones((1, *dmd_shape), np.float32))
+    model = SensorGridOperator(
+        np.ones(dmd_shape, np.float32), 1, geometry, sensor_shape, footprint_samples=footprint_samples
+    ).forward(np.ones((1, *dmd_shape), np.float32))
     gain = np.divide(open_image, model, out=np.ones(sensor_shape, np.float32), where=model > 0.5 * model.max())
     # Pixels the open DMD barely reaches keep gain 1 (their ratio is noise). The median over
     # the lit area is the overall throughput, which the measurement shares; keep only the
@@ -254,6 +292,14 @@ def calibrate(capture: Capture, *, dmd_shape: tuple[int, int], T: int, sensor_sh
     lit = model > 0.5 * model.max()
     throughput = float(np.median(gain[lit]))
     gain[lit] /= throughput
-    return Calibration(geometry=geometry, gain=gain.astype(np.float32), dmd_shape=tuple(dmd_shape),
-                       sensor_shape=tuple(sensor_shape), T=T, config_hash=config_hash, throughput=throughput,
-                       residual_px=rms, footprint_samples=footprint_samples)
+    return Calibration(
+        geometry=geometry,
+        gain=gain.astype(np.float32),
+        dmd_shape=tuple(dmd_shape),
+        sensor_shape=tuple(sensor_shape),
+        T=T,
+        config_hash=config_hash,
+        throughput=throughput,
+        residual_px=rms,
+        footprint_samples=footprint_samples,
+    )

@@ -87,8 +87,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("study", help="run (or resume) a sensitivity study from a TOML file")
     p.add_argument("file", type=Path, help="study file (see docs/studies.md)")
     p.add_argument("--out", required=True, type=Path, help="study folder; an existing one is resumed")
-    p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
-                   help="run on Ray: no value for a local Ray, 'auto' or an address for a cluster")
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        metavar="ADDRESS",
+        help="run on Ray: no value for a local Ray, 'auto' or an address for a cluster",
+    )
     p.add_argument("--workers", type=int, help="local worker processes (default: the cores)")
     p.add_argument("--retry-failed", action="store_true", help="run failed points again")
 
@@ -156,18 +161,27 @@ def main(argv: list[str] | None = None) -> int:
 
             config = load_toml(RunConfig, args.config) if args.config else RunConfig()
             summary = optics_command(config, args.out)
-            print(f"relay-1 magnification {summary['relay1_magnification']:.4f}, galvo shear "
-                  f"{summary['galvo_shear_mm_per_rad']:.2f} mm/rad -> {args.out}")
+            print(
+                f"relay-1 magnification {summary['relay1_magnification']:.4f}, galvo shear "
+                f"{summary['galvo_shear_mm_per_rad']:.2f} mm/rad -> {args.out}"
+            )
         elif args.command == "render":
             pipeline.render_command(_run_config(args), args.out)
         elif args.command == "study":
             from .study import run_study
 
-            summary = run_study(args.file, args.out, executor="ray" if args.ray else "local",
-                                ray_address=None if args.ray in (None, "local") else args.ray,
-                                workers=args.workers, retry_failed=args.retry_failed)
-            print(f"{summary['ok']} ok, {summary['failed']} failed of {summary['points']} points "
-                  f"({summary['skipped']} already done) -> {summary['results']}")
+            summary = run_study(
+                args.file,
+                args.out,
+                executor="ray" if args.ray else "local",
+                ray_address=None if args.ray in (None, "local") else args.ray,
+                workers=args.workers,
+                retry_failed=args.retry_failed,
+            )
+            print(
+                f"{summary['ok']} ok, {summary['failed']} failed of {summary['points']} points "
+                f"({summary['skipped']} already done) -> {summary['results']}"
+            )
         elif args.command == "plot":
             from .study_plots import plot_study
 

@@ -16,9 +16,9 @@ import numpy as np
 
 from . import io
 from ._validate import ParameterError, check_choice, check_int
+from .bench_model import CameraConfig
 from .coded_aperture import MaskConfig, coverage_map, make_mask, sampling_statistics
 from .config import config_hash, dump_toml, to_dict
-from .bench_model import CameraConfig
 from .exposure import ExposureConfig
 from .noise import NoiseConfig, add_noise
 from .optics.bench import BenchConfig
@@ -307,8 +307,10 @@ def render_command(config: RunConfig, out_dir: Path, *, log=print) -> None:
     camera = BenchCamera(setup)
     tic = time.perf_counter()
     result, _ = camera.render_shot(video, aperture.mask)
-    log(f"rendered {len(result.images)} steps of {result.images.shape[1]}x{result.images.shape[2]} in "
-        f"{time.perf_counter() - tic:.1f} s")
+    log(
+        f"rendered {len(result.images)} steps of {result.images.shape[1]}x{result.images.shape[2]} in "
+        f"{time.perf_counter() - tic:.1f} s"
+    )
     out_dir = Path(out_dir)
     write_config(out_dir, config)
     write_steps(out_dir, result, extra_header={"config_hash": config_hash(config), "T": config.mask.T})

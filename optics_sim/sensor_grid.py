@@ -18,7 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import lsqr
 
-from ._validate import ParameterError, check_array, check_int
+from ._validate import ParameterError, check_array, check_int, check_positive
 from .streak import Samples
 
 
@@ -137,8 +137,18 @@ class SensorGridOperator:
     Shapes: video ``(T, H, W)`` on the DMD grid; measurement ``(rows, cols)``.
     """
 
-    def __init__(self, mask, T: int, geometry: Geometry, sensor_shape, *, gain=None, supersample: int = 4,
-                 time_samples: int = 4, footprint_samples=None):
+    def __init__(
+        self,
+        mask,
+        T: int,
+        geometry: Geometry,
+        sensor_shape,
+        *,
+        gain=None,
+        supersample: int = 4,
+        time_samples: int = 4,
+        footprint_samples=None,
+    ):
         self.mask = check_array("mask", mask, ndim=2).astype(np.float32)
         self.T = check_int("T", T, low=1)
         self.geometry = geometry
@@ -179,8 +189,9 @@ class SensorGridOperator:
         for k in range(self.T):
             voxel = k * H * W + m * W + n
             for tau in taus:
-                p0, p1 = geometry.dmd_to_sensor(m[:, None] + footprint[:, 0], (n + shift)[:, None] + footprint[:, 1],
-                                                k + tau)
+                p0, p1 = geometry.dmd_to_sensor(
+                    m[:, None] + footprint[:, 0], (n + shift)[:, None] + footprint[:, 1], k + tau
+                )
                 i = np.floor(p0 + 0.5).astype(np.int64)
                 j = np.floor(p1 + 0.5).astype(np.int64)
                 inside = (i >= 0) & (i < rows) & (j >= 0) & (j < cols)
@@ -188,8 +199,9 @@ class SensorGridOperator:
                 cols_out.append(np.broadcast_to(voxel[:, None], i.shape)[inside])
                 vals.append(np.broadcast_to(weight[:, None] * per_sample, i.shape)[inside])
         data = np.concatenate(vals).astype(np.float32)
-        return sp.csr_matrix((data, (np.concatenate(rows_out), np.concatenate(cols_out))),
-                             shape=(rows * cols, self.T * H * W))
+        return sp.csr_matrix(
+            (data, (np.concatenate(rows_out), np.concatenate(cols_out))), shape=(rows * cols, self.T * H * W)
+        )
 
     def _check(self, name, array, shape):
         if tuple(array.shape) != tuple(shape):
@@ -219,20 +231,49 @@ class SensorGridOperator:
         """Diagonal of M M^T on the sensor grid, shape (rows, cols)."""
         return np.asarray(self.matrix.multiply(self.matrix).sum(axis=1)).reshape(self.measurement_shape)
 
-    def expand(self, y, *, damp: float = 1e-3, iterations: int = 60) -> Samples:
+    def expand(self, y, *, damp: float | str = "auto", iterations: int = 60) -> Samples:
         """Resample a sensor measurement onto the DMD grid: the samples at the open pixels.
 
-        The open voxels are found by damped least squares, ``min |y - M x|^2 + damp^2 |x|^2``
-        over the open pixels only (LSQR). With a non-multiplexed mask the sensor holds
-        more pixels than open voxels, so this inverts the pixel mismatch, the sub-pixel
-        shear and the blur rather than averaging them.
+        The open voxels are found by damped least squares about their mean value ``x0``,
+        ``min |y - M x|^2 + damp^2 |x - x0|^2`` over the open pixels only (LSQR). With a
+        non-multiplexed mask the sensor holds more pixels than open voxels, so this
+        inverts the pixel mismatch, the sub-pixel shear and the blur rather than
+        averaging them; the damping keeps the deconvolution from amplifying noise.
+
+        Parameters
+        ----------
+        y : (rows, cols) array
+            Measurement in scene units.
+        damp : float or 'auto'
+            Tikhonov weight. ``'auto'``: the Wiener choice ``sigma_noise / sigma_scene``,
+            with the noise estimated from the measurement's finest scale (median absolute
+            Laplacian) and a scene contrast of 0.25; near 0 for a clean measurement.
+        iterations : int
+            LSQR iteration limit.
         """
         y = check_array("y", y, ndim=2)
         self._check("y", y, self.measurement_shape)
+        if damp == "auto":
+            damp = estimate_noise(y) / 0.25
+        damp = check_positive("damp", damp, allow_zero=True)
         cols = np.flatnonzero(np.broadcast_to(self.mask > 0, self.video_shape).ravel())
         sub = self.matrix[:, cols]
-        solution = lsqr(sub, y.ravel().astype(np.float64), damp=damp, iter_lim=iterations, atol=1e-8, btol=1e-8)[0]
+        reach = np.asarray(sub.sum(axis=0)).ravel()
+        x0 = float(y.sum() / max(reach.sum(), 1e-12))
+        rhs = y.ravel().astype(np.float64) - x0 * np.asarray(sub.sum(axis=1)).ravel()
+        solution = lsqr(sub, rhs, damp=damp, iter_lim=iterations, atol=1e-8, btol=1e-8)[0] + x0
         values = np.zeros(int(np.prod(self.video_shape)), np.float32)
         values[cols] = solution
         known = np.broadcast_to(self.mask > 0, self.video_shape).copy()
         return Samples(values=values.reshape(self.video_shape), known=known)
+
+
+def estimate_noise(y: np.ndarray) -> float:
+    """Standard deviation of white noise in an image, from the median absolute Laplacian.
+
+    The 4-neighbour Laplacian of white noise of std s has std ``s * sqrt(20)``; the
+    median absolute deviation (times 1.4826) estimates it robustly against edges.
+    """
+    y = np.asarray(y, np.float64)
+    lap = 4 * y[1:-1, 1:-1] - y[:-2, 1:-1] - y[2:, 1:-1] - y[1:-1, :-2] - y[1:-1, 2:]
+    return float(1.4826 * np.median(np.abs(lap - np.median(lap))) / np.sqrt(20.0))

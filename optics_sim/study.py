@@ -24,19 +24,16 @@ import contextlib
 import csv
 import dataclasses
 import datetime
-import fcntl
-import hashlib
 import itertools
 import json
 import math
 import os
-import pickle
 import platform
 import socket
 import sys
 import time
 import traceback
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -46,6 +43,7 @@ import tomllib
 
 from . import io
 from ._validate import ParameterError, check_choice, check_int
+from .cache import ARTIFACT_DIR_ENV, artifact_cache, artifact_key  # noqa: F401  (re-exported)
 from .config import config_hash, from_dict, get_dotted, load_toml, replace_dotted, to_dict
 from .pipeline import ReconConfig, RunConfig
 
@@ -55,8 +53,6 @@ THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUM
               "VECLIB_MAXIMUM_THREADS")
 """Thread-pool variables pinned to 1 in every worker: one point per core, no oversubscription."""
 
-ARTIFACT_DIR_ENV = "OPTICS_SIM_ARTIFACT_DIR"
-"""Where :func:`artifact_cache` keeps its files; set by :func:`run_study` for its workers."""
 
 VERSION_PACKAGES = ("cosup-toolkit", "numpy", "scipy", "scikit-image", "torch", "mitsuba", "drjit", "pyarrow")
 CONSOLIDATE_EVERY_S = 10.0
@@ -793,59 +789,5 @@ def run_study(
 
 # --- shared artefacts -------------------------------------------------------------------------
 
-_MEMORY: dict[str, Any] = {}
 
 
-def artifact_key(key_config, name: str = "artifact") -> str:
-    """The cache key of ``key_config`` (a configuration dataclass or a JSON-able value)."""
-    if dataclasses.is_dataclass(key_config):
-        digest = config_hash(key_config)
-    else:
-        text = json.dumps(key_config, sort_keys=True, separators=(",", ":"), default=str)
-        digest = hashlib.sha256(text.encode()).hexdigest()[:16]
-    return f"{name}-{digest}"
-
-
-def artifact_cache(key_config, build_fn: Callable[[], Any], *, name: str = "artifact",
-                   cache_dir: str | Path | None = None):
-    """Return ``build_fn()``, computed once per ``key_config`` and reused.
-
-    Within a process the value is kept in memory; across processes (the workers of a
-    study, later resumptions) it is pickled to ``cache_dir/<name>-<hash>.pkl``. A file
-    lock makes concurrent workers wait for the first builder instead of repeating it.
-
-    Parameters
-    ----------
-    key_config : dataclass or JSON-able value
-        What the artefact depends on, e.g. the bench sub-configuration; its hash is the key.
-    build_fn : callable
-        Builds the artefact; its result must pickle (numpy arrays and dataclasses do,
-        Dr.Jit arrays are rebuilt from numpy).
-    name : str
-        Kind of artefact, part of the file name (``"relay"``, ``"calibration"``).
-    cache_dir : path, optional
-        Default ``$OPTICS_SIM_ARTIFACT_DIR`` (set by :func:`run_study` to
-        ``<study folder>/artifacts``); when neither is set, memory only.
-    """
-    key = artifact_key(key_config, name)
-    if key in _MEMORY:
-        return _MEMORY[key]
-    folder = cache_dir if cache_dir is not None else os.environ.get(ARTIFACT_DIR_ENV)
-    if not folder:
-        _MEMORY[key] = build_fn()
-        return _MEMORY[key]
-    path = Path(folder) / f"{key}.pkl"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.with_suffix(".lock"), "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            if path.is_file():
-                value = pickle.loads(path.read_bytes())
-            else:
-                value = build_fn()
-                with io.atomic_path(path) as tmp:
-                    tmp.write_bytes(pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL))
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
-    _MEMORY[key] = value
-    return value

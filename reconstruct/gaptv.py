@@ -1,11 +1,12 @@
 """GAP-TV: generalised alternating projection with a total-variation prior (Yuan, 2016).
 
-Each iteration projects the estimate onto the measurement with the diagonal of
-``A A^T`` (exact for the shear operator of eq. 1, whose ``A A^T`` is diagonal), then
+Each iteration projects the estimate onto the measurement with the row sums of
+``A A^T`` (its diagonal, the exact projection, for the shear operator of eq. 1; a
+majorising diagonal, so a convergent step, for blurred or resampled models), then
 denoises it with TV (:func:`reconstruct.tv.denoise_tv`, 2-D per frame or space-time),
 for all frames at once. The accelerated variant adds the measurement residual back
 into the target (``y1 += y - A x``). Works for any operator that offers ``forward``
-and ``adjoint`` on torch tensors and ``diag_AAt``.
+and ``adjoint`` on torch tensors (non-negative operators).
 """
 
 from __future__ import annotations
@@ -36,20 +37,31 @@ def initial_estimate(y: np.ndarray, operator, init: str) -> np.ndarray:
     return scattered_interpolation(samples, init)
 
 
+def majorising_diagonal(operator, target: torch.Tensor) -> torch.Tensor:
+    """``A A^T 1``: the row sums of ``A A^T``, a diagonal that majorises it.
+
+    For a non-negative operator ``diag(A A^T 1) >= A A^T``, so the projection with its
+    inverse never overshoots; for eq. 1 (``A A^T`` diagonal) it is ``diag(A A^T)`` itself,
+    GAP's exact projection.
+    """
+    ones = torch.ones_like(target)
+    return operator.forward(operator.adjoint(ones)).to(target.dtype)
+
+
 @register_method("gaptv")
 def gaptv(
     y,
     operator,
     *,
-    iterations: int = 40,
+    iterations: int = 8,
     time_budget_s: float | None = None,
-    tv_weight: float = 0.02,
+    tv_weight: float = 0.01,
     tv_iterations: int = 5,
     space_time: bool = True,
     temporal_weight: float = 1.0,
     accelerate: bool = True,
     step: float = 1.0,
-    init: str = "linear",
+    init: str = "cubic",
     progress: bool | None = None,
 ) -> Reconstruction:
     """Reconstruct with GAP-TV.
@@ -59,7 +71,7 @@ def gaptv(
     y : (H, W') array
         Measurement.
     operator
-        Forward model (``forward``/``adjoint`` on torch tensors, ``diag_AAt``, ``expand``).
+        Forward model (``forward``/``adjoint`` on torch tensors, ``expand``).
     iterations : int
         Maximum number of GAP iterations.
     time_budget_s : float or None
@@ -97,7 +109,7 @@ def gaptv(
     x = torch.from_numpy(np.ascontiguousarray(initial_estimate(y, operator, init)))
     init_seconds = time.perf_counter() - start
     target = torch.from_numpy(y)
-    diag = torch.from_numpy(np.asarray(operator.diag_AAt(), np.float32))
+    diag = majorising_diagonal(operator, target)
     inverse = torch.where(diag > 0, 1.0 / diag.clamp_min(1e-12), torch.zeros_like(diag))
     y1 = torch.zeros_like(target)
     norm_y = float(torch.linalg.vector_norm(target)) or 1.0

@@ -104,6 +104,43 @@ def loss_fn(name: str):
     return nn.functional.l1_loss if name == "l1" else nn.functional.mse_loss
 
 
+class Minibatches:
+    """Seeded random minibatches of ``range(n)``; every index once per sweep.
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    batch_size : int or None
+        Indices per batch; ``None`` or >= n: all of them.
+    generator : torch.Generator
+    device : torch.device
+        Where the index tensors live.
+    """
+
+    def __init__(self, n: int, batch_size: int | None, generator: torch.Generator, device):
+        self.n = n
+        self.batch = n if batch_size is None else min(check_int("batch_size", batch_size, low=1), n)
+        self.generator, self.device = generator, device
+        self._perm, self._pos = self._shuffle(), 0
+
+    def _shuffle(self) -> torch.Tensor:
+        return torch.randperm(self.n, generator=self.generator).to(self.device)
+
+    def next(self) -> torch.Tensor:
+        """The next batch of indices, (batch,) int64."""
+        if self._pos + self.batch > self.n:
+            self._perm, self._pos = self._shuffle(), 0
+        self._pos += self.batch
+        return self._perm[self._pos - self.batch : self._pos]
+
+
+def decay_lr(optimiser: torch.optim.Optimizer, lr: float, lr_final: float, fraction: float) -> None:
+    """Set the learning rate to ``lr (lr_final / lr) ** fraction`` (geometric decay, fraction in [0, 1])."""
+    for group in optimiser.param_groups:
+        group["lr"] = lr * (lr_final / lr) ** fraction
+
+
 def fit_samples(
     model: nn.Module,
     coords: torch.Tensor,
@@ -137,8 +174,8 @@ def fit_samples(
     generator : torch.Generator
         Source of the minibatches.
     lr_final : float or None
-        With a time budget or iteration count, decay the learning rate geometrically
-        towards this value over the run (by elapsed fraction of the budget).
+        Decay the learning rate geometrically to this value over the run (by the
+        elapsed share of the iterations or of the time budget, the larger).
 
     Returns
     -------
@@ -146,29 +183,16 @@ def fit_samples(
         ``count``, ``seconds`` and the last minibatch ``loss``.
     """
     lr = check_positive("lr", lr)
-    n = coords.shape[0]
-    batch = n if batch_size is None else min(check_int("batch_size", batch_size, low=1), n)
     criterion = loss_fn(loss)
     optimiser = torch.optim.Adam(model.parameters(), lr=lr)
+    batches = Minibatches(coords.shape[0], batch_size, generator, coords.device)
     loop = Iterations(iterations, time_budget_s, progress=progress, desc=desc)
-    start = time.perf_counter()
-    perm, pos = torch.randperm(n, generator=generator), 0
     for i in loop:
         if lr_final is not None:
-            done = i / loop.iterations
-            if loop.time_budget_s is not None:
-                done = max(done, (time.perf_counter() - start) / loop.time_budget_s)
-            for group in optimiser.param_groups:
-                group["lr"] = lr * (lr_final / lr) ** min(done, 1.0)
-        if batch == n:
-            idx = None
-        else:
-            if pos + batch > n:
-                perm, pos = torch.randperm(n, generator=generator), 0
-            idx, pos = perm[pos : pos + batch], pos + batch
-        c, v = (coords, values) if idx is None else (coords[idx], values[idx])
+            decay_lr(optimiser, lr, lr_final, loop.fraction_done(i))
+        idx = batches.next()
         optimiser.zero_grad(set_to_none=True)
-        value = criterion(model(c).squeeze(-1), v)
+        value = criterion(model(coords[idx]).squeeze(-1), values[idx])
         value.backward()
         optimiser.step()
         loop.report(value.item())

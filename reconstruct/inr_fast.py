@@ -1,13 +1,14 @@
 """The toolkit's fast space-time INR (method ``'inr'``), tuned for a CPU.
 
-A SIREN of 3 hidden layers x 256 on ``(t, r, c)`` with a lower first-layer frequency
-(``omega_0 = 20``: the samples of one frame are ~sqrt(T) pixels apart, so the field
-must stay smooth in space between them), bfloat16 hidden layers, Adam on minibatches
-of 4096 samples with the learning rate decaying from 5e-4 to 5e-5 over the budget,
-L1 loss. With an SPCA every frame is sampled at the same pixels, so anything gained
-over per-frame interpolation comes from the shared space-time field letting moving
-content carry samples across frames; the measurements that chose these settings are
-in ``docs/reconstruction.md``.
+A SIREN of 4 hidden layers x 256 (the paper's size) on ``(t, r, c)`` with a lower
+first-layer frequency (``omega_0 = 20``: the samples of one frame are ~sqrt(T) pixels
+apart, so the field must stay smooth in space between them), bfloat16 hidden layers,
+Adam on minibatches of 2048 samples (within a time budget many small steps beat few
+large ones), the learning rate decaying from 5e-4 to 5e-5 over the budget, L1 loss.
+With an SPCA every frame is sampled at the same pixels, so anything gained over
+per-frame interpolation comes from the shared space-time field letting moving content
+carry samples across frames; the measurements that chose these settings are in
+``docs/reconstruction.md``.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from __future__ import annotations
 from .inr import reconstruct_from_samples
 from .registry import Reconstruction, register_method
 
-MODEL = {"hidden": 256, "layers": 3, "omega_0": 20.0, "omega_hidden": 30.0}
+MODEL = {"hidden": 256, "layers": 4, "omega_0": 20.0, "omega_hidden": 30.0}
 
 
 @register_method("inr")
@@ -25,7 +26,7 @@ def inr(
     *,
     time_budget_s: float | None = 30.0,
     iterations: int = 100_000,
-    batch_size: int = 4096,
+    batch_size: int = 2048,
     lr: float = 5e-4,
     lr_final: float = 5e-5,
     bf16: bool = True,

@@ -20,9 +20,9 @@ import time
 import numpy as np
 import torch
 
-from optics_sim._validate import check_int, check_positive
+from optics_sim._validate import check_positive
 
-from .inr import Siren, axis_coordinates, predict_video, resolve_device, seeded_generator
+from .inr import Minibatches, Siren, axis_coordinates, decay_lr, predict_video, resolve_device, seeded_generator
 from .inr_fast import MODEL
 from .progress import Iterations, check_budget, check_measurement, torch_threads
 from .registry import Reconstruction, register_method
@@ -47,7 +47,7 @@ def inr_physics(
     *,
     time_budget_s: float | None = 30.0,
     iterations: int = 100_000,
-    batch_size: int = 4096,
+    batch_size: int = 2048,
     lr: float = 5e-4,
     lr_final: float = 5e-5,
     bf16: bool = True,
@@ -94,7 +94,6 @@ def inr_physics(
     y = check_measurement(y, operator)
     iterations, time_budget_s = check_budget(iterations, time_budget_s)
     lr, lr_final = check_positive("lr", lr), check_positive("lr_final", lr_final)
-    batch_size = check_int("batch_size", batch_size, low=1)
     dev = resolve_device(device)
     shape = tuple(operator.video_shape)
     flat = _support(operator)
@@ -108,22 +107,14 @@ def inr_physics(
         scale = float((target * target).sum()) or 1.0
         flat_t = torch.from_numpy(flat).to(dev)
         n = flat.size
-        batch = min(batch_size, n)
         with torch.no_grad():
             cache = torch.cat([net(coords[i : i + 65536]).squeeze(-1) for i in range(0, n, 65536)])
         optimiser = torch.optim.Adam(net.parameters(), lr=lr)
+        batches = Minibatches(n, batch_size, generator, dev)
         loop = Iterations(iterations, time_budget_s, progress=progress, desc="inr-physics")
-        perm, pos = torch.randperm(n, generator=generator).to(dev), 0
-        clock = time.perf_counter()
         for i in loop:
-            done = i / iterations
-            if time_budget_s is not None:
-                done = max(done, (time.perf_counter() - clock) / time_budget_s)
-            for group in optimiser.param_groups:
-                group["lr"] = lr * (lr_final / lr) ** min(done, 1.0)
-            if pos + batch > n:
-                perm, pos = torch.randperm(n, generator=generator).to(dev), 0
-            idx, pos = perm[pos : pos + batch], pos + batch
+            decay_lr(optimiser, lr, lr_final, loop.fraction_done(i))
+            idx = batches.next()
             optimiser.zero_grad(set_to_none=True)
             pred = net(coords[idx]).squeeze(-1)
             values = cache.index_put((idx,), pred)

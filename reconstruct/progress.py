@@ -87,9 +87,10 @@ class Iterations:
         self.desc = desc
         self.count, self.seconds, self.loss = 0, 0.0, float("nan")
         self._bar = None
+        self._start = time.perf_counter()
 
     def __iter__(self):
-        start = time.perf_counter()
+        self._start = start = time.perf_counter()
         self._bar = tqdm(total=self.iterations, desc=self.desc, disable=not self.show, leave=False)
         try:
             for i in range(self.iterations):
@@ -101,6 +102,13 @@ class Iterations:
                 self._bar.update(1)
         finally:
             self._bar.close()
+
+    def fraction_done(self, i: int) -> float:
+        """Share of the run spent before step ``i``: of the iterations or of the time budget, the larger."""
+        done = i / self.iterations
+        if self.time_budget_s is not None:
+            done = max(done, (time.perf_counter() - self._start) / self.time_budget_s)
+        return min(done, 1.0)
 
     def report(self, loss: float, every: int = 10) -> None:
         """Record the current loss (shown on the bar every ``every`` steps)."""

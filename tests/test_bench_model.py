@@ -7,8 +7,8 @@ import pytest
 
 from optics_sim.bench_model import BenchSetup, CameraConfig, effective_setup, nominal_geometry, simulate_bench
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.optics.bench import BenchConfig, build_layout
 from optics_sim.optics.analysis import galvo_shear_mm_per_rad, spot
+from optics_sim.optics.bench import BenchConfig, build_layout
 from optics_sim.optics.dmd import DMDConfig
 from optics_sim.optics.tracer import cached_tracer
 from optics_sim.render.render import RenderConfig
@@ -32,8 +32,7 @@ def test_ideal_optics_integer_ratio_recovers_equation_one_samples():
     T, shape = 4, (24, 24)
     layout = build_layout(BenchConfig(ideal=True))
     pitch = abs(layout.magnification) * 10.8
-    setup = _setup(ideal=True, spp=144, sensor_pitch_um=pitch,
-                   dmd=DMDConfig(layout="square", fill_factor=1.0))
+    setup = _setup(ideal=True, spp=144, sensor_pitch_um=pitch, dmd=DMDConfig(layout="square", fill_factor=1.0))
     video = load_scene("moving_disc", size=shape, frames=T)
     mask = make_mask(MaskConfig("spca", T), shape).mask
     shot = simulate_bench(setup, video, mask, seed=0, log=lambda *_: None)
@@ -57,8 +56,12 @@ def test_real_bench_calibration_matches_tracer_analysis(layout):
     x = 0.5 * eff.bench.dmd.half_extent_mm[0]
     magnification = spot(tracer, (x, 0.0)).centroid_mm[0] / x
     expected_mag = magnification * eff.bench.dmd.pitch_um / eff.bench.sensor_pitch_um
-    expected_shear = (galvo_shear_mm_per_rad(tracer) * eff.bench.galvo.speed_rad_per_s
-                      * eff.exposure.frame_period_s / eff.bench.pitch_mm)
+    expected_shear = (
+        galvo_shear_mm_per_rad(tracer)
+        * eff.bench.galvo.speed_rad_per_s
+        * eff.exposure.frame_period_s
+        / eff.bench.pitch_mm
+    )
     cal = shot["calibration"]
     assert cal.magnification_px == pytest.approx(expected_mag, rel=5e-3)
     assert cal.geometry.shear_per_frame[1] == pytest.approx(expected_shear, rel=5e-3)

@@ -18,7 +18,12 @@ def test_mask_command_writes_description(tmp_path):
 
 def test_run_then_reconstruct_round_trip(tmp_path):
     run_dir, rec_dir = tmp_path / "run", tmp_path / "rec"
-    assert main(["run", "--model", "ideal", "--scene", "moving_disc", "--T", "8", "--size", "48x40", "--out", str(run_dir)]) == 0
+    assert (
+        main(
+            ["run", "--model", "ideal", "--scene", "moving_disc", "--T", "8", "--size", "48x40", "--out", str(run_dir)]
+        )
+        == 0
+    )
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert {"psnr_db", "ssim", "psnr_per_frame", "seconds"} <= set(metrics)
     assert len(metrics["psnr_per_frame"]) == 8
@@ -65,7 +70,9 @@ def test_cli_errors_name_the_parameter(tmp_path, capsys):
 
 def test_reconstruct_checks_T(tmp_path, capsys):
     run_dir = tmp_path / "run"
-    assert main(["run", "--model", "ideal", "--scene", "bars", "--T", "4", "--size", "16x16", "--out", str(run_dir)]) == 0
+    assert (
+        main(["run", "--model", "ideal", "--scene", "bars", "--T", "4", "--size", "16x16", "--out", str(run_dir)]) == 0
+    )
     code = main(
         [
             "reconstruct",

@@ -8,8 +8,14 @@ from optics_sim.coded_aperture import MaskConfig, make_mask
 from optics_sim.sensor_grid import Geometry, SensorGridOperator
 from optics_sim.streak import StreakOperator
 
-MISMATCH = Geometry(matrix=((1.31, 0.01), (-0.01, 1.305)), offset=(4.0, 3.5), shear_per_frame=(0.02, 1.31),
-                    footprint=(0.96, 0.96), diamond=True, psf_sigma_px=0.5)
+MISMATCH = Geometry(
+    matrix=((1.31, 0.01), (-0.01, 1.305)),
+    offset=(4.0, 3.5),
+    shear_per_frame=(0.02, 1.31),
+    footprint=(0.96, 0.96),
+    diamond=True,
+    psf_sigma_px=0.5,
+)
 
 
 def test_integer_geometry_is_equation_one():
@@ -52,8 +58,14 @@ def test_expand_inverts_pixel_mismatch_and_blur():
 def _synthetic_capture(truth: Geometry, shape, sensor_shape):
     def capture(pattern, t0, t1):
         frame = int(round(t0))
-        moved = Geometry(truth.matrix, tuple(np.add(truth.offset, np.multiply(truth.shear_per_frame, frame))),
-                         truth.shear_per_frame, truth.footprint, truth.diamond, psf_sigma_px=truth.psf_sigma_px)
+        moved = Geometry(
+            truth.matrix,
+            tuple(np.add(truth.offset, np.multiply(truth.shear_per_frame, frame))),
+            truth.shear_per_frame,
+            truth.footprint,
+            truth.diamond,
+            psf_sigma_px=truth.psf_sigma_px,
+        )
         return 250.0 * SensorGridOperator(pattern, 1, moved, sensor_shape).forward(np.ones((1, *shape), np.float32))
 
     return capture
@@ -62,9 +74,18 @@ def _synthetic_capture(truth: Geometry, shape, sensor_shape):
 def test_calibration_recovers_geometry_and_round_trips(tmp_path):
     shape, sensor_shape, T = (96, 96), (140, 160), 12
     nominal = Geometry(((1.3, 0), (0, 1.3)), (4.0, 3.5), (0, 1.3), (0.96, 0.96), diamond=True)
-    cal = calibrate(_synthetic_capture(MISMATCH, shape, sensor_shape), dmd_shape=shape, T=T,
-                    sensor_shape=sensor_shape, frame_period_s=1.0, t0_s=0.0, nominal=nominal, fill_factor=0.96,
-                    config_hash="abc", distortion=False)
+    cal = calibrate(
+        _synthetic_capture(MISMATCH, shape, sensor_shape),
+        dmd_shape=shape,
+        T=T,
+        sensor_shape=sensor_shape,
+        frame_period_s=1.0,
+        t0_s=0.0,
+        nominal=nominal,
+        fill_factor=0.96,
+        config_hash="abc",
+        distortion=False,
+    )
     true_mag = np.sqrt(abs(np.linalg.det(np.asarray(MISMATCH.matrix))))
     assert cal.magnification_px == pytest.approx(true_mag, rel=5e-3)
     assert cal.geometry.shear_per_frame[1] == pytest.approx(1.31, rel=5e-3)

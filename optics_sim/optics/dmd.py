@@ -16,7 +16,7 @@ from typing import Literal
 
 import numpy as np
 
-from .._validate import check_choice, check_int, check_positive, check_range
+from .._validate import ParameterError, check_array, check_choice, check_int, check_positive, check_range
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,15 @@ class DMDConfig:
             x = x + 0.5 * self.pitch_mm * (m % 2)
         y = ((self.rows - 1) / 2 - m) * self.pitch_mm
         return x, y
+
+    def check_pattern(self, pattern) -> np.ndarray:
+        """A pattern for this DMD: an ``(rows, cols)`` array in [0, 1], else a ParameterError."""
+        pattern = check_array("pattern", pattern, ndim=2)
+        if pattern.shape != (self.rows, self.cols):
+            raise ParameterError("pattern", pattern, f"shape {(self.rows, self.cols)} (bench.dmd rows, cols)")
+        if pattern.size and (pattern.min() < 0 or pattern.max() > 1):
+            raise ParameterError("pattern", pattern, "values in [0, 1]")
+        return pattern
 
     def mirror_outline_mm(self) -> np.ndarray:
         """Corners of one mirror around its centre, in mm, counter-clockwise.

@@ -28,6 +28,7 @@ from ..optics.bench import BenchConfig
 from ..radiometry import LEDConfig, wavelength_sampler
 
 SAMPLERS = ("multijitter", "independent", "ldsampler", "stratified")
+ENGINES = ("mitsuba", "light_trace")
 VARIANTS = ("llvm_ad_mono",)
 
 
@@ -69,6 +70,13 @@ class RenderConfig:
         acceptance, so no accepted ray misses it).
     led : LEDConfig
         Spectrum, radiance and incidence of the LED.
+    engine : {'mitsuba', 'light_trace'}
+        ``'mitsuba'``: backward rays from the film through the Mitsuba scene;
+        ``'light_trace'``: forward rays from the lit mirrors splatted onto the film
+        (:mod:`optics_sim.render.light_trace`; ``spp``, ``sampler``, ``max_depth``,
+        ``emissive_dmd`` and ``texels_per_pitch`` are then unused).
+    rays_per_mirror : int
+        Light-tracing budget: rays per time step for each mirror of pattern value 1.
     """
 
     variant: Literal["llvm_ad_mono"] = "llvm_ad_mono"
@@ -85,6 +93,8 @@ class RenderConfig:
     led_distance_mm: float = 40.0
     led_cover_half_angle_deg: float = 10.0
     led: LEDConfig = field(default_factory=LEDConfig)
+    engine: Literal["mitsuba", "light_trace"] = "mitsuba"
+    rays_per_mirror: int = 1024
 
     def __post_init__(self):
         check_choice("render.variant", self.variant, VARIANTS)
@@ -101,6 +111,8 @@ class RenderConfig:
         check_range("render.mirror_reflectance", self.mirror_reflectance, 0.0, 1.0)
         check_positive("render.led_distance_mm", self.led_distance_mm)
         check_range("render.led_cover_half_angle_deg", self.led_cover_half_angle_deg, 0.1, 45.0)
+        check_choice("render.engine", self.engine, ENGINES)
+        check_int("render.rays_per_mirror", self.rays_per_mirror, low=1, high=1 << 24)
 
 
 @dataclass(frozen=True)
@@ -194,12 +206,20 @@ class BenchRenderer:
             tracer = cached_tracer(bench, ideal=bench.ideal)
         self.bench, self.cfg = bench, cfg
         self.angle_at = angle_at if angle_at is not None else bench.galvo.angle_at
-        self.raster = mirror_raster(bench.dmd, cfg.texels_per_pitch)
+        self._dr, self._mi = dr, mi
         sampler = wavelength_sampler(cfg.led, qe)
         quantiles = sampler.sample(np.linspace(0.0, 1.0, cfg.wavelength_table_size))
         lo, hi = sampler.sample([0.01, 0.99])
         self.wavelength_band_nm = (float(lo), float(hi))
         self.wavelength_mean_nm = float(np.mean(sampler.sample((np.arange(4096) + 0.5) / 4096)))
+        self.light_tracer = None
+        if cfg.engine == "light_trace":
+            from .light_trace import LightTracer
+
+            self.light_tracer = LightTracer(bench, cfg, tracer=tracer, angle_at=self.angle_at,
+                                            wavelength_quantiles_nm=quantiles)
+            return
+        self.raster = mirror_raster(bench.dmd, cfg.texels_per_pitch)
         self._relay_key = hold_relay(tracer, self.angle_at)
         self.scene = mi.load_dict(build_scene(cfg, bench, self.raster, self._relay_key,
                                               wavelength_nm=float(quantiles[quantiles.size // 2])))
@@ -221,7 +241,6 @@ class BenchRenderer:
                 led_radiance_w_per_mm2_sr(cfg.led) * dmd_reflectance(cfg, bench.dmd))
         else:
             self._texture_scale = None
-        self._dr, self._mi = dr, mi
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -230,12 +249,7 @@ class BenchRenderer:
 
     def set_pattern(self, pattern: np.ndarray) -> None:
         """Show an ``(M, N)`` pattern in [0, 1] on the DMD."""
-        dmd = self.bench.dmd
-        pattern = check_array("pattern", pattern, ndim=2)
-        if pattern.shape != (dmd.rows, dmd.cols):
-            raise ParameterError("pattern", pattern, f"shape {(dmd.rows, dmd.cols)} (bench.dmd rows, cols)")
-        if pattern.size and (pattern.min() < 0 or pattern.max() > 1):
-            raise ParameterError("pattern", pattern, "values in [0, 1]")
+        pattern = self.bench.dmd.check_pattern(pattern)
         texture = self.raster.pattern_texture(pattern)
         if self._texture_scale is not None:
             texture = texture * self._texture_scale
@@ -254,7 +268,8 @@ class BenchRenderer:
         seed : int
             Sampler seed of this step.
         spp : int, optional
-            Override ``cfg.spp``.
+            Override ``cfg.spp`` (unused by the light tracer, which takes
+            ``cfg.rays_per_mirror``).
 
         Returns
         -------
@@ -262,6 +277,8 @@ class BenchRenderer:
             Irradiance in W/mm^2 averaged over the window (before diffraction).
         """
         dr, mi = self._dr, self._mi
+        if self.light_tracer is not None:
+            return self.light_tracer.render(pattern, t_start_s, t_end_s, seed=seed)
         if not t_end_s >= t_start_s:
             raise ParameterError("t_end_s", t_end_s, f"a step end >= t_start_s={t_start_s}")
         self.set_pattern(pattern)

@@ -1,0 +1,24 @@
+"""The operator-based solvers use only the public interface: a blurred model works too."""
+
+import numpy as np
+from recon_cases import BlurredStreak, setup
+
+from reconstruct import reconstruct
+
+
+def test_gaptv_on_a_blurred_operator():
+    video, streak, _ = setup("random", T=4, size=16)
+    operator = BlurredStreak(streak)
+    y = operator.forward(video)
+    out = reconstruct(y, operator, "gaptv", init="expand", iterations=30, progress=False)
+    assert out.info["residual_history"][-1] < 0.5 * out.info["residual_history"][0]
+
+
+def test_physics_inr_on_a_blurred_operator():
+    video, streak, _ = setup("random", T=4, size=16)
+    operator = BlurredStreak(streak)
+    y = operator.forward(video)
+    out = reconstruct(y, operator, "inr-physics", time_budget_s=None, iterations=400, lr=1e-3, lr_final=1e-5,
+                      bf16=False, seed=0, threads=1, progress=False)
+    assert out.info["relative_residual"] < 1e-3
+    assert np.isfinite(out.video).all()
