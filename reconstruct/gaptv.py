@@ -97,7 +97,7 @@ def gaptv(
     -------
     Reconstruction
         ``video`` (T, H, W); ``info``: ``final_loss`` (relative data residual
-        ``||y - A x|| / ||y||`` before the last denoising), ``residual_history``,
+        ``||y - A x|| / ||y||`` of the returned estimate), ``residual_history`` (after each iteration),
         ``iterations``, ``train_seconds``, ``init_seconds``, ``inference_seconds`` (0: the
         estimate is the video), ``seconds``.
     """
@@ -115,14 +115,15 @@ def gaptv(
     norm_y = float(torch.linalg.vector_norm(target)) or 1.0
     history = []
     with torch.no_grad():
+        residual = target - operator.forward(x)
         for _ in loop:
-            residual = target - operator.forward(x)
             if accelerate:
                 y1 = y1 + residual
                 residual = y1 - (target - residual)
             x = x + step * operator.adjoint(residual * inverse)
             x = denoise_tv(x, tv_weight, n_iter=tv_iterations, space_time=space_time, temporal_weight=temporal_weight)
-            history.append(float(torch.linalg.vector_norm(target - operator.forward(x))) / norm_y)
+            residual = target - operator.forward(x)  # also the next iteration's
+            history.append(float(torch.linalg.vector_norm(residual)) / norm_y)
             loop.report(history[-1])
     info = {
         "final_loss": history[-1] if history else float("nan"),

@@ -1,16 +1,21 @@
-"""Physics-aware INR: a SIREN fitted through the forward model to the measurement itself.
+"""Physics-aware INR: a SIREN fitted to the measurement itself through the forward model.
 
-The loss compares ``operator.forward(video)`` with ``y`` (relative squared error), so
-nothing is lost to the expansion: multiplexed masks (several samples per sensor pixel),
+Nothing is lost to the expansion: multiplexed masks (several samples per sensor pixel),
 sub-pixel shears and blur are explained by the operator, whichever it is (the ideal
 :class:`~optics_sim.streak.StreakOperator` or a calibrated sensor-grid model), through
-its public ``forward`` on torch tensors only.
+its public ``forward`` and ``adjoint`` only.
 
-Only the voxels that reach the sensor, ``adjoint(1) > 0`` (exact for an operator with
-non-negative entries, as every optical one is), enter the loss. Each step evaluates
-the network on a minibatch of them and keeps the others at their latest values (a
-cache refreshed as the minibatches sweep the support), so a step costs one minibatch
-through the network plus one application of the operator and its adjoint.
+The network is first fitted to the expanded samples (a warm start, as ``'inr'``), then
+to the measurement by alternating projection: once per sweep over the support (the
+voxels with ``adjoint(1) > 0``), the current values ``x`` are moved by the GAP step
+``x + A^T D^-1 (y - A x)`` (``D = A A^T 1``, see :mod:`reconstruct.gaptv`), and the
+network is fitted (mean squared error, minibatches) to these targets for the next
+sweep; the network's smoothness across space and time is the prior that GAP-TV takes
+from TV. This replaced fitting ``|A x - y|^2`` by autograd through ``forward``, which
+needed the whole support in every step to stay stable through a blurred model
+(minibatches with stale values for the other voxels fell from 21.9 to 12.8 dB on a
+bench shot) and so made only a few dozen steps at 256 x 256; the measurements are in
+``docs/reconstruction.md``.
 """
 
 from __future__ import annotations
@@ -19,10 +24,22 @@ import time
 
 import numpy as np
 import torch
+from torch import nn
 
-from optics_sim._validate import check_positive
+from optics_sim._validate import check_positive, check_range
 
-from .inr import Minibatches, Siren, axis_coordinates, decay_lr, predict_video, resolve_device, seeded_generator
+from .gaptv import majorising_diagonal
+from .inr import (
+    Minibatches,
+    Siren,
+    axis_coordinates,
+    decay_lr,
+    fit_samples,
+    predict_video,
+    resolve_device,
+    sample_coordinates,
+    seeded_generator,
+)
 from .inr_fast import MODEL
 from .progress import Iterations, check_budget, check_measurement, torch_threads
 from .registry import Reconstruction, register_method
@@ -50,30 +67,41 @@ def inr_physics(
     batch_size: int = 2048,
     lr: float = 5e-4,
     lr_final: float = 5e-5,
+    warm_start: float = 0.5,
+    physics_lr: float = 1e-4,
     bf16: bool = True,
     seed: int = 0,
     threads: int | None = None,
     device: str = "cpu",
     progress: bool | None = None,
 ) -> Reconstruction:
-    """Reconstruct by fitting the space-time SIREN of ``'inr'`` through ``operator.forward``.
+    """Reconstruct by fitting the space-time SIREN of ``'inr'`` to the measurement (module docstring).
 
     Parameters
     ----------
     y : (H, W') array
         Measurement.
     operator
-        Forward model with ``video_shape``, ``measurement_shape``, ``forward`` (torch,
-        differentiable) and ``adjoint``.
+        Forward model with ``video_shape``, ``measurement_shape``, ``forward`` and
+        ``adjoint`` on torch tensors (non-negative entries), and ``expand``.
     time_budget_s : float or None
         Training budget in seconds (> 0); ``None``: run ``iterations`` steps (only then
         do seeded runs repeat bit for bit).
     iterations : int
         Maximum number of Adam steps.
     batch_size : int
-        Support voxels evaluated with gradients per step.
+        Samples (warm start) or support voxels (measurement fit) per step.
     lr, lr_final : float
-        Initial and final learning rate (geometric decay over the run).
+        Initial and final learning rate of the warm start (geometric decay over it).
+    warm_start : float
+        Share of the budget (time or iterations) spent first fitting the expanded
+        samples (eq. 6), as ``'inr'`` does, in [0, 1). Through a blurred sensor-grid
+        model a fit from scratch drifted into the operator's near-null space (on a
+        bench shot: 13 dB, below NNI's 20.8); started from the sample fit it only
+        corrects what the expansion got wrong. 0: fit the measurement from the start.
+    physics_lr : float
+        Learning rate of the measurement fit after a warm start (decaying to a
+        tenth of it); without a warm start ``lr`` decays to ``lr_final``.
     bf16 : bool
         bfloat16 autocast on the hidden layers.
     seed : int
@@ -86,7 +114,8 @@ def inr_physics(
     Returns
     -------
     Reconstruction
-        ``info``: ``final_loss`` (relative squared residual of the last step),
+        ``info``: ``final_loss`` (relative residual ``||A x - y|| / ||y||`` at the last
+        projection),
         ``relative_residual`` (``||A x - y|| / ||y||`` of the returned video),
         ``iterations``, ``train_seconds``, ``inference_seconds``, ``seconds``, ``support``.
     """
@@ -94,6 +123,8 @@ def inr_physics(
     y = check_measurement(y, operator)
     iterations, time_budget_s = check_budget(iterations, time_budget_s)
     lr, lr_final = check_positive("lr", lr), check_positive("lr_final", lr_final)
+    physics_lr = check_positive("physics_lr", physics_lr)
+    warm_start = check_range("warm_start", warm_start, 0.0, 0.99)
     dev = resolve_device(device)
     shape = tuple(operator.video_shape)
     flat = _support(operator)
@@ -104,35 +135,68 @@ def inr_physics(
         net = Siren(**MODEL, bf16=bf16).to(dev)
         coords = _coordinates(flat, shape).to(dev)
         target = torch.from_numpy(y).to(dev)
-        scale = float((target * target).sum()) or 1.0
+        norm_y = float(torch.linalg.vector_norm(target)) or 1.0
         flat_t = torch.from_numpy(flat).to(dev)
         n = flat.size
+        warm = None
+        if warm_start > 0:
+            samples = operator.expand(y)
+            s_coords, s_flat = sample_coordinates(samples.known)
+            s_values = torch.from_numpy(samples.values.ravel()[s_flat].astype(np.float32)).to(dev)
+            warm = fit_samples(
+                net,
+                s_coords.to(dev),
+                s_values,
+                lr=lr,
+                lr_final=lr_final,
+                loss="l1",
+                iterations=max(1, int(warm_start * iterations)),
+                time_budget_s=None if time_budget_s is None else warm_start * time_budget_s,
+                batch_size=batch_size,
+                generator=generator,
+                progress=progress,
+                desc="inr-physics warm start",
+            )
+            lr = physics_lr
+            iterations = max(1, iterations - warm.count)
+            time_budget_s = None if time_budget_s is None else (1.0 - warm_start) * time_budget_s
         with torch.no_grad():
             cache = torch.cat([net(coords[i : i + 65536]).squeeze(-1) for i in range(0, n, 65536)])
+        inverse = 1.0 / majorising_diagonal(operator, target).clamp_min(1e-12)
+
+        def project(values):
+            """GAP step of the support values towards the measurement, and the relative residual."""
+            video = torch.zeros(int(np.prod(shape)), device=dev).index_put((flat_t,), values).reshape(shape)
+            residual = target - operator.forward(video)
+            step = operator.adjoint(residual * inverse).reshape(-1)[flat_t]
+            return values + step, float(torch.linalg.vector_norm(residual)) / norm_y
+
         optimiser = torch.optim.Adam(net.parameters(), lr=lr)
         batches = Minibatches(n, batch_size, generator, dev)
+        sweep = max(1, n // batches.batch)
+        lr_end = 0.1 * lr if warm else lr_final
         loop = Iterations(iterations, time_budget_s, progress=progress, desc="inr-physics")
+        goal, residual_norm = project(cache)
         for i in loop:
-            decay_lr(optimiser, lr, lr_final, loop.fraction_done(i))
+            decay_lr(optimiser, lr, lr_end, loop.fraction_done(i))
+            if i and i % sweep == 0:
+                goal, residual_norm = project(cache)
             idx = batches.next()
             optimiser.zero_grad(set_to_none=True)
             pred = net(coords[idx]).squeeze(-1)
-            values = cache.index_put((idx,), pred)
-            video = torch.zeros(int(np.prod(shape)), device=dev).index_put((flat_t,), values).reshape(shape)
-            residual = operator.forward(video) - target
-            value = (residual * residual).sum() / scale
-            value.backward()
+            nn.functional.mse_loss(pred, goal[idx]).backward()
             optimiser.step()
             cache[idx] = pred.detach()
-            loop.report(value.item())
+            loop.report(residual_norm)
         net.eval()
         video, inference_seconds = predict_video(net, shape)
     residual = np.asarray(operator.forward(video)) - y
     info = {
         "final_loss": loop.loss,
         "relative_residual": float(np.linalg.norm(residual) / (np.linalg.norm(y) or 1.0)),
-        "iterations": loop.count,
-        "train_seconds": loop.seconds,
+        "iterations": loop.count + (warm.count if warm else 0),
+        "warm_start_iterations": warm.count if warm else 0,
+        "train_seconds": loop.seconds + (warm.seconds if warm else 0.0),
         "inference_seconds": inference_seconds,
         "seconds": time.perf_counter() - start,
         "support": int(n),

@@ -291,4 +291,6 @@ def test_plots_show_the_mean_over_repeats(tmp_path):
 @pytest.mark.parametrize("path", sorted((Path(__file__).parents[2] / "docs" / "studies").glob("*.toml")),
                          ids=lambda p: p.name)
 def test_shipped_example_studies_validate(path):
+    if "shared/data" in path.read_text() and not (Path(__file__).parents[3] / "shared" / "data").is_dir():
+        pytest.skip("the study reads the shared videos, and ../shared/data is absent")
     assert load_study(path).points()
