@@ -227,7 +227,9 @@ def calibrate_camera(camera: BenchCamera, T: int, setup_hash: str) -> Calibratio
 
     def capture(pattern, t0, t1):
         step[0] += 1
-        return camera.exposure_image(pattern, t0, t1, seed=7_000_001 + step[0])
+        # In the LED's configured radiometry, not a shot's signal-level scale: one
+        # calibration then serves every shot of this configuration, whatever its scene.
+        return camera.exposure_image(pattern, t0, t1, seed=7_000_001 + step[0]) / camera.scale
 
     return calibrate(
         capture,
@@ -310,7 +312,7 @@ def simulate_bench(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, se
     q = QUALITIES.get(setup.camera.quality, QUALITIES["default"])
     operator = calibration.operator(mask, supersample=q["supersample"], time_samples=q["time_samples"])
     seconds["operator"] = time.perf_counter() - tic
-    measurement = (linear_e / calibration.throughput).astype(np.float32)
+    measurement = (linear_e / (calibration.throughput * camera.scale)).astype(np.float32)
     return {
         "measurement": measurement,
         "operator": operator,

@@ -83,3 +83,19 @@ def test_calibration_file_is_reused_only_for_the_same_configuration(tmp_path):
     other = dataclasses.replace(setup, bench=dataclasses.replace(setup.bench, defocus_um=20.0))
     simulate_bench(other, video, mask, seed=0, log=messages.append)
     assert any("not reused" in m and "calibration" in m for m in messages)
+
+
+def test_one_calibration_serves_scenes_of_any_brightness():
+    """Each shot scales the LED to its signal level; the reused calibration must follow."""
+    T, shape = 4, (24, 24)
+    layout = build_layout(BenchConfig(ideal=True))
+    pitch = abs(layout.magnification) * 10.8
+    setup = _setup(ideal=True, spp=64, sensor_pitch_um=pitch, dmd=DMDConfig(layout="square", fill_factor=1.0))
+    bright = load_scene("moving_disc", size=shape, frames=T)
+    mask = make_mask(MaskConfig("spca", T), shape).mask
+    means = []
+    for video in (bright, 0.4 * bright):  # the second reuses the first's cached calibration
+        shot = simulate_bench(setup, video, mask, seed=0, log=lambda *_: None)
+        samples = shot["operator"].expand(shot["measurement"], iterations=100)
+        means.append(samples.values[samples.known].mean() / video[samples.known].mean())
+    np.testing.assert_allclose(means, 1.0, rtol=0.03)
