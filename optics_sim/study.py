@@ -522,10 +522,7 @@ def run_point(point: Point, out_dir: str, keep_outputs: bool = False) -> dict[st
     from .pipeline import run
 
     os.environ[ARTIFACT_DIR_ENV] = str(Path(out_dir) / "artifacts")
-    row = {"key": point.key, "point": point.index, **{f"grid.{k}": v for k, v in point.params.items()}}
-    row.update(flatten_config(point.config))
-    row.update({"host": socket.gethostname(), "pid": os.getpid()})
-    row.update(software_versions())
+    row = _point_row(point)
     started = time.perf_counter()
     try:
         target = Path(out_dir) / "points" / point.key if keep_outputs else None
@@ -537,6 +534,24 @@ def run_point(point: Point, out_dir: str, keep_outputs: bool = False) -> dict[st
                     "traceback": "".join(traceback.format_exception(err))[-4000:]})
     row["wall_seconds"] = time.perf_counter() - started
     row["finished_at"] = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+    return row
+
+
+def _point_row(point: Point) -> dict[str, Any]:
+    """The identifying columns of a point's row: key, grid values, configuration, host, versions."""
+    row = {"key": point.key, "point": point.index, **{f"grid.{k}": v for k, v in point.params.items()}}
+    row.update(flatten_config(point.config))
+    row.update({"host": socket.gethostname(), "pid": os.getpid()})
+    row.update(software_versions())
+    return row
+
+
+def _crashed_row(point: Point, err: Exception) -> dict[str, Any]:
+    """The row of a point whose worker process died (out of memory, a crash in native code)."""
+    row = _point_row(point)
+    row.update({"status": "error", "error": f"worker process died while running this point ({err})",
+                "wall_seconds": float("nan"),
+                "finished_at": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")})
     return row
 
 
@@ -639,25 +654,41 @@ def _thread_env():
                 os.environ[name] = value
 
 
-def _local(points: list[Point], out_dir: str, keep: bool, workers: int) -> Iterator[dict]:
+def _local(points: list[Point], out_dir: str, keep: bool, workers: int, run=None) -> Iterator[dict]:
+    """Rows of ``points`` as they finish (``run``: the point runner, default :func:`run_point`)."""
+    run_point_fn = run_point if run is None else run
     if workers == 1:
         # In-process: no start-up cost, and what the caller registered (methods, scenes) is visible.
         for point in points:
-            yield run_point(point, out_dir, keep)
+            yield run_point_fn(point, out_dir, keep)
         return
     import concurrent.futures as cf
     import multiprocessing
 
     # spawn, not fork: a forked child would inherit the parent's thread pools and locks.
     context = multiprocessing.get_context("spawn")
-    with _thread_env(), cf.ProcessPoolExecutor(workers, mp_context=context, initializer=limit_threads) as pool:
-        futures = [pool.submit(run_point, p, out_dir, keep) for p in points]
-        try:
-            for future in cf.as_completed(futures):
-                yield future.result()
-        finally:
-            for future in futures:
-                future.cancel()
+    pending = list(points)
+    with _thread_env():
+        with cf.ProcessPoolExecutor(workers, mp_context=context, initializer=limit_threads) as pool:
+            futures = {pool.submit(run_point_fn, p, out_dir, keep): p for p in pending}
+            try:
+                for future in cf.as_completed(futures):
+                    row = future.result()
+                    pending.remove(futures[future])
+                    yield row
+            except cf.process.BrokenProcessPool:
+                pass  # a worker died: find out which point killed it, below
+            finally:
+                for future in futures:
+                    future.cancel()
+        # After a crash every unfinished point runs alone, so only the one that kills its
+        # worker is recorded as failed and the study goes on.
+        for point in pending:
+            with cf.ProcessPoolExecutor(1, mp_context=context, initializer=limit_threads) as pool:
+                try:
+                    yield pool.submit(run_point_fn, point, out_dir, keep).result()
+                except cf.process.BrokenProcessPool as err:
+                    yield _crashed_row(point, err)
 
 
 def _ray_point(point: Point, out_dir: str, keep: bool) -> dict:

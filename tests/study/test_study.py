@@ -230,6 +230,23 @@ def test_process_pool_gives_the_same_rows_as_in_process(tmp_path):
     assert os.getpid() not in pids
 
 
+def _dies_on_point_1(point, out_dir, keep):
+    """A point runner whose process dies (as on running out of memory) at point 1."""
+    if point.index == 1:
+        os._exit(3)
+    return {"key": point.key, "point": point.index, "status": "ok"}
+
+
+def test_a_worker_that_dies_fails_only_its_point(tmp_path):
+    from optics_sim.study import _local
+
+    points = load_study(write(tmp_path, study_text())).points()[:4]
+    rows = {r["point"]: r for r in _local(points, str(tmp_path), False, 2, run=_dies_on_point_1)}
+    assert sorted(rows) == [p.index for p in points]
+    assert rows[1]["status"] == "error" and "worker process died" in rows[1]["error"]
+    assert all(rows[p.index]["status"] == "ok" for p in points if p.index != 1)
+
+
 @pytest.mark.ray
 def test_ray_gives_the_same_rows_as_the_local_executor(tmp_path):
     ray = pytest.importorskip("ray")
