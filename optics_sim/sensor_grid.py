@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import lsqr
+from scipy.sparse.linalg import LinearOperator, lsqr
 
 from ._validate import ParameterError, check_array, check_int, check_positive
 from .streak import Samples
@@ -40,18 +40,22 @@ def _as_torch_csr(matrix: sp.csr_matrix):
         )
 
 
-def _gaussian_blur_matrix(shape: tuple[int, int], sigma_px: float) -> sp.csr_matrix:
-    rows, cols = shape
+def _gaussian_blur_1d(n: int, sigma_px: float) -> np.ndarray:
+    """(n, n) Gaussian blur along one sensor axis; taps that fall off the sensor are dropped (light is lost)."""
     radius = max(1, int(np.ceil(3 * sigma_px)))
     taps = np.arange(-radius, radius + 1)
     g = np.exp(-0.5 * (taps / sigma_px) ** 2)
     g /= g.sum()
+    i = np.arange(n)
+    offset = i[None, :] - i[:, None]
+    return np.where(np.abs(offset) <= radius, g[np.clip(offset + radius, 0, 2 * radius)], 0.0).astype(np.float32)
 
-    def axis(n):
-        # Pixel-preserving boundary: taps that fall off the sensor are dropped (light is lost).
-        return sp.diags([np.full(n - abs(t), w) for t, w in zip(taps, g, strict=True)], list(taps), shape=(n, n))
 
-    return sp.kron(axis(rows), axis(cols), format="csr")
+def torch_tensor(array: np.ndarray, like):
+    """``array`` as a torch tensor on ``like``'s device and dtype."""
+    import torch
+
+    return torch.from_numpy(array).to(like.device, like.dtype)
 
 
 @functools.cache
@@ -187,15 +191,19 @@ class SensorGridOperator:
         footprint_samples = check_array("footprint_samples", footprint_samples, ndim=2)
         if footprint_samples.shape[1] != 2 or len(footprint_samples) == 0:
             raise ParameterError("footprint_samples", footprint_samples, "a non-empty (K, 2) array of offsets")
-        P = self._sampling_matrix(footprint_samples, nt)
+        # A = diag(gain) (B_rows x B_cols) P: the blur stays a separable factor, because
+        # multiplied into P it multiplies the entries by the kernel's area (15 GB for a
+        # 128 x 128 scene at a pixel ratio of 3).
+        self.sampling = self._sampling_matrix(footprint_samples, nt).astype(np.float32)
+        self.blur = None
         if geometry.psf_sigma_px > 0:
-            P = _gaussian_blur_matrix(self.measurement_shape, geometry.psf_sigma_px) @ P
+            self.blur = (_gaussian_blur_1d(rows, geometry.psf_sigma_px), _gaussian_blur_1d(cols, geometry.psf_sigma_px))
+        self.gain = None
         if gain is not None:
             gain = check_array("gain", gain, ndim=2)
             if gain.shape != self.measurement_shape:
                 raise ParameterError("gain", gain, f"expected shape {self.measurement_shape}")
-            P = sp.diags(gain.ravel().astype(np.float32)) @ P
-        self.matrix = P.tocsr().astype(np.float32)
+            self.gain = gain.astype(np.float32)
         self._torch = None
 
     def _sampling_matrix(self, footprint: np.ndarray, nt: int) -> sp.csr_matrix:
@@ -230,31 +238,46 @@ class SensorGridOperator:
         if tuple(array.shape) != tuple(shape):
             raise ParameterError(name, tuple(array.shape), f"expected shape {tuple(shape)} for this operator")
 
+    def _optics(self, image, transpose: bool = False):
+        """Blur then gain on a (rows, cols) image (numpy or torch), or their adjoint."""
+        torch_in = not isinstance(image, np.ndarray)
+        gain, blur = self.gain, self.blur
+        if torch_in:
+            gain = None if gain is None else torch_tensor(gain, image)
+            blur = None if blur is None else tuple(torch_tensor(b, image) for b in blur)
+        if transpose and gain is not None:
+            image = image * gain
+        if blur is not None:
+            b_rows, b_cols = blur
+            image = b_rows.T @ image @ b_cols if transpose else b_rows @ image @ b_cols.T
+        if not transpose and gain is not None:
+            image = image * gain
+        return image
+
     def forward(self, x):
         """Sensor measurement (rows, cols) of a video ``x`` (T, H, W) on the DMD grid; numpy or torch."""
         self._check("x", x, self.video_shape)
         if isinstance(x, np.ndarray):
-            return (self.matrix @ x.reshape(-1).astype(np.float32)).reshape(self.measurement_shape)
-        a, a_t = self._torch_pair(x)
-        return _fixed_sparse_matmul()(x.reshape(-1, 1), a, a_t).reshape(self.measurement_shape)
+            y = self.sampling @ x.reshape(-1).astype(np.float32)
+        else:
+            a, a_t = self._torch_pair(x)
+            y = _fixed_sparse_matmul()(x.reshape(-1, 1), a, a_t)
+        return self._optics(y.reshape(self.measurement_shape))
 
     def adjoint(self, y):
         """Adjoint (rows, cols) -> (T, H, W); numpy or torch."""
         self._check("y", y, self.measurement_shape)
+        y = self._optics(y if not isinstance(y, np.ndarray) else y.astype(np.float32), transpose=True)
         if isinstance(y, np.ndarray):
-            return (self.matrix.T @ y.reshape(-1).astype(np.float32)).reshape(self.video_shape)
+            return (self.sampling.T @ y.reshape(-1)).reshape(self.video_shape)
         a, a_t = self._torch_pair(y)
         return _fixed_sparse_matmul()(y.reshape(-1, 1), a_t, a).reshape(self.video_shape)
 
     def _torch_pair(self, like):
-        """The matrix and its transpose as torch CSR tensors on ``like``'s device and dtype."""
+        """The sampling matrix and its transpose as torch CSR tensors on ``like``'s device and dtype."""
         if self._torch is None:
-            self._torch = (_as_torch_csr(self.matrix), _as_torch_csr(self.matrix.T.tocsr()))
+            self._torch = (_as_torch_csr(self.sampling), _as_torch_csr(self.sampling.T.tocsr()))
         return tuple(m.to(like.device, like.dtype) for m in self._torch)
-
-    def diag_AAt(self) -> np.ndarray:
-        """Diagonal of M M^T on the sensor grid, shape (rows, cols)."""
-        return np.asarray(self.matrix.multiply(self.matrix).sum(axis=1)).reshape(self.measurement_shape)
 
     def expand(self, y, *, damp: float | str = "auto", iterations: int = 60) -> Samples:
         """Resample a sensor measurement onto the DMD grid: the samples at the open pixels.
@@ -282,11 +305,21 @@ class SensorGridOperator:
             damp = estimate_noise(y) / 0.25
         damp = check_positive("damp", damp, allow_zero=True)
         cols = np.flatnonzero(np.broadcast_to(self.mask > 0, self.video_shape).ravel())
-        sub = self.matrix[:, cols]
-        reach = np.asarray(sub.sum(axis=0)).ravel()
+        sub = self.sampling[:, cols].tocsr()
+        sub_t = sub.T.tocsr()
+        shape = self.measurement_shape
+
+        def matvec(v):
+            return self._optics((sub @ np.ravel(v).astype(np.float32)).reshape(shape)).ravel()
+
+        def rmatvec(u):
+            return sub_t @ self._optics(np.reshape(u, shape).astype(np.float32), transpose=True).ravel()
+
+        A = LinearOperator((sub.shape[0], sub.shape[1]), matvec=matvec, rmatvec=rmatvec, dtype=np.float64)
+        reach = rmatvec(np.ones(sub.shape[0]))
         x0 = float(y.sum() / max(reach.sum(), 1e-12))
-        rhs = y.ravel().astype(np.float64) - x0 * np.asarray(sub.sum(axis=1)).ravel()
-        solution = lsqr(sub, rhs, damp=damp, iter_lim=iterations, atol=1e-8, btol=1e-8)[0] + x0
+        rhs = y.ravel().astype(np.float64) - x0 * matvec(np.ones(sub.shape[1]))
+        solution = lsqr(A, rhs, damp=damp, iter_lim=iterations, atol=1e-8, btol=1e-8)[0] + x0
         values = np.zeros(int(np.prod(self.video_shape)), np.float32)
         values[cols] = solution
         known = np.broadcast_to(self.mask > 0, self.video_shape).copy()

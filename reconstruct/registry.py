@@ -2,7 +2,7 @@
 
 A method returns a :class:`Reconstruction`. The operator is any forward model that
 offers ``video_shape`` and ``expand(y)`` (and, for the iterative methods, ``forward``,
-``adjoint`` and ``diag_AAt``); methods never look inside it further.
+``adjoint`` on numpy and torch arrays); methods never look inside it further.
 """
 
 from __future__ import annotations

@@ -41,8 +41,23 @@ def test_adjoint_and_torch_agree():
     np.testing.assert_allclose(yt.detach().numpy(), A.forward(x), rtol=1e-5, atol=1e-6)
     (yt * torch.from_numpy(y)).sum().backward()
     np.testing.assert_allclose(xt.grad.numpy(), A.adjoint(y), rtol=1e-4, atol=1e-5)
-    diag = np.asarray((A.matrix.multiply(A.matrix)).sum(axis=1)).ravel()
-    np.testing.assert_allclose(A.diag_AAt().ravel(), diag, rtol=1e-6)
+
+
+def test_factored_blur_equals_the_explicit_matrix():
+    """The blur and gain stay factors of the operator; they must equal the multiplied-out matrix."""
+    import scipy.sparse as sp
+
+    T = 3
+    mask = make_mask(MaskConfig("spca", T), (10, 12)).mask
+    shape = (20, 26)
+    gain = np.random.default_rng(4).uniform(0.8, 1.2, shape).astype(np.float32)
+    A = SensorGridOperator(mask, T, MISMATCH, shape, gain=gain)
+    b_rows, b_cols = A.blur
+    explicit = sp.diags(gain.ravel()) @ sp.kron(b_rows, b_cols) @ A.sampling
+    x = np.random.default_rng(5).random(A.video_shape).astype(np.float32)
+    np.testing.assert_allclose(A.forward(x).ravel(), explicit @ x.ravel(), rtol=1e-5, atol=1e-6)
+    # Each row of the 1-D blur sums to 1 away from the edges (light is only lost off the sensor).
+    np.testing.assert_allclose(b_rows[5:-5].sum(1), 1.0, rtol=1e-5)
 
 
 def test_expand_inverts_pixel_mismatch_and_blur():

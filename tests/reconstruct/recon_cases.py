@@ -28,8 +28,7 @@ class BlurredStreak:
     """A stand-in for a calibrated model: eq. 1, then a [1, 2, 1] / 4 blur along sensor columns.
 
     Offers only the public operator interface, so the solvers that accept it accept
-    any operator built the same way (its ``A A^T`` is not diagonal; ``diag_AAt`` is
-    its exact diagonal).
+    any operator built the same way (its ``A A^T`` is not diagonal).
     """
 
     def __init__(self, streak: StreakOperator):
@@ -49,15 +48,6 @@ class BlurredStreak:
 
     def adjoint(self, y):
         return self.streak.adjoint(self._blur(y))  # the blur is symmetric
-
-    def diag_AAt(self):
-        e = np.zeros(self.measurement_shape, np.float32)
-        d = np.zeros_like(e)
-        for j in range(e.shape[1]):
-            e[:, j] = 1.0
-            d[:, j] = self.forward(self.adjoint(e))[:, j]
-            e[:, j] = 0.0
-        return d
 
     def expand(self, y):
         return self.streak.expand(y)
