@@ -184,6 +184,14 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, log=print) -> d
             "mask": aperture.info,
         }
     )
+    if "calibration" in sim.extras:
+        cal = sim.extras["calibration"]
+        metrics["calibration"] = {
+            "magnification_px": float(cal.magnification_px),
+            "shear_px_per_frame": float(cal.geometry.shear_per_frame[1]),
+            "residual_px": float(cal.residual_px),
+            "psf_sigma_px": float(cal.geometry.psf_sigma_px),
+        }
     if out_dir is not None:
         tic = time.perf_counter()
         write_run_outputs(Path(out_dir), config, video, aperture, sim, result.video, metrics)
