@@ -58,7 +58,7 @@ def main() -> None:
           "| power / Mitsuba 256 spp |")
     print("|---|---|---|---|---|---|")
     for engine, key, budget, seconds, noise, eff, power in rows:
-        print(f"| {engine} | {budget} {key} | {seconds:.3f} | {noise:.3f} | {eff:.0f} | {power / reference:.4f} |")
+        print(f"| {engine} | {budget} {key} | {seconds:.3f} | {noise:.3f} | {eff:.3g} | {power / reference:.4f} |")
 
 
 if __name__ == "__main__":
