@@ -51,7 +51,7 @@ def _gaussian_blur_1d(n: int, sigma_px: float) -> np.ndarray:
     return np.where(np.abs(offset) <= radius, g[np.clip(offset + radius, 0, 2 * radius)], 0.0).astype(np.float32)
 
 
-def torch_tensor(array: np.ndarray, like):
+def _torch_tensor(array: np.ndarray, like):
     """``array`` as a torch tensor on ``like``'s device and dtype."""
     import torch
 
@@ -243,8 +243,8 @@ class SensorGridOperator:
         torch_in = not isinstance(image, np.ndarray)
         gain, blur = self.gain, self.blur
         if torch_in:
-            gain = None if gain is None else torch_tensor(gain, image)
-            blur = None if blur is None else tuple(torch_tensor(b, image) for b in blur)
+            gain = None if gain is None else _torch_tensor(gain, image)
+            blur = None if blur is None else tuple(_torch_tensor(b, image) for b in blur)
         if transpose and gain is not None:
             image = image * gain
         if blur is not None:

@@ -654,13 +654,12 @@ def _thread_env():
                 os.environ[name] = value
 
 
-def _local(points: list[Point], out_dir: str, keep: bool, workers: int, run=None) -> Iterator[dict]:
-    """Rows of ``points`` as they finish (``run``: the point runner, default :func:`run_point`)."""
-    run_point_fn = run_point if run is None else run
+def _local(points: list[Point], out_dir: str, keep: bool, workers: int, run=run_point) -> Iterator[dict]:
+    """Rows of ``points`` as they finish (``run``: the point runner)."""
     if workers == 1:
         # In-process: no start-up cost, and what the caller registered (methods, scenes) is visible.
         for point in points:
-            yield run_point_fn(point, out_dir, keep)
+            yield run(point, out_dir, keep)
         return
     import concurrent.futures as cf
     import multiprocessing
@@ -670,7 +669,7 @@ def _local(points: list[Point], out_dir: str, keep: bool, workers: int, run=None
     pending = list(points)
     with _thread_env():
         with cf.ProcessPoolExecutor(workers, mp_context=context, initializer=limit_threads) as pool:
-            futures = {pool.submit(run_point_fn, p, out_dir, keep): p for p in pending}
+            futures = {pool.submit(run, p, out_dir, keep): p for p in pending}
             try:
                 for future in cf.as_completed(futures):
                     row = future.result()
@@ -686,7 +685,7 @@ def _local(points: list[Point], out_dir: str, keep: bool, workers: int, run=None
         for point in pending:
             with cf.ProcessPoolExecutor(1, mp_context=context, initializer=limit_threads) as pool:
                 try:
-                    yield pool.submit(run_point_fn, point, out_dir, keep).result()
+                    yield pool.submit(run, point, out_dir, keep).result()
                 except cf.process.BrokenProcessPool as err:
                     yield _crashed_row(point, err)
 

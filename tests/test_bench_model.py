@@ -27,14 +27,16 @@ def _setup(*, ideal: bool, spp: int, sensor=QUIET, **bench):
     )
 
 
+def _integer_ratio_case(spp: int, T: int = 4, shape=(24, 24)):
+    """Ideal optics with the sensor pitch = the DMD pixel's image: one DMD pixel per sensor
+    pixel, shear 1 px per frame. Returns the setup, a moving-disc video and an SPCA."""
+    pitch = abs(build_layout(BenchConfig(ideal=True)).magnification) * 10.8
+    setup = _setup(ideal=True, spp=spp, sensor_pitch_um=pitch, dmd=DMDConfig(layout="square", fill_factor=1.0))
+    return setup, load_scene("moving_disc", size=shape, frames=T), make_mask(MaskConfig("spca", T), shape).mask
+
+
 def test_ideal_optics_integer_ratio_recovers_equation_one_samples():
-    # Sensor pitch = the DMD pixel's image: one DMD pixel per sensor pixel, shear 1 px per frame.
-    T, shape = 4, (24, 24)
-    layout = build_layout(BenchConfig(ideal=True))
-    pitch = abs(layout.magnification) * 10.8
-    setup = _setup(ideal=True, spp=144, sensor_pitch_um=pitch, dmd=DMDConfig(layout="square", fill_factor=1.0))
-    video = load_scene("moving_disc", size=shape, frames=T)
-    mask = make_mask(MaskConfig("spca", T), shape).mask
+    setup, video, mask = _integer_ratio_case(spp=144)
     shot = simulate_bench(setup, video, mask, seed=0, log=lambda *_: None)
     assert shot["calibration"].magnification_px == pytest.approx(1.0, rel=5e-3)
     samples = shot["operator"].expand(shot["measurement"], iterations=100)
@@ -87,12 +89,7 @@ def test_calibration_file_is_reused_only_for_the_same_configuration(tmp_path):
 
 def test_one_calibration_serves_scenes_of_any_brightness():
     """Each shot scales the LED to its signal level; the reused calibration must follow."""
-    T, shape = 4, (24, 24)
-    layout = build_layout(BenchConfig(ideal=True))
-    pitch = abs(layout.magnification) * 10.8
-    setup = _setup(ideal=True, spp=64, sensor_pitch_um=pitch, dmd=DMDConfig(layout="square", fill_factor=1.0))
-    bright = load_scene("moving_disc", size=shape, frames=T)
-    mask = make_mask(MaskConfig("spca", T), shape).mask
+    setup, bright, mask = _integer_ratio_case(spp=64)
     means = []
     for video in (bright, 0.4 * bright):  # the second reuses the first's cached calibration
         shot = simulate_bench(setup, video, mask, seed=0, log=lambda *_: None)
