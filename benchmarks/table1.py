@@ -1,6 +1,7 @@
 """The paper's Table 1 on the shared benchmark videos, for every reconstruction method.
 
-Rows: NNI, linear, cubic, GAP-TV, INR-paper, INR, INR-physics; columns: random CA vs
+Rows: NNI, linear, cubic, motion-compensated interpolation, GAP-TV (from cubic and from
+the motion-compensated interpolation), INR-paper, INR, INR-physics; columns: random CA vs
 SPCA x T = 16, 25, 31; cells: PSNR (dB) / SSIM and wall seconds, averaged over the
 selected videos (256 x 256, first T frames). The paper's own figures (its 10 videos,
 not public; an RTX 4070 Ti) are printed beside ours and labelled as the paper's.
@@ -38,12 +39,14 @@ from scenes import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "cacti"
-METHODS = ["nni", "linear", "cubic", "gaptv", "inr-paper", "inr", "inr-physics"]
+METHODS = ["nni", "linear", "cubic", "motion", "gaptv", "gaptv-motion", "inr-paper", "inr", "inr-physics"]
 LABELS = {
     "nni": "NNI",
     "linear": "linear",
     "cubic": "cubic",
+    "motion": "motion-comp.",
     "gaptv": "GAP-TV",
+    "gaptv-motion": "GAP-TV, motion init",
     "inr-paper": "INR-paper",
     "inr": "INR",
     "inr-physics": "INR-physics",
@@ -51,7 +54,9 @@ LABELS = {
 VIDEOS = ["drop40", "runner40", "traffic48"]
 MASKS = ["random", "spca"]
 TS = [16, 25, 31]
-ITERATIVE = {"gaptv", "inr-paper", "inr", "inr-physics"}
+ITERATIVE = {"gaptv", "gaptv-motion", "inr-paper", "inr", "inr-physics"}
+# Table rows that are a registered method with other options.
+VARIANTS = {"gaptv-motion": ("gaptv", {"init": "motion"})}
 # The paper's Table 1 (its 10 videos): PSNR dB, SSIM by (method, CA, T).
 PAPER = {
     ("nni", "random"): [(28.03, 0.85), (26.17, 0.82), (26.19, 0.81)],
@@ -74,8 +79,9 @@ def run_case(video: np.ndarray, kind: str, method: str, options: dict) -> dict:
     T = video.shape[0]
     operator = StreakOperator(make_mask(MaskConfig(kind, T), video.shape[1:]).mask, T)
     y = operator.forward(video)
+    name, fixed = VARIANTS.get(method, (method, {}))
     start = time.perf_counter()
-    result = reconstruct(y, operator, method, **options)
+    result = reconstruct(y, operator, name, **fixed, **options)
     seconds = time.perf_counter() - start
     metrics = video_metrics(video, result.video)
     info = {k: v for k, v in result.info.items() if isinstance(v, (int, float))}
@@ -99,7 +105,7 @@ def method_options(method: str, args) -> dict:
     if method == "inr-paper":
         options["time_budget_s"] = args.paper_budget_s
         options["batch_size"] = args.paper_batch
-    if method == "gaptv" and args.gaptv_budget_s is not None:
+    if method in ("gaptv", "gaptv-motion") and args.gaptv_budget_s is not None:
         options["time_budget_s"] = args.gaptv_budget_s
     return options
 

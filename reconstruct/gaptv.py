@@ -19,11 +19,12 @@ import torch
 from optics_sim._validate import check_choice, check_positive
 
 from .interpolation import nni, scattered_interpolation
+from .motion import motion_compensated_interpolation
 from .progress import Iterations, check_measurement
 from .registry import Reconstruction, register_method
 from .tv import denoise_tv
 
-INITS = ("expand", "nni", "linear", "cubic")
+INITS = ("expand", "nni", "linear", "cubic", "motion")
 
 
 def initial_estimate(y: np.ndarray, operator, init: str) -> np.ndarray:
@@ -34,6 +35,8 @@ def initial_estimate(y: np.ndarray, operator, init: str) -> np.ndarray:
     samples = operator.expand(y)
     if init == "expand":
         return samples.values.astype(np.float32)
+    if init == "motion":
+        return motion_compensated_interpolation(samples)[0]
     return scattered_interpolation(samples, init)
 
 
@@ -88,8 +91,8 @@ def gaptv(
         Accelerated GAP (residual fed back into the target).
     step : float
         Relaxation of the projection step, in (0, 2).
-    init : {'expand', 'nni', 'linear', 'cubic'}
-        Starting estimate.
+    init : {'expand', 'nni', 'linear', 'cubic', 'motion'}
+        Starting estimate ('motion': :func:`reconstruct.motion.motion_compensated_interpolation`).
     progress : bool or None
         tqdm bar; ``None``: when stderr is a terminal.
 

@@ -1,0 +1,293 @@
+"""Motion-compensated interpolation: moving content carries its samples across frames.
+
+With an SPCA every frame is sampled at the same ~1/T of the pixels, so per-frame
+interpolation cannot use the other frames at all. Content that moves does carry
+information across frames: a sample taken at pixel ``p`` in frame ``s`` of content
+moving at ``v`` pixels per frame shows the same content at ``p + v (t - s)`` in frame
+``t``. Here ``v`` is estimated per block of pixels and frame by block matching the
+samples of each frame against a dense estimate of its neighbouring frames, and each
+frame is then interpolated (normalised convolution) from its own samples plus the
+samples of the ``reach`` frames on either side moved along that motion. Static content
+(``v = 0``) gains nothing and loses nothing.
+
+Velocities are in pixels per frame, ``(rows, columns)``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from optics_sim._validate import check_int, check_positive
+
+from .interpolation import scattered_interpolation
+from .progress import check_measurement
+from .registry import Reconstruction, register_method
+
+
+def candidate_velocities(max_speed: float, step: float) -> torch.Tensor:
+    """All velocities ``(v_r, v_c)`` on a grid of ``step`` within +-``max_speed`` px/frame, (C, 2)."""
+    max_speed = check_positive("max_speed", max_speed)
+    step = check_positive("step", step)
+    axis = torch.arange(-max_speed, max_speed + step / 2, step, dtype=torch.float32)
+    return torch.stack(torch.meshgrid(axis, axis, indexing="ij"), dim=-1).reshape(-1, 2)
+
+
+def _frame_samples(samples) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per frame: the sampled pixels (N_t, 2) as (row, column) and their values (N_t,)."""
+    out = []
+    for values, known in zip(samples.values, samples.known, strict=True):
+        rows, cols = np.nonzero(known)
+        out.append((np.column_stack([rows, cols]).astype(np.float32), values[rows, cols].astype(np.float32)))
+    return out
+
+
+def _block_index(points: np.ndarray, block: int, n_cols: int) -> torch.Tensor:
+    rows, cols = points[:, 0].astype(np.int64) // block, points[:, 1].astype(np.int64) // block
+    return torch.from_numpy(rows * n_cols + cols)
+
+
+def estimate_motion(
+    samples,
+    estimate: np.ndarray,
+    *,
+    block: int = 16,
+    max_speed: float = 4.0,
+    step: float = 0.5,
+    reach: int = 3,
+    window: int = 3,
+) -> np.ndarray:
+    """Block-wise velocity of every frame by matching its samples against moved neighbours.
+
+    For frame ``t``, block ``b`` and candidate velocity ``v`` the cost is
+    ``sum |x_t(p) - e_{t-k}(p - v k)|`` over the samples ``p`` of ``t`` in ``b`` and the
+    frames ``t - k``, ``0 < |k| <= reach``, where ``e`` is the dense ``estimate``
+    (bilinear between pixels); costs are summed over the ``window`` frames on either
+    side (motion changes slowly) and the cheapest candidate wins.
+
+    Parameters
+    ----------
+    samples : Samples
+        ``values``, ``known`` (T, H, W): the expanded measurement.
+    estimate : (T, H, W) array
+        Dense estimate of the video (e.g. its per-frame interpolation).
+    block : int
+        Block size in pixels (>= 1).
+    max_speed, step : float
+        Candidate velocities: a grid of ``step`` within +-``max_speed`` px/frame.
+    reach : int
+        Neighbouring frames matched on either side (>= 1).
+    window : int
+        Frames on either side whose costs are pooled (>= 0).
+
+    Returns
+    -------
+    (T, ceil(H / block), ceil(W / block), 2) ndarray of float32
+        Velocity (rows, columns) in px/frame.
+    """
+    block = check_int("block", block, low=1)
+    reach = check_int("reach", reach, low=1)
+    window = check_int("window", window, low=0)
+    estimate = np.asarray(estimate, dtype=np.float32)
+    if estimate.shape != samples.values.shape:
+        raise ValueError(f"estimate has shape {estimate.shape}; the samples have {samples.values.shape}")
+    T, H, W = estimate.shape
+    n_rows, n_cols = -(-H // block), -(-W // block)
+    velocities = candidate_velocities(max_speed, step)
+    C = velocities.shape[0]
+    dense = torch.from_numpy(estimate)[:, None]
+    scale = torch.tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)])
+    costs = torch.zeros(T, C, n_rows * n_cols)
+    with torch.no_grad():
+        for t, (points, values) in enumerate(_frame_samples(samples)):
+            if not len(points):
+                continue
+            where = _block_index(points, block, n_cols)
+            base = torch.from_numpy(points).flip(-1) * scale - 1.0  # grid_sample wants (x, y) in [-1, 1]
+            moves = velocities.flip(-1) * scale  # (C, 2)
+            x = torch.from_numpy(values)
+            error = torch.zeros(C, len(points))
+            for k in range(-reach, reach + 1):
+                if k == 0 or not 0 <= t - k < T:
+                    continue
+                grid = torch.sub(base[None], moves[:, None], alpha=k)[None]  # (1, C, N, 2)
+                predicted = F.grid_sample(
+                    dense[t - k : t - k + 1], grid, mode="bilinear", padding_mode="border", align_corners=True
+                )
+                error += (predicted[0, 0] - x).abs_()
+            costs[t].index_add_(1, where, error)
+        pooled = torch.cumsum(F.pad(costs, (0, 0, 0, 0, 1, 0)), dim=0)
+        out = np.empty((T, n_rows, n_cols, 2), np.float32)
+        for t in range(T):
+            lo, hi = max(0, t - window), min(T, t + window + 1)
+            best = (pooled[hi] - pooled[lo]).argmin(dim=0)
+            out[t] = velocities[best].reshape(n_rows, n_cols, 2).numpy()
+    return out
+
+
+def _gaussian_blur(images: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Separable Gaussian blur of (F, H, W) images, zero outside."""
+    radius = max(1, int(3.0 * sigma + 0.5))
+    x = torch.arange(-radius, radius + 1, dtype=torch.float32)
+    kernel = torch.exp(-(x**2) / (2.0 * sigma**2))
+    kernel = kernel / kernel.sum()
+    out = F.conv2d(images[:, None], kernel.view(1, 1, -1, 1), padding=(radius, 0))
+    return F.conv2d(out, kernel.view(1, 1, 1, -1), padding=(0, radius))[:, 0]
+
+
+def compensated_frames(
+    samples,
+    velocity: np.ndarray,
+    fallback: np.ndarray,
+    *,
+    reach: int = 3,
+    sigma: float | None = None,
+    support: float = 0.02,
+) -> np.ndarray:
+    """Each frame from its samples and its neighbours' samples moved along ``velocity``.
+
+    The moved samples are splatted bilinearly and normalised by their Gaussian-blurred
+    weight (normalised convolution, Knutsson & Westin 1993); where that weight is low
+    (no sample within a few ``sigma``) the result blends into ``fallback``.
+
+    Parameters
+    ----------
+    samples : Samples
+        ``values``, ``known`` (T, H, W).
+    velocity : (T, n_rows, n_cols, 2) array
+        Block velocities (px/frame) from :func:`estimate_motion`; the block size follows
+        from the shapes.
+    fallback : (T, H, W) array
+        Used where no sample lands nearby.
+    reach : int
+        Neighbouring frames used on either side (>= 0).
+    sigma : float or None
+        Width of the normalising Gaussian, px (> 0); ``None``: the mean spacing of the
+        moved samples, ``sqrt(H W / n)`` for ``n`` samples per frame.
+    support : float
+        Blurred weight at which the result is half samples, half ``fallback`` (> 0).
+
+    Returns
+    -------
+    (T, H, W) ndarray of float32
+    """
+    reach = check_int("reach", reach, low=0)
+    support = check_positive("support", support)
+    T, H, W = samples.values.shape
+    if sigma is None:
+        per_frame = samples.known.sum() / T * min(2 * reach + 1, T)
+        sigma = float(np.sqrt(H * W / max(per_frame, 1.0)))
+    sigma = check_positive("sigma", sigma)
+    velocity = np.asarray(velocity, dtype=np.float32)
+    if velocity.ndim != 4 or velocity.shape[0] != T or velocity.shape[-1] != 2:
+        raise ValueError(f"velocity has shape {velocity.shape}; expected ({T}, n_rows, n_cols, 2)")
+    fallback = np.asarray(fallback, dtype=np.float32)
+    if fallback.shape != (T, H, W):
+        raise ValueError(f"fallback has shape {fallback.shape}; expected {(T, H, W)}")
+    block = -(-H // velocity.shape[1])
+    frames = _frame_samples(samples)
+    numerator, weight = torch.zeros(T * H * W), torch.zeros(T * H * W)
+    for t in range(T):
+        for s in range(max(0, t - reach), min(T, t + reach + 1)):
+            points, values = frames[s]
+            blocks = np.minimum(points.astype(np.int64) // block, np.array(velocity.shape[1:3]) - 1)
+            v = velocity[t, blocks[:, 0], blocks[:, 1]]
+            moved = torch.from_numpy(points + v * (t - s))
+            x = torch.from_numpy(values)
+            r0, c0 = moved[:, 0].floor(), moved[:, 1].floor()
+            fr, fc = moved[:, 0] - r0, moved[:, 1] - c0
+            corners = ((0, 0, (1 - fr) * (1 - fc)), (0, 1, (1 - fr) * fc), (1, 0, fr * (1 - fc)), (1, 1, fr * fc))
+            for dr, dc, w in corners:
+                r, c = (r0 + dr).long(), (c0 + dc).long()
+                inside = (r >= 0) & (r < H) & (c >= 0) & (c < W)
+                flat = (t * H * W + r * W + c)[inside]
+                numerator.index_add_(0, flat, w[inside] * x[inside])
+                weight.index_add_(0, flat, w[inside])
+    numerator = _gaussian_blur(numerator.view(T, H, W), sigma)
+    weight = _gaussian_blur(weight.view(T, H, W), sigma)
+    blend = weight / (weight + support)
+    video = blend * numerator / weight.clamp_min(1e-12) + (1 - blend) * torch.from_numpy(fallback)
+    return video.numpy().astype(np.float32)
+
+
+def motion_compensated_interpolation(
+    samples,
+    *,
+    passes: int = 1,
+    block: int = 16,
+    max_speed: float = 4.0,
+    step: float = 0.5,
+    reach: int = 3,
+    window: int = 3,
+    sigma: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Alternate motion estimation and compensated interpolation, from the cubic interpolation.
+
+    Parameters
+    ----------
+    samples : Samples
+        ``values``, ``known`` (T, H, W).
+    passes : int
+        Rounds of :func:`estimate_motion` then :func:`compensated_frames` (>= 1); each
+        round matches against the previous round's video; the first against the cubic
+        interpolation, which also fills where no sample lands.
+    block, max_speed, step, reach, window
+        See :func:`estimate_motion`.
+    sigma : float
+        See :func:`compensated_frames`.
+
+    Returns
+    -------
+    video : (T, H, W) ndarray of float32
+    velocity : (T, n_rows, n_cols, 2) ndarray of float32
+        The last round's block velocities, px/frame.
+    """
+    passes = check_int("passes", passes, low=1)
+    fallback = scattered_interpolation(samples, "cubic")
+    video = fallback
+    for _ in range(passes):
+        velocity = estimate_motion(
+            samples, video, block=block, max_speed=max_speed, step=step, reach=reach, window=window
+        )
+        video = compensated_frames(samples, velocity, fallback, reach=reach, sigma=sigma)
+    return video, velocity
+
+
+@register_method("motion")
+def motion(
+    y,
+    operator,
+    *,
+    passes: int = 1,
+    block: int = 16,
+    max_speed: float = 4.0,
+    reach: int = 3,
+    sigma: float | None = None,
+) -> Reconstruction:
+    """Motion-compensated interpolation of the expanded samples.
+
+    Parameters
+    ----------
+    y : (H, W') array
+        Measurement.
+    operator
+        Forward model with ``expand``.
+    passes, block, max_speed, reach, sigma
+        See :func:`motion_compensated_interpolation` (block and sigma in px,
+        max_speed in px/frame).
+
+    Returns
+    -------
+    Reconstruction
+        ``video`` (T, H, W); ``info``: ``seconds``, ``velocity`` (the block velocities,
+        px/frame, (T, n_rows, n_cols, 2)).
+    """
+    start = time.perf_counter()
+    y = check_measurement(y, operator)
+    video, velocity = motion_compensated_interpolation(
+        operator.expand(y), passes=passes, block=block, max_speed=max_speed, reach=reach, sigma=sigma
+    )
+    return Reconstruction(video, {"seconds": time.perf_counter() - start, "velocity": velocity})
