@@ -100,6 +100,7 @@ def estimate_motion(
     C = velocities.shape[0]
     dense = torch.from_numpy(estimate)[:, None]
     scale = torch.tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)])
+    moves = velocities.flip(-1) * scale  # (C, 2), grid_sample's (x, y) per frame
     costs = torch.zeros(T, C, n_rows * n_cols)
     with torch.no_grad():
         for t, (points, values) in enumerate(_frame_samples(samples)):
@@ -107,7 +108,6 @@ def estimate_motion(
                 continue
             where = _block_index(points, block, n_cols)
             base = torch.from_numpy(points).flip(-1) * scale - 1.0  # grid_sample wants (x, y) in [-1, 1]
-            moves = velocities.flip(-1) * scale  # (C, 2)
             x = torch.from_numpy(values)
             error = torch.zeros(C, len(points))
             for k in range(-reach, reach + 1):
