@@ -45,9 +45,15 @@ def _frame_samples(samples) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def _block_index(points: np.ndarray, block: int, n_cols: int) -> torch.Tensor:
-    rows, cols = points[:, 0].astype(np.int64) // block, points[:, 1].astype(np.int64) // block
-    return torch.from_numpy(rows * n_cols + cols)
+def _blocks(points: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
+    """Block row and column (int64) of each pixel (row, column) of ``points`` (N, 2)."""
+    blocks = points.astype(np.int64) // block
+    return blocks[:, 0], blocks[:, 1]
+
+
+def _block_grid(shape: tuple[int, int], block: int) -> tuple[int, int]:
+    """Blocks per column and per row that cover an image of ``shape`` (H, W)."""
+    return -(-shape[0] // block), -(-shape[1] // block)
 
 
 def estimate_motion(
@@ -95,7 +101,7 @@ def estimate_motion(
     if estimate.shape != samples.values.shape:
         raise ValueError(f"estimate has shape {estimate.shape}; the samples have {samples.values.shape}")
     T, H, W = estimate.shape
-    n_rows, n_cols = -(-H // block), -(-W // block)
+    n_rows, n_cols = _block_grid((H, W), block)
     velocities = candidate_velocities(max_speed, step)
     C = velocities.shape[0]
     dense = torch.from_numpy(estimate)[:, None]
@@ -106,7 +112,8 @@ def estimate_motion(
         for t, (points, values) in enumerate(_frame_samples(samples)):
             if not len(points):
                 continue
-            where = _block_index(points, block, n_cols)
+            rows, cols = _blocks(points, block)
+            where = torch.from_numpy(rows * n_cols + cols)
             base = torch.from_numpy(points).flip(-1) * scale - 1.0  # grid_sample wants (x, y) in [-1, 1]
             x = torch.from_numpy(values)
             error = torch.zeros(C, len(points))
@@ -143,6 +150,7 @@ def compensated_frames(
     velocity: np.ndarray,
     fallback: np.ndarray,
     *,
+    block: int = 16,
     reach: int = 3,
     sigma: float | None = None,
     support: float = 0.02,
@@ -158,10 +166,11 @@ def compensated_frames(
     samples : Samples
         ``values``, ``known`` (T, H, W).
     velocity : (T, n_rows, n_cols, 2) array
-        Block velocities (px/frame) from :func:`estimate_motion`; the block size follows
-        from the shapes.
+        Block velocities (px/frame) from :func:`estimate_motion`.
     fallback : (T, H, W) array
         Used where no sample lands nearby.
+    block : int
+        Block size of ``velocity`` in pixels (>= 1), as given to :func:`estimate_motion`.
     reach : int
         Neighbouring frames used on either side (>= 0).
     sigma : float or None
@@ -174,6 +183,7 @@ def compensated_frames(
     -------
     (T, H, W) ndarray of float32
     """
+    block = check_int("block", block, low=1)
     reach = check_int("reach", reach, low=0)
     support = check_positive("support", support)
     T, H, W = samples.values.shape
@@ -182,19 +192,18 @@ def compensated_frames(
         sigma = float(np.sqrt(H * W / max(per_frame, 1.0)))
     sigma = check_positive("sigma", sigma)
     velocity = np.asarray(velocity, dtype=np.float32)
-    if velocity.ndim != 4 or velocity.shape[0] != T or velocity.shape[-1] != 2:
-        raise ValueError(f"velocity has shape {velocity.shape}; expected ({T}, n_rows, n_cols, 2)")
+    expected = (T, *_block_grid((H, W), block), 2)
+    if velocity.shape != expected:
+        raise ValueError(f"velocity has shape {velocity.shape}; expected {expected} for blocks of {block} px")
     fallback = np.asarray(fallback, dtype=np.float32)
     if fallback.shape != (T, H, W):
         raise ValueError(f"fallback has shape {fallback.shape}; expected {(T, H, W)}")
-    block = -(-H // velocity.shape[1])
     frames = _frame_samples(samples)
     numerator, weight = torch.zeros(T * H * W), torch.zeros(T * H * W)
     for t in range(T):
         for s in range(max(0, t - reach), min(T, t + reach + 1)):
             points, values = frames[s]
-            blocks = np.minimum(points.astype(np.int64) // block, np.array(velocity.shape[1:3]) - 1)
-            v = velocity[t, blocks[:, 0], blocks[:, 1]]
+            v = velocity[(t, *_blocks(points, block))]
             moved = torch.from_numpy(points + v * (t - s))
             x = torch.from_numpy(values)
             r0, c0 = moved[:, 0].floor(), moved[:, 1].floor()
@@ -252,7 +261,7 @@ def motion_compensated_interpolation(
         velocity = estimate_motion(
             samples, video, block=block, max_speed=max_speed, step=step, reach=reach, window=window
         )
-        video = compensated_frames(samples, velocity, fallback, reach=reach, sigma=sigma)
+        video = compensated_frames(samples, velocity, fallback, block=block, reach=reach, sigma=sigma)
     return video, velocity
 
 
@@ -264,7 +273,9 @@ def motion(
     passes: int = 1,
     block: int = 16,
     max_speed: float = 4.0,
+    step: float = 0.5,
     reach: int = 3,
+    window: int = 3,
     sigma: float | None = None,
 ) -> Reconstruction:
     """Motion-compensated interpolation of the expanded samples.
@@ -275,9 +286,9 @@ def motion(
         Measurement.
     operator
         Forward model with ``expand``.
-    passes, block, max_speed, reach, sigma
+    passes, block, max_speed, step, reach, window, sigma
         See :func:`motion_compensated_interpolation` (block and sigma in px,
-        max_speed in px/frame).
+        max_speed and step in px/frame, reach and window in frames).
 
     Returns
     -------
@@ -288,6 +299,13 @@ def motion(
     start = time.perf_counter()
     y = check_measurement(y, operator)
     video, velocity = motion_compensated_interpolation(
-        operator.expand(y), passes=passes, block=block, max_speed=max_speed, reach=reach, sigma=sigma
+        operator.expand(y),
+        passes=passes,
+        block=block,
+        max_speed=max_speed,
+        step=step,
+        reach=reach,
+        window=window,
+        sigma=sigma,
     )
     return Reconstruction(video, {"seconds": time.perf_counter() - start, "velocity": velocity})

@@ -3,7 +3,7 @@ import pytest
 from scipy import ndimage
 
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.streak import StreakOperator
+from optics_sim.streak import Samples, StreakOperator
 from reconstruct import reconstruct, video_metrics
 from reconstruct.interpolation import scattered_interpolation
 from reconstruct.motion import compensated_frames, estimate_motion, motion_compensated_interpolation
@@ -55,6 +55,23 @@ def test_gaptv_from_the_motion_estimate_improves_on_it():
     out = reconstruct(y, operator, "gaptv", init="motion", progress=False).video
     residual = np.linalg.norm(operator.forward(out) - y)
     assert residual < np.linalg.norm(operator.forward(start) - y)
+
+
+def test_blocks_follow_the_block_size_when_it_does_not_divide_the_image():
+    # 40 rows in blocks of 16: block rows 0-15, 16-31, 32-39; row 14 is in block row 0.
+    T, H, W = 3, 40, 40
+    known = np.zeros((T, H, W), bool)
+    known[:, 14, 10] = True
+    values = np.where(known, np.array([5.0, 1.0, 3.0])[:, None, None], 0.0).astype(np.float32)
+    velocity = np.zeros((T, 3, 3, 2), np.float32)
+    velocity[:, 0, :, 1] = 2.0  # block row 0 moves 2 px/frame to the right
+    samples, nothing = Samples(values, known), np.zeros((T, H, W))
+    out = compensated_frames(samples, velocity, nothing, block=16, reach=1, sigma=0.5, support=1e-4)
+    # frame 0's sample lands 2 px right of the sampled pixel in frame 1, frame 2's 2 px left
+    assert out[1, 14, 12] == pytest.approx(5.0, abs=0.05)
+    assert out[1, 14, 8] == pytest.approx(3.0, abs=0.05)
+    with pytest.raises(ValueError, match="blocks of 8 px"):
+        compensated_frames(samples, velocity, nothing, block=8)
 
 
 def test_bad_input_names_the_parameter():
