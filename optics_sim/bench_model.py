@@ -27,6 +27,7 @@ from typing import Literal
 
 import numpy as np
 
+from . import calibration as calibration_module
 from ._validate import ParameterError, check_choice, check_int, check_positive
 from .cache import artifact_cache
 from .calibration import Calibration, calibrate, load_calibration, save_calibration
@@ -207,10 +208,12 @@ def calibration_key(setup: BenchSetup) -> str:
     """Hash of what a calibration depends on: the optics, rendering and timing, not noise seeds or the scene.
 
     The sensor enters only through its QE (the wavelength sampling); its noise and its
-    fixed-pattern seed do not change the noise-free calibration captures.
+    fixed-pattern seed do not change the noise-free calibration captures. The version of
+    the calibration method enters too (:data:`optics_sim.calibration.METHOD_VERSION`).
     """
     sensor = setup.sensor
     key = {
+        "method_version": calibration_module.METHOD_VERSION,
         "bench": to_dict(setup.bench),
         "render": to_dict(dataclasses.replace(setup.render, seed=0)),
         "exposure": to_dict(setup.exposure),

@@ -27,6 +27,11 @@ from .sensor_grid import Geometry, SensorGridOperator
 
 Capture = Callable[[np.ndarray, float, float], np.ndarray]
 
+METHOD_VERSION = 1
+"""Version of what :func:`calibrate` computes; part of every calibration's configuration
+hash. Increase it with any change that alters its results, so that calibration files and
+cached calibrations made by the older code are refused and rebuilt, not silently reused."""
+
 
 @dataclass(frozen=True)
 class Calibration:

@@ -87,6 +87,22 @@ def test_calibration_file_is_reused_only_for_the_same_configuration(tmp_path):
     assert any("not reused" in m and "calibration" in m for m in messages)
 
 
+def test_a_new_calibration_method_refuses_old_calibration_files(tmp_path, monkeypatch):
+    from optics_sim import calibration
+
+    T, shape = 4, (16, 16)
+    base = _setup(ideal=True, spp=9)
+    setup = dataclasses.replace(base, camera=dataclasses.replace(base.camera, calibration_file=str(tmp_path / "c.npz")))
+    video = np.ones((T, *shape), np.float32)
+    mask = make_mask(MaskConfig("spca", T), shape).mask
+    simulate_bench(setup, video, mask, seed=0, log=lambda *_: None)
+    monkeypatch.setattr(calibration, "METHOD_VERSION", calibration.METHOD_VERSION + 1)
+    messages = []
+    simulate_bench(setup, video, mask, seed=0, log=messages.append)
+    assert any("not reused" in m for m in messages)
+    assert not any(m.startswith("calibration reused") for m in messages)
+
+
 def test_one_calibration_serves_scenes_of_any_brightness():
     """Each shot scales the LED to its signal level; the reused calibration must follow."""
     setup, bright, mask = _integer_ratio_case(spp=64)
