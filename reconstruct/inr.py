@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
 from torch import nn
 
 from optics_sim._validate import check_choice, check_int, check_positive
+from optics_sim.streak import Samples
 
 from .progress import Iterations, check_budget, check_measurement, torch_threads
 from .registry import Reconstruction
@@ -200,8 +202,19 @@ def fit_samples(
 
 
 @torch.no_grad()
-def predict_video(model: nn.Module, shape: tuple[int, int, int], *, chunk: int = 65536) -> tuple[np.ndarray, float]:
+def predict_video(
+    model: nn.Module, shape: tuple[int, int, int], *, coords: torch.Tensor | None = None, chunk: int = 65536
+) -> tuple[np.ndarray, float]:
     """Evaluate ``model`` on every voxel of ``shape`` (T, H, W).
+
+    Parameters
+    ----------
+    model : nn.Module
+    shape : (T, H, W)
+    coords : (T * H * W, 3) tensor or None
+        The network's input for every voxel, C order; ``None``: :func:`grid_coordinates`.
+    chunk : int
+        Voxels per evaluation.
 
     Returns
     -------
@@ -210,7 +223,7 @@ def predict_video(model: nn.Module, shape: tuple[int, int, int], *, chunk: int =
         Wall time of the evaluation (the paper's inference time).
     """
     start = time.perf_counter()
-    coords = grid_coordinates(shape)
+    coords = grid_coordinates(shape) if coords is None else coords
     device = next(model.parameters()).device
     parts = [model(coords[i : i + chunk].to(device)).squeeze(-1).cpu() for i in range(0, coords.shape[0], chunk)]
     return torch.cat(parts).reshape(shape).numpy().astype(np.float32), time.perf_counter() - start
@@ -247,6 +260,7 @@ def reconstruct_from_samples(
     device: str = "auto",
     progress: bool | None = None,
     desc: str = "inr",
+    coordinates: Callable[[Samples], torch.Tensor] | None = None,
 ) -> Reconstruction:
     """Fit a SIREN to the expanded samples (eq. 6) of ``y`` and evaluate it on every voxel.
 
@@ -267,13 +281,18 @@ def reconstruct_from_samples(
     device : {'auto', 'cpu', 'cuda'}
     progress : bool or None
         tqdm bar; ``None``: when stderr is a terminal.
+    coordinates : callable or None
+        Maps the expanded samples to the network's input for every voxel, a
+        (T * H * W, 3) tensor in C order (e.g. motion-compensated positions, see
+        :mod:`reconstruct.inr_fast`); ``None``: the voxel grid (:func:`grid_coordinates`).
 
     Returns
     -------
     Reconstruction
         ``info``: ``final_loss`` (last minibatch loss), ``sample_loss`` (the loss over
         all samples after training), ``iterations``, ``train_seconds``,
-        ``inference_seconds``, ``seconds``, ``parameters``, ``samples``.
+        ``coordinate_seconds`` (computing ``coordinates``), ``inference_seconds``,
+        ``seconds``, ``parameters``, ``samples``.
     """
     start = time.perf_counter()
     y = check_measurement(y, operator)
@@ -281,9 +300,16 @@ def reconstruct_from_samples(
     dev = resolve_device(device)
     samples = operator.expand(y)
     with torch_threads(threads):
+        voxels, coordinate_seconds = None, 0.0
+        if coordinates is not None:
+            tic = time.perf_counter()
+            voxels = coordinates(samples)
+            coordinate_seconds = time.perf_counter() - tic
         generator = seeded_generator(seed)
         net = Siren(**model).to(dev)
         coords, flat = sample_coordinates(samples.known)
+        if voxels is not None:
+            coords = voxels[torch.from_numpy(flat)]
         values = torch.from_numpy(samples.values.ravel()[flat].astype(np.float32))
         coords, values = coords.to(dev), values.to(dev)
         loop = fit_samples(
@@ -301,13 +327,14 @@ def reconstruct_from_samples(
             lr_final=lr_final,
         )
         net.eval()
-        video, inference_seconds = predict_video(net, tuple(operator.video_shape))
+        video, inference_seconds = predict_video(net, tuple(operator.video_shape), coords=voxels)
         sample_loss = float(loss_fn(loss)(torch.from_numpy(video.ravel()[flat]), values.cpu()))
     info = {
         "final_loss": loop.loss,
         "sample_loss": sample_loss,
         "iterations": loop.count,
         "train_seconds": loop.seconds,
+        "coordinate_seconds": coordinate_seconds,
         "inference_seconds": inference_seconds,
         "seconds": time.perf_counter() - start,
         "parameters": sum(p.numel() for p in net.parameters()),

@@ -1,22 +1,79 @@
-"""The toolkit's fast space-time INR (method ``'inr'``), tuned for a CPU.
+"""The toolkit's fast space-time INR (method ``'inr'``), tuned for a CPU, motion-aware.
 
-A SIREN of 4 hidden layers x 256 (the paper's size) on ``(t, r, c)`` with a lower
-first-layer frequency (``omega_0 = 20``: the samples of one frame are ~sqrt(T) pixels
-apart, so the field must stay smooth in space between them), bfloat16 hidden layers,
-Adam on minibatches of 2048 samples (within a time budget many small steps beat few
-large ones), the learning rate decaying from 5e-4 to 5e-5 over the budget, L1 loss.
-With an SPCA every frame is sampled at the same pixels, so anything gained over
-per-frame interpolation comes from the shared space-time field letting moving content
-carry samples across frames; the measurements that chose these settings are in
-``docs/reconstruction.md``.
+A SIREN of 4 hidden layers x 256 (the paper's size) with a lower first-layer frequency
+(``omega_0 = 20``: the samples of one frame are ~sqrt(T) pixels apart, so the field
+must stay smooth in space between them), bfloat16 hidden layers, Adam on minibatches of
+2048 samples (within a time budget many small steps beat few large ones), the learning
+rate decaying from 5e-4 to 5e-5 over the budget, L1 loss.
+
+With an SPCA every frame is sampled at the same pixels, so only moving content can carry
+information across frames. The network's spatial input is therefore not the pixel but
+where the content seen there is in the middle frame (:func:`reconstruct.motion.trajectories`
+of the block motion that :func:`reconstruct.motion.motion_compensated_interpolation`
+finds in the samples; in the middle frame of each segment of at most 32 frames for
+longer videos), and its time input is scaled down (``time_scale``), so the field
+varies slowly along the motion and the samples of all frames fill in each other's gaps
+along it. Static content keeps its pixel coordinates. The measurements that chose these
+settings are in ``docs/reconstruction.md``.
 """
 
 from __future__ import annotations
 
-from .inr import reconstruct_from_samples
+import numpy as np
+import torch
+
+from optics_sim._validate import check_int, check_positive
+
+from .inr import axis_coordinates, reconstruct_from_samples
+from .motion import motion_compensated_interpolation, trajectories
 from .registry import Reconstruction, register_method
 
 MODEL = {"hidden": 256, "layers": 4, "omega_0": 20.0, "omega_hidden": 30.0}
+
+
+def motion_coordinates(
+    samples, *, time_scale: float = 0.1, passes: int = 2, block: int = 16, span: int = 32
+) -> torch.Tensor:
+    """The network's input for every voxel: scaled time and the position along the motion.
+
+    Parameters
+    ----------
+    samples : Samples
+        ``values``, ``known`` (T, H, W).
+    time_scale : float
+        Half-range of the time coordinate over a video of up to ``span`` frames (> 0):
+        ``time_scale * t`` with ``t`` in [-1, 1]; longer videos keep the same step per
+        frame. Smaller makes the field vary more slowly along the trajectories.
+    passes : int
+        Rounds of motion estimation (>= 1), see
+        :func:`reconstruct.motion.motion_compensated_interpolation`.
+    block : int
+        Block size of the motion estimate, px.
+    span : int
+        Longest run of frames whose trajectories are chained to one reference frame
+        (>= 1); longer videos are split into equal segments, each chained to its middle
+        frame, so that errors of the estimated motion do not accumulate over the whole
+        video.
+
+    Returns
+    -------
+    (T * H * W, 3) tensor of float32
+        ``(time, r, c)`` in C order, with ``(r, c)`` the position in the reference frame
+        (:func:`reconstruct.motion.trajectories`) mapped as the pixel grid to [-1, 1].
+    """
+    time_scale = check_positive("time_scale", time_scale)
+    passes = check_int("passes", passes, low=1)
+    span = check_int("span", span, low=1)
+    T, H, W = samples.values.shape
+    _, velocity = motion_compensated_interpolation(samples, passes=passes, block=block)
+    bounds = np.linspace(0, T, -(-T // span) + 1).round().astype(int)
+    positions = np.concatenate(
+        [trajectories(velocity[a:b], (H, W), block=block) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    )
+    scale = torch.tensor([2.0 / max(H - 1, 1), 2.0 / max(W - 1, 1)])
+    step = time_scale * max(1.0, (T - 1) / max(span - 1, 1))
+    t = (step * axis_coordinates(T)).view(T, 1, 1, 1).expand(T, H, W, 1)
+    return torch.cat([t, torch.from_numpy(positions) * scale - 1.0], dim=-1).reshape(-1, 3)
 
 
 @register_method("inr")
@@ -26,6 +83,9 @@ def inr(
     *,
     time_budget_s: float | None = 30.0,
     iterations: int = 100_000,
+    motion: bool = True,
+    time_scale: float = 0.1,
+    motion_passes: int = 2,
     batch_size: int = 2048,
     lr: float = 5e-4,
     lr_final: float = 5e-5,
@@ -49,6 +109,11 @@ def inr(
         ``time_budget_s=None`` repeat bit for bit.
     iterations : int
         Maximum number of Adam steps.
+    motion : bool
+        Motion-compensated coordinates (:func:`motion_coordinates`); ``False``: the
+        voxel grid ``(t, r, c)``.
+    time_scale, motion_passes
+        See :func:`motion_coordinates` (its ``time_scale`` and ``passes``).
     batch_size : int
         Samples per step.
     lr, lr_final : float
@@ -64,8 +129,17 @@ def inr(
     Returns
     -------
     Reconstruction
-        See :func:`reconstruct.inr.reconstruct_from_samples`.
+        See :func:`reconstruct.inr.reconstruct_from_samples`; the motion estimate's time
+        is ``info['coordinate_seconds']``, outside the training budget.
     """
+    coordinates = None
+    if motion:
+        time_scale = check_positive("time_scale", time_scale)
+        motion_passes = check_int("motion_passes", motion_passes, low=1)
+
+        def coordinates(samples):
+            return motion_coordinates(samples, time_scale=time_scale, passes=motion_passes)
+
     return reconstruct_from_samples(
         y,
         operator,
@@ -81,4 +155,5 @@ def inr(
         device=device,
         progress=progress,
         desc="inr",
+        coordinates=coordinates,
     )

@@ -5,7 +5,9 @@ sub-pixel shears and blur are explained by the operator, whichever it is (the id
 :class:`~optics_sim.streak.StreakOperator` or a calibrated sensor-grid model), through
 its public ``forward`` and ``adjoint`` only.
 
-The network is first fitted to the expanded samples (a warm start, as ``'inr'``), then
+The network and its input are those of ``'inr'`` (motion-compensated coordinates from
+the expanded samples, :func:`reconstruct.inr_fast.motion_coordinates`). It is first
+fitted to the expanded samples (a warm start, as ``'inr'``), then
 to the measurement by alternating projection: once per sweep over the support (the
 voxels with ``adjoint(1) > 0``), the current values ``x`` are moved by the GAP step
 ``x + A^T D^-1 (y - A x)`` (``D = A A^T 1``, see :mod:`reconstruct.gaptv`), and the
@@ -26,7 +28,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from optics_sim._validate import check_positive, check_range
+from optics_sim._validate import check_int, check_positive, check_range
 
 from .gaptv import majorising_diagonal
 from .inr import (
@@ -40,7 +42,7 @@ from .inr import (
     sample_coordinates,
     seeded_generator,
 )
-from .inr_fast import MODEL
+from .inr_fast import MODEL, motion_coordinates
 from .progress import Iterations, check_budget, check_measurement, torch_threads
 from .registry import Reconstruction, register_method
 
@@ -69,6 +71,9 @@ def inr_physics(
     lr_final: float = 5e-5,
     warm_start: float = 0.5,
     physics_lr: float = 1e-4,
+    motion: bool = True,
+    time_scale: float = 0.1,
+    motion_passes: int = 2,
     bf16: bool = True,
     seed: int = 0,
     threads: int | None = None,
@@ -102,6 +107,10 @@ def inr_physics(
     physics_lr : float
         Learning rate of the measurement fit after a warm start (decaying to a
         tenth of it); without a warm start ``lr`` decays to ``lr_final``.
+    motion, time_scale, motion_passes
+        The network's input, as for ``'inr'``: motion-compensated coordinates from the
+        expanded samples (:func:`reconstruct.inr_fast.motion_coordinates`), or the voxel
+        grid when ``motion`` is False.
     bf16 : bool
         bfloat16 autocast on the hidden layers.
     seed : int
@@ -117,7 +126,8 @@ def inr_physics(
         ``info``: ``final_loss`` (relative residual ``||A x - y|| / ||y||`` at the last
         projection),
         ``relative_residual`` (``||A x - y|| / ||y||`` of the returned video),
-        ``iterations``, ``train_seconds``, ``inference_seconds``, ``seconds``, ``support``.
+        ``iterations``, ``train_seconds``, ``coordinate_seconds`` (the motion
+        estimate), ``inference_seconds``, ``seconds``, ``support``.
     """
     start = time.perf_counter()
     y = check_measurement(y, operator)
@@ -125,23 +135,31 @@ def inr_physics(
     lr, lr_final = check_positive("lr", lr), check_positive("lr_final", lr_final)
     physics_lr = check_positive("physics_lr", physics_lr)
     warm_start = check_range("warm_start", warm_start, 0.0, 0.99)
+    if motion:
+        time_scale = check_positive("time_scale", time_scale)
+        motion_passes = check_int("motion_passes", motion_passes, low=1)
     dev = resolve_device(device)
     shape = tuple(operator.video_shape)
     flat = _support(operator)
     if flat.size == 0:
         raise ValueError("the operator maps every voxel to zero: nothing to fit")
     with torch_threads(threads):
+        samples = operator.expand(y) if motion or warm_start > 0 else None
+        tic = time.perf_counter()
+        voxels = motion_coordinates(samples, time_scale=time_scale, passes=motion_passes) if motion else None
+        coordinate_seconds = time.perf_counter() - tic if motion else 0.0
         generator = seeded_generator(seed)
         net = Siren(**MODEL, bf16=bf16).to(dev)
-        coords = _coordinates(flat, shape).to(dev)
+        coords = (_coordinates(flat, shape) if voxels is None else voxels[torch.from_numpy(flat)]).to(dev)
         target = torch.from_numpy(y).to(dev)
         norm_y = float(torch.linalg.vector_norm(target)) or 1.0
         flat_t = torch.from_numpy(flat).to(dev)
         n = flat.size
         warm = None
         if warm_start > 0:
-            samples = operator.expand(y)
             s_coords, s_flat = sample_coordinates(samples.known)
+            if voxels is not None:
+                s_coords = voxels[torch.from_numpy(s_flat)]
             s_values = torch.from_numpy(samples.values.ravel()[s_flat].astype(np.float32)).to(dev)
             warm = fit_samples(
                 net,
@@ -189,7 +207,7 @@ def inr_physics(
             cache[idx] = pred.detach()
             loop.report(residual_norm)
         net.eval()
-        video, inference_seconds = predict_video(net, shape)
+        video, inference_seconds = predict_video(net, shape, coords=voxels)
     residual = np.asarray(operator.forward(video)) - y
     info = {
         "final_loss": loop.loss,
@@ -197,6 +215,7 @@ def inr_physics(
         "iterations": loop.count + (warm.count if warm else 0),
         "warm_start_iterations": warm.count if warm else 0,
         "train_seconds": loop.seconds + (warm.seconds if warm else 0.0),
+        "coordinate_seconds": coordinate_seconds,
         "inference_seconds": inference_seconds,
         "seconds": time.perf_counter() - start,
         "support": int(n),

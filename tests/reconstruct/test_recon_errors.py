@@ -66,3 +66,10 @@ def test_inr_options():
     _, operator, y = setup(T=4, size=16)
     fails_naming("setting", lambda: reconstruct(y, operator, "inr-paper", setting="gpu"))
     fails_naming("device", lambda: reconstruct(y, operator, "inr", device="tpu"))
+
+
+@pytest.mark.parametrize("method", ["inr", "inr-physics"])
+@pytest.mark.parametrize(("option", "value"), [("time_scale", 0.0), ("time_scale", -1.0), ("motion_passes", 0)])
+def test_motion_coordinate_options(method, option, value):
+    _, operator, y = setup(T=4, size=16)
+    fails_naming(option, lambda: reconstruct(y, operator, method, **{option: value}))

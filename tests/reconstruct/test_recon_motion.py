@@ -5,8 +5,15 @@ from scipy import ndimage
 from optics_sim.coded_aperture import MaskConfig, make_mask
 from optics_sim.streak import Samples, StreakOperator
 from reconstruct import reconstruct, video_metrics
+from reconstruct.inr_fast import motion_coordinates
 from reconstruct.interpolation import scattered_interpolation
-from reconstruct.motion import compensated_frames, estimate_motion, motion_compensated_interpolation
+from reconstruct.motion import (
+    compensated_frames,
+    dense_velocity,
+    estimate_motion,
+    motion_compensated_interpolation,
+    trajectories,
+)
 
 VELOCITY = (1.0, -1.5)  # px/frame, (rows, columns)
 
@@ -72,6 +79,50 @@ def test_blocks_follow_the_block_size_when_it_does_not_divide_the_image():
     assert out[1, 14, 8] == pytest.approx(3.0, abs=0.05)
     with pytest.raises(ValueError, match="blocks of 8 px"):
         compensated_frames(samples, velocity, nothing, block=8)
+
+
+def test_inr_on_motion_compensated_coordinates_beats_the_voxel_grid():
+    video = texture_video(16, 48, VELOCITY)
+    operator, y, _ = spca_case(video)
+    options = {"time_budget_s": None, "iterations": 300, "batch_size": 1024, "seed": 0, "threads": 1, "progress": False}
+    moving = reconstruct(y, operator, "inr", **options)
+    grid = reconstruct(y, operator, "inr", motion=False, **options)
+    assert moving.info["coordinate_seconds"] > 0 and grid.info["coordinate_seconds"] == 0
+    psnr = {name: video_metrics(video, r.video)["psnr_db"] for name, r in (("moving", moving), ("grid", grid))}
+    cubic = video_metrics(video, reconstruct(y, operator, "cubic").video)["psnr_db"]
+    assert psnr["moving"] > max(psnr["grid"], cubic) + 3.0
+
+
+def test_long_videos_are_chained_in_segments_with_the_same_time_step():
+    T, size = 40, 32
+    _, _, samples = spca_case(texture_video(T, size, VELOCITY))
+    coords = motion_coordinates(samples, span=20).reshape(T, size, size, 3).numpy()
+    grid = np.linspace(-1.0, 1.0, size)
+    for reference in (10, 30):  # the middle frames of the segments 0-19 and 20-39
+        np.testing.assert_allclose(coords[reference, :, :, 1], grid[:, None] + 0 * grid, atol=1e-6)
+        np.testing.assert_allclose(coords[reference, :, :, 2], grid[None, :] + 0 * grid[:, None], atol=1e-6)
+    assert not np.allclose(coords[0, :, :, 1:], coords[10, :, :, 1:], atol=0.1)  # moved along the motion
+    # a segment of 20 frames spans +-0.1 in time; the whole video keeps that step per frame
+    np.testing.assert_allclose(np.diff(coords[:, 0, 0, 0]), 0.2 / 19, rtol=1e-5)
+
+
+def test_dense_velocity_interpolates_between_block_centres():
+    velocity = np.zeros((1, 1, 2, 2), np.float32)
+    velocity[0, 0, 1, 1] = 4.0  # column velocity 0 in the left block, 4 in the right (centres at 1.5, 5.5)
+    dense = dense_velocity(velocity, (4, 8), block=4)[0, 1, 0].numpy()
+    np.testing.assert_allclose(dense, [0, 0, 0.5, 1.5, 2.5, 3.5, 4, 4], atol=1e-6)
+
+
+def test_trajectories_chain_the_frames_velocities():
+    T, H, W = 7, 32, 32
+    steps = np.array([[0.5 * t, -1.0] for t in range(T)], np.float32)  # accelerating along rows
+    velocity = np.broadcast_to(steps[:, None, None, :], (T, 2, 2, 2))
+    positions = trajectories(velocity, (H, W), block=16, reference=2)
+    pixels = np.stack(np.mgrid[0:H, 0:W], axis=-1)
+    for t in range(T):
+        # content at p in frame t was at p - v_t in frame t - 1, and at p + v_{t+1} in t + 1
+        moved = -steps[3 : t + 1].sum(axis=0) if t > 2 else steps[t + 1 : 3].sum(axis=0)
+        np.testing.assert_allclose(positions[t], pixels + moved, atol=1e-4)
 
 
 def test_bad_input_names_the_parameter():
