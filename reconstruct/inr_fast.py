@@ -25,7 +25,7 @@ import torch
 from optics_sim._validate import check_int, check_positive
 
 from .inr import axis_coordinates, reconstruct_from_samples
-from .motion import motion_compensated_interpolation, trajectories
+from .motion import iterated_motion, trajectories
 from .registry import Reconstruction, register_method
 
 MODEL = {"hidden": 256, "layers": 4, "omega_0": 20.0, "omega_hidden": 30.0}
@@ -45,8 +45,7 @@ def motion_coordinates(
         ``time_scale * t`` with ``t`` in [-1, 1]; longer videos keep the same step per
         frame. Smaller makes the field vary more slowly along the trajectories.
     passes : int
-        Rounds of motion estimation (>= 1), see
-        :func:`reconstruct.motion.motion_compensated_interpolation`.
+        Rounds of motion estimation (>= 1), see :func:`reconstruct.motion.iterated_motion`.
     block : int
         Block size of the motion estimate, px.
     span : int
@@ -62,10 +61,9 @@ def motion_coordinates(
         (:func:`reconstruct.motion.trajectories`) mapped as the pixel grid to [-1, 1].
     """
     time_scale = check_positive("time_scale", time_scale)
-    passes = check_int("passes", passes, low=1)
     span = check_int("span", span, low=1)
     T, H, W = samples.values.shape
-    _, velocity = motion_compensated_interpolation(samples, passes=passes, block=block)
+    velocity, _ = iterated_motion(samples, passes=passes, block=block)
     bounds = np.linspace(0, T, -(-T // span) + 1).round().astype(int)
     positions = np.concatenate(
         [trajectories(velocity[a:b], (H, W), block=block) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
@@ -74,6 +72,19 @@ def motion_coordinates(
     step = time_scale * max(1.0, (T - 1) / max(span - 1, 1))
     t = (step * axis_coordinates(T)).view(T, 1, 1, 1).expand(T, H, W, 1)
     return torch.cat([t, torch.from_numpy(positions) * scale - 1.0], dim=-1).reshape(-1, 3)
+
+
+def motion_input(motion: bool, time_scale: float, motion_passes: int):
+    """The ``coordinates`` callable of the INRs' ``motion`` options, checked; ``None`` for the voxel grid."""
+    if not motion:
+        return None
+    time_scale = check_positive("time_scale", time_scale)
+    motion_passes = check_int("motion_passes", motion_passes, low=1)
+
+    def coordinates(samples) -> torch.Tensor:
+        return motion_coordinates(samples, time_scale=time_scale, passes=motion_passes)
+
+    return coordinates
 
 
 @register_method("inr")
@@ -132,14 +143,6 @@ def inr(
         See :func:`reconstruct.inr.reconstruct_from_samples`; the motion estimate's time
         is ``info['coordinate_seconds']``, outside the training budget.
     """
-    coordinates = None
-    if motion:
-        time_scale = check_positive("time_scale", time_scale)
-        motion_passes = check_int("motion_passes", motion_passes, low=1)
-
-        def coordinates(samples):
-            return motion_coordinates(samples, time_scale=time_scale, passes=motion_passes)
-
     return reconstruct_from_samples(
         y,
         operator,
@@ -155,5 +158,5 @@ def inr(
         device=device,
         progress=progress,
         desc="inr",
-        coordinates=coordinates,
+        coordinates=motion_input(motion, time_scale, motion_passes),
     )

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from optics_sim._validate import check_int, check_positive, check_range
+from optics_sim._validate import check_positive, check_range
 
 from .gaptv import majorising_diagonal
 from .inr import (
@@ -42,7 +42,7 @@ from .inr import (
     sample_coordinates,
     seeded_generator,
 )
-from .inr_fast import MODEL, motion_coordinates
+from .inr_fast import MODEL, motion_input
 from .progress import Iterations, check_budget, check_measurement, torch_threads
 from .registry import Reconstruction, register_method
 
@@ -135,19 +135,17 @@ def inr_physics(
     lr, lr_final = check_positive("lr", lr), check_positive("lr_final", lr_final)
     physics_lr = check_positive("physics_lr", physics_lr)
     warm_start = check_range("warm_start", warm_start, 0.0, 0.99)
-    if motion:
-        time_scale = check_positive("time_scale", time_scale)
-        motion_passes = check_int("motion_passes", motion_passes, low=1)
+    coordinates = motion_input(motion, time_scale, motion_passes)
     dev = resolve_device(device)
     shape = tuple(operator.video_shape)
     flat = _support(operator)
     if flat.size == 0:
         raise ValueError("the operator maps every voxel to zero: nothing to fit")
     with torch_threads(threads):
-        samples = operator.expand(y) if motion or warm_start > 0 else None
+        samples = operator.expand(y) if coordinates or warm_start > 0 else None
         tic = time.perf_counter()
-        voxels = motion_coordinates(samples, time_scale=time_scale, passes=motion_passes) if motion else None
-        coordinate_seconds = time.perf_counter() - tic if motion else 0.0
+        voxels = coordinates(samples) if coordinates else None
+        coordinate_seconds = time.perf_counter() - tic if coordinates else 0.0
         generator = seeded_generator(seed)
         net = Siren(**MODEL, bf16=bf16).to(dev)
         coords = (_coordinates(flat, shape) if voxels is None else voxels[torch.from_numpy(flat)]).to(dev)

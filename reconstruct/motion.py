@@ -299,6 +299,50 @@ def trajectories(velocity: np.ndarray, shape: tuple[int, int], *, block: int = 1
     return (pixels + displacement).permute(0, 2, 3, 1).numpy()
 
 
+def iterated_motion(
+    samples,
+    *,
+    passes: int = 1,
+    block: int = 16,
+    max_speed: float = 4.0,
+    step: float = 0.5,
+    reach: int = 3,
+    window: int = 3,
+    sigma: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Block velocities after ``passes`` rounds of matching, each against a sharper video.
+
+    The first round matches against the cubic interpolation, each later one against the
+    previous round's :func:`compensated_frames`; the last round's video is not built.
+
+    Parameters
+    ----------
+    samples : Samples
+        ``values``, ``known`` (T, H, W).
+    passes : int
+        Rounds of :func:`estimate_motion` (>= 1).
+    block, max_speed, step, reach, window
+        See :func:`estimate_motion`.
+    sigma : float
+        See :func:`compensated_frames`.
+
+    Returns
+    -------
+    velocity : (T, n_rows, n_cols, 2) ndarray of float32
+        The last round's block velocities, px/frame.
+    cubic : (T, H, W) ndarray of float32
+        The cubic interpolation of the samples (the first round's reference).
+    """
+    passes = check_int("passes", passes, low=1)
+    cubic = scattered_interpolation(samples, "cubic")
+    options = {"block": block, "max_speed": max_speed, "step": step, "reach": reach, "window": window}
+    velocity = estimate_motion(samples, cubic, **options)
+    for _ in range(passes - 1):
+        video = compensated_frames(samples, velocity, cubic, block=block, reach=reach, sigma=sigma)
+        velocity = estimate_motion(samples, video, **options)
+    return velocity, cubic
+
+
 def motion_compensated_interpolation(
     samples,
     *,
@@ -317,9 +361,8 @@ def motion_compensated_interpolation(
     samples : Samples
         ``values``, ``known`` (T, H, W).
     passes : int
-        Rounds of :func:`estimate_motion` then :func:`compensated_frames` (>= 1); each
-        round matches against the previous round's video; the first against the cubic
-        interpolation, which also fills where no sample lands.
+        Rounds of :func:`estimate_motion` then :func:`compensated_frames` (>= 1), see
+        :func:`iterated_motion`; the cubic interpolation also fills where no sample lands.
     block, max_speed, step, reach, window
         See :func:`estimate_motion`.
     sigma : float
@@ -331,15 +374,9 @@ def motion_compensated_interpolation(
     velocity : (T, n_rows, n_cols, 2) ndarray of float32
         The last round's block velocities, px/frame.
     """
-    passes = check_int("passes", passes, low=1)
-    fallback = scattered_interpolation(samples, "cubic")
-    video = fallback
-    for _ in range(passes):
-        velocity = estimate_motion(
-            samples, video, block=block, max_speed=max_speed, step=step, reach=reach, window=window
-        )
-        video = compensated_frames(samples, velocity, fallback, block=block, reach=reach, sigma=sigma)
-    return video, velocity
+    options = {"block": block, "reach": reach, "sigma": sigma}
+    velocity, cubic = iterated_motion(samples, passes=passes, max_speed=max_speed, step=step, window=window, **options)
+    return compensated_frames(samples, velocity, cubic, **options), velocity
 
 
 @register_method("motion")
