@@ -9,8 +9,9 @@ rate decaying from 5e-4 to 5e-5 over the budget, L1 loss.
 With an SPCA every frame is sampled at the same pixels, so only moving content can carry
 information across frames. The network's spatial input is therefore not the pixel but
 where the content seen there is in the middle frame (:func:`reconstruct.motion.trajectories`
-of the block motion that :func:`reconstruct.motion.motion_compensated_interpolation`
-finds in the samples; in the middle frame of each segment of at most 32 frames for
+of the block motion that :func:`reconstruct.motion.iterated_motion` finds in the samples,
+refined over distant frames to sub-pixel precision because chaining it over many frames
+accumulates its error; in the middle frame of each segment of at most 32 frames for
 longer videos), and its time input is scaled down (``time_scale``), so the field
 varies slowly along the motion and the samples of all frames fill in each other's gaps
 along it. Static content keeps its pixel coordinates. The measurements that chose these
@@ -29,6 +30,9 @@ from .motion import iterated_motion, trajectories
 from .registry import Reconstruction, register_method
 
 MODEL = {"hidden": 256, "layers": 4, "omega_0": 20.0, "omega_hidden": 30.0}
+# Block matching for the trajectories: costs pooled over 5 frames on either side, the
+# winner within 3 frames refined by the frames up to 12 away, placed between candidates.
+MATCHING = {"window": 5, "refine_reach": 12, "subpixel": True}
 
 
 def motion_coordinates(
@@ -45,7 +49,8 @@ def motion_coordinates(
         ``time_scale * t`` with ``t`` in [-1, 1]; longer videos keep the same step per
         frame. Smaller makes the field vary more slowly along the trajectories.
     passes : int
-        Rounds of motion estimation (>= 1), see :func:`reconstruct.motion.iterated_motion`.
+        Rounds of motion estimation (>= 1), see :func:`reconstruct.motion.iterated_motion`
+        (with the options of ``MATCHING``).
     block : int
         Block size of the motion estimate, px.
     span : int
@@ -63,7 +68,7 @@ def motion_coordinates(
     time_scale = check_positive("time_scale", time_scale)
     span = check_int("span", span, low=1)
     T, H, W = samples.values.shape
-    velocity, _ = iterated_motion(samples, passes=passes, block=block)
+    velocity, _ = iterated_motion(samples, passes=passes, block=block, **MATCHING)
     bounds = np.linspace(0, T, -(-T // span) + 1).round().astype(int)
     positions = np.concatenate(
         [trajectories(velocity[a:b], (H, W), block=block) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]

@@ -65,6 +65,8 @@ def estimate_motion(
     step: float = 0.5,
     reach: int = 3,
     window: int = 3,
+    refine_reach: int | None = None,
+    subpixel: bool = False,
 ) -> np.ndarray:
     """Block-wise velocity of every frame by matching its samples against moved neighbours.
 
@@ -73,6 +75,16 @@ def estimate_motion(
     frames ``t - k``, ``0 < |k| <= reach``, where ``e`` is the dense ``estimate``
     (bilinear between pixels); costs are summed over the ``window`` frames on either
     side (motion changes slowly) and the cheapest candidate wins.
+
+    With ``refine_reach``, the winner is then refined among itself and its neighbouring
+    candidates (one ``step`` away on either axis) by the cost over the frames up to
+    ``refine_reach`` away: an error in the velocity moves the match by ``k`` times that
+    error in frame ``t - k``, so distant frames measure the velocity more precisely,
+    while the short ``reach`` keeps the search itself to frames over which the velocity
+    stays nearly constant. With ``subpixel``, a parabola through the (refined) cost at the
+    winner and its two neighbours on each axis places the velocity between candidates;
+    blocks matched as static keep zero velocity (a sub-pixel bias would make them drift
+    along trajectories chained over many frames).
 
     Parameters
     ----------
@@ -88,6 +100,11 @@ def estimate_motion(
         Neighbouring frames matched on either side (>= 1).
     window : int
         Frames on either side whose costs are pooled (>= 0).
+    refine_reach : int or None
+        Frames on either side used to refine the winner (>= ``reach``); ``None``: no
+        refinement.
+    subpixel : bool
+        Place the velocity between candidates by a parabola through the costs.
 
     Returns
     -------
@@ -97,6 +114,7 @@ def estimate_motion(
     block = check_int("block", block, low=1)
     reach = check_int("reach", reach, low=1)
     window = check_int("window", window, low=0)
+    refine_reach = reach if refine_reach is None else check_int("refine_reach", refine_reach, low=reach)
     estimate = np.asarray(estimate, dtype=np.float32)
     if estimate.shape != samples.values.shape:
         raise ValueError(f"estimate has shape {estimate.shape}; the samples have {samples.values.shape}")
@@ -107,7 +125,8 @@ def estimate_motion(
     dense = torch.from_numpy(estimate)[:, None]
     scale = torch.tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)])
     moves = velocities.flip(-1) * scale  # (C, 2), grid_sample's (x, y) per frame
-    costs = torch.zeros(T, C, n_rows * n_cols)
+    # costs[0]: frames within reach; costs[1]: the frames beyond it, up to refine_reach
+    costs = torch.zeros(2, T, C, n_rows * n_cols)
     with torch.no_grad():
         for t, (points, values) in enumerate(_frame_samples(samples)):
             if not len(points):
@@ -116,23 +135,57 @@ def estimate_motion(
             where = torch.from_numpy(rows * n_cols + cols)
             base = torch.from_numpy(points).flip(-1) * scale - 1.0  # grid_sample wants (x, y) in [-1, 1]
             x = torch.from_numpy(values)
-            error = torch.zeros(C, len(points))
-            for k in range(-reach, reach + 1):
+            error = torch.zeros(2, C, len(points))
+            for k in range(-refine_reach, refine_reach + 1):
                 if k == 0 or not 0 <= t - k < T:
                     continue
                 grid = torch.sub(base[None], moves[:, None], alpha=k)[None]  # (1, C, N, 2)
                 predicted = F.grid_sample(
                     dense[t - k : t - k + 1], grid, mode="bilinear", padding_mode="border", align_corners=True
                 )
-                error += (predicted[0, 0] - x).abs_()
-            costs[t].index_add_(1, where, error)
-        pooled = torch.cumsum(F.pad(costs, (0, 0, 0, 0, 1, 0)), dim=0)
+                error[int(abs(k) > reach)] += (predicted[0, 0] - x).abs_()
+            costs[:, t].index_add_(2, where, error)
+        pooled = torch.cumsum(F.pad(costs, (0, 0, 0, 0, 1, 0)), dim=1)
         out = np.empty((T, n_rows, n_cols, 2), np.float32)
         for t in range(T):
             lo, hi = max(0, t - window), min(T, t + window + 1)
-            best = (pooled[hi] - pooled[lo]).argmin(dim=0)
-            out[t] = velocities[best].reshape(n_rows, n_cols, 2).numpy()
+            cost = pooled[0, hi] - pooled[0, lo]
+            best = cost.argmin(dim=0)
+            if refine_reach > reach:
+                cost = cost + pooled[1, hi] - pooled[1, lo]
+                near = (velocities[:, None] - velocities[best]).abs().amax(dim=-1) <= 1.001 * step
+                best = torch.where(near, cost, torch.inf).argmin(dim=0)
+            velocity = velocities[best]
+            if subpixel:
+                # a block matched as static stays static: it would otherwise drift along its trajectory
+                moving = velocity.abs().amax(dim=-1, keepdim=True) > 0
+                velocity = velocity + step * _parabola_offset(cost, best) * moving
+            out[t] = velocity.reshape(n_rows, n_cols, 2).numpy()
     return out
+
+
+def _parabola_offset(cost: torch.Tensor, best: torch.Tensor) -> torch.Tensor:
+    """Offset (B, 2), in candidate steps within +-0.5, of the minimum of a parabola through
+    the cost (C, B) of the square candidate grid (:func:`candidate_velocities`) at ``best``
+    (B,) and its neighbours on each axis; 0 at the grid's edge or where the cost is not convex.
+    """
+    n = round(cost.shape[0] ** 0.5)
+    grid = cost.reshape(n, n, -1)
+    blocks = torch.arange(grid.shape[-1])
+    index = torch.stack([best // n, best % n])
+    offset = torch.zeros(grid.shape[-1], 2)
+    for axis in (0, 1):
+        around = []
+        for d in (-1, 0, 1):
+            shifted = index.clone()
+            shifted[axis] = (shifted[axis] + d).clamp(0, n - 1)
+            around.append(grid[shifted[0], shifted[1], blocks])
+        below, centre, above = around
+        curvature = below - 2 * centre + above
+        inner = (index[axis] > 0) & (index[axis] < n - 1) & (curvature > 0)
+        shift = (0.5 * (below - above) / curvature.clamp_min(1e-12)).clamp(-0.5, 0.5)
+        offset[:, axis] = torch.where(inner, shift, torch.zeros_like(shift))
+    return offset
 
 
 def _gaussian_blur(images: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -308,6 +361,8 @@ def iterated_motion(
     step: float = 0.5,
     reach: int = 3,
     window: int = 3,
+    refine_reach: int | None = None,
+    subpixel: bool = False,
     sigma: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Block velocities after ``passes`` rounds of matching, each against a sharper video.
@@ -321,7 +376,7 @@ def iterated_motion(
         ``values``, ``known`` (T, H, W).
     passes : int
         Rounds of :func:`estimate_motion` (>= 1).
-    block, max_speed, step, reach, window
+    block, max_speed, step, reach, window, refine_reach, subpixel
         See :func:`estimate_motion`.
     sigma : float
         See :func:`compensated_frames`.
@@ -335,7 +390,15 @@ def iterated_motion(
     """
     passes = check_int("passes", passes, low=1)
     cubic = scattered_interpolation(samples, "cubic")
-    options = {"block": block, "max_speed": max_speed, "step": step, "reach": reach, "window": window}
+    options = {
+        "block": block,
+        "max_speed": max_speed,
+        "step": step,
+        "reach": reach,
+        "window": window,
+        "refine_reach": refine_reach,
+        "subpixel": subpixel,
+    }
     velocity = estimate_motion(samples, cubic, **options)
     for _ in range(passes - 1):
         video = compensated_frames(samples, velocity, cubic, block=block, reach=reach, sigma=sigma)

@@ -55,6 +55,27 @@ def test_static_content_is_found_static():
     assert np.all(velocity == 0)
 
 
+def test_refinement_over_distant_frames_finds_velocities_between_candidates():
+    true = np.array([0.75, -1.25])  # halfway between the candidates of a 0.5 px/frame grid
+    video = texture_video(24, 64, true, seed=2)
+    _, _, samples = spca_case(video)
+    cubic = scattered_interpolation(samples, "cubic")
+
+    def error(**options):
+        velocity = estimate_motion(samples, cubic, window=5, **options)[4:-4]  # frames with 4 neighbours each side
+        return np.median(np.abs(velocity - true))
+
+    assert error() >= 0.2  # on the grid, every velocity is at least 0.25 px/frame off on each axis
+    assert error(refine_reach=8, subpixel=True) < 0.1
+
+
+def test_static_content_stays_static_with_subpixel_refinement():
+    video = np.repeat(texture_video(1, 48, (0.0, 0.0)), 8, axis=0)
+    _, _, samples = spca_case(video)
+    velocity = estimate_motion(samples, scattered_interpolation(samples, "cubic"), refine_reach=5, subpixel=True)
+    assert np.all(velocity == 0)
+
+
 def test_gaptv_from_the_motion_estimate_improves_on_it():
     video = texture_video(10, 48, VELOCITY, seed=1)
     operator, y, samples = spca_case(video)
@@ -135,6 +156,8 @@ def test_bad_input_names_the_parameter():
         estimate_motion(samples, estimate, reach=0)
     with pytest.raises(ValueError, match="max_speed"):
         estimate_motion(samples, estimate, max_speed=-1.0)
+    with pytest.raises(ValueError, match="refine_reach"):
+        estimate_motion(samples, estimate, reach=3, refine_reach=2)
     velocity = estimate_motion(samples, estimate)
     with pytest.raises(ValueError, match="velocity"):
         compensated_frames(samples, velocity[:-1], estimate)
