@@ -125,43 +125,84 @@ def estimate_motion(
     dense = torch.from_numpy(estimate)[:, None]
     scale = torch.tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)])
     moves = velocities.flip(-1) * scale  # (C, 2), grid_sample's (x, y) per frame
-    # costs[0]: frames within reach; costs[1]: the frames beyond it, up to refine_reach
-    costs = torch.zeros(2, T, C, n_rows * n_cols)
+    frames = _frame_samples(samples)
+    where = [torch.from_numpy(rows * n_cols + cols) for rows, cols in (_blocks(p, block) for p, _ in frames)]
+    shape = (T, C, n_rows * n_cols)
     with torch.no_grad():
-        for t, (points, values) in enumerate(_frame_samples(samples)):
-            if not len(points):
+        cost = _window_sums(_matching_costs(frames, where, dense, moves, scale, (0, reach), shape), window)
+        best = cost.argmin(dim=1)  # (T, blocks)
+        if refine_reach > reach:
+            # only the winners' neighbours (and theirs, for the parabola) over the pooled frames are needed
+            needed = _window_sums(_around(best, velocities, 2.001 * step).float(), window) > 0
+            far = _matching_costs(frames, where, dense, moves, scale, (reach, refine_reach), shape, needed=needed)
+            cost = cost + _window_sums(far, window)
+            near = _around(best, velocities, 1.001 * step)
+            best = torch.where(near, cost, torch.inf).argmin(dim=1)
+        velocity = velocities[best]  # (T, blocks, 2)
+        if subpixel:
+            # a block matched as static stays static: it would otherwise drift along its trajectory
+            moving = velocity.abs().amax(dim=-1, keepdim=True) > 0
+            flat = cost.permute(1, 0, 2).reshape(C, -1)
+            offset = _parabola_offset(flat, best.reshape(-1)).view(velocity.shape)
+            velocity = velocity + step * offset * moving
+    return velocity.reshape(T, n_rows, n_cols, 2).numpy()
+
+
+def _matching_costs(frames, where, dense, moves, scale, distances, shape, needed=None) -> torch.Tensor:
+    """Matching costs (T, C, B) of :func:`estimate_motion` over the frames ``t - k``, ``lo < |k| <= hi``.
+
+    ``frames``: per frame the sampled pixels and values (:func:`_frame_samples`);
+    ``where``: their block indices; ``dense``: the estimate (T, 1, H, W); ``moves``: the
+    candidates as ``grid_sample`` offsets per frame (C, 2), ``scale`` maps pixels to
+    those coordinates; ``distances``: ``(lo, hi)``;
+    ``needed``: (T, C, B) bool or ``None``; when given only those entries are computed
+    (the others stay 0), each block's samples against its own list of candidates.
+    """
+    T, C, B = shape
+    lo, hi = distances
+    costs = torch.zeros(shape)
+    for t, ((points, values), blocks) in enumerate(zip(frames, where, strict=True)):
+        if not len(points):
+            continue
+        base = torch.from_numpy(points).flip(-1) * scale - 1.0  # grid_sample wants (x, y) in [-1, 1]
+        x = torch.from_numpy(values)
+        if needed is None:
+            shifts = moves[:, None]  # (C, 1, 2): every candidate for every sample
+        else:
+            count = needed[t].sum(dim=0)
+            if not int(count.max()):
                 continue
-            rows, cols = _blocks(points, block)
-            where = torch.from_numpy(rows * n_cols + cols)
-            base = torch.from_numpy(points).flip(-1) * scale - 1.0  # grid_sample wants (x, y) in [-1, 1]
-            x = torch.from_numpy(values)
-            error = torch.zeros(2, C, len(points))
-            for k in range(-refine_reach, refine_reach + 1):
-                if k == 0 or not 0 <= t - k < T:
-                    continue
-                grid = torch.sub(base[None], moves[:, None], alpha=k)[None]  # (1, C, N, 2)
-                predicted = F.grid_sample(
-                    dense[t - k : t - k + 1], grid, mode="bilinear", padding_mode="border", align_corners=True
-                )
-                error[int(abs(k) > reach)] += (predicted[0, 0] - x).abs_()
-            costs[:, t].index_add_(2, where, error)
-        pooled = torch.cumsum(F.pad(costs, (0, 0, 0, 0, 1, 0)), dim=1)
-        out = np.empty((T, n_rows, n_cols, 2), np.float32)
-        for t in range(T):
-            lo, hi = max(0, t - window), min(T, t + window + 1)
-            cost = pooled[0, hi] - pooled[0, lo]
-            best = cost.argmin(dim=0)
-            if refine_reach > reach:
-                cost = cost + pooled[1, hi] - pooled[1, lo]
-                near = (velocities[:, None] - velocities[best]).abs().amax(dim=-1) <= 1.001 * step
-                best = torch.where(near, cost, torch.inf).argmin(dim=0)
-            velocity = velocities[best]
-            if subpixel:
-                # a block matched as static stays static: it would otherwise drift along its trajectory
-                moving = velocity.abs().amax(dim=-1, keepdim=True) > 0
-                velocity = velocity + step * _parabola_offset(cost, best) * moving
-            out[t] = velocity.reshape(n_rows, n_cols, 2).numpy()
-    return out
+            order = torch.argsort((~needed[t]).to(torch.int8), dim=0, stable=True)[: int(count.max())]
+            candidates = order[:, blocks]  # (K, N): the needed candidates first, padded with others
+            valid = torch.arange(candidates.shape[0])[:, None] < count[blocks]
+            shifts = moves[candidates]  # (K, N, 2)
+        error = torch.zeros(shifts.shape[0], len(points))
+        for k in range(-hi, hi + 1):
+            if not lo < abs(k) or not 0 <= t - k < T:
+                continue
+            grid = torch.sub(base[None], shifts, alpha=k)[None]  # (1, C or K, N, 2)
+            predicted = F.grid_sample(
+                dense[t - k : t - k + 1], grid, mode="bilinear", padding_mode="border", align_corners=True
+            )
+            error += (predicted[0, 0] - x).abs_()
+        if needed is None:
+            costs[t].index_add_(1, blocks, error)
+        else:
+            costs[t].view(-1).index_add_(0, (candidates * B + blocks).ravel(), (error * valid).ravel())
+    return costs
+
+
+def _window_sums(values: torch.Tensor, window: int) -> torch.Tensor:
+    """Sums of ``values`` (T, ...) over the frames within ``window`` of each frame (clipped at the ends)."""
+    T = values.shape[0]
+    pooled = torch.cumsum(torch.cat([torch.zeros_like(values[:1]), values]), dim=0)
+    t = torch.arange(T)
+    return pooled[(t + window + 1).clamp(max=T)] - pooled[(t - window).clamp(min=0)]
+
+
+def _around(best: torch.Tensor, velocities: torch.Tensor, radius: float) -> torch.Tensor:
+    """Which candidates (T, C, B) lie within ``radius`` (px/frame, on both axes) of the winners ``best`` (T, B)."""
+    return (velocities[:, None, None] - velocities[best]).abs().amax(dim=-1).permute(1, 0, 2) <= radius
 
 
 def _parabola_offset(cost: torch.Tensor, best: torch.Tensor) -> torch.Tensor:
