@@ -229,6 +229,20 @@ def predict_video(
     return torch.cat(parts).reshape(shape).numpy().astype(np.float32), time.perf_counter() - start
 
 
+def timed_coordinates(
+    coordinates: Callable[[Samples], torch.Tensor] | None, samples: Samples
+) -> tuple[torch.Tensor | None, float]:
+    """``coordinates(samples)``, the network's input for every voxel, and the seconds it took.
+
+    ``(None, 0.0)`` without a callable (the voxel grid).
+    """
+    if coordinates is None:
+        return None, 0.0
+    start = time.perf_counter()
+    voxels = coordinates(samples)
+    return voxels, time.perf_counter() - start
+
+
 def seeded_generator(seed: int) -> torch.Generator:
     """Seed torch's global state (weight initialisation) and return a minibatch generator."""
     seed = check_int("seed", seed, low=0)
@@ -300,11 +314,7 @@ def reconstruct_from_samples(
     dev = resolve_device(device)
     samples = operator.expand(y)
     with torch_threads(threads):
-        voxels, coordinate_seconds = None, 0.0
-        if coordinates is not None:
-            tic = time.perf_counter()
-            voxels = coordinates(samples)
-            coordinate_seconds = time.perf_counter() - tic
+        voxels, coordinate_seconds = timed_coordinates(coordinates, samples)
         generator = seeded_generator(seed)
         net = Siren(**model).to(dev)
         coords, flat = sample_coordinates(samples.known)

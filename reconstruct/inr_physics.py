@@ -41,6 +41,7 @@ from .inr import (
     resolve_device,
     sample_coordinates,
     seeded_generator,
+    timed_coordinates,
 )
 from .inr_fast import MODEL, motion_input
 from .progress import Iterations, check_budget, check_measurement, torch_threads
@@ -143,9 +144,7 @@ def inr_physics(
         raise ValueError("the operator maps every voxel to zero: nothing to fit")
     with torch_threads(threads):
         samples = operator.expand(y) if coordinates or warm_start > 0 else None
-        tic = time.perf_counter()
-        voxels = coordinates(samples) if coordinates else None
-        coordinate_seconds = time.perf_counter() - tic if coordinates else 0.0
+        voxels, coordinate_seconds = timed_coordinates(coordinates, samples)
         generator = seeded_generator(seed)
         net = Siren(**MODEL, bf16=bf16).to(dev)
         coords = (_coordinates(flat, shape) if voxels is None else voxels[torch.from_numpy(flat)]).to(dev)

@@ -133,11 +133,11 @@ def estimate_motion(
         best = cost.argmin(dim=1)  # (T, blocks)
         if refine_reach > reach:
             # only the winners' neighbours (and theirs, for the parabola) over the pooled frames are needed
-            needed = _window_sums(_around(best, velocities, 2.001 * step).float(), window) > 0
+            distance = _distance_to_winners(best, velocities)
+            needed = _window_sums((distance <= 2.001 * step).float(), window) > 0
             far = _matching_costs(frames, where, dense, moves, scale, (reach, refine_reach), shape, needed=needed)
             cost = cost + _window_sums(far, window)
-            near = _around(best, velocities, 1.001 * step)
-            best = torch.where(near, cost, torch.inf).argmin(dim=1)
+            best = torch.where(distance <= 1.001 * step, cost, torch.inf).argmin(dim=1)
         velocity = velocities[best]  # (T, blocks, 2)
         if subpixel:
             # a block matched as static stays static: it would otherwise drift along its trajectory
@@ -200,9 +200,9 @@ def _window_sums(values: torch.Tensor, window: int) -> torch.Tensor:
     return pooled[(t + window + 1).clamp(max=T)] - pooled[(t - window).clamp(min=0)]
 
 
-def _around(best: torch.Tensor, velocities: torch.Tensor, radius: float) -> torch.Tensor:
-    """Which candidates (T, C, B) lie within ``radius`` (px/frame, on both axes) of the winners ``best`` (T, B)."""
-    return (velocities[:, None, None] - velocities[best]).abs().amax(dim=-1).permute(1, 0, 2) <= radius
+def _distance_to_winners(best: torch.Tensor, velocities: torch.Tensor) -> torch.Tensor:
+    """Distance (T, C, B) of every candidate from the winners ``best`` (T, B): px/frame, the larger of the two axes."""
+    return (velocities[:, None, None] - velocities[best]).abs().amax(dim=-1).permute(1, 0, 2)
 
 
 def _parabola_offset(cost: torch.Tensor, best: torch.Tensor) -> torch.Tensor:
