@@ -26,10 +26,10 @@ from pathlib import Path
 import numpy as np
 from _common import VIDEOS, load_cacti, machine_line
 
-from optics_sim.bench_model import BenchSetup, CameraConfig, simulate_bench
+from optics_sim.bench import BenchSetup, CameraConfig, take_shot
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.render.render import RenderConfig
-from optics_sim.streak import StreakOperator
+from optics_sim.render.config import RenderConfig
+from physics import StreakOperator
 from reconstruct import reconstruct, video_metrics
 
 
@@ -63,17 +63,17 @@ def main() -> None:
             video = load_cacti(name, T)
             mask = make_mask(MaskConfig("spca", T), video.shape[1:]).mask
             ideal = StreakOperator(mask, T)
-            shot = simulate_bench(setup, video, mask, seed=0, log=lambda _: None)
+            shot = take_shot(setup, video, mask, seed=0, log=lambda _: None)
             row = {
                 "video": name,
                 "T": T,
-                "calibration_residual_px": float(shot["calibration"].residual_px),
-                "magnification_px": float(shot["calibration"].magnification_px),
-                "bench_seconds": {k: round(v, 2) for k, v in shot["seconds"].items()},
+                "calibration_residual_px": float(shot.calibration.residual_px),
+                "magnification_px": float(shot.calibration.magnification_px),
+                "bench_seconds": {k: round(v, 2) for k, v in shot.seconds.items()},
             }
             for method in methods:
                 row[f"ideal/{method}"] = score(video, ideal.forward(video), ideal, method, args.budget_s)
-                row[f"bench/{method}"] = score(video, shot["measurement"], shot["operator"], method, args.budget_s)
+                row[f"bench/{method}"] = score(video, shot.measurement, shot.operator, method, args.budget_s)
             rows.append(row)
             print(json.dumps(row), flush=True)
 

@@ -24,7 +24,7 @@ from _common import load_cacti, machine_line
 from skimage.restoration import denoise_tv_chambolle
 
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.streak import StreakOperator
+from physics import StreakOperator
 from reconstruct import video_metrics
 from reconstruct.gaptv import gaptv
 from reconstruct.interpolation import scattered_interpolation

@@ -18,9 +18,10 @@ import time
 import numpy as np
 
 import optics_sim  # noqa: F401  (libLLVM before drjit)
-from optics_sim.optics.bench import BenchConfig
+from optics_sim.bench import BenchSetup, effective_setup
 from optics_sim.optics.tracer import cached_tracer
-from optics_sim.render.render import BenchRenderer, RenderConfig, render_steps
+from optics_sim.render.config import RenderConfig
+from optics_sim.render.engine import make_engine, render_steps
 
 
 def bare_tracer_rays_per_s(tracer, bench, spp: int, repeats: int = 3) -> float:
@@ -61,7 +62,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--full", action="store_true", help="render all 124 steps of T = 31 x 4")
     args = parser.parse_args()
-    bench = BenchConfig()
+    bench = effective_setup(BenchSetup(), (256, 256), 31).bench  # the bench of a 256 x 256, T = 31 run
     start = time.perf_counter()
     tracer = cached_tracer(bench)
     print(f"tracer setup (layout, best focus): {time.perf_counter() - start:.2f} s")
@@ -73,9 +74,9 @@ def main() -> None:
     print(f"{'mode':<10}{'spp':>6}{'load s':>9}{'first s':>9}{'step s':>9}{'Mpaths/s':>10}{'cached':>8}")
     per_step_64 = {}
     for emissive in (False, True):
-        cfg = RenderConfig(emissive_dmd=emissive, diffraction=False)
+        cfg = RenderConfig(emissive_dmd=emissive, diffraction=False, spp=64)
         start = time.perf_counter()
-        renderer = BenchRenderer(bench, cfg, tracer=tracer)
+        renderer = make_engine(bench, cfg, tracer=tracer)
         load = time.perf_counter() - start
         for spp in (16, 64, 256):
             times, hits = step_times(renderer, video[0] * mask, spp)
@@ -88,13 +89,11 @@ def main() -> None:
     for spp in (16, 64, 256):
         print(f"bare tracer, {spp:>3} rays/pixel: {bare_tracer_rays_per_s(tracer, bench, spp) / 1e6:.1f} M rays/s")
     renderer, _ = per_step_64[False]
-    period = 1e-4
-    timeline = [(k * period, (k + 1) * period, k) for k in range(31)]
+    quarter = 1e-4 / 4
+    timeline = [(s * quarter, (s + 1) * quarter, s // 4) for s in range(124)]
     steps = 124 if args.full else 8
-    sub = RenderConfig(diffraction=False, sub_steps=4)
-    renderer.cfg = sub
     start = time.perf_counter()
-    result = render_steps(renderer, video * mask, timeline[: (steps + 3) // 4])
+    result = render_steps(renderer, video * mask, timeline[:steps])
     elapsed = time.perf_counter() - start
     total = elapsed / result.images.shape[0] * 124
     label = "measured" if args.full else f"extrapolated from {result.images.shape[0]} steps"

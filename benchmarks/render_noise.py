@@ -19,10 +19,11 @@ import numpy as np
 from _common import machine_line
 
 import optics_sim  # noqa: F401  (libLLVM before drjit)
-from optics_sim.bench_model import BenchSetup, effective_setup
+from optics_sim.bench import BenchSetup, effective_setup
 from optics_sim.coded_aperture import MaskConfig, make_mask
 from optics_sim.optics.tracer import cached_tracer
-from optics_sim.render.render import BenchRenderer, RenderConfig
+from optics_sim.render.config import RenderConfig
+from optics_sim.render.engine import make_engine
 
 BUDGETS = {"mitsuba": [16, 64, 256], "light_trace": [256, 1024, 4096]}  # spp / rays per lit mirror
 
@@ -41,7 +42,7 @@ def main() -> None:
         for budget in budgets:
             key = "spp" if engine == "mitsuba" else "rays_per_mirror"
             cfg = RenderConfig(engine=engine, diffraction=False, **{key: budget})
-            renderer = BenchRenderer(bench, cfg, tracer=tracer)
+            renderer = make_engine(bench, cfg, tracer=tracer)
             renderer.render(pattern, t0, t1, seed=99)  # compile
             tic = time.perf_counter()
             a = renderer.render(pattern, t0, t1, seed=1)

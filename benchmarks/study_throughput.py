@@ -18,6 +18,7 @@ import contextlib
 import tempfile
 from pathlib import Path
 
+from optics_sim.bench import calibration as calibration_module
 from optics_sim.study import default_workers, parse_study, run_study
 
 
@@ -39,14 +40,13 @@ def _run(model: str, points: int, workers: int) -> dict:
 @contextlib.contextmanager
 def _no_artifact_cache():
     """Make the bench model rebuild its calibration for every point."""
-    from optics_sim import bench_model
 
-    original = bench_model.artifact_cache
-    bench_model.artifact_cache = lambda key, build, **_: build()
+    original = calibration_module.artifact_cache
+    calibration_module.artifact_cache = lambda key, build, **_: build()
     try:
         yield
     finally:
-        bench_model.artifact_cache = original
+        calibration_module.artifact_cache = original
 
 
 def main() -> None:
@@ -61,22 +61,15 @@ def main() -> None:
         s = _run("ideal", args.points, workers)
         rows.append(("ideal", f"local, {workers} worker(s)", "-", s["ran"], s["seconds"]))
     try:
-        from optics_sim.pipeline import MODELS
-    except ImportError:
-        MODELS = ("ideal",)
-    if "bench" not in MODELS:
-        print("bench model not available in optics_sim.pipeline.MODELS: skipped")
+        _run("bench", 1, 1)  # warm-up: Mitsuba's kernels compile on first use, not part of either figure
+    except RuntimeError as err:
+        print(f"bench model skipped: its points fail ({err}); see parts/*.json of a study for the error")
     else:
-        try:
-            _run("bench", 1, 1)  # warm-up: Mitsuba's kernels compile on first use, not part of either figure
-        except RuntimeError as err:
-            print(f"bench model skipped: its points fail ({err}); see parts/*.json of a study for the error")
-        else:
-            with _no_artifact_cache():
-                s = _run("bench", args.bench_points, 1)
-            rows.append(("bench", "in-process", "rebuilt per point", s["ran"], s["seconds"]))
+        with _no_artifact_cache():
             s = _run("bench", args.bench_points, 1)
-            rows.append(("bench", "in-process", "artifact_cache", s["ran"], s["seconds"]))
+        rows.append(("bench", "in-process", "rebuilt per point", s["ran"], s["seconds"]))
+        s = _run("bench", args.bench_points, 1)
+        rows.append(("bench", "in-process", "artifact_cache", s["ran"], s["seconds"]))
 
     print(f"{'model':<6} {'executor':<20} {'calibration':<18} {'points':>6} {'seconds':>8} {'points/min':>10}")
     for model, executor, calibration, n, seconds in rows:

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.streak import StreakOperator
+from physics import StreakOperator
 from reconstruct import reconstruct, video_metrics
 from scenes import load_scene
 

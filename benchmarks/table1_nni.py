@@ -12,7 +12,7 @@ import numpy as np
 from _common import VIDEOS, load_cacti, machine_line
 
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.streak import StreakOperator
+from physics import StreakOperator
 from reconstruct import reconstruct, video_metrics
 
 PAPER = {  # Table 1 of the paper, NNI row, on its own 10 videos

@@ -13,6 +13,7 @@ Run: ``python benchmarks/trace.py [--rows 400 --cols 400 --spp 16 64 256 --steps
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import time
 
@@ -20,7 +21,7 @@ import drjit as dr
 import numpy as np
 from drjit.llvm.ad import PCG32, Array2f, Array2f64, Float, Float64, UInt32, UInt64
 
-from optics_sim.optics.bench import BenchConfig
+from optics_sim.bench import BenchSetup, effective_setup
 from optics_sim.optics.tracer import RelayTracer
 
 CHUNK = 1 << 22
@@ -78,7 +79,8 @@ def main(argv=None):
     # A random sub-micrometre defocus (depth of focus: ~40 um) changes the kernel's literals, so the first step
     # really compiles instead of loading Dr.Jit's on-disk kernel cache.
     cold = float(np.random.default_rng().uniform(0.05, 0.5))
-    tracer = RelayTracer(BenchConfig(roi_rows=args.rows, roi_cols=args.cols, defocus_um=cold))
+    bench = effective_setup(BenchSetup(), (256, 256), 31).bench
+    tracer = RelayTracer(dataclasses.replace(bench, roi_rows=args.rows, roi_cols=args.cols, defocus_um=cold))
     print(f"tracer set-up (layout + best focus): {time.perf_counter() - t0:.2f} s")
     print(f"machine: {platform.machine()}, {dr.thread_count()} Dr.Jit threads, LLVM backend")
     print(f"region {args.rows} x {args.cols}, chunks of {CHUNK} rays\n")

@@ -1,6 +1,8 @@
 """``optics-sim``: the command line (also ``python -m optics_sim``).
 
-Thin: parses arguments into configuration objects and calls :mod:`optics_sim.pipeline`.
+Thin: parses arguments into configuration objects and calls :mod:`optics_sim.run`
+and :mod:`optics_sim.study`. Building the parser imports neither torch nor the
+renderer, so ``--help`` and bad flags answer at once.
 """
 
 from __future__ import annotations
@@ -9,7 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._validate import ParameterError, parse_size
+from physics._validate import ParameterError, parse_size
+
 from .coded_aperture import KINDS, LATTICES, MaskConfig
 from .config import load_toml, replace_dotted
 
@@ -29,14 +32,20 @@ def _parse_options(pairs: list[str]) -> dict:
     return options
 
 
-def _add_recon_args(p: argparse.ArgumentParser) -> None:
-    import reconstruct
+def _add_recon_args(p: argparse.ArgumentParser, default: str | None) -> None:
+    import reconstruct  # its registry only: the methods (and torch) load when one runs
 
     p.add_argument(
-        "--method", default="nni", choices=sorted(reconstruct.METHODS), help="reconstruction method (default: nni)"
+        "--method",
+        default=default,
+        choices=reconstruct.method_names(),
+        help=f"reconstruction method (default: {default or 'the configuration’s, else nni'})",
     )
     p.add_argument(
-        "--option", action="append", metavar="KEY=VALUE", help="method option, repeatable (e.g. time_budget_s=20)"
+        "--option",
+        action="append",
+        metavar="KEY=VALUE",
+        help="method option, repeatable (e.g. iterations=20); time budgets take inf for none",
     )
 
 
@@ -65,9 +74,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--photons", type=float, help="photons per unit sample for Poisson noise (0: off)")
     p.add_argument("--seed", type=int, help="noise and mask seed")
     p.add_argument(
-        "--set", action="append", metavar="DOTTED=VALUE", help="set any configuration value, e.g. --set scene.start=4"
+        "--set",
+        action="append",
+        metavar="DOTTED=VALUE",
+        help="set any configuration value (applied after the other flags), e.g. --set scene.start=4, "
+        "--set recon.options.iterations=20",
     )
-    _add_recon_args(p)
+    _add_recon_args(p, None)
     p.add_argument("--out", type=Path, default=Path("out/run"), help="output folder (default out/run)")
 
     p = sub.add_parser("optics", help="lens report: EFL/BFL, magnification, spots, distortion, PSFs")
@@ -105,13 +118,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mask", required=True, type=Path, help="mask .npy or .png")
     p.add_argument("--T", type=int, help="number of frames (default: from the shapes)")
     p.add_argument("--truth", type=Path, help="ground-truth video to score against")
-    _add_recon_args(p)
+    _add_recon_args(p, "nni")
     p.add_argument("--out", required=True, type=Path)
     return parser
 
 
 def _run_config(args):
-    from .pipeline import ReconConfig, RunConfig
+    """The run configuration: ``--config`` (or the defaults), then the flags, then ``--set``."""
+    from .run.config import ReconConfig, RunConfig
 
     config = load_toml(RunConfig, args.config) if args.config else RunConfig()
     updates = {
@@ -132,32 +146,39 @@ def _run_config(args):
     for key, value in updates.items():
         if value is not None:
             config = replace_dotted(config, key, value)
+    method = getattr(args, "method", None)
+    options = _parse_options(getattr(args, "option", None))
+    if method is not None or options:
+        # Another method starts from its own defaults: the saved options belong to the saved method.
+        same = method is None or method == config.recon.method
+        base = config.recon.options if same else {}
+        config = replace_dotted(config, "recon", ReconConfig(method or config.recon.method, {**base, **options}))
     for pair in args.set or []:
         key, value = next(iter(_parse_options([pair]).items()))
         config = replace_dotted(config, key, value)
-    if not hasattr(args, "method"):
-        return config
-    options = {**config.recon.options, **_parse_options(args.option)}
-    return replace_dotted(config, "recon", ReconConfig(args.method, options))
+    return config
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        from . import pipeline
-
         if args.command == "mask":
+            from .run.commands import mask_command
+
             rows, cols = parse_size("--size", args.size)
-            info = pipeline.mask_command(MaskConfig(args.kind, args.T, args.lattice, args.seed), (rows, cols), args.out)
+            info = mask_command(MaskConfig(args.kind, args.T, args.lattice, args.seed), (rows, cols), args.out)
             print(
                 f"mask {args.kind} T={args.T}: alpha={info['alpha']} beta={info['beta']} "
                 f"min_sq_distance={info['min_sq_distance']} density={info['density']:.3f} "
                 f"transmittance={info['transmittance']:.4f} -> {args.out}"
             )
         elif args.command == "run":
-            pipeline.run(_run_config(args), args.out)
+            from .run.pipeline import run
+
+            run(_run_config(args), args.out)
         elif args.command == "optics":
-            from .pipeline import RunConfig, optics_command
+            from .run.commands import optics_command
+            from .run.config import RunConfig
 
             config = load_toml(RunConfig, args.config) if args.config else RunConfig()
             summary = optics_command(config, args.out)
@@ -166,7 +187,9 @@ def main(argv: list[str] | None = None) -> int:
                 f"{summary['galvo_shear_mm_per_rad']:.2f} mm/rad -> {args.out}"
             )
         elif args.command == "render":
-            pipeline.render_command(_run_config(args), args.out)
+            from .run.commands import render_command
+
+            render_command(_run_config(args), args.out)
         elif args.command == "study":
             from .study import run_study
 
@@ -183,14 +206,15 @@ def main(argv: list[str] | None = None) -> int:
                 f"({summary['skipped']} already done) -> {summary['results']}"
             )
         elif args.command == "plot":
-            from .study_plots import plot_study
+            from .study.plots import plot_study
 
             for path in plot_study(args.dir):
                 print(path)
         elif args.command == "reconstruct":
-            from .pipeline import ReconConfig
+            from .run.commands import reconstruct_command
+            from .run.config import ReconConfig
 
-            pipeline.reconstruct_command(
+            reconstruct_command(
                 args.measurement,
                 args.mask,
                 args.out,

@@ -21,7 +21,7 @@ from typing import Literal
 
 import numpy as np
 
-from ._validate import ParameterError, check_choice, check_int
+from physics._validate import ParameterError, check_choice, check_int
 
 KINDS = ("spca", "random", "bernoulli")
 LATTICES = ("square", "diamond")

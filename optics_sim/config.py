@@ -19,7 +19,7 @@ from typing import Any, TypeVar
 import tomli_w
 import tomllib
 
-from ._validate import ParameterError
+from physics._validate import ParameterError
 
 C = TypeVar("C")
 
@@ -110,7 +110,11 @@ def from_dict(cls: type[C], data: dict[str, Any], *, prefix: str = "") -> C:
 
 
 def replace_dotted(config: C, dotted: str, value, *, _prefix: str = "") -> C:
-    """Return a copy of ``config`` with the field at ``dotted`` (e.g. ``"sensor.read_noise_e"``) set."""
+    """Return a copy of ``config`` with the field at ``dotted`` (e.g. ``"sensor.read_noise_e"``) set.
+
+    A name may go on into a table field (``"recon.options.iterations"``): the key is set
+    in a copy of the table. The changed dataclasses validate themselves again.
+    """
     head, _, rest = dotted.partition(".")
     names = {f.name for f in dataclasses.fields(config)}
     full = _prefix + dotted
@@ -118,6 +122,8 @@ def replace_dotted(config: C, dotted: str, value, *, _prefix: str = "") -> C:
         raise ParameterError(full, value, f"unknown key {head!r}; allowed: " + ", ".join(sorted(names)))
     if rest:
         child = getattr(config, head)
+        if isinstance(child, dict):
+            return dataclasses.replace(config, **{head: _replace_in_table(child, rest, value)})
         if not dataclasses.is_dataclass(child):
             raise ParameterError(full, value, f"{head!r} has no sub-keys")
         return dataclasses.replace(config, **{head: replace_dotted(child, rest, value, _prefix=_prefix + head + ".")})
@@ -131,13 +137,34 @@ def replace_dotted(config: C, dotted: str, value, *, _prefix: str = "") -> C:
         raise ParameterError(full, value, err.allowed) from None
 
 
+def _replace_in_table(table: dict, dotted: str, value) -> dict:
+    head, _, rest = dotted.partition(".")
+    if rest:
+        child = table.get(head, {})
+        value = _replace_in_table(child if isinstance(child, dict) else {}, rest, value)
+    return {**table, head: value}
+
+
 def get_dotted(config, dotted: str):
-    """Return the value at a dotted name."""
+    """Return the value at a dotted name (into table fields too, as :func:`replace_dotted`)."""
     value = config
     for part in dotted.split("."):
-        if not hasattr(value, part):
+        if isinstance(value, dict) and part in value:
+            value = value[part]
+        elif dataclasses.is_dataclass(value) and hasattr(value, part):
+            value = getattr(value, part)
+        else:
             raise ParameterError(dotted, None, f"unknown key {part!r}")
-        value = getattr(value, part)
+    return value
+
+
+def require_derived(name: str, value, source: str):
+    """``value`` of a setting that a bench setup derives (``optics_sim.bench.setup``), else a ParameterError.
+
+    Standalone use of a component (a tracer, a render engine, a drive) must set it itself.
+    """
+    if value is None:
+        raise ParameterError(name, None, f"a value: set it, or let a bench setup derive it from {source}")
     return value
 
 

@@ -3,11 +3,12 @@
 The DMD shows frame k of the animation during ``[k / frame_rate, (k + 1) / frame_rate)``
 (time 0 is the animation start). The sensor integrates from ``exposure_start_s`` to
 ``exposure_end_s``, which may begin before and end after the animation; the DMD is
-dark outside it. While a frame is shown the galvo keeps sweeping, so each frame is
-cut into sub-steps short enough that the image moves less than ``max_step_px``
-sensor pixels within one: ``substeps = ceil(|shear_px_per_frame| / max_step_px)``.
-The renderer evaluates the galvo (``optics_sim.optics.galvo``) at each step's
-mid-time; this module deals in seconds only.
+dark outside it. While a frame is shown the galvo keeps sweeping; the render engines
+sample the time of every ray within a step, so the sweep is motion blur and one step
+per frame is exact for them (``substeps = 1``). ``substeps = "auto"`` cuts each frame
+into sub-steps short enough that the image moves less than ``max_step_px`` sensor
+pixels within one, ``ceil(|shear_px_per_frame| / max_step_px)``, for a renderer that
+holds the galvo still within a step. This module deals in seconds only.
 """
 
 from __future__ import annotations
@@ -18,7 +19,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._validate import ParameterError, check_int, check_positive
+from physics._validate import ParameterError, check_int, check_positive
+
+from .config import require_derived
 
 DARK_FRAME = -1
 
@@ -31,34 +34,42 @@ class ExposureConfig:
     ----------
     frame_rate_hz : float
         DMD pattern rate (the paper displays its animations at 10 kHz).
-    n_frames : int
-        Number of animation frames T.
+    n_frames : int or None
+        Number of animation frames T. None: the run's ``mask.T``, set by the bench
+        setup (:func:`optics_sim.bench.setup.effective_setup`).
     exposure_start_s : float
         Exposure start relative to the animation start in seconds (negative: before).
     exposure_end_s : float or None
         Exposure end relative to the animation start; None means the end of the
         animation, ``n_frames / frame_rate_hz``.
     substeps : int or "auto"
-        Sub-steps per full DMD frame, or ``"auto"`` to choose them from the shear
-        per frame (see :func:`substeps_for_shear`).
+        Sub-steps per full DMD frame (1: the render engines blur the sweep within a
+        step themselves), or ``"auto"`` to choose them from the shear per frame (see
+        :func:`substeps_for_shear`).
     max_step_px : float
         Largest image motion within one sub-step, in sensor pixels, for ``"auto"``.
     """
 
     frame_rate_hz: float = 10_000.0
-    n_frames: int = 16
+    n_frames: int | None = None
     exposure_start_s: float = 0.0
     exposure_end_s: float | None = None
-    substeps: int | str = "auto"
+    substeps: int | str = 1
     max_step_px: float = 0.25
 
     def __post_init__(self):
         check_positive("frame_rate_hz", self.frame_rate_hz)
+        for name in ("exposure_start_s", "exposure_end_s"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value)):
+                raise ParameterError(name, value, "must be a finite time in seconds")
+        if self.substeps != "auto":
+            check_int("substeps", self.substeps, low=1)
+        check_positive("max_step_px", self.max_step_px)
+        if self.n_frames is None:
+            return  # the checks against the animation wait for T (a bench setup sets it)
         check_int("n_frames", self.n_frames, low=1)
         start, end = self.exposure_start_s, self.end_s
-        for name, value in (("exposure_start_s", start), ("exposure_end_s", end)):
-            if not math.isfinite(value):
-                raise ParameterError(name, value, "must be a finite time in seconds")
         if end <= start:
             raise ParameterError(
                 "exposure_end_s",
@@ -71,9 +82,6 @@ class ExposureConfig:
                 (start, end),
                 f"the exposure [{start}, {end}] s misses the animation [0, {self.animation_s}] s",
             )
-        if self.substeps != "auto":
-            check_int("substeps", self.substeps, low=1)
-        check_positive("max_step_px", self.max_step_px)
 
     @property
     def frame_period_s(self) -> float:
@@ -81,9 +89,14 @@ class ExposureConfig:
         return 1.0 / self.frame_rate_hz
 
     @property
+    def frames(self) -> int:
+        """``n_frames``, which must be set (or derived from ``mask.T``)."""
+        return require_derived("exposure.n_frames", self.n_frames, "mask.T")
+
+    @property
     def animation_s(self) -> float:
         """Duration of the animation in seconds."""
-        return self.n_frames / self.frame_rate_hz
+        return self.frames / self.frame_rate_hz
 
     @property
     def end_s(self) -> float:
@@ -207,7 +220,7 @@ def build_timeline(config: ExposureConfig, *, shear_px_per_frame: float | None =
         edges.append(np.array([start, 0.0]))
         frames.append(np.array([DARK_FRAME]))
     first = max(0, int(math.floor(start / period)))
-    last = min(config.n_frames - 1, int(math.ceil(end / period)) - 1)
+    last = min(config.frames - 1, int(math.ceil(end / period)) - 1)
     for k in range(first, last + 1):
         lo, hi = max(start, k * period), min(end, (k + 1) * period)
         if hi - lo <= 1e-9 * period:  # rounding slivers at frame boundaries

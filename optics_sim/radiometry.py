@@ -26,7 +26,7 @@ from functools import cache
 
 import numpy as np
 
-from ._validate import ParameterError, check_array, check_positive, check_range
+from physics._validate import ParameterError, check_array, check_positive, check_range
 
 PLANCK_J_S = 6.62607015e-34
 LIGHT_SPEED_M_PER_S = 299_792_458.0

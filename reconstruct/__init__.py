@@ -1,22 +1,34 @@
 """Reconstruction of COSUP videos from one streak measurement.
 
-Solvers take ``(y, operator)``; see :mod:`reconstruct.registry`. This package never
-imports the renderer (mitsuba, drjit): it needs a measurement, a mask and a calibration.
+Solvers take ``(y, operator)`` with the operator a :class:`physics.ForwardOperator`;
+see :mod:`reconstruct.registry`. This package imports ``physics`` only: never the
+simulator (``optics_sim``), the renderer (mitsuba, drjit) or the scenes.
 
 Methods: ``nni``, ``linear``, ``cubic`` (per-frame interpolation of the expanded
 samples), ``motion`` (motion-compensated interpolation), ``gaptv``, ``inr-paper``,
 ``inr`` (the fast space-time INR), ``inr-physics`` (fitted through the forward model);
-see ``docs/reconstruction.md``.
+see ``docs/reconstruction.md``. Each is imported on first use.
 """
 
-from . import gaptv, inr_fast, inr_paper, inr_physics, interpolation, motion  # noqa: F401  (register methods)
 from .metrics import psnr_per_frame, ssim_per_frame, video_metrics
-from .registry import METHODS, Reconstruction, get_method, reconstruct, register_method
+from .registry import (
+    METHODS,
+    Reconstruction,
+    check_options,
+    get_method,
+    method_names,
+    method_options,
+    reconstruct,
+    register_method,
+)
 
 __all__ = [
     "METHODS",
     "Reconstruction",
+    "check_options",
     "get_method",
+    "method_names",
+    "method_options",
     "psnr_per_frame",
     "reconstruct",
     "register_method",

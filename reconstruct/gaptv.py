@@ -1,8 +1,9 @@
 """GAP-TV: generalised alternating projection with a total-variation prior (Yuan, 2016).
 
 Each iteration projects the estimate onto the measurement with the row sums of
-``A A^T`` (its diagonal, the exact projection, for the shear operator of eq. 1; a
-majorising diagonal, so a convergent step, for blurred or resampled models), then
+``A A^T`` (:meth:`physics.ForwardOperator.row_sums_AAt`: its diagonal, the exact
+projection, for the shear operator of eq. 1; a majorising diagonal, so a convergent
+step, for blurred or resampled models), then
 denoises it with TV (:func:`reconstruct.tv.denoise_tv`, 2-D per frame or space-time),
 for all frames at once. The accelerated variant adds the measurement residual back
 into the target (``y1 += y - A x``). Works for any operator that offers ``forward``
@@ -16,12 +17,12 @@ import time
 import numpy as np
 import torch
 
-from optics_sim._validate import check_choice, check_positive
+from physics._validate import check_choice, check_positive
 
 from .interpolation import nni, scattered_interpolation
 from .motion import motion_compensated_interpolation
-from .progress import Iterations, check_measurement
-from .registry import Reconstruction, register_method
+from .progress import Iterations
+from .registry import Reconstruction
 from .tv import denoise_tv
 
 INITS = ("expand", "nni", "linear", "cubic", "motion")
@@ -40,18 +41,6 @@ def initial_estimate(y: np.ndarray, operator, init: str) -> np.ndarray:
     return scattered_interpolation(samples, init)
 
 
-def majorising_diagonal(operator, target: torch.Tensor) -> torch.Tensor:
-    """``A A^T 1``: the row sums of ``A A^T``, a diagonal that majorises it.
-
-    For a non-negative operator ``diag(A A^T 1) >= A A^T``, so the projection with its
-    inverse never overshoots; for eq. 1 (``A A^T`` diagonal) it is ``diag(A A^T)`` itself,
-    GAP's exact projection.
-    """
-    ones = torch.ones_like(target)
-    return operator.forward(operator.adjoint(ones)).to(target.dtype)
-
-
-@register_method("gaptv")
 def gaptv(
     y,
     operator,
@@ -105,14 +94,14 @@ def gaptv(
         estimate is the video), ``seconds``.
     """
     start = time.perf_counter()
-    y = check_measurement(y, operator)
+    y = operator.check_measurement(y)
     tv_weight = check_positive("tv_weight", tv_weight)
     step = check_positive("step", step)
     loop = Iterations(iterations, time_budget_s, progress=progress, desc="gaptv")
     x = torch.from_numpy(np.ascontiguousarray(initial_estimate(y, operator, init)))
     init_seconds = time.perf_counter() - start
     target = torch.from_numpy(y)
-    diag = majorising_diagonal(operator, target)
+    diag = operator.row_sums_AAt(target)
     inverse = torch.where(diag > 0, 1.0 / diag.clamp_min(1e-12), torch.zeros_like(diag))
     y1 = torch.zeros_like(target)
     norm_y = float(torch.linalg.vector_norm(target)) or 1.0

@@ -14,7 +14,7 @@ import time
 import numpy as np
 from scipy import interpolate, ndimage, spatial
 
-from .registry import Reconstruction, register_method
+from .registry import Reconstruction
 
 
 def _nearest_fill(values: np.ndarray, known: np.ndarray, indices=None) -> tuple[np.ndarray, np.ndarray]:
@@ -25,7 +25,6 @@ def _nearest_fill(values: np.ndarray, known: np.ndarray, indices=None) -> tuple[
     return values[tuple(indices)], indices
 
 
-@register_method("nni")
 def nni(y, operator) -> Reconstruction:
     """Nearest-neighbour interpolation of each frame's samples.
 
@@ -73,7 +72,7 @@ def _scattered(values: np.ndarray, known: np.ndarray, kind: str) -> np.ndarray:
 
 
 def scattered_interpolation(samples, kind: str) -> np.ndarray:
-    """Interpolate each frame of :class:`~optics_sim.streak.Samples` with ``kind``.
+    """Interpolate each frame of :class:`~physics.Samples` with ``kind``.
 
     Parameters
     ----------
@@ -113,7 +112,7 @@ def _interpolation_method(kind: str):
     Reconstruction
         ``video`` (T, H, W); ``info['seconds']``.
     """
-    return register_method(kind)(method)
+    return method
 
 
 linear = _interpolation_method("linear")

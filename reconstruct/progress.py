@@ -1,58 +1,37 @@
-"""Run control shared by the iterative methods: input checks, the stop rule, progress, threads.
+"""Run control shared by the iterative methods: the stop rule, progress, threads.
 
 An iterative method loops over :class:`Iterations`, which stops after ``iterations``
 steps or once ``time_budget_s`` seconds have passed, whichever comes first, and shows
-a tqdm bar when ``progress`` is on and stderr is a terminal.
+a tqdm bar when ``progress`` is on and stderr is a terminal. ``time_budget_s=None``
+or ``inf`` sets no wall-clock budget; only then does a seeded run repeat bit for bit
+whatever the machine's load.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import sys
 import time
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
-from optics_sim._validate import ParameterError, check_array, check_int, check_positive
-
-
-def check_measurement(y, operator) -> np.ndarray:
-    """Return ``y`` as float32 after checking it is finite and fits ``operator``.
-
-    Raises
-    ------
-    ParameterError
-        ``y`` with NaN/Inf or the wrong number of dimensions; ``T`` when the
-        measurement is narrower than the operator's T frames need; ``mask`` when the
-        rows (or the width) of the measurement do not match the operator's mask.
-    """
-    y = check_array("y", y, ndim=2).astype(np.float32)
-    want = tuple(operator.measurement_shape)
-    T, H, W = operator.video_shape
-    if y.shape == want:
-        return y
-    if y.shape[0] != want[0]:
-        raise ParameterError(
-            "mask", (H, W), f"its {want[0]} sensor rows do not match the measurement's {y.shape[0]} rows"
-        )
-    if y.shape[1] < want[1]:
-        raise ParameterError(
-            "T",
-            T,
-            f"too large: {T} frames of a {H}x{W} mask need a measurement "
-            f"{want[1]} columns wide, this one has {y.shape[1]}",
-        )
-    raise ParameterError("mask", (H, W), f"with T={T} it gives a {want} measurement, not {y.shape}")
+from physics._validate import ParameterError, check_int
 
 
 def check_budget(iterations, time_budget_s) -> tuple[int, float | None]:
-    """Validate an iteration count (>= 1) and an optional time budget (seconds, > 0)."""
+    """Validate an iteration count (>= 1) and an optional time budget (seconds, > 0).
+
+    An infinite budget (``inf``, which a TOML configuration can hold) is no budget:
+    returned as ``None``.
+    """
     iterations = check_int("iterations", iterations, low=1)
-    if time_budget_s is not None:
-        time_budget_s = check_positive("time_budget_s", time_budget_s)
-    return iterations, time_budget_s
+    if time_budget_s is None:
+        return iterations, None
+    if isinstance(time_budget_s, bool) or not isinstance(time_budget_s, (int, float)) or not time_budget_s > 0:
+        raise ParameterError("time_budget_s", time_budget_s, "a number of seconds > 0, or inf / None for no budget")
+    return iterations, None if math.isinf(time_budget_s) else float(time_budget_s)
 
 
 class Iterations:

@@ -1,16 +1,24 @@
 """The reconstruction methods by name; each takes ``(y, operator, **options)``.
 
-A method returns a :class:`Reconstruction`. The operator is any forward model that
-offers ``video_shape`` and ``expand(y)`` (and, for the iterative methods, ``forward``,
-``adjoint`` on numpy and torch arrays); methods never look inside it further.
+A method returns a :class:`Reconstruction`. The operator is a
+:class:`physics.ForwardOperator`; methods use only its contract (``expand``,
+``forward``, ``adjoint``, ``row_sums_AAt``, ...), never its internals.
+
+The built-in methods are named here with the function that implements them and are
+imported on first use, so that listing or checking a method (a command line, a
+configuration) does not load torch. :func:`register_method` adds a method of one's own.
 """
 
 from __future__ import annotations
 
+import importlib
+import inspect
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from physics._validate import ParameterError, check_choice
 
 
 @dataclass
@@ -30,11 +38,22 @@ class Reconstruction:
 
 
 Method = Callable[..., Reconstruction]
-METHODS: dict[str, Method] = {}
+
+METHODS: dict[str, str | Method] = {
+    "nni": "reconstruct.interpolation:nni",
+    "linear": "reconstruct.interpolation:linear",
+    "cubic": "reconstruct.interpolation:cubic",
+    "motion": "reconstruct.motion.method:motion",
+    "gaptv": "reconstruct.gaptv:gaptv",
+    "inr-paper": "reconstruct.inr.paper:inr_paper",
+    "inr": "reconstruct.inr.space_time:inr",
+    "inr-physics": "reconstruct.inr.physics_aware:inr_physics",
+}
+"""Method name -> the function, or ``"module:function"`` until it is first used."""
 
 
 def register_method(name: str):
-    """Decorator adding a reconstruction function to :data:`METHODS`."""
+    """Decorator adding a reconstruction function ``fn(y, operator, *, ...)`` to :data:`METHODS`."""
 
     def wrap(fn: Method) -> Method:
         METHODS[name] = fn
@@ -43,16 +62,51 @@ def register_method(name: str):
     return wrap
 
 
+def method_names() -> list[str]:
+    """The registered method names, sorted."""
+    return sorted(METHODS)
+
+
 def get_method(name: str) -> Method:
-    """Return the method called ``name`` or raise naming the available ones."""
-    if name not in METHODS:
-        raise ValueError(f"method={name!r} is not allowed: must be one of " + ", ".join(map(repr, sorted(METHODS))))
-    return METHODS[name]
+    """Return the method called ``name`` (importing it on first use) or raise naming the available ones."""
+    check_choice("method", name, method_names())
+    entry = METHODS[name]
+    if isinstance(entry, str):
+        module, _, attribute = entry.partition(":")
+        entry = METHODS[name] = getattr(importlib.import_module(module), attribute)
+    return entry
+
+
+def method_options(name: str) -> dict[str, object]:
+    """The options of method ``name`` (its keyword-only parameters) and their defaults."""
+    parameters = inspect.signature(get_method(name)).parameters.values()
+    return {p.name: p.default for p in parameters if p.kind is inspect.Parameter.KEYWORD_ONLY}
+
+
+def check_options(name: str, options: dict, *, prefix: str = "options") -> dict:
+    """Return ``options`` if method ``name`` takes every one of them, else a ParameterError naming the first other.
+
+    Parameters
+    ----------
+    name : str
+        Method name.
+    options : dict
+        Keyword options for the method.
+    prefix : str
+        Dotted prefix of the options in error messages (e.g. ``recon.options``).
+    """
+    allowed = method_options(name)
+    for key, value in options.items():
+        if key not in allowed:
+            takes = ", ".join(sorted(allowed)) or "no options"
+            raise ParameterError(f"{prefix}.{key}", value, f"not an option of method {name!r}, which takes {takes}")
+    return options
 
 
 def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:
-    """Reconstruct the video behind measurement ``y`` with ``method``."""
+    """Reconstruct the video behind measurement ``y`` with ``method`` (options checked first)."""
     y = np.asarray(y, dtype=np.float32)
     if not np.all(np.isfinite(y)):
-        raise ValueError("y contains NaN or Inf values: the measurement must be finite")
+        raise ParameterError("y", y, "must be finite: the measurement contains NaN or Inf values")
+    check_options(method, options)
     return get_method(method)(y, operator, **options)

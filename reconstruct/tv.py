@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from optics_sim._validate import check_int, check_positive
+from physics._validate import check_int, check_positive
 
 
 def _gradient(

@@ -1,4 +1,4 @@
-"""Dynamic scenes and video loaders; the bottom layer (imports nothing of ours).
+"""Dynamic scenes and video loaders; on the operator contract layer (imports only ``physics``).
 
 Every video is a float32 ``(T, H, W)`` array in [0, 1] (frame, row, column).
 
@@ -9,9 +9,13 @@ Every video is a float32 ``(T, H, W)`` array in [0, 1] (frame, row, column).
   ``bars``, ``moving_disc``, ``static_blocks``).
 """
 
-from ._validate import SceneError
+from physics._validate import ParameterError
+
 from .loaders import fit_size, load_video, normalise
 from .registry import SCENES, list_scenes, load_scene
+
+SceneError = ParameterError
+"""A scene parameter, or the content of a video file, is not allowed (the toolkit's one error class)."""
 
 __all__ = [
     "SCENES",

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._validate import SceneError, check_int, parse_size
+from physics._validate import ParameterError, check_int, parse_size
 
 #: Rec. 709 luma weights for R, G, B.
 LUMA_WEIGHTS = (0.2126, 0.7152, 0.0722)
@@ -73,7 +73,7 @@ def load_video(path, *, size=None, frames: int | None = None, start: int = 0) ->
     ------
     FileNotFoundError
         ``path`` does not exist.
-    SceneError
+    ParameterError
         Unsupported or unreadable file, missing ``orig`` key, wrong dimensionality,
         NaN/Inf values, fewer frames than requested, or a bad ``size``/``frames``/``start``.
     """
@@ -102,7 +102,7 @@ def _read(path: Path, stop: int | None) -> np.ndarray:
         return _read_npy(path)
     if suffix in VIDEO_SUFFIXES:
         return _read_video_file(path, stop)
-    raise SceneError("path", path, f"unsupported file type {suffix!r}; supported: {SUPPORTED}")
+    raise ParameterError("path", path, f"unsupported file type {suffix!r}; supported: {SUPPORTED}")
 
 
 def _read_mat(path: Path) -> np.ndarray:
@@ -111,22 +111,22 @@ def _read_mat(path: Path) -> np.ndarray:
     try:
         contents = scipy.io.loadmat(str(path), variable_names=["orig"])
     except NotImplementedError:
-        raise SceneError(
+        raise ParameterError(
             "path",
             path,
             "MATLAB v7.3 (HDF5) files are not supported; re-save with "
             "save(..., '-v7') or convert 'orig' to a .npy file",
         ) from None
     except Exception as exc:  # scipy raises several types for corrupt files
-        raise SceneError("path", path, f"could not be read as a MATLAB file ({exc})") from None
+        raise ParameterError("path", path, f"could not be read as a MATLAB file ({exc})") from None
     if "orig" not in contents:
         found = ", ".join(sorted(name for name, _, _ in scipy.io.whosmat(str(path)))) or "none"
-        raise SceneError(
+        raise ParameterError(
             "path", path, f"a .mat video needs an 'orig' (H, W, T) array; found: {found}"
         )
     orig = contents["orig"]
     if orig.ndim != 3:
-        raise SceneError("orig", orig, f"expected 3 dimensions (H, W, T), got {orig.ndim}")
+        raise ParameterError("orig", orig, f"expected 3 dimensions (H, W, T), got {orig.ndim}")
     return np.moveaxis(orig, -1, 0)
 
 
@@ -134,11 +134,11 @@ def _read_npy(path: Path) -> np.ndarray:
     try:
         array = np.load(path, allow_pickle=False, mmap_mode="r")
     except Exception as exc:
-        raise SceneError("path", path, f"could not be read as a .npy array ({exc})") from None
+        raise ParameterError("path", path, f"could not be read as a .npy array ({exc})") from None
     if array.ndim == 4:
         return _luminance(array, name=str(path), channel_axis=-1)
     if array.ndim != 3:
-        raise SceneError(
+        raise ParameterError(
             "path", path, f"a .npy video must be (T, H, W) or (T, H, W, 3), got shape {array.shape}"
         )
     return array
@@ -154,12 +154,12 @@ def _read_folder(path: Path, stop: int | None) -> np.ndarray:
         key=_natural_key,
     )
     if not files:
-        raise SceneError("path", path, f"folder holds no {'/'.join(FRAME_SUFFIXES)} frames")
+        raise ParameterError("path", path, f"folder holds no {'/'.join(FRAME_SUFFIXES)} frames")
     # Scaled per frame, so that frames of different dtypes stack consistently.
     frames = [_unit_scale(_read_frame(f)) for f in files[:stop]]
     shapes = {f.shape for f in frames}
     if len(shapes) != 1:
-        raise SceneError("path", path, f"all frames must have one size, found {sorted(shapes)}")
+        raise ParameterError("path", path, f"all frames must have one size, found {sorted(shapes)}")
     return np.stack(frames)
 
 
@@ -171,14 +171,14 @@ def _read_frame(path: Path) -> np.ndarray:
         import imageio.v3 as iio
 
         image = iio.imread(path)
-    except SceneError:
+    except ParameterError:
         raise
     except Exception as exc:
-        raise SceneError("path", path, f"could not be read as an image ({exc})") from None
+        raise ParameterError("path", path, f"could not be read as an image ({exc})") from None
     if image.ndim == 3 and image.shape[-1] in (3, 4):
         return _luminance(image, name=str(path), channel_axis=-1)
     if image.ndim != 2:
-        raise SceneError("path", path, f"expected a grey or RGB(A) image, got shape {image.shape}")
+        raise ParameterError("path", path, f"expected a grey or RGB(A) image, got shape {image.shape}")
     return image
 
 
@@ -194,7 +194,7 @@ def _read_exr_frame(path: Path) -> np.ndarray:
         return _luminance(rgb, name=str(path), channel_axis=-1)
     if len(channels) == 1:
         return next(iter(channels.values()))
-    raise SceneError(
+    raise ParameterError(
         "path", path, f"EXR needs a Y, R/G/B or single channel; has {sorted(channels)}"
     )
 
@@ -207,7 +207,7 @@ def _read_video_file(path: Path, stop: int | None) -> np.ndarray:
     import imageio.v3 as iio
 
     if path.suffix.lower() != ".gif" and not _video_backend_available():
-        raise SceneError(
+        raise ParameterError(
             "path",
             path,
             "reading this video format needs an imageio plugin: "
@@ -215,12 +215,12 @@ def _read_video_file(path: Path, stop: int | None) -> np.ndarray:
         )
     try:
         frames = [_frame_to_grey(f, path) for f in islice(iio.imiter(path), stop)]
-    except SceneError:
+    except ParameterError:
         raise
     except Exception as exc:
-        raise SceneError("path", path, f"could not be read as a video ({exc})") from None
+        raise ParameterError("path", path, f"could not be read as a video ({exc})") from None
     if not frames:
-        raise SceneError("path", path, "the video holds no frames")
+        raise ParameterError("path", path, "the video holds no frames")
     return np.stack(frames)
 
 
@@ -228,7 +228,7 @@ def _frame_to_grey(frame: np.ndarray, path: Path) -> np.ndarray:
     if frame.ndim == 3 and frame.shape[-1] in (3, 4):
         return _luminance(frame, name=str(path), channel_axis=-1)
     if frame.ndim != 2:
-        raise SceneError("path", path, f"expected grey or RGB(A) frames, got shape {frame.shape}")
+        raise ParameterError("path", path, f"expected grey or RGB(A) frames, got shape {frame.shape}")
     return frame
 
 
@@ -236,7 +236,7 @@ def _luminance(array: np.ndarray, *, name: str, channel_axis: int) -> np.ndarray
     """Rec. 709 luma of RGB or RGBA data (integer data first scaled to [0, 1])."""
     array = np.moveaxis(np.asarray(array), channel_axis, -1)
     if array.shape[-1] not in (3, 4):
-        raise SceneError(
+        raise ParameterError(
             name, array, f"expected 3 (RGB) or 4 (RGBA) channels, got {array.shape[-1]}"
         )
     return _unit_scale(array[..., :3]) @ np.asarray(LUMA_WEIGHTS)
@@ -254,7 +254,7 @@ def _select_frames(path: Path, video: np.ndarray, start: int, frames: int | None
     needed = start + (frames if frames is not None else 1)
     if available < needed:
         want = f"frames {start}..{needed - 1}" if frames is not None else f"frame {start}"
-        raise SceneError(
+        raise ParameterError(
             "frames" if frames is not None else "start",
             frames if frames is not None else start,
             f"too few frames: {str(path)!r} has {available}, {want} requested",
@@ -283,7 +283,7 @@ def normalise(video: np.ndarray, *, name: str = "video") -> np.ndarray:
     """
     video = np.asarray(video)
     if video.ndim != 3:
-        raise SceneError(name, video, f"expected 3 dimensions (T, H, W), got {video.ndim}")
+        raise ParameterError(name, video, f"expected 3 dimensions (T, H, W), got {video.ndim}")
     kind = video.dtype.kind
     if kind == "b":
         return video.astype(np.float32)
@@ -291,10 +291,10 @@ def normalise(video: np.ndarray, *, name: str = "video") -> np.ndarray:
         top = np.iinfo(video.dtype).max
         return np.clip(video.astype(np.float64) / top, 0.0, 1.0).astype(np.float32)
     if kind != "f":
-        raise SceneError(name, video, f"expected integer or float data, got dtype {video.dtype}")
+        raise ParameterError(name, video, f"expected integer or float data, got dtype {video.dtype}")
     if not np.all(np.isfinite(video)):
         bad = int(np.count_nonzero(~np.isfinite(video)))
-        raise SceneError(name, video, f"contains {bad} NaN or Inf values")
+        raise ParameterError(name, video, f"contains {bad} NaN or Inf values")
     low, high = float(video.min()), float(video.max())
     if low < 0.0 or high > 1.0:
         warnings.warn(
@@ -323,7 +323,7 @@ def fit_size(video: np.ndarray, size) -> np.ndarray:
     height, width = parse_size("size", size)
     video = np.asarray(video)
     if video.ndim != 3:
-        raise SceneError("video", video, f"expected 3 dimensions (T, H, W), got {video.ndim}")
+        raise ParameterError("video", video, f"expected 3 dimensions (T, H, W), got {video.ndim}")
     frames, rows, cols = video.shape
     # Keep as much of the source as the target aspect ratio allows.
     if cols * height > rows * width:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
-from ._validate import SceneError, check_int, check_number, parse_size
+from physics._validate import ParameterError, check_int, check_range, parse_size
 
 
 def _check_common(size, frames, supersample) -> tuple[tuple[int, int], int, int]:
@@ -88,7 +88,7 @@ def fan(
     """
     size, frames, supersample = _check_common(size, frames, supersample)
     blades = check_int("blades", blades, low=1)
-    speed = check_number("speed_rad_per_frame", speed_rad_per_frame)
+    speed = check_range("speed_rad_per_frame", speed_rad_per_frame)
     rng = np.random.default_rng(seed)
     angle0 = rng.uniform(0, 2 * np.pi)
     grain_phase = rng.uniform(0, 2 * np.pi, blades).astype(np.float32)
@@ -168,8 +168,8 @@ def spinner(
     """
     size, frames, supersample = _check_common(size, frames, supersample)
     lobes = check_int("lobes", lobes, low=2, high=5)
-    speed = check_number("speed_rad_per_frame", speed_rad_per_frame)
-    decay = check_number("spin_down_per_frame", spin_down_per_frame, low=0.0, high=0.999)
+    speed = check_range("speed_rad_per_frame", speed_rad_per_frame)
+    decay = check_range("spin_down_per_frame", spin_down_per_frame, 0.0, 0.999)
     rng = np.random.default_rng(seed)
     angle0 = rng.uniform(0, 2 * np.pi)
     background = 0.08 + 0.1 * _smooth_noise(
@@ -294,10 +294,10 @@ def lightning(
     (T, H, W) ndarray of float32 in [0, 1]
     """
     size, frames, supersample = _check_common(size, frames, supersample)
-    branch_prob = check_number("branch_prob", branch_prob, low=0.0, high=0.5)
-    growth = check_number("growth_fraction", growth_fraction, low=1e-6, high=1.0)
+    branch_prob = check_range("branch_prob", branch_prob, 0.0, 0.5)
+    growth = check_range("growth_fraction", growth_fraction, 1e-6, 1.0)
     if fade_frames is not None:
-        fade_frames = check_number("fade_frames", fade_frames, low=1e-6)
+        fade_frames = check_range("fade_frames", fade_frames, 1e-6)
     rng = np.random.default_rng(seed)
     height, width = size
     scale = 2.0 / min(height, width)  # scene units per output pixel
@@ -392,9 +392,9 @@ def bars(
     (T, H, W) ndarray of float32 with values 0.1 (dark) to 0.9 (bright), blended at edges
     """
     size, frames, supersample = _check_common(size, frames, supersample)
-    period = check_number("period_px", period_px, low=1e-6)
-    speed = check_number("speed_px_per_frame", speed_px_per_frame)
-    duty = check_number("duty", duty, low=0.0, high=1.0)
+    period = check_range("period_px", period_px, 1e-6)
+    speed = check_range("speed_px_per_frame", speed_px_per_frame)
+    duty = check_range("duty", duty, 0.0, 1.0)
     phase = np.random.default_rng(seed).uniform(0, period)
     # The bars vary along columns only: one row of samples, in output pixels.
     x_px = (np.arange(size[1] * supersample) + 0.5) / supersample - size[1] / 2
@@ -437,7 +437,7 @@ def moving_disc(
     (T, H, W) ndarray of float32: the disc at 0.9 on a 0.1 background, edges blended
     """
     size, frames, supersample = _check_common(size, frames, supersample)
-    radius = check_number("radius", radius, low=1e-6, high=1.0)
+    radius = check_range("radius", radius, 1e-6, 1.0)
     rng = np.random.default_rng(seed)
     half = np.array(size, float) / min(size)  # half extents (y, x) in scene units
     room = np.maximum(half - radius, 0.0)
@@ -447,8 +447,8 @@ def moving_disc(
         velocity = 0.05 * np.array([np.sin(direction), np.cos(direction)])
     else:
         if not isinstance(velocity_per_frame, (tuple, list)) or len(velocity_per_frame) != 2:
-            raise SceneError("velocity_per_frame", velocity_per_frame, "expected a pair (vy, vx)")
-        velocity = np.array([check_number("velocity_per_frame", v) for v in velocity_per_frame])
+            raise ParameterError("velocity_per_frame", velocity_per_frame, "expected a pair (vy, vx)")
+        velocity = np.array([check_range("velocity_per_frame", v) for v in velocity_per_frame])
 
     y, x = _sample_grid(size, supersample)
 

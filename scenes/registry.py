@@ -7,8 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from physics._validate import ParameterError, check_int
+
 from . import procedural
-from ._validate import SceneError, check_int
 from .loaders import FRAME_SUFFIXES, VIDEO_SUFFIXES, load_video
 
 #: Name -> generator ``(size, frames, *, seed=0, **options) -> (T, H, W) float32``.
@@ -59,17 +60,17 @@ def load_scene(
     """
     if isinstance(name_or_path, str) and name_or_path in SCENES:
         if size is None:
-            raise SceneError("size", size, f"procedural scene {name_or_path!r} needs a size (H, W)")
+            raise ParameterError("size", size, f"procedural scene {name_or_path!r} needs a size (H, W)")
         if frames is None:
-            raise SceneError(
+            raise ParameterError(
                 "frames", frames, f"procedural scene {name_or_path!r} needs a frame count"
             )
         generator = SCENES[name_or_path]
         return generator(size, frames, seed=check_int("seed", seed), **options)
     if not isinstance(name_or_path, (str, Path)):
-        raise SceneError("name_or_path", name_or_path, "expected a scene name or a path")
+        raise ParameterError("name_or_path", name_or_path, "expected a scene name or a path")
     if not _looks_like_path(str(name_or_path)):
-        raise SceneError(
+        raise ParameterError(
             "scene",
             name_or_path,
             "not a known scene name or an existing path; scenes: " + ", ".join(list_scenes()),

@@ -5,7 +5,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from optics_sim._validate import ParameterError
 from optics_sim.coded_aperture import (
     MaskConfig,
     coverage_map,
@@ -16,6 +15,7 @@ from optics_sim.coded_aperture import (
     sampling_statistics,
     spca_parameters,
 )
+from physics._validate import ParameterError
 
 
 @settings(max_examples=40, deadline=None)

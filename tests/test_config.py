@@ -1,8 +1,8 @@
 import pytest
 
-from optics_sim._validate import ParameterError
 from optics_sim.config import config_hash, dump_toml, load_toml, replace_dotted
-from optics_sim.pipeline import RunConfig
+from optics_sim.run.config import RunConfig
+from physics._validate import ParameterError
 
 
 def test_toml_round_trip_and_hash():

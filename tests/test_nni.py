@@ -3,7 +3,7 @@ import pytest
 import scipy.io
 
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.streak import StreakOperator
+from physics import StreakOperator
 from reconstruct import reconstruct, video_metrics
 
 

@@ -1,21 +1,13 @@
 import numpy as np
 import pytest
 import torch
+from operator_cases import MISMATCH
 
-from optics_sim._validate import ParameterError
-from optics_sim.calibration import calibrate, load_calibration, save_calibration
+from optics_sim.bench.calibration import calibrate, load_calibration, save_calibration
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.sensor_grid import Geometry, SensorGridOperator
-from optics_sim.streak import StreakOperator
-
-MISMATCH = Geometry(
-    matrix=((1.31, 0.01), (-0.01, 1.305)),
-    offset=(4.0, 3.5),
-    shear_per_frame=(0.02, 1.31),
-    footprint=(0.96, 0.96),
-    diamond=True,
-    psf_sigma_px=0.5,
-)
+from physics import StreakOperator
+from physics._validate import ParameterError
+from physics.sensor_grid import Geometry, SensorGridOperator
 
 
 def test_integer_geometry_is_equation_one():

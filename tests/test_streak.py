@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 import torch
 
-from optics_sim._validate import ParameterError
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.noise import NoiseConfig, add_noise
-from optics_sim.streak import StreakOperator
+from physics import StreakOperator
+from physics._validate import ParameterError
+from physics.noise import NoiseConfig, add_noise
 
 
 @pytest.mark.parametrize(("kind", "T", "shear"), [("spca", 8, 1), ("random", 5, 1), ("bernoulli", 6, 2)])

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import check_int, check_positive
+from physics._validate import check_int, check_positive
+
 from .bench import ROLES, BenchConfig
 from .lenses import get_lens
 from .tracer import Array2f, Array2f64, Float, Float64, RelayTracer

@@ -33,7 +33,9 @@ from typing import Literal
 
 import numpy as np
 
-from .._validate import ParameterError, check_choice, check_int, check_positive, check_range
+from physics._validate import ParameterError, check_choice, check_int, check_positive, check_range
+
+from ..config import require_derived
 from .dmd import DMDConfig
 from .galvo import GalvoConfig
 from .glass import get_glass
@@ -63,12 +65,15 @@ class BenchConfig:
         paraxial rear focal plane at the design wavelength.
     defocus_um : float
         Extra sensor shift along the axis (um), positive away from lens 4.
-    sensor_pitch_um : float
-        Sensor pixel pitch (um).
-    sensor_rows, sensor_cols : int
-        Size of the whole sensor chip in pixels.
-    roi_rows, roi_cols : int
-        Region of interest in pixels.
+    sensor_pitch_um : float or None
+        Sensor pixel pitch (um). None: the camera's, ``sensor.pitch_um``, set by the
+        bench setup (:func:`optics_sim.bench.setup.effective_setup`).
+    sensor_rows, sensor_cols : int or None
+        Size of the whole sensor chip in pixels. None: ``sensor.array_rows_px`` and
+        ``sensor.array_cols_px``, set by the bench setup.
+    roi_rows, roi_cols : int or None
+        Region of interest in pixels. None: the streak plus ``camera.margin_px``, set by
+        the bench setup.
     roi_offset_mm : (float, float)
         ROI centre ``(du, dv)`` on the sensor (mm) from the optical axis.
     sensor_tilt_deg : (float, float)
@@ -89,11 +94,11 @@ class BenchConfig:
     band_nm: tuple[float, float] = (505.0, 545.0)
     focus: Literal["best", "paraxial"] = "best"
     defocus_um: float = 0.0
-    sensor_pitch_um: float = 5.5
-    sensor_rows: int = 2048
-    sensor_cols: int = 2048
-    roi_rows: int = 400
-    roi_cols: int = 400
+    sensor_pitch_um: float | None = None
+    sensor_rows: int | None = None
+    sensor_cols: int | None = None
+    roi_rows: int | None = None
+    roi_cols: int | None = None
     roi_offset_mm: tuple[float, float] = (0.0, 0.0)
     sensor_tilt_deg: tuple[float, float] = (0.0, 0.0)
     pupil_margin: float = 0.08
@@ -113,18 +118,25 @@ class BenchConfig:
             CATALOGUE[getattr(self, role)].check_wavelength([lo, hi], "bench.band_nm")
         check_choice("bench.focus", self.focus, ("best", "paraxial"))
         check_range("bench.defocus_um", self.defocus_um, -5000.0, 5000.0)
-        check_positive("bench.sensor_pitch_um", self.sensor_pitch_um)
+        if self.sensor_pitch_um is not None:
+            check_positive("bench.sensor_pitch_um", self.sensor_pitch_um)
         for name in ("sensor_rows", "sensor_cols", "roi_rows", "roi_cols"):
-            check_int(f"bench.{name}", getattr(self, name), low=1)
-        if self.roi_rows > self.sensor_rows or self.roi_cols > self.sensor_cols:
-            raise ParameterError("bench.roi_rows", (self.roi_rows, self.roi_cols),
-                                 f"an ROI within the {self.sensor_rows} x {self.sensor_cols} chip")
+            if getattr(self, name) is not None:
+                check_int(f"bench.{name}", getattr(self, name), low=1)
         for name, limit in (("roi_offset_mm", 1e3), ("sensor_tilt_deg", 45.0)):
             value = getattr(self, name)
             if len(value) != 2:
                 raise ParameterError(f"bench.{name}", value, "a pair of numbers")
             for v in value:
                 check_range(f"bench.{name}", v, -limit, limit)
+        if None not in (self.sensor_pitch_um, self.sensor_rows, self.sensor_cols, self.roi_rows, self.roi_cols):
+            self._check_roi_on_chip()
+        check_range("bench.pupil_margin", self.pupil_margin, 0.0, 1.0)
+
+    def _check_roi_on_chip(self) -> None:
+        if self.roi_rows > self.sensor_rows or self.roi_cols > self.sensor_cols:
+            raise ParameterError("bench.roi_rows", (self.roi_rows, self.roi_cols),
+                                 f"an ROI within the {self.sensor_rows} x {self.sensor_cols} chip")
         chip = (0.5 * self.sensor_cols * self.pitch_mm, 0.5 * self.sensor_rows * self.pitch_mm)
         roi = (0.5 * self.roi_cols * self.pitch_mm, 0.5 * self.roi_rows * self.pitch_mm)
         for k in range(2):
@@ -132,12 +144,23 @@ class BenchConfig:
                 raise ParameterError("bench.roi_offset_mm", self.roi_offset_mm,
                                      "an offset that keeps the ROI on the sensor chip "
                                      f"(half size {chip[0]:.3f} x {chip[1]:.3f} mm)")
-        check_range("bench.pupil_margin", self.pupil_margin, 0.0, 1.0)
+
+    @property
+    def pixel_pitch_um(self) -> float:
+        """Sensor pixel pitch (um): ``sensor_pitch_um``, which must be set (or derived)."""
+        return require_derived("bench.sensor_pitch_um", self.sensor_pitch_um, "sensor.pitch_um")
 
     @property
     def pitch_mm(self) -> float:
         """Sensor pixel pitch (mm)."""
-        return self.sensor_pitch_um * 1e-3
+        return self.pixel_pitch_um * 1e-3
+
+    @property
+    def roi_shape(self) -> tuple[int, int]:
+        """``(roi_rows, roi_cols)``, the rendered sensor region in pixels."""
+        source = "the streak of the scene and camera.margin_px"
+        return require_derived("bench.roi_rows", self.roi_rows, source), require_derived("bench.roi_cols",
+                                                                                      self.roi_cols, source)
 
     def pixel_centres_mm(self) -> tuple[np.ndarray, np.ndarray]:
         """Centres ``(u, v)`` of the ROI's pixels on the sensor.
@@ -147,9 +170,10 @@ class BenchConfig:
         u, v : (roi_rows, roi_cols) ndarray
             Sensor-plane coordinates in mm (docs/architecture.md, sensor frame).
         """
-        i, j = np.meshgrid(np.arange(self.roi_rows), np.arange(self.roi_cols), indexing="ij")
-        u = (j - (self.roi_cols - 1) / 2) * self.pitch_mm + self.roi_offset_mm[0]
-        v = ((self.roi_rows - 1) / 2 - i) * self.pitch_mm + self.roi_offset_mm[1]
+        rows, cols = self.roi_shape
+        i, j = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+        u = (j - (cols - 1) / 2) * self.pitch_mm + self.roi_offset_mm[0]
+        v = ((rows - 1) / 2 - i) * self.pitch_mm + self.roi_offset_mm[1]
         return u, v
 
 
@@ -256,6 +280,20 @@ class Layout:
         """EFL of lens 4 at the design wavelength (mm)."""
         return self.lenses["lens4"].paraxial(self.bench.design_wavelength_nm).efl_mm
 
+    @property
+    def image_shift_mm_per_rad(self) -> float:
+        """Paraxial image motion on the sensor per radian of galvo rotation, ``2 f4`` (mm/rad)."""
+        return 2.0 * self.f4_mm
+
+    @property
+    def magnification_px(self) -> float:
+        """Paraxial DMD -> sensor magnification in pixels: sensor pixels per DMD pixel pitch (signed).
+
+        Its magnitude is the pixel ratio of the sensitivity studies (about 1.31 on the
+        paper's bench: a 10.8 um DMD pitch imaged at 0.668 onto 5.5 um pixels).
+        """
+        return self.magnification * self.bench.dmd.pitch_um / self.bench.pixel_pitch_um
+
 
 def _place(lens, role: str, s0: float, ideal: bool) -> list[PlacedSurface]:
     if ideal:
@@ -330,10 +368,17 @@ def build_layout(bench: BenchConfig, *, ideal: bool | None = None) -> Layout:
 
 
 def _check_roi_sees_image(bench: BenchConfig, layout: Layout) -> None:
-    """Raise if the ROI lies outside the (swept) paraxial image of the DMD pattern."""
+    """Raise if the ROI lies outside the (swept) paraxial image of the DMD pattern.
+
+    Checked once the ROI, the pattern region and the sweep are known (a bench setup
+    derives them); a partial standalone bench skips it.
+    """
+    if None in (bench.roi_rows, bench.roi_cols, bench.sensor_pitch_um, bench.dmd.rows, bench.dmd.cols,
+                bench.galvo.span_rad):
+        return
     m = abs(layout.magnification)
     hx, hy = bench.dmd.half_extent_mm
-    sweep = 2.0 * layout.f4_mm * 0.5 * bench.galvo.span_rad
+    sweep = layout.image_shift_mm_per_rad * 0.5 * bench.galvo.span_rad
     image = ((m * hx + sweep), m * hy)
     roi = (0.5 * bench.roi_cols * bench.pitch_mm, 0.5 * bench.roi_rows * bench.pitch_mm)
     for k in range(2):

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import j1
 
-from .._validate import check_int, check_positive
+from physics._validate import check_int, check_positive
+
 from .bench import BenchConfig
 
 
@@ -159,7 +160,8 @@ def wavefront_psf(tracer, field_mm, wavelength_nm: float, *, n_pupil: int = 96,
     -------
     WavefrontPSF
     """
-    from .._validate import ParameterError
+    from physics._validate import ParameterError
+
     from .analysis import spot, working_na
     from .tracer import Array2f64, Float64
 

@@ -16,7 +16,9 @@ from typing import Literal
 
 import numpy as np
 
-from .._validate import ParameterError, check_array, check_choice, check_int, check_positive, check_range
+from physics._validate import ParameterError, check_array, check_choice, check_int, check_positive, check_range
+
+from ..config import require_derived
 
 
 @dataclass(frozen=True)
@@ -33,8 +35,9 @@ class DMDConfig:
         Reflecting fraction of a pixel's area, in (0, 1].
     tilt_deg : float
         Micromirror tilt of the "on" state (degrees).
-    rows, cols : int
-        Size of the pattern region in pixels (M, N).
+    rows, cols : int or None
+        Size of the pattern region in pixels (M, N). None: the scene's size, set by the
+        bench setup (:func:`optics_sim.bench.setup.effective_setup`).
     window_transmission : float
         Transmission of the DMD's cover window, in (0, 1].
     """
@@ -43,8 +46,8 @@ class DMDConfig:
     layout: Literal["square", "diamond"] = "diamond"
     fill_factor: float = 0.92
     tilt_deg: float = 12.0
-    rows: int = 256
-    cols: int = 256
+    rows: int | None = None
+    cols: int | None = None
     window_transmission: float = 0.96
 
     def __post_init__(self):
@@ -52,8 +55,9 @@ class DMDConfig:
         check_choice("dmd.layout", self.layout, ("square", "diamond"))
         check_range("dmd.fill_factor", self.fill_factor, 1e-6, 1.0)
         check_range("dmd.tilt_deg", self.tilt_deg, -45.0, 45.0)
-        check_int("dmd.rows", self.rows, low=1)
-        check_int("dmd.cols", self.cols, low=1)
+        for name in ("rows", "cols"):
+            if getattr(self, name) is not None:
+                check_int(f"dmd.{name}", getattr(self, name), low=1)
         check_range("dmd.window_transmission", self.window_transmission, 1e-6, 1.0)
 
     @property
@@ -62,10 +66,17 @@ class DMDConfig:
         return self.pitch_um * 1e-3
 
     @property
+    def shape(self) -> tuple[int, int]:
+        """``(rows, cols)`` of the pattern region, which must be set (or derived from the scene)."""
+        return (require_derived("dmd.rows", self.rows, "scene.rows"),
+                require_derived("dmd.cols", self.cols, "scene.cols"))
+
+    @property
     def half_extent_mm(self) -> tuple[float, float]:
         """Half width and half height (x, y) of the pattern region (mm), pixel edges included."""
-        shift = 0.5 if self.layout == "diamond" and self.rows > 1 else 0.0
-        return (0.5 * (self.cols + shift) * self.pitch_mm, 0.5 * self.rows * self.pitch_mm)
+        rows, cols = self.shape
+        shift = 0.5 if self.layout == "diamond" and rows > 1 else 0.0
+        return (0.5 * (cols + shift) * self.pitch_mm, 0.5 * rows * self.pitch_mm)
 
     def pixel_centres_mm(self) -> tuple[np.ndarray, np.ndarray]:
         """Centres of all pattern pixels in the DMD frame.
@@ -75,18 +86,19 @@ class DMDConfig:
         x, y : (rows, cols) ndarray
             Centre coordinates in mm.
         """
-        m, n = np.meshgrid(np.arange(self.rows), np.arange(self.cols), indexing="ij")
-        x = (n - (self.cols - 1) / 2) * self.pitch_mm
+        rows, cols = self.shape
+        m, n = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+        x = (n - (cols - 1) / 2) * self.pitch_mm
         if self.layout == "diamond":
             x = x + 0.5 * self.pitch_mm * (m % 2)
-        y = ((self.rows - 1) / 2 - m) * self.pitch_mm
+        y = ((rows - 1) / 2 - m) * self.pitch_mm
         return x, y
 
     def check_pattern(self, pattern) -> np.ndarray:
         """A pattern for this DMD: an ``(rows, cols)`` array in [0, 1], else a ParameterError."""
         pattern = check_array("pattern", pattern, ndim=2)
-        if pattern.shape != (self.rows, self.cols):
-            raise ParameterError("pattern", pattern, f"shape {(self.rows, self.cols)} (bench.dmd rows, cols)")
+        if pattern.shape != self.shape:
+            raise ParameterError("pattern", pattern, f"shape {self.shape} (bench.dmd rows, cols)")
         if pattern.size and (pattern.min() < 0 or pattern.max() > 1):
             raise ParameterError("pattern", pattern, "values in [0, 1]")
         return pattern

@@ -16,7 +16,9 @@ from typing import Literal
 
 import numpy as np
 
-from .._validate import check_choice, check_int, check_positive, check_range
+from physics._validate import check_choice, check_int, check_positive, check_range
+
+from ..config import require_derived
 
 _JITTER_TONES = 8
 
@@ -43,10 +45,12 @@ class GalvoConfig:
         ``'linear'``: a constant-speed ramp from ``-span/2`` to ``+span/2`` over
         ``duration_s``; ``'sinusoidal'``: the central ``sine_duty`` fraction of a
         sine half-period spanning the same angles.
-    span_rad : float
-        Mechanical angle swept during the exposure (rad).
-    duration_s : float
-        Duration of the sweep (s).
+    span_rad : float or None
+        Mechanical angle swept during the exposure (rad). None: derived by the bench
+        setup from ``camera.shear_dmd_px_per_frame`` and the exposure
+        (:func:`optics_sim.bench.setup.effective_setup`).
+    duration_s : float or None
+        Duration of the sweep (s). None: the exposure's duration.
     sine_duty : float
         Fraction of the sine half-period used by the sinusoidal drive, in (0, 1].
     nonlinearity : float
@@ -64,8 +68,8 @@ class GalvoConfig:
     mirror_diameter_mm: float = 30.0
     fold_deg: float = 45.0
     drive: Literal["linear", "sinusoidal"] = "linear"
-    span_rad: float = 1.0e-3
-    duration_s: float = 1.6e-3
+    span_rad: float | None = None
+    duration_s: float | None = None
     sine_duty: float = 0.5
     nonlinearity: float = 0.0
     jitter_rad: float = 0.0
@@ -76,18 +80,26 @@ class GalvoConfig:
         check_positive("galvo.mirror_diameter_mm", self.mirror_diameter_mm)
         check_range("galvo.fold_deg", self.fold_deg, 10.0, 80.0)
         check_choice("galvo.drive", self.drive, ("linear", "sinusoidal"))
-        check_range("galvo.span_rad", self.span_rad, 0.0, 0.2)
-        check_positive("galvo.duration_s", self.duration_s)
+        if self.span_rad is not None:
+            check_range("galvo.span_rad", self.span_rad, 0.0, 0.2)
+        if self.duration_s is not None:
+            check_positive("galvo.duration_s", self.duration_s)
         check_range("galvo.sine_duty", self.sine_duty, 1e-3, 1.0)
         check_range("galvo.nonlinearity", self.nonlinearity, -1.0, 1.0)
         check_positive("galvo.jitter_rad", self.jitter_rad, allow_zero=True)
         check_positive("galvo.jitter_max_hz", self.jitter_max_hz)
         check_int("galvo.jitter_seed", self.jitter_seed, low=0)
 
+    def _sweep(self) -> tuple[float, float]:
+        """``(span_rad, duration_s)``, which a drive needs set."""
+        return (require_derived("galvo.span_rad", self.span_rad, "camera.shear_dmd_px_per_frame and the exposure"),
+                require_derived("galvo.duration_s", self.duration_s, "the exposure"))
+
     @property
     def speed_rad_per_s(self) -> float:
         """Mean angular speed of the sweep (rad/s)."""
-        return self.span_rad / self.duration_s
+        span, duration = self._sweep()
+        return span / duration
 
     def _jitter_tones(self):
         rng = np.random.default_rng(self.jitter_seed)
@@ -109,10 +121,11 @@ class GalvoConfig:
         -------
         Same type as ``t_s``: the mirror's rotation from its nominal position (rad).
         """
+        span, duration = self._sweep()
         if not type(t_s).__module__.startswith("drjit"):
             t_s = np.asarray(t_s, dtype=float)
-        half = 0.5 * self.span_rad
-        x = t_s * (2.0 / self.duration_s) - 1.0
+        half = 0.5 * span
+        x = t_s * (2.0 / duration) - 1.0
         if self.drive == "linear":
             angle = half * x
         else:

@@ -18,7 +18,7 @@ from typing import Literal
 
 import numpy as np
 
-from .._validate import ParameterError, check_choice
+from physics._validate import ParameterError, check_choice
 
 
 def _sqrt(x):

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import ParameterError, check_choice, check_positive
+from physics._validate import ParameterError, check_choice, check_positive
+
 from .glass import Glass, get_glass
 
 

@@ -36,7 +36,8 @@ import drjit as dr
 import numpy as np
 from drjit.llvm.ad import Array2f, Array2f64, Array3f, Array3f64, Bool, Float, Float64
 
-from .._validate import ParameterError, check_choice
+from physics._validate import ParameterError, check_choice
+
 from .bench import BenchConfig, Layout, PlacedSurface, build_layout
 from .glass import get_glass
 

@@ -1,18 +1,26 @@
-"""Mitsuba rendering of the COSUP bench: LED-lit DMD through the relay, per-time-step sensor images.
+"""Rendering of the COSUP bench: the LED-lit DMD through the relay, per-time-step sensor images.
+
+- :mod:`~optics_sim.render.config`: :class:`RenderConfig` and the engine names;
+- :mod:`~optics_sim.render.engine`: the engine protocol, :func:`make_engine`,
+  :func:`render_steps`, :class:`RenderResult`, the PSF convolution;
+- :mod:`~optics_sim.render.mitsuba_engine`, :mod:`~optics_sim.render.light_trace`: the engines;
+- :mod:`~optics_sim.render.scene`, :mod:`~optics_sim.render.plugins`: the Mitsuba scene
+  dictionary and its plugins (registered in one place);
+- :mod:`~optics_sim.render.outputs`: EXR files of the steps.
 
 Import order matters: ``optics_sim`` configures libLLVM before drjit / mitsuba load.
 """
 
+from .config import RenderConfig
+from .engine import RenderResult, apply_psf, make_engine, render_steps
 from .outputs import read_steps, write_steps
-from .render import BenchRenderer, RenderConfig, RenderResult, apply_psf, render_measurement, render_steps
 
 __all__ = [
-    "BenchRenderer",
     "RenderConfig",
     "RenderResult",
     "apply_psf",
+    "make_engine",
     "read_steps",
-    "render_measurement",
     "render_steps",
     "write_steps",
 ]

@@ -31,7 +31,7 @@ render). With slopes ``a = (a_x, a_y)`` uniform over a disc of area ``A_s``,
 ``d omega = cos^3(theta) da`` and the emitted power is ``L cos(theta) dA d omega``, so a
 ray carries ``L A_mirror A_s cos^4(theta) / n`` for ``n`` rays per mirror, with
 ``A_mirror = fill_factor * pitch^2`` the outline's area. The image is thus the same
-quantity as :meth:`BenchRenderer.render`: sensor irradiance in W/mm^2 averaged over
+quantity as the Mitsuba engine's render: sensor irradiance in W/mm^2 averaged over
 the pixel and the step window, before diffraction.
 
 One kernel serves every step: the per-step values (window, seed, weight) are
@@ -46,9 +46,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .._validate import ParameterError, check_array, check_int
+from physics._validate import ParameterError, check_int
+
 from ..optics.bench import BenchConfig
-from ..radiometry import led_radiance_w_per_mm2_sr, wavelength_sampler
+from ..radiometry import led_radiance_w_per_mm2_sr
+from .config import RenderConfig, dmd_reflectance
+from .engine import EngineBase
 
 _DIMENSIONS = 6  # point (2), pupil (2), time, wavelength
 _TWO_POW_M24 = 1.0 / (1 << 24)
@@ -98,55 +101,25 @@ def allocate_rays(pattern: np.ndarray, n_rays: int, offset: float) -> np.ndarray
     return np.diff(np.clip(edges, 0, n_rays))
 
 
-class LightTracer:
-    """Forward light tracer of the bench (see the module docstring).
+class LightTraceEngine(EngineBase):
+    """The ``'light_trace'`` engine: forward light tracing of the bench (see the module docstring).
 
-    Parameters
-    ----------
-    bench : BenchConfig
-        Optics, DMD, galvo and sensor region of interest.
-    cfg : RenderConfig
-        LED (radiance, spectrum), DMD reflectance, wavelength table size and the ray
-        budget ``rays_per_mirror``.
-    tracer : object, optional
-        Relay tracer with ``trace_from_dmd`` and ``_aimed_slopes``/``_aim_dmd``
-        (:class:`~optics_sim.optics.tracer.RelayTracer`); default the shared
-        ``cached_tracer(bench, bench.ideal)``.
-    angle_at : callable, optional
-        Galvo drive time (s) -> angle (rad) on Dr.Jit arrays; default
-        ``bench.galvo.angle_at``.
-    qe : callable or array_like, optional
-        Effective sensor QE for the wavelength sampling; None: photon number only.
-    wavelength_quantiles_nm : (K,) array_like, optional
-        Inverse CDF of the wavelength at ``K`` evenly spaced probabilities (what
-        :class:`BenchRenderer` hands its sensor); replaces the table built from ``qe``.
+    Arguments as :class:`~optics_sim.render.engine.EngineBase`; ``cfg.rays_per_mirror`` is
+    the ray budget, and ``tracer`` must offer ``trace_from_dmd`` and ``_aimed_slopes`` /
+    ``_aim_dmd`` (:class:`~optics_sim.optics.tracer.RelayTracer`).
     """
 
-    def __init__(self, bench: BenchConfig, cfg, *, tracer=None, angle_at: Callable | None = None, qe=None,
-                 wavelength_quantiles_nm=None):
+    def __init__(self, bench: BenchConfig, cfg: RenderConfig, *, tracer=None, angle_at: Callable | None = None,
+                 qe=None):
+        super().__init__(bench, cfg, tracer=tracer, angle_at=angle_at, qe=qe)
         import drjit as dr
         import mitsuba as mi
 
         from .plugins import _interp_table
-        from .scene import dmd_reflectance
 
-        if not isinstance(bench, BenchConfig):
-            raise ParameterError("bench", bench, "a BenchConfig")
-        mi.set_variant(cfg.variant)  # the wavelength lookup uses the variant's array types
-        if tracer is None:
-            from ..optics.tracer import cached_tracer
-
-            tracer = cached_tracer(bench, ideal=bench.ideal)
-        self.bench, self.cfg, self.tracer = bench, cfg, tracer
-        self.angle_at = angle_at if angle_at is not None else bench.galvo.angle_at
+        self.rays_per_mirror = cfg.budget("rays_per_mirror")
         self.radiance_w_per_mm2_sr = float(led_radiance_w_per_mm2_sr(cfg.led) * dmd_reflectance(cfg, bench.dmd))
-        if wavelength_quantiles_nm is None:
-            sampler = wavelength_sampler(cfg.led, qe)
-            wavelength_quantiles_nm = sampler.sample(np.linspace(0.0, 1.0, cfg.wavelength_table_size))
-        table = check_array("wavelength_quantiles_nm", wavelength_quantiles_nm, ndim=1)
-        if table.size < 2:
-            raise ParameterError("wavelength_quantiles_nm", table, "at least 2 entries")
-        self._wavelengths = mi.Float(table.astype(np.float32))
+        self._wavelengths = mi.Float(self.wavelength_quantiles_nm.astype(np.float32))
         self._interp = _interp_table
         outline = bench.dmd.mirror_outline_mm()
         self._corner, self._edge1, self._edge2 = outline[0], outline[1] - outline[0], outline[3] - outline[0]
@@ -158,9 +131,9 @@ class LightTracer:
         self._dr, self._mi = dr, mi
 
     @property
-    def shape(self) -> tuple[int, int]:
-        """``(rows, cols)`` of the rendered images."""
-        return self.bench.roi_rows, self.bench.roi_cols
+    def sampling(self) -> dict:
+        """``{"rays_per_mirror": rays per step for a mirror of value 1}``."""
+        return {"rays_per_mirror": int(self.rays_per_mirror)}
 
     def render(self, pattern: np.ndarray, t_start_s: float, t_end_s: float, *, seed: int = 0,
                rays_per_mirror: float | None = None) -> np.ndarray:
@@ -184,10 +157,9 @@ class LightTracer:
             Sensor irradiance in W/mm^2 averaged over the pixel and the window.
         """
         pattern = self.bench.dmd.check_pattern(pattern)
-        if not t_end_s >= t_start_s:
-            raise ParameterError("t_end_s", t_end_s, f"a step end >= t_start_s={t_start_s}")
+        self._check_window(t_start_s, t_end_s)
         seed = check_int("seed", seed, low=0)
-        budget = self.cfg.rays_per_mirror if rays_per_mirror is None else rays_per_mirror
+        budget = self.rays_per_mirror if rays_per_mirror is None else rays_per_mirror
         if not (isinstance(budget, int | float) and budget > 0):
             raise ParameterError("rays_per_mirror", budget, "a number > 0")
         rows, cols = self.shape

@@ -2,7 +2,7 @@
 
 Every EXR holds one float32 channel ``Y`` and header attributes that make it
 self-describing: quantity and unit, wavelength band, pixel pitch, time window,
-galvo angles, samples per pixel and the configuration hash.
+galvo angles, the engine's samples per step and the configuration hash.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io import read_exr, write_exr, write_json
-from .render import RenderResult
+from .engine import RenderResult
 
 STEP_NAME = "step_{:04d}.exr"
 EXPOSURE_NAME = "exposure.exr"
@@ -26,7 +26,7 @@ def _common_header(result: RenderResult) -> dict:
         "wavelength_max_nm": float(hi),
         "wavelength_mean_nm": float(result.wavelength_mean_nm),
         "pixel_pitch_um": float(result.pixel_pitch_um),
-        "spp": int(result.spp),
+        **{key: int(value) for key, value in result.sampling.items()},
         "config_hash": result.config_hash,
     }
 
@@ -54,7 +54,7 @@ def write_steps(out_dir: str | Path, result: RenderResult, *, extra_header: dict
     out_dir : path
         Output folder (created if needed).
     result : RenderResult
-        From :func:`optics_sim.render.render.render_steps`.
+        From :func:`optics_sim.render.engine.render_steps`.
     extra_header : dict, optional
         More attributes for every file (e.g. the scene name).
 

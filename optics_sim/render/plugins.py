@@ -23,8 +23,9 @@ import itertools
 import drjit as dr
 import mitsuba as mi
 
+from .config import VARIANTS
+
 SENSOR_PLUGIN = "cosup_relay_sensor"
-SUPPORTED_VARIANTS = ("llvm_ad_mono",)
 
 _REGISTERED: set[str] = set()
 _RELAYS: dict[str, tuple[object, object]] = {}
@@ -72,10 +73,10 @@ def register_plugins() -> None:
     base classes belong to the active variant.
     """
     variant = mi.variant()
-    if variant not in SUPPORTED_VARIANTS:
+    if variant not in VARIANTS:
         raise RuntimeError(
             f"Mitsuba variant {variant!r} is not supported by the COSUP plugins; "
-            f"call mitsuba.set_variant with one of {SUPPORTED_VARIANTS}"
+            f"call mitsuba.set_variant with one of {VARIANTS}"
         )
     if variant in _REGISTERED:
         return

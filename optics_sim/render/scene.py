@@ -21,17 +21,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._validate import ParameterError, check_int
+from physics._validate import ParameterError, check_int
+
 from ..optics.bench import BenchConfig
 from ..optics.dmd import DMDConfig
+from .config import RenderConfig, dmd_reflectance
 from .plugins import SENSOR_PLUGIN
-
-if TYPE_CHECKING:
-    from .render import RenderConfig
 
 _SUBSAMPLES_PER_PITCH = 128  # coverage subsamples per mirror pitch and axis (jittered)
 DMD_ID = "dmd"
@@ -192,11 +190,6 @@ def led_azimuth_rad(layout: str) -> float:
     return 0.0 if layout == "diamond" else math.pi / 4
 
 
-def dmd_reflectance(cfg: RenderConfig, dmd: DMDConfig) -> float:
-    """Fraction of the light an on-mirror sends on: mirror reflectance x window twice."""
-    return cfg.mirror_reflectance * dmd.window_transmission**2
-
-
 def led_placement(bench: BenchConfig, cfg: RenderConfig) -> tuple[np.ndarray, float]:
     """Centre of the LED rectangle (DMD frame, mm) and its half size (mm).
 
@@ -310,6 +303,6 @@ def build_scene(cfg: RenderConfig, bench: BenchConfig, raster: MirrorRaster, rel
             "pixel_format": "luminance",
             "component_format": "float32",
         },
-        "sampler": {"type": cfg.sampler, "sample_count": int(cfg.spp)},
+        "sampler": {"type": cfg.sampler, "sample_count": int(cfg.budget("spp"))},
     }
     return scene

@@ -7,14 +7,15 @@ import math
 
 import numpy as np
 import pytest
+from benches import STANDALONE, standalone_bench
 
-from optics_sim._validate import ParameterError
 from optics_sim.config import from_dict, to_dict
 from optics_sim.optics.bench import BenchConfig, build_layout
 from optics_sim.optics.dmd import DMDConfig
 from optics_sim.optics.galvo import GalvoConfig
 from optics_sim.optics.glass import GLASSES
 from optics_sim.optics.lenses import CATALOGUE, Lens, Surface, get_lens
+from physics._validate import ParameterError
 
 
 @pytest.mark.parametrize("name, n525", [("N-BK7", 1.51987), ("SF2", 1.65499),
@@ -67,12 +68,12 @@ def test_overlapping_elements_are_rejected():
 ])
 def test_bad_bench_values_name_the_parameter(kwargs, name):
     with pytest.raises(ParameterError) as err:
-        BenchConfig(**kwargs)
+        BenchConfig(**{**STANDALONE, **kwargs})
     assert err.value.name == name
 
 
 def test_sensor_outside_the_image_is_rejected():
-    bench = BenchConfig(roi_rows=64, roi_cols=64, roi_offset_mm=(4.0, 0.0))
+    bench = standalone_bench(roi_rows=64, roi_cols=64, roi_offset_mm=(4.0, 0.0))
     with pytest.raises(ParameterError, match="overlaps the image"):
         build_layout(bench)
 
@@ -129,7 +130,7 @@ def test_sinusoidal_drive_nonlinearity_and_jitter():
 def test_drive_evaluates_in_drjit_too():
     from optics_sim.optics.tracer import Float
 
-    g = GalvoConfig(drive="sinusoidal", jitter_rad=1e-5)
+    g = GalvoConfig(drive="sinusoidal", jitter_rad=1e-5, span_rad=1e-3, duration_s=1.6e-3)
     t = np.linspace(0, g.duration_s, 7)
     np.testing.assert_allclose(np.asarray(g.angle_at(Float(t))), g.angle_at(t), atol=1e-8)
 

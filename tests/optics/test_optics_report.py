@@ -6,9 +6,9 @@ import json
 
 import numpy as np
 import pytest
+from benches import standalone_bench
 
 from optics_sim.optics import diffraction
-from optics_sim.optics.bench import BenchConfig
 
 
 def test_airy_first_zero():
@@ -19,7 +19,7 @@ def test_airy_first_zero():
 
 
 def test_psf_kernel_is_normalised_and_widens_with_wavelength():
-    bench = BenchConfig()
+    bench = standalone_bench()
     k5 = diffraction.psf_kernel(bench, 500.0, na=0.05)
     k6 = diffraction.psf_kernel(bench, 650.0, na=0.05, size=k5.shape[0])
     assert k5.shape[0] % 2 == 1
@@ -30,14 +30,14 @@ def test_psf_kernel_is_normalised_and_widens_with_wavelength():
 
 
 def test_psf_kernel_approaches_a_delta_for_large_na():
-    k = diffraction.psf_kernel(BenchConfig(), 525.0, na=0.9, size=3)
+    k = diffraction.psf_kernel(standalone_bench(), 525.0, na=0.9, size=3)
     assert k[1, 1] > 0.95  # the Airy tails keep a few per cent outside
 
 
 def test_report_has_the_issue_keys(tmp_path):
     from optics_sim.optics.report import write_optics_report
 
-    summary = write_optics_report(BenchConfig(), tmp_path)
+    summary = write_optics_report(standalone_bench(), tmp_path)
     data = json.loads((tmp_path / "optics.json").read_text())
     for name in ("AC508-075-A", "AC127-050-A"):
         for key in ("efl_mm", "bfl_mm"):
@@ -54,7 +54,7 @@ def test_report_has_the_issue_keys(tmp_path):
 def real_tracer():
     from optics_sim.optics.tracer import RelayTracer
 
-    return RelayTracer(BenchConfig())
+    return RelayTracer(standalone_bench())
 
 
 def test_wavefront_defocus_term(real_tracer):
@@ -64,7 +64,7 @@ def test_wavefront_defocus_term(real_tracer):
     from optics_sim.optics.tracer import RelayTracer
 
     delta_mm = 0.4
-    moved = RelayTracer(dataclasses.replace(BenchConfig(), defocus_um=delta_mm * 1e3))
+    moved = RelayTracer(dataclasses.replace(standalone_bench(), defocus_um=delta_mm * 1e3))
     a = diffraction.wavefront_psf(real_tracer, (0.0, 0.0), 525.0, n_pupil=32, size=5)
     b = diffraction.wavefront_psf(moved, (0.0, 0.0), 525.0, n_pupil=32, size=5)
     sin2 = np.sum(a.pupil_xy ** 2, axis=0) / a.radius_mm ** 2
@@ -90,8 +90,8 @@ def test_wavefront_psf_of_the_aberrated_relay(real_tracer):
 
 
 def test_wavefront_psf_refuses_ideal_lenses():
-    from optics_sim._validate import ParameterError
     from optics_sim.optics.tracer import RelayTracer
+    from physics._validate import ParameterError
 
     with pytest.raises(ParameterError, match="tracer"):
-        diffraction.wavefront_psf(RelayTracer(BenchConfig(), ideal=True), (0, 0), 525.0)
+        diffraction.wavefront_psf(RelayTracer(standalone_bench(), ideal=True), (0, 0), 525.0)

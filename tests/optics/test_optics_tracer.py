@@ -6,15 +6,15 @@ import dataclasses
 
 import numpy as np
 import pytest
+from benches import standalone_bench
 
 from optics_sim.optics import analysis
-from optics_sim.optics.bench import BenchConfig
 from optics_sim.optics.tracer import Array2f, Array2f64, Float, Float64, RelayTracer
 
 
 @pytest.fixture(scope="module")
 def tracer():
-    return RelayTracer(BenchConfig())
+    return RelayTracer(standalone_bench())
 
 
 def _trace(tracer, u, v, n, *, angle=0.0, wavelength=525.0, seed=0):
@@ -59,8 +59,8 @@ def test_on_axis_irradiance_is_pi_na_squared(tracer):
 @pytest.mark.parametrize("u, angle", [(0.0, 0.0), (0.95, 0.0), (1.0, 5e-4)])
 def test_pupil_sampling_covers_the_whole_beam(u, angle):
     """A wider sampled pupil finds no extra light: the aimed disc holds the whole beam."""
-    tight = RelayTracer(BenchConfig(focus="paraxial"))
-    wide = RelayTracer(BenchConfig(focus="paraxial", pupil_margin=0.5))
+    tight = RelayTracer(standalone_bench(focus="paraxial"))
+    wide = RelayTracer(standalone_bench(focus="paraxial", pupil_margin=0.5))
     e = [_trace(t, u, 0.7 * u, 200000, angle=angle)[2].mean() for t in (tight, wide)]
     assert e[0] == pytest.approx(e[1], rel=1e-2)
 
@@ -105,7 +105,7 @@ def test_float32_lands_close_to_float64(tracer):
 
 
 def test_tilted_sensor_defocuses_off_axis_only():
-    bench = BenchConfig(ideal=True, focus="paraxial")
+    bench = standalone_bench(ideal=True, focus="paraxial")
     tilted = RelayTracer(dataclasses.replace(bench, sensor_tilt_deg=(0.0, 2.0)))
     flat = RelayTracer(bench)
     edge = (1.3, 0.0)

@@ -7,9 +7,9 @@ import warnings
 
 import numpy as np
 import pytest
+from benches import standalone_bench
 
 from optics_sim.optics import analysis
-from optics_sim.optics.bench import BenchConfig
 from optics_sim.optics.lenses import CATALOGUE
 from optics_sim.optics.tracer import RelayTracer
 
@@ -19,7 +19,7 @@ WAVELENGTHS = (486.1, 525.0, 656.3)
 
 @pytest.fixture(scope="module")
 def tracer():
-    return RelayTracer(BenchConfig())
+    return RelayTracer(standalone_bench())
 
 
 @pytest.mark.parametrize("name", sorted(CATALOGUE))
@@ -90,19 +90,19 @@ def test_identical_rays_land_where_optiland_lands_them(tracer):
 
 
 def test_ideal_lenses_give_point_spots():
-    tracer = RelayTracer(BenchConfig(), ideal=True)
+    tracer = RelayTracer(standalone_bench(), ideal=True)
     spots = analysis.rms_spots_um(tracer, wavelengths_nm=[505.0, 525.0, 545.0], n_pupil=16)
     assert max(spots.values()) < 0.1
-    real = analysis.rms_spots_um(RelayTracer(BenchConfig()), n_pupil=16)
+    real = analysis.rms_spots_um(RelayTracer(standalone_bench()), n_pupil=16)
     assert min(real.values()) > 1.0  # the aberrations are really switched off
 
 
 def test_best_focus_beats_paraxial_focus():
-    best = RelayTracer(BenchConfig())
-    par = RelayTracer(dataclasses.replace(BenchConfig(), focus="paraxial"))
+    best = RelayTracer(standalone_bench())
+    par = RelayTracer(dataclasses.replace(standalone_bench(), focus="paraxial"))
     wls = [505.0, 525.0, 545.0]
     b = analysis.rms_spots_um(best, wavelengths_nm=wls, n_pupil=16, aim="paraxial")
     p = analysis.rms_spots_um(par, wavelengths_nm=wls, n_pupil=16, aim="paraxial")
     assert sum(v * v for v in b.values()) < sum(v * v for v in p.values())
-    shifted = RelayTracer(dataclasses.replace(BenchConfig(), defocus_um=100.0))
+    shifted = RelayTracer(dataclasses.replace(standalone_bench(), defocus_um=100.0))
     assert shifted.s_sensor_mm - best.s_sensor_mm == pytest.approx(0.1, abs=1e-9)

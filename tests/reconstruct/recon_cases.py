@@ -3,7 +3,7 @@
 import numpy as np
 
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.streak import StreakOperator
+from physics import StreakOperator
 
 
 def moving_blob(T: int, H: int, W: int) -> np.ndarray:
@@ -22,32 +22,3 @@ def setup(kind: str = "spca", T: int = 4, size: int = 16, seed: int = 0):
     video = moving_blob(T, size, size)
     operator = StreakOperator(make_mask(MaskConfig(kind, T, seed=seed), (size, size)).mask, T)
     return video, operator, operator.forward(video)
-
-
-class BlurredStreak:
-    """A stand-in for a calibrated model: eq. 1, then a [1, 2, 1] / 4 blur along sensor columns.
-
-    Offers only the public operator interface, so the solvers that accept it accept
-    any operator built the same way (its ``A A^T`` is not diagonal).
-    """
-
-    def __init__(self, streak: StreakOperator):
-        self.streak = streak
-        self.video_shape = streak.video_shape
-        self.measurement_shape = streak.measurement_shape
-
-    @staticmethod
-    def _blur(y):
-        out = 0.5 * y
-        out[:, 1:] = out[:, 1:] + 0.25 * y[:, :-1]
-        out[:, :-1] = out[:, :-1] + 0.25 * y[:, 1:]
-        return out
-
-    def forward(self, x):
-        return self._blur(self.streak.forward(x))
-
-    def adjoint(self, y):
-        return self.streak.adjoint(self._blur(y))  # the blur is symmetric
-
-    def expand(self, y):
-        return self.streak.expand(y)

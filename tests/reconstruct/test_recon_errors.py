@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from recon_cases import setup
 
-from optics_sim._validate import ParameterError
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.streak import StreakOperator
+from physics import StreakOperator
+from physics._validate import ParameterError
 from reconstruct import get_method, reconstruct
 
 ITERATIVE = ["gaptv", "inr-paper", "inr", "inr-physics"]

@@ -3,9 +3,9 @@ import pytest
 from scipy import ndimage
 
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.streak import Samples, StreakOperator
+from physics import Samples, StreakOperator
 from reconstruct import reconstruct, video_metrics
-from reconstruct.inr_fast import motion_coordinates
+from reconstruct.inr.coordinates import motion_coordinates
 from reconstruct.interpolation import scattered_interpolation
 from reconstruct.motion import (
     compensated_frames,

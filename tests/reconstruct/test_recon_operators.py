@@ -1,7 +1,8 @@
 """The operator-based solvers use only the public interface: a blurred model works too."""
 
 import numpy as np
-from recon_cases import BlurredStreak, setup
+from operator_cases import BlurredStreak
+from recon_cases import setup
 
 from reconstruct import reconstruct
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from benches import standalone_bench
 
 import optics_sim  # noqa: F401  (libLLVM before drjit)
-from optics_sim.optics.bench import BenchConfig
 from optics_sim.optics.dmd import DMDConfig
 from optics_sim.radiometry import LEDConfig
-from optics_sim.render.render import RenderConfig
+from optics_sim.render.config import RenderConfig
 
 pytest.importorskip("mitsuba")
 
@@ -17,7 +17,7 @@ pytest.importorskip("mitsuba")
 def small_bench(*, rows=8, cols=8, layout="square", fill=1.0, roi=(16, 22), offset=(0.0, 0.0), ideal=True):
     """A bench with a small DMD pattern region and ROI."""
     dmd = DMDConfig(rows=rows, cols=cols, layout=layout, fill_factor=fill)
-    return BenchConfig(ideal=ideal, dmd=dmd, roi_rows=roi[0], roi_cols=roi[1], roi_offset_mm=offset)
+    return standalone_bench(ideal=ideal, dmd=dmd, roi_rows=roi[0], roi_cols=roi[1], roi_offset_mm=offset)
 
 
 def render_cfg(**kw):

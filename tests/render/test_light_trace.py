@@ -7,9 +7,9 @@ import pytest
 from conftest import render_cfg, small_bench
 from scipy import ndimage
 
-from optics_sim._validate import ParameterError
+from optics_sim.render.engine import make_engine
 from optics_sim.render.light_trace import allocate_rays
-from optics_sim.render.render import BenchRenderer
+from physics._validate import ParameterError
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +30,8 @@ def test_light_tracer_agrees_with_the_mitsuba_render(bench_and_tracer):
     pattern = _pattern(bench)
     t0 = 0.4 * bench.galvo.duration_s
     t1 = t0 + 0.05 * bench.galvo.duration_s  # a moving window: the sweep blur is rendered
-    mitsuba = BenchRenderer(bench, render_cfg(spp=256), tracer=tracer).render(pattern, t0, t1, seed=1)
-    light = BenchRenderer(bench, render_cfg(engine="light_trace", rays_per_mirror=4096), tracer=tracer)
+    mitsuba = make_engine(bench, render_cfg(spp=256), tracer=tracer).render(pattern, t0, t1, seed=1)
+    light = make_engine(bench, render_cfg(engine="light_trace", rays_per_mirror=4096), tracer=tracer)
     forward = light.render(pattern, t0, t1, seed=1)
     assert forward.sum() == pytest.approx(mitsuba.sum(), rel=0.01)
     # Per pixel both carry Monte-Carlo noise; a 2-pixel blur leaves the shared image.
@@ -53,16 +53,16 @@ def test_light_tracer_is_less_noisy_per_ray_budget(bench_and_tracer):
         return np.std(a - b) / np.sqrt(2) / a.mean()
 
     spp = 64
-    mitsuba = noise(BenchRenderer(bench, render_cfg(spp=spp), tracer=tracer).render)
+    mitsuba = noise(make_engine(bench, render_cfg(spp=spp), tracer=tracer).render)
     # The same number of traced rays as the Mitsuba render.
-    light = noise(BenchRenderer(bench, render_cfg(engine="light_trace"), tracer=tracer).light_tracer.render,
+    light = noise(make_engine(bench, render_cfg(engine="light_trace", rays_per_mirror=1), tracer=tracer).render,
                   rays_per_mirror=spp * rows * cols / lit)
     assert light < 0.5 * mitsuba
 
 
 def test_seeded_and_reproducible(bench_and_tracer):
     bench, tracer = bench_and_tracer
-    renderer = BenchRenderer(bench, render_cfg(engine="light_trace", rays_per_mirror=64), tracer=tracer)
+    renderer = make_engine(bench, render_cfg(engine="light_trace", rays_per_mirror=64), tracer=tracer)
     pattern = _pattern(bench)
     a = renderer.render(pattern, 0.0, 1e-6, seed=5)
     # Parallel atomic adds may sum a pixel's rays in any order: equal to rounding.
@@ -81,7 +81,7 @@ def test_allocation_sums_and_is_proportional():
 
 def test_bad_input_names_the_parameter(bench_and_tracer):
     bench, tracer = bench_and_tracer
-    renderer = BenchRenderer(bench, render_cfg(engine="light_trace", rays_per_mirror=16), tracer=tracer)
+    renderer = make_engine(bench, render_cfg(engine="light_trace", rays_per_mirror=16), tracer=tracer)
     with pytest.raises(ParameterError, match="pattern"):
         renderer.render(np.ones((3, 3)), 0.0, 1e-6)
     with pytest.raises(ParameterError, match="t_end_s"):

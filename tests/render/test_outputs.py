@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from optics_sim.render.engine import RenderResult, apply_psf
 from optics_sim.render.outputs import EXPOSURE_NAME, read_steps, write_steps
-from optics_sim.render.render import RenderResult, apply_psf
 
 
 def _result(steps=3, shape=(4, 5)):
@@ -14,7 +14,7 @@ def _result(steps=3, shape=(4, 5)):
     t0 = np.arange(steps) * 1e-4
     return RenderResult(
         images=rng.random((steps, *shape)).astype(np.float32), t_start_s=t0, t_end_s=t0 + 1e-4,
-        frame=np.arange(steps), galvo_angle_rad=np.stack([t0, t0 + 1e-4], 1) * 2.0, spp=64,
+        frame=np.arange(steps), galvo_angle_rad=np.stack([t0, t0 + 1e-4], 1) * 2.0, sampling={"spp": 64},
         pixel_pitch_um=5.5, wavelength_band_nm=(500.0, 550.0), wavelength_mean_nm=525.0,
         config_hash="abc123", seconds_per_step=np.zeros(steps),
     )

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import centroids, render_cfg, small_bench
 
-from optics_sim.render.render import BenchRenderer, render_steps
+from optics_sim.render.engine import make_engine, render_steps
 
 SPACING = 8  # dot-grid period in mirrors
 
@@ -16,7 +16,7 @@ def renderer():
     from optics_sim.optics.tracer import cached_tracer
 
     bench = small_bench(rows=48, cols=48, roi=(80, 100), ideal=False)
-    return BenchRenderer(bench, render_cfg(spp=64), tracer=cached_tracer(bench))
+    return make_engine(bench, render_cfg(spp=64), tracer=cached_tracer(bench))
 
 
 

@@ -7,8 +7,8 @@ import pytest
 from conftest import constant_drive, render_cfg, small_bench, staircase_drive
 from standin import ParaxialRelay
 
-from optics_sim.render.render import BenchRenderer, render_steps
-from optics_sim.streak import StreakOperator
+from optics_sim.render.engine import make_engine, render_steps
+from physics import StreakOperator
 
 PITCH_DMD_MM = 10.8e-3
 
@@ -28,7 +28,7 @@ def test_streak_equals_eq1_resampled_to_the_sensor_grid():
     mask = (rng.random((rows, cols)) < 0.5).astype(np.float32)
     timeline = [(k * period, (k + 1) * period, k) for k in range(T)]
     spp = 32
-    renderer = BenchRenderer(bench, render_cfg(spp=spp, sampler="independent"), tracer=relay,
+    renderer = make_engine(bench, render_cfg(spp=spp, sampler="independent"), tracer=relay,
                              angle_at=staircase_drive(period, step_rad))
     exposure = render_steps(renderer, video * mask, timeline).exposure_j_per_mm2 / period
     scale = relay.irradiance_per_radiance * 0.96**2  # window transmission, passed twice
@@ -52,7 +52,7 @@ def _single_mirror(layout: str, fill: float) -> tuple[np.ndarray, np.ndarray]:
     bench = small_bench(rows=3, cols=3, layout=layout, fill=fill, roi=(16, 16))
     x_c, y_c = (c[1, 1] for c in bench.dmd.pixel_centres_mm())
     bench = small_bench(rows=3, cols=3, layout=layout, fill=fill, roi=(16, 16), offset=(m * x_c, m * y_c))
-    renderer = BenchRenderer(bench, render_cfg(spp=256, sampler="independent", texels_per_pitch=32),
+    renderer = make_engine(bench, render_cfg(spp=256, sampler="independent", texels_per_pitch=32),
                              tracer=relay, angle_at=constant_drive(0.0))
     pattern = np.zeros((3, 3), np.float32)
     pattern[1, 1] = 1.0
@@ -97,7 +97,7 @@ def test_galvo_sweep_within_a_step_is_motion_blur():
     pattern[:, 2] = 1.0  # one column of mirrors: many samples per sensor column
     sweep_mm = 0.1  # image motion within the step
     rate = sweep_mm / (2 * relay.f4_mm) / 1e-4
-    blurred = BenchRenderer(bench, render_cfg(spp=256), tracer=relay,
+    blurred = make_engine(bench, render_cfg(spp=256), tracer=relay,
                             angle_at=lambda t: (t - 5e-5) * rate).render(pattern, 0.0, 1e-4)
     u = (np.arange(48) - 23.5) * 5.5e-3
     profile = blurred.sum(0)
@@ -113,7 +113,7 @@ def test_kernel_compiles_once_across_steps():
 
     relay = ParaxialRelay()
     bench = small_bench(rows=4, cols=4, roi=(8, 8))
-    renderer = BenchRenderer(bench, render_cfg(spp=4), tracer=relay, angle_at=constant_drive(0.0))
+    renderer = make_engine(bench, render_cfg(spp=4), tracer=relay, angle_at=constant_drive(0.0))
     pattern = np.ones((4, 4), np.float32)
     renderer.render(pattern, 0.0, 1e-4, seed=0)
     dr.set_flag(dr.JitFlag.KernelHistory, True)
@@ -135,6 +135,6 @@ def test_vignetted_rays_give_zeros_not_nan():
             return o, d, dr.select(pupil.x < 0.5, w, dr.nan)
 
     bench = small_bench(rows=4, cols=4, roi=(8, 8))
-    renderer = BenchRenderer(bench, render_cfg(spp=8), tracer=Vignetting(), angle_at=constant_drive(0.0))
+    renderer = make_engine(bench, render_cfg(spp=8), tracer=Vignetting(), angle_at=constant_drive(0.0))
     image = renderer.render(np.ones((4, 4), np.float32), 0.0, 1e-4)
     assert np.all(np.isfinite(image)) and image.max() > 0

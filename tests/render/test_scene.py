@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from conftest import render_cfg, small_bench
 
-from optics_sim._validate import ParameterError
 from optics_sim.config import from_dict, to_dict
 from optics_sim.optics.dmd import DMDConfig
-from optics_sim.render.render import RenderConfig
+from optics_sim.render.config import RenderConfig
 from optics_sim.render.scene import DMD_ID, LED_ID, SENSOR_ID, build_scene, led_placement, mirror_raster
+from physics._validate import ParameterError
 
 
 @pytest.mark.parametrize("layout", ["square", "diamond"])
@@ -72,7 +72,7 @@ def test_led_is_at_the_configured_incidence():
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("spp", 0), ("sampler", "sobol"), ("variant", "scalar_rgb"), ("sub_steps", 0), ("mirror_reflectance", 1.5),
+    [("spp", 0), ("sampler", "sobol"), ("variant", "scalar_rgb"), ("rays_per_mirror", 0), ("mirror_reflectance", 1.5),
      ("max_depth", 0)],
 )
 def test_render_config_rejects_bad_values(field, value):

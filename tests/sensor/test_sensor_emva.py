@@ -3,15 +3,15 @@
 import numpy as np
 import pytest
 
-from optics_sim._validate import ParameterError
-from optics_sim.emva import (
+from optics_sim.sensor import Sensor, SensorConfig
+from optics_sim.sensor.photon_transfer import (
     analyse_dark_current,
     analyse_photon_transfer,
     pair_statistics,
     simulate_dark_pairs,
     simulate_flat_pairs,
 )
-from optics_sim.sensor import Sensor, SensorConfig
+from physics._validate import ParameterError
 
 PHOTONS = np.linspace(0.0, 30_000.0, 25)[1:]
 

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from optics_sim._validate import ParameterError
 from optics_sim.config import from_dict, to_dict
 from optics_sim.exposure import DARK_FRAME, ExposureConfig, build_timeline, substeps_for_shear
+from physics._validate import ParameterError
 
 
 @pytest.mark.parametrize(
@@ -27,7 +27,7 @@ def test_auto_substeps_are_the_fewest_that_bound_the_motion(shear, max_step):
 
 
 def test_default_exposure_is_exactly_the_animation():
-    cfg = ExposureConfig(n_frames=5)
+    cfg = ExposureConfig(n_frames=5, substeps="auto")
     timeline = build_timeline(cfg, shear_px_per_frame=1.31)
     assert timeline.substeps == 6 and len(timeline) == 5 * 6
     assert np.all(timeline.lit)
@@ -84,6 +84,13 @@ def test_bad_exposures_name_the_parameter(kwargs, name):
 
 def test_auto_substeps_need_the_shear():
     with pytest.raises(ParameterError, match="shear_px_per_frame"):
+        build_timeline(ExposureConfig(n_frames=4, substeps="auto"))
+
+
+def test_one_step_per_frame_by_default_and_the_frames_must_be_known():
+    timeline = build_timeline(ExposureConfig(n_frames=3))
+    assert timeline.substeps == 1 and list(timeline.frame) == [0, 1, 2]
+    with pytest.raises(ParameterError, match="exposure.n_frames"):
         build_timeline(ExposureConfig())
 
 

@@ -6,10 +6,10 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from optics_sim._validate import ParameterError
 from optics_sim.config import from_dict, to_dict
 from optics_sim.io import read_exr
 from optics_sim.sensor import Sensor, SensorConfig, to_raw16, write_frame_exr, write_raw16
+from physics._validate import ParameterError
 
 
 def test_defaults_are_the_datasheet_figures():

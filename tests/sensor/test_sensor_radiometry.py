@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 
-from optics_sim._validate import ParameterError
 from optics_sim.radiometry import (
     LEDConfig,
     brightest_mean,
@@ -17,6 +16,7 @@ from optics_sim.radiometry import (
     wavelength_sampler,
 )
 from optics_sim.sensor import Sensor, SensorConfig
+from physics._validate import ParameterError
 
 
 def measured_fwhm(wavelengths, values):

@@ -9,16 +9,16 @@ from pathlib import Path
 
 import pytest
 
-from optics_sim._validate import ParameterError
+from optics_sim.cache import artifact_cache
 from optics_sim.config import config_hash
 from optics_sim.study import (
-    artifact_cache,
     load_study,
     parse_study,
     range_values,
     read_parts,
     run_study,
 )
+from physics._validate import ParameterError
 
 BASE = {"model": "ideal", "scene": {"rows": 32, "cols": 32}, "mask": {"T": 4}}
 
@@ -115,7 +115,7 @@ def test_bad_study_is_an_error_naming_the_key_before_any_point_runs(tmp_path, ax
 
 def test_base_from_a_config_file(tmp_path):
     from optics_sim.config import dump_toml, from_dict
-    from optics_sim.pipeline import RunConfig
+    from optics_sim.run.config import RunConfig
 
     (tmp_path / "config.toml").write_text(dump_toml(from_dict(RunConfig, {**BASE, "noise": {"photons": 50.0}})))
     study = parse_study({"base": "config.toml", "axes": {"seed": [1, 2]}}, root=tmp_path)
@@ -238,10 +238,10 @@ def _dies_on_point_1(point, out_dir, keep):
 
 
 def test_a_worker_that_dies_fails_only_its_point(tmp_path):
-    from optics_sim.study import _local
+    from optics_sim.study.executors import local_rows
 
     points = load_study(write(tmp_path, study_text())).points()[:4]
-    rows = {r["point"]: r for r in _local(points, str(tmp_path), False, 2, run=_dies_on_point_1)}
+    rows = {r["point"]: r for r in local_rows(points, str(tmp_path), False, 2, run=_dies_on_point_1)}
     assert sorted(rows) == [p.index for p in points]
     assert rows[1]["status"] == "error" and "worker process died" in rows[1]["error"]
     assert all(rows[p.index]["status"] == "ok" for p in points if p.index != 1)
@@ -262,7 +262,7 @@ def test_ray_gives_the_same_rows_as_the_local_executor(tmp_path):
 
 
 def test_artifact_cache_builds_once_per_key(tmp_path):
-    from optics_sim.noise import NoiseConfig
+    from physics.noise import NoiseConfig
 
     calls = []
 
@@ -276,7 +276,7 @@ def test_artifact_cache_builds_once_per_key(tmp_path):
     assert first == again == {"n": 1} and other == {"n": 2} and len(calls) == 2
     # Another process finds the artefact on disk instead of building it.
     code = (
-        "import sys; from optics_sim.noise import NoiseConfig; from optics_sim.study import artifact_cache;"
+        "import sys; from physics.noise import NoiseConfig; from optics_sim.cache import artifact_cache;"
         f"print(artifact_cache(NoiseConfig(sigma=0.5), lambda: sys.exit(3), name='test', cache_dir={str(tmp_path)!r}))"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
@@ -285,7 +285,7 @@ def test_artifact_cache_builds_once_per_key(tmp_path):
 
 
 def test_plots_show_the_mean_over_repeats(tmp_path):
-    from optics_sim.study_plots import heatmap_grid, line_series, plot_study
+    from optics_sim.study.plots import heatmap_grid, line_series, plot_study
 
     path = write(tmp_path, study_text(axes='"noise.sigma" = [0.0, 0.05]\n"mask.T" = [4, 6]'))
     run_study(path, tmp_path / "out", workers=1, progress=False)

@@ -1,0 +1,388 @@
+"""Calibration of a COSUP bench: the mapping sensor <-> (DMD pixel, frame), as a lab measures it.
+
+From calibration captures taken through the same bench (a dot grid shown during the
+first and the last frame window, and a fully open DMD), estimate the geometry of
+:class:`~physics.Geometry` (magnification, rotation, offset, radial distortion, shear
+per frame, blur) and a flat field; save them in one file tied to the configuration
+hash of the bench, and build the sensor-grid operator from them.
+
+Captures come through a callable ``capture(pattern, t_start_s, t_end_s) -> image``
+(``pattern`` (H, W) on the DMD grid in [0, 1]; ``image`` (rows, cols) on the sensor,
+linear, dark-subtracted), so :func:`calibrate` never needs the renderer's internals;
+:func:`calibration_for` feeds it the simulated captures of a :class:`BenchCamera`
+(noise-free, in the LED's configured radiometry) and reuses a calibration per
+configuration (a file, the artefact cache).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from physics._validate import ParameterError, check_int
+from physics.sensor_grid import Geometry, SensorGridOperator
+
+from .. import io
+from ..cache import artifact_cache
+from ..config import to_dict
+from ..optics.dmd import footprint_samples
+from .camera import BenchCamera
+from .setup import BenchSetup, nominal_geometry
+
+Capture = Callable[[np.ndarray, float, float], np.ndarray]
+
+METHOD_VERSION = 1
+"""Version of what :func:`calibrate` computes; part of every calibration's configuration
+hash. Increase it with any change that alters its results, so that calibration files and
+cached calibrations made by the older code are refused and rebuilt, not silently reused."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What a calibration found, and for which configuration.
+
+    Attributes
+    ----------
+    geometry : Geometry
+    gain : (rows, cols) ndarray
+        Flat-field response of each sensor pixel relative to the geometric model.
+    dmd_shape : (H, W)
+    sensor_shape : (rows, cols)
+    T : int
+    config_hash : str
+        Hash of the optical configuration the captures were taken with.
+    throughput : float
+        Measurement units per unit scene value: the median ratio of the open-DMD capture
+        to the geometric model (divide a measurement by it to work in scene units).
+    residual_px : float
+        RMS residual of the dot centroids after the fit (sensor pixels).
+    footprint_samples : (K, 2) ndarray or None
+        One mirror's reflecting area (from the DMD specification), see
+        :class:`~physics.SensorGridOperator`; None: a box of ``geometry.footprint``.
+    """
+
+    geometry: Geometry
+    gain: np.ndarray
+    dmd_shape: tuple[int, int]
+    sensor_shape: tuple[int, int]
+    T: int
+    config_hash: str
+    throughput: float = 1.0
+    residual_px: float = 0.0
+    footprint_samples: np.ndarray | None = None
+
+    @property
+    def magnification_px(self) -> float:
+        """Sensor pixels per DMD pixel (geometric mean of the singular values of the matrix)."""
+        return float(np.sqrt(abs(np.linalg.det(np.asarray(self.geometry.matrix)))))
+
+    def operator(self, mask: np.ndarray, **options) -> SensorGridOperator:
+        """The sensor-grid forward model of ``mask`` through this calibration."""
+        if tuple(mask.shape) != tuple(self.dmd_shape):
+            raise ParameterError("mask", mask, f"expected the calibrated DMD shape {self.dmd_shape}")
+        return SensorGridOperator(
+            mask,
+            self.T,
+            self.geometry,
+            self.sensor_shape,
+            gain=self.gain,
+            footprint_samples=self.footprint_samples,
+            **options,
+        )
+
+
+def save_calibration(path: str | Path, calibration: Calibration) -> Path:
+    """Write a calibration as ``.npz`` (the gain map plus a JSON description)."""
+    arrays = {"gain": calibration.gain.astype(np.float32)}
+    if calibration.footprint_samples is not None:
+        arrays["footprint_samples"] = np.asarray(calibration.footprint_samples, np.float64)
+    meta = {k: v for k, v in dataclasses.asdict(calibration).items() if k not in ("gain", "footprint_samples")}
+    with io.atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, meta=json.dumps(meta), **arrays)
+    return Path(path)
+
+
+def load_calibration(path: str | Path, *, expected_hash: str | None = None) -> Calibration:
+    """Read a calibration file; with ``expected_hash``, refuse one made for another configuration."""
+    path = Path(path)
+    if not path.is_file():
+        raise ParameterError("calibration", str(path), "no such file")
+    with np.load(path) as data:
+        meta = json.loads(str(data["meta"]))
+        gain = data["gain"]
+        footprint = data["footprint_samples"] if "footprint_samples" in data else None
+    if expected_hash is not None and meta["config_hash"] != expected_hash:
+        raise ParameterError(
+            "calibration",
+            str(path),
+            f"was made for configuration {meta['config_hash']}, not this one ({expected_hash}); recalibrate",
+        )
+    geometry = Geometry(
+        **{
+            k: tuple(map(tuple, v)) if k == "matrix" else (tuple(v) if isinstance(v, list) else v)
+            for k, v in meta.pop("geometry").items()
+        }
+    )
+    meta["dmd_shape"], meta["sensor_shape"] = tuple(meta["dmd_shape"]), tuple(meta["sensor_shape"])
+    return Calibration(geometry=geometry, gain=gain, footprint_samples=footprint, **meta)
+
+
+def dot_grid(shape: tuple[int, int], spacing: int, *, margin: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A pattern of single open DMD pixels every ``spacing`` pixels; returns ``(pattern, (m, n) of each dot)``."""
+    spacing = check_int("spacing", spacing, low=3)
+    margin = spacing // 2 if margin is None else margin
+    ms = np.arange(margin, shape[0] - margin + 1, spacing)
+    ns = np.arange(margin, shape[1] - margin + 1, spacing)
+    mm, nn = np.meshgrid(ms, ns, indexing="ij")
+    pattern = np.zeros(shape, np.float32)
+    pattern[mm, nn] = 1
+    return pattern, np.stack([mm.ravel(), nn.ravel()], axis=1).astype(np.float64)
+
+
+def spot_centroids(image: np.ndarray, predicted: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Intensity centroids (row, col) of spots near ``predicted`` positions (N, 2), within ``radius`` pixels.
+
+    Returns the centroids and, per spot, the intensity-weighted variance (row, col).
+    """
+    rows, cols = image.shape
+    r = int(np.ceil(radius))
+    centroids = np.full(predicted.shape, np.nan)
+    variances = np.full(predicted.shape, np.nan)
+    background = float(np.median(image))
+    for idx, (pi, pj) in enumerate(predicted):
+        i0, j0 = int(round(pi)), int(round(pj))
+        if i0 - r < 0 or j0 - r < 0 or i0 + r >= rows or j0 + r >= cols:
+            continue
+        win = image[i0 - r : i0 + r + 1, j0 - r : j0 + r + 1] - background
+        win = np.clip(win, 0, None)
+        total = win.sum()
+        if total <= 0:
+            continue
+        ii, jj = np.mgrid[i0 - r : i0 + r + 1, j0 - r : j0 + r + 1]
+        ci, cj = (win * ii).sum() / total, (win * jj).sum() / total
+        centroids[idx] = ci, cj
+        variances[idx] = (win * (ii - ci) ** 2).sum() / total, (win * (jj - cj) ** 2).sum() / total
+    return centroids, variances
+
+
+def fit_geometry(
+    dmd_points: np.ndarray,
+    sensor_points: np.ndarray,
+    *,
+    diamond: bool = False,
+    centre: tuple[float, float] | None = None,
+    distortion: bool = True,
+):
+    """Least-squares fit of ``sensor = offset + A (m, n') [+ k1 radial]`` to matched points.
+
+    ``n'`` is the column with the diamond half-pixel shift applied. Returns
+    ``(matrix, offset, k1, centre, rms_residual_px)``.
+    """
+    ok = np.all(np.isfinite(sensor_points), axis=1)
+    if ok.sum() < 6:
+        raise ParameterError("calibration captures", int(ok.sum()), "too few dots were found (need >= 6)")
+    m, n = dmd_points[ok, 0], dmd_points[ok, 1]
+    if diamond:
+        n = n + 0.5 * (m % 2)
+    p = sensor_points[ok]
+    c = np.asarray(centre if centre is not None else p.mean(axis=0), np.float64)
+    design = [np.ones_like(m), m, n]
+    k1 = 0.0
+    affine = np.stack(design, axis=1)
+    coef, *_ = np.linalg.lstsq(affine, p, rcond=None)
+    if distortion:
+        # Linearised radial term about c: (p_affine - c) |p_affine - c|^2 times k1, solved jointly.
+        for _ in range(3):
+            q = affine @ coef - c
+            radial = q * (q**2).sum(axis=1, keepdims=True)
+            X = np.zeros((2 * len(m), 7))
+            X[0::2, 0:3], X[1::2, 3:6] = affine, affine
+            X[0::2, 6], X[1::2, 6] = radial[:, 0], radial[:, 1]
+            sol, *_ = np.linalg.lstsq(X, p.reshape(-1), rcond=None)
+            coef = np.stack([sol[0:3], sol[3:6]], axis=1)
+            k1 = float(sol[6])
+    fitted = affine @ coef
+    if distortion:
+        q = fitted - c
+        fitted = c + q * (1 + k1 * (q**2).sum(axis=1, keepdims=True))
+    rms = float(np.sqrt(np.mean(((fitted - p) ** 2).sum(axis=1))))
+    offset = coef[0]
+    matrix = np.stack([coef[1], coef[2]], axis=1)  # columns: d/dm, d/dn
+    return matrix, offset, k1, c, rms
+
+
+def calibrate(
+    capture: Capture,
+    *,
+    dmd_shape: tuple[int, int],
+    T: int,
+    sensor_shape: tuple[int, int],
+    frame_period_s: float,
+    t0_s: float,
+    nominal: Geometry,
+    fill_factor: float = 1.0,
+    config_hash: str,
+    dot_spacing: int = 16,
+    distortion: bool = True,
+    footprint_samples: np.ndarray | None = None,
+) -> Calibration:
+    """Estimate the sensor <-> DMD geometry and the flat field from simulated captures.
+
+    Parameters
+    ----------
+    capture : callable
+        ``capture(pattern (H, W), t_start_s, t_end_s) -> (rows, cols)`` linear image.
+    dmd_shape, sensor_shape : (int, int)
+    T : int
+        Frames of the measurement that will use this calibration.
+    frame_period_s, t0_s : float
+        Frame period and the start time of frame 0 (s).
+    nominal : Geometry
+        The design values (paraxial magnification and shear), only used to find the dots.
+    fill_factor : float
+        Linear fill factor of a mirror (side fraction), from the DMD specification.
+    config_hash : str
+        Hash of the optical configuration, stored for the consistency check.
+    dot_spacing : int
+        DMD pixels between calibration dots.
+    distortion : bool
+        Fit a radial distortion term.
+    footprint_samples : (K, 2) array, optional
+        One mirror's reflecting area, from the DMD specification (kept in the result).
+
+    Returns
+    -------
+    Calibration
+    """
+    pattern, dots = dot_grid(dmd_shape, dot_spacing)
+    nominal_spacing = float(np.sqrt(abs(np.linalg.det(np.asarray(nominal.matrix))))) * dot_spacing
+    radius = max(2.5, 0.35 * nominal_spacing)
+
+    def centroids_at(frame: int, guess: Geometry):
+        image = capture(pattern, t0_s + frame * frame_period_s, t0_s + (frame + 1) * frame_period_s)
+        predicted = np.stack(guess.dmd_to_sensor(dots[:, 0], dots[:, 1], frame + 0.5), axis=1)
+        return spot_centroids(image, predicted, radius)
+
+    first, variances = centroids_at(0, nominal)
+    matrix, offset_mid, k1, centre, rms = fit_geometry(dots, first, diamond=nominal.diamond, distortion=distortion)
+    last, _ = centroids_at(T - 1, nominal) if T > 1 else (first, None)
+    both = np.all(np.isfinite(first) & np.isfinite(last), axis=1)
+    shear = (
+        np.median((last[both] - first[both]) / max(T - 1, 1), axis=0) if T > 1 else np.asarray(nominal.shear_per_frame)
+    )
+    # A dot's centroid during frame 0 sits half a frame of sweep past the frame's start.
+    offset = offset_mid - 0.5 * shear
+
+    # Blur: spot variance = footprint box + in-frame sweep box + pixel box + PSF.
+    scale = np.abs(matrix).sum(axis=1)
+    box = (fill_factor * scale) ** 2 / 12 + shear**2 / 12 + 1.0 / 12
+    var = np.nanmedian(variances, axis=0)
+    psf_sigma = float(np.sqrt(max(np.min(var - box), 0.0)))
+
+    geometry = Geometry(
+        matrix=tuple(map(tuple, matrix.tolist())),
+        offset=tuple(offset.tolist()),
+        shear_per_frame=tuple(np.asarray(shear, float).tolist()),
+        footprint=(fill_factor, fill_factor),
+        diamond=nominal.diamond,
+        distortion_k1=k1,
+        centre=tuple(centre.tolist()),
+        psf_sigma_px=psf_sigma,
+    )
+
+    open_image = capture(np.ones(dmd_shape, np.float32), t0_s, t0_s + frame_period_s)
+    model = SensorGridOperator(
+        np.ones(dmd_shape, np.float32), 1, geometry, sensor_shape, footprint_samples=footprint_samples
+    ).forward(np.ones((1, *dmd_shape), np.float32))
+    gain = np.divide(open_image, model, out=np.ones(sensor_shape, np.float32), where=model > 0.5 * model.max())
+    # Pixels the open DMD barely reaches keep gain 1 (their ratio is noise). The median over
+    # the lit area is the overall throughput, which the measurement shares; keep only the
+    # relative response.
+    lit = model > 0.5 * model.max()
+    throughput = float(np.median(gain[lit]))
+    gain[lit] /= throughput
+    return Calibration(
+        geometry=geometry,
+        gain=gain.astype(np.float32),
+        dmd_shape=tuple(dmd_shape),
+        sensor_shape=tuple(sensor_shape),
+        T=T,
+        config_hash=config_hash,
+        throughput=throughput,
+        residual_px=rms,
+        footprint_samples=footprint_samples,
+    )
+
+
+def calibration_key(setup: BenchSetup) -> str:
+    """Hash of what a calibration depends on: the optics, rendering and timing, not noise seeds or the scene.
+
+    The sensor enters only through its QE (the wavelength sampling); its noise and its
+    fixed-pattern seed do not change the noise-free calibration captures. The version of
+    the calibration method enters too (:data:`METHOD_VERSION`).
+    """
+    sensor = setup.sensor
+    key = {
+        "method_version": METHOD_VERSION,
+        "bench": to_dict(setup.bench),
+        "render": to_dict(dataclasses.replace(setup.render, seed=0)),
+        "exposure": to_dict(setup.exposure),
+        "qe": [sensor.qe, list(sensor.qe_curve_nm), [list(r) for r in sensor.qe_curve], sensor.cfa],
+        "camera": [setup.camera.shear_dmd_px_per_frame, setup.camera.dot_spacing],
+    }
+    return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def calibrate_camera(camera: BenchCamera, setup_hash: str) -> Calibration:
+    """Simulated lab calibration through the same renderer (noise-free captures)."""
+    setup = camera.setup
+    step = [0]
+
+    def capture(pattern, t0, t1):
+        step[0] += 1
+        # In the LED's configured radiometry, not a shot's signal-level scale: one
+        # calibration then serves every shot of this configuration, whatever its scene.
+        return camera.exposure_image(pattern, t0, t1, seed=7_000_001 + step[0])
+
+    rows, cols = setup.bench.dmd.shape
+    return calibrate(
+        capture,
+        dmd_shape=(rows, cols),
+        T=setup.exposure.n_frames,
+        sensor_shape=setup.bench.roi_shape,
+        frame_period_s=setup.exposure.frame_period_s,
+        t0_s=0.0,
+        nominal=nominal_geometry(setup),
+        fill_factor=math.sqrt(setup.bench.dmd.fill_factor),
+        config_hash=setup_hash,
+        # Small DMD regions still get a 4 x 4 grid of dots.
+        dot_spacing=min(setup.camera.dot_spacing, max(4, min(rows, cols) // 4)),
+        footprint_samples=footprint_samples(setup.bench.dmd),
+    )
+
+
+def calibration_for(camera: BenchCamera, *, log=print) -> Calibration:
+    """The calibration of a camera's setup: reused from ``camera.calibration_file`` when it was made
+    for this configuration, else from the artefact cache (:func:`optics_sim.cache.artifact_cache`),
+    else calibrated now (and written to the file when one is named)."""
+    setup = camera.setup
+    key = calibration_key(setup)
+    path = Path(setup.camera.calibration_file) if setup.camera.calibration_file else None
+    if path is not None and path.is_file():
+        try:
+            calibration = load_calibration(path, expected_hash=key)
+            log(f"calibration reused from {path}")
+            return calibration
+        except ParameterError as err:
+            log(f"calibration file not reused: {err}")
+    calibration = artifact_cache(key, lambda: calibrate_camera(camera, key), name="calibration")
+    if path is not None:
+        save_calibration(path, calibration)
+    return calibration

@@ -1,0 +1,81 @@
+"""The loaded bench: a render engine, the diffraction PSF, the sensor, the exposure timeline.
+
+A :class:`BenchCamera` turns DMD patterns shown during time windows into expected
+photoelectrons per sensor pixel (the render engine's irradiance, the PSF, the LED x QE
+photoelectron yield), for the shot and for the calibration captures alike.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..exposure import build_timeline
+from ..optics.bench import build_layout
+from ..radiometry import wavelength_sampler
+from ..render.engine import apply_psf, diffraction_psf, make_engine, render_steps
+from ..sensor import Sensor
+from .setup import BenchSetup
+
+
+class BenchCamera:
+    """The bench of an effective setup, loaded once.
+
+    Parameters
+    ----------
+    setup : BenchSetup
+        An effective setup (:func:`~optics_sim.bench.setup.effective_setup`).
+
+    Attributes
+    ----------
+    engine : RenderEngine
+        The render engine ``setup.render.engine`` names.
+    sensor : Sensor
+    psf : (k, k) ndarray or None
+        The relay's diffraction PSF on the sensor grid (``render.diffraction``).
+    timeline : Timeline
+        The exposure's time steps.
+    electrons_per_j_mm2 : float
+        Expected photoelectrons per pixel per J/mm^2 of radiant exposure.
+    """
+
+    def __init__(self, setup: BenchSetup):
+        self.setup = setup
+        self.sensor = Sensor(setup.sensor)
+        if setup.sensor.qe_curve:
+
+            def qe(wl):
+                return self.sensor.quantum_efficiency(wl)[0]
+
+            flat_qe = 1.0
+        else:
+            qe, flat_qe = None, float(self.sensor.quantum_efficiency()[0, 0])
+        self.engine = make_engine(setup.bench, setup.render, qe=qe)
+        sampler = wavelength_sampler(setup.render.led, qe)
+        self.electrons_per_j_mm2 = setup.bench.pitch_mm**2 * sampler.electrons_per_joule * flat_qe
+        self.psf = diffraction_psf(setup.bench, self.engine.wavelength_mean_nm) if setup.render.diffraction else None
+        shear_px = setup.camera.shear_dmd_px_per_frame * abs(build_layout(setup.bench).magnification_px)
+        self.timeline = build_timeline(setup.exposure, shear_px_per_frame=shear_px)
+
+    def exposure_image(self, pattern: np.ndarray, t_start_s: float, t_end_s: float, *, seed: int = 0,
+                       scale: float = 1.0) -> np.ndarray:
+        """Expected photoelectrons (rows, cols) while ``pattern`` is shown during ``[t_start_s, t_end_s]``.
+
+        ``scale`` multiplies the LED's configured radiometry (a shot's signal level).
+        """
+        image = self.engine.render(pattern, t_start_s, t_end_s, seed=seed)
+        if self.psf is not None:
+            image = apply_psf(image[None], self.psf)[0]
+        return image * (t_end_s - t_start_s) * self.electrons_per_j_mm2 * scale
+
+    def render_shot(self, video: np.ndarray, mask: np.ndarray, *, progress=None):
+        """Render the per-step images of one shot of ``video`` (T, H, W) through ``mask`` (H, W).
+
+        Returns
+        -------
+        result : RenderResult
+        mean_e : (rows, cols) ndarray
+            Expected photoelectrons in the LED's configured radiometry.
+        """
+        result = render_steps(self.engine, video * mask[None], self.timeline, psf=self.psf, progress=progress)
+        # Monte Carlo and PSF ringing can leave tiny negative values; light is never negative.
+        return result, np.clip(result.exposure_j_per_mm2, 0.0, None) * self.electrons_per_j_mm2

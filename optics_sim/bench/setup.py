@@ -1,0 +1,213 @@
+"""What a bench shot depends on, and the settings it derives from the scene and the camera.
+
+A :class:`BenchSetup` holds the user's settings: the optics (``bench``), rendering,
+exposure timing, the camera sensor and how the shot is taken (:class:`CameraConfig`).
+Some settings follow from others, and :func:`effective_setup` computes them, so that
+they cannot disagree:
+
+- ``bench.dmd.rows``, ``bench.dmd.cols`` from the scene size (``scene.rows``, ``scene.cols``);
+- ``exposure.n_frames`` from T (``mask.T``);
+- ``bench.galvo.duration_s`` from the exposure's duration, ``bench.galvo.span_rad`` from
+  ``camera.shear_dmd_px_per_frame`` over the exposure;
+- ``bench.sensor_pitch_um``, ``bench.sensor_rows``, ``bench.sensor_cols`` from
+  ``sensor.pitch_um``, ``sensor.array_rows_px``, ``sensor.array_cols_px``;
+- ``bench.roi_rows``, ``bench.roi_cols`` from the streak on the sensor plus ``camera.margin_px``;
+- ``render.spp``, ``render.rays_per_mirror`` from ``camera.quality`` (unless set).
+
+A derived setting left unset (None) is filled in; one that is set must agree with what
+it derives from (a :class:`~physics.ParameterError` names both), except the render
+budgets, which override the quality. The effective setup is saved with every bench
+run (``bench_effective.toml``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+from physics._validate import ParameterError, check_choice, check_int, check_positive
+from physics.sensor_grid import Geometry
+
+from ..exposure import ExposureConfig
+from ..optics.bench import BenchConfig, build_layout
+from ..render.config import RenderConfig
+from ..sensor import SensorConfig
+
+QUALITIES = {
+    # spp per time step (Mitsuba engine) or light-tracing rays per lit mirror; footprint
+    # sub-samples per DMD pixel side and per frame in the operator (square spp counts:
+    # the multijitter sampler rounds others up)
+    "draft": {"spp": 9, "rays_per_mirror": 256, "supersample": 3, "time_samples": 3},
+    "default": {"spp": 36, "rays_per_mirror": 1024, "supersample": 4, "time_samples": 4},
+    "high": {"spp": 144, "rays_per_mirror": 4096, "supersample": 5, "time_samples": 6},
+}
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """How a bench shot is taken and calibrated.
+
+    Attributes
+    ----------
+    quality : {'draft', 'default', 'high'}
+        Render samples per pixel (or light-tracing rays per mirror), unless
+        ``render.spp`` (``render.rays_per_mirror``) is set, and the operator's
+        integration density (see ``QUALITIES``).
+    shear_dmd_px_per_frame : float
+        Galvo sweep per DMD frame, in DMD pixel images (1: the non-multiplexed design).
+    signal_e : float
+        Mean photoelectrons of the brightest 1 % of pixels; the LED power is scaled to
+        give it. 0 uses the LED's configured radiometry as is.
+    margin_px : int
+        Sensor pixels kept around the streak in the ROI.
+    calibration_file : str
+        Reuse this calibration when its configuration hash matches; otherwise
+        calibrate and write it there. Empty: calibrate every run.
+    dot_spacing : int
+        DMD pixels between calibration dots.
+    """
+
+    quality: Literal["draft", "default", "high"] = "default"
+    shear_dmd_px_per_frame: float = 1.0
+    signal_e: float = 6000.0
+    margin_px: int = 6
+    calibration_file: str = ""
+    dot_spacing: int = 16
+
+    def __post_init__(self):
+        check_choice("camera.quality", self.quality, tuple(QUALITIES))
+        check_positive("camera.shear_dmd_px_per_frame", self.shear_dmd_px_per_frame)
+        check_positive("camera.signal_e", self.signal_e, allow_zero=True)
+        check_int("camera.margin_px", self.margin_px, low=0)
+        check_int("camera.dot_spacing", self.dot_spacing, low=4)
+
+    @property
+    def operator_density(self) -> dict:
+        """``supersample`` and ``time_samples`` of the sensor-grid operator at this quality."""
+        q = QUALITIES[self.quality]
+        return {"supersample": q["supersample"], "time_samples": q["time_samples"]}
+
+
+@dataclass(frozen=True)
+class BenchSetup:
+    """Everything the bench model depends on (a ``RunConfig``'s bench-side fields)."""
+
+    bench: BenchConfig = field(default_factory=BenchConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+    exposure: ExposureConfig = field(default_factory=ExposureConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+
+
+def _derived(name: str, value, derived, source: str, *, rel: float = 0.0):
+    """``derived`` if ``value`` is unset, else ``value`` when it agrees with it (to ``rel``)."""
+    if value is None:
+        return derived
+    if value != derived and not (rel and math.isclose(value, derived, rel_tol=rel)):
+        raise ParameterError(name, value, f"it follows from {source} ({derived!r}): leave it unset or make them agree")
+    return value
+
+
+def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int) -> BenchSetup:
+    """Fill in the settings derived from the scene size, T and the camera (module docstring).
+
+    Parameters
+    ----------
+    setup : BenchSetup
+        The settings.
+    shape : (H, W)
+        Scene (DMD pattern region) size in DMD pixels.
+    T : int
+        Number of frames.
+
+    Returns
+    -------
+    BenchSetup
+        With every derived setting set.
+
+    Raises
+    ------
+    ParameterError
+        A set derived value that disagrees with its source, naming both; a streak that
+        does not fit on the sensor chip.
+    """
+    H, W = shape
+    bench, camera, sensor = setup.bench, setup.camera, setup.sensor
+    exposure = dataclasses.replace(
+        setup.exposure, n_frames=_derived("exposure.n_frames", setup.exposure.n_frames, T, "mask.T")
+    )
+    q = QUALITIES[camera.quality]
+    render = dataclasses.replace(
+        setup.render,
+        spp=q["spp"] if setup.render.spp is None else setup.render.spp,
+        rays_per_mirror=q["rays_per_mirror"] if setup.render.rays_per_mirror is None else setup.render.rays_per_mirror,
+    )
+    dmd = dataclasses.replace(
+        bench.dmd,
+        rows=_derived("bench.dmd.rows", bench.dmd.rows, H, "scene.rows"),
+        cols=_derived("bench.dmd.cols", bench.dmd.cols, W, "scene.cols"),
+    )
+    bench = dataclasses.replace(
+        bench,
+        dmd=dmd,
+        sensor_pitch_um=_derived("bench.sensor_pitch_um", bench.sensor_pitch_um, sensor.pitch_um, "sensor.pitch_um"),
+        sensor_rows=_derived("bench.sensor_rows", bench.sensor_rows, sensor.array_rows_px, "sensor.array_rows_px"),
+        sensor_cols=_derived("bench.sensor_cols", bench.sensor_cols, sensor.array_cols_px, "sensor.array_cols_px"),
+    )
+    layout = build_layout(bench)
+    scale = abs(layout.magnification_px)
+    shear_mm = camera.shear_dmd_px_per_frame * abs(layout.magnification) * bench.dmd.pitch_mm
+    speed = shear_mm / layout.image_shift_mm_per_rad / exposure.frame_period_s
+    sweep = "camera.shear_dmd_px_per_frame and the exposure"
+    galvo = dataclasses.replace(
+        bench.galvo,
+        duration_s=_derived("bench.galvo.duration_s", bench.galvo.duration_s, exposure.exposure_s,
+                            "the exposure (exposure.exposure_start_s, exposure_end_s, mask.T)", rel=1e-9),
+        span_rad=_derived("bench.galvo.span_rad", bench.galvo.span_rad, speed * exposure.exposure_s, sweep, rel=1e-9),
+    )
+    diamond = 0.5 if bench.dmd.layout == "diamond" else 0.0
+    rows = math.ceil(H * scale) + 2 * camera.margin_px
+    streak = (W + diamond) * scale + (
+        exposure.exposure_s / exposure.frame_period_s
+    ) * camera.shear_dmd_px_per_frame * scale
+    cols = math.ceil(streak) + 2 * camera.margin_px
+    if rows > bench.sensor_rows or cols > bench.sensor_cols:
+        raise ParameterError(
+            "scene size",
+            shape,
+            f"its streak needs {rows} x {cols} sensor pixels, more than the "
+            f"{bench.sensor_rows} x {bench.sensor_cols} chip",
+        )
+    streak_source = "the streak of the scene and camera.margin_px"
+    bench = dataclasses.replace(
+        bench,
+        galvo=galvo,
+        roi_rows=_derived("bench.roi_rows", bench.roi_rows, rows, streak_source),
+        roi_cols=_derived("bench.roi_cols", bench.roi_cols, cols, streak_source),
+    )
+    build_layout(bench)  # the ROI checks of the complete bench
+    return dataclasses.replace(setup, bench=bench, exposure=exposure, render=render)
+
+
+def nominal_geometry(setup: BenchSetup) -> Geometry:
+    """Design (paraxial) geometry of an effective setup, in sensor pixels; the calibration refines it."""
+    bench, exposure = setup.bench, setup.exposure
+    layout = build_layout(bench)
+    H, W = bench.dmd.shape
+    s = layout.magnification_px
+    p = bench.pitch_mm
+    du, dv = bench.roi_offset_mm
+    span_px = layout.image_shift_mm_per_rad * bench.galvo.span_rad / p
+    shear = layout.image_shift_mm_per_rad * bench.galvo.speed_rad_per_s * exposure.frame_period_s / p
+    t0_frames = exposure.exposure_start_s / exposure.frame_period_s
+    offset_i = (bench.roi_rows - 1) / 2 - s * (H - 1) / 2 + dv / p
+    offset_j = (bench.roi_cols - 1) / 2 - s * (W - 1) / 2 - span_px / 2 - shear * t0_frames - du / p
+    return Geometry(
+        matrix=((s, 0.0), (0.0, s)),
+        offset=(offset_i, offset_j),
+        shear_per_frame=(0.0, shear),
+        footprint=(math.sqrt(bench.dmd.fill_factor),) * 2,
+        diamond=bench.dmd.layout == "diamond",
+    )

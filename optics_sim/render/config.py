@@ -1,0 +1,112 @@
+"""How the bench is rendered: the render configuration, its engines and the DMD's reflectance."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from physics._validate import ParameterError, check_choice, check_int, check_positive, check_range
+
+from ..config import require_derived
+from ..optics.dmd import DMDConfig
+from ..radiometry import LEDConfig
+
+SAMPLERS = ("multijitter", "independent", "ldsampler", "stratified")
+VARIANTS = ("llvm_ad_mono",)
+ENGINES = {
+    "mitsuba": "optics_sim.render.mitsuba_engine:MitsubaEngine",
+    "light_trace": "optics_sim.render.light_trace:LightTraceEngine",
+}
+"""Engine name -> the class implementing :class:`optics_sim.render.engine.RenderEngine`."""
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """How the bench is rendered.
+
+    Parameters
+    ----------
+    variant : {'llvm_ad_mono'}
+        Mitsuba variant. Mono: the sensor draws one wavelength per ray itself and the
+        tracer handles the dispersion (see docs/render.md for the choice).
+    spp : int or None
+        Mitsuba engine: samples per pixel per time step. None: set by the bench's
+        ``camera.quality`` (``optics_sim.bench.setup.QUALITIES``).
+    sampler : {'multijitter', 'independent', 'ldsampler', 'stratified'}
+        Mitsuba sampler; the stratified ones halve the noise of ``independent``.
+    max_depth : int or None
+        Path depth; None picks 1 (emissive DMD) or 2 (LED-lit: DMD then LED).
+    emissive_dmd : bool
+        The DMD emits the pattern itself (no LED, no mirror tilt): faster, for tests.
+    seed : int
+        Base seed; step ``s`` renders with seed ``seed * 1_000_003 + s``.
+    texels_per_pitch : int
+        Resolution of the DMD textures, texels per mirror pitch.
+    wavelength_table_size : int
+        Entries of the inverse-CDF wavelength table handed to the sensor.
+    diffraction : bool
+        Convolve each step image with the diffraction PSF of the relay.
+    mirror_reflectance : float
+        Reflectance of the aluminium micromirrors (the window transmission of the
+        DMD, passed twice, comes from ``DMDConfig``).
+    led_distance_mm : float
+        Distance of the LED rectangle from the DMD centre.
+    led_cover_half_angle_deg : float
+        Half-angle of the reflected cone the LED must cover (beyond the relay's
+        acceptance, so no accepted ray misses it).
+    led : LEDConfig
+        Spectrum, radiance and incidence of the LED.
+    engine : {'mitsuba', 'light_trace'}
+        The render engine (:data:`ENGINES`): ``'mitsuba'``, backward rays from the film
+        through the Mitsuba scene (:mod:`optics_sim.render.mitsuba_engine`);
+        ``'light_trace'``, forward rays from the lit mirrors splatted onto the film
+        (:mod:`optics_sim.render.light_trace`; ``spp``, ``sampler``, ``max_depth``,
+        ``emissive_dmd`` and ``texels_per_pitch`` are then unused).
+    rays_per_mirror : int or None
+        Light-tracing budget: rays per time step for each mirror of pattern value 1.
+        None: set by the bench's ``camera.quality``.
+    """
+
+    variant: Literal["llvm_ad_mono"] = "llvm_ad_mono"
+    spp: int | None = None
+    sampler: Literal["multijitter", "independent", "ldsampler", "stratified"] = "multijitter"
+    max_depth: int | None = None
+    emissive_dmd: bool = False
+    seed: int = 0
+    texels_per_pitch: int = 8
+    wavelength_table_size: int = 256
+    diffraction: bool = True
+    mirror_reflectance: float = 1.0
+    led_distance_mm: float = 40.0
+    led_cover_half_angle_deg: float = 10.0
+    led: LEDConfig = field(default_factory=LEDConfig)
+    engine: Literal["mitsuba", "light_trace"] = "mitsuba"
+    rays_per_mirror: int | None = None
+
+    def __post_init__(self):
+        check_choice("render.variant", self.variant, VARIANTS)
+        if self.spp is not None:
+            check_int("render.spp", self.spp, low=1, high=1 << 16)
+        check_choice("render.sampler", self.sampler, SAMPLERS)
+        if self.sampler == "ldsampler" and self.spp is not None and self.spp & (self.spp - 1):
+            raise ParameterError("render.spp", self.spp, "a power of two for the 'ldsampler' sampler")
+        if self.max_depth is not None:
+            check_int("render.max_depth", self.max_depth, low=1, high=16)
+        check_int("render.seed", self.seed, low=0)
+        check_int("render.texels_per_pitch", self.texels_per_pitch, low=2, high=64)
+        check_int("render.wavelength_table_size", self.wavelength_table_size, low=2, high=1 << 16)
+        check_range("render.mirror_reflectance", self.mirror_reflectance, 0.0, 1.0)
+        check_positive("render.led_distance_mm", self.led_distance_mm)
+        check_range("render.led_cover_half_angle_deg", self.led_cover_half_angle_deg, 0.1, 45.0)
+        check_choice("render.engine", self.engine, tuple(ENGINES))
+        if self.rays_per_mirror is not None:
+            check_int("render.rays_per_mirror", self.rays_per_mirror, low=1, high=1 << 24)
+
+    def budget(self, name: str) -> int:
+        """``spp`` or ``rays_per_mirror``, which a standalone render configuration must set itself."""
+        return require_derived(f"render.{name}", getattr(self, name), "camera.quality")
+
+
+def dmd_reflectance(cfg: RenderConfig, dmd: DMDConfig) -> float:
+    """Fraction of the light an on-mirror sends on: mirror reflectance x window twice."""
+    return cfg.mirror_reflectance * dmd.window_transmission**2

@@ -1,0 +1,284 @@
+"""The render engine protocol and the per-time-step rendering of one exposure.
+
+An engine renders what the sensor sees during one time step: given the DMD pattern and
+the step window, the sensor-plane irradiance in W/mm^2 averaged over each pixel and the
+window (the galvo sweeps during it, so the sweep is motion blur), before diffraction.
+Two engines implement it (:data:`optics_sim.render.config.ENGINES`):
+
+- ``'mitsuba'`` (:class:`~optics_sim.render.mitsuba_engine.MitsubaEngine`): backward
+  paths from the film through the LED-lit Mitsuba scene;
+- ``'light_trace'`` (:class:`~optics_sim.render.light_trace.LightTraceEngine`): forward
+  rays from the lit mirrors through the relay tracer, splatted onto the film.
+
+:func:`make_engine` builds the one a :class:`RenderConfig` names; :func:`render_steps`
+renders an exposure's timeline with any engine. Wavelengths are drawn from the LED x QE
+photoelectron spectrum (:func:`optics_sim.radiometry.wavelength_sampler`); the
+diffraction PSF is convolved afterwards.
+
+Time base: step times are passed unchanged to the galvo drive
+(``GalvoConfig.angle_at``), i.e. t = 0 is the start of the sweep.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from physics._validate import ParameterError, check_array
+
+from ..config import config_hash
+from ..optics.bench import BenchConfig
+from ..radiometry import wavelength_sampler
+from .config import ENGINES, RenderConfig
+
+
+class RenderEngine(Protocol):
+    """What :func:`render_steps` needs of an engine.
+
+    Attributes
+    ----------
+    bench : BenchConfig
+        The (effective) bench: optics, DMD, galvo, sensor region of interest.
+    cfg : RenderConfig
+    angle_at : callable
+        Galvo drive, time (s) -> angle (rad), on numpy and Dr.Jit arrays.
+    wavelength_band_nm : (float, float)
+        1 % and 99 % quantiles of the sampled wavelengths.
+    wavelength_mean_nm : float
+        Mean sampled wavelength.
+    sampling : dict
+        The engine's sample budget per step, for file headers (``{"spp": 36}``, ...).
+    """
+
+    bench: BenchConfig
+    cfg: RenderConfig
+    angle_at: Callable
+    wavelength_band_nm: tuple[float, float]
+    wavelength_mean_nm: float
+
+    @property
+    def shape(self) -> tuple[int, int]: ...
+
+    @property
+    def sampling(self) -> dict: ...
+
+    def render(self, pattern: np.ndarray, t_start_s: float, t_end_s: float, *, seed: int = 0) -> np.ndarray: ...
+
+
+class EngineBase:
+    """What every engine shares: the Mitsuba variant, the relay tracer, the galvo drive, the wavelengths.
+
+    Parameters
+    ----------
+    bench : BenchConfig
+        Optics, DMD (``bench.dmd``), galvo (``bench.galvo``) and sensor region.
+    cfg : RenderConfig
+        Rendering options.
+    tracer : object, optional
+        Relay tracer with the tracer contract (docs/architecture.md); default the shared
+        ``RelayTracer(bench, ideal=bench.ideal)`` (``optics.tracer.cached_tracer``).
+    angle_at : callable, optional
+        Galvo drive time (s) -> angle (rad) on Dr.Jit arrays; default ``bench.galvo.angle_at``.
+    qe : callable or array_like, optional
+        Effective sensor QE for the wavelength sampling
+        (:func:`optics_sim.radiometry.wavelength_sampler`); None: photon number only.
+    """
+
+    def __init__(self, bench: BenchConfig, cfg: RenderConfig, *, tracer=None, angle_at: Callable | None = None,
+                 qe=None):
+        import mitsuba as mi
+
+        if not isinstance(bench, BenchConfig):
+            raise ParameterError("bench", bench, "a BenchConfig")
+        mi.set_variant(cfg.variant)
+        if tracer is None:
+            from ..optics.tracer import cached_tracer
+
+            tracer = cached_tracer(bench, ideal=bench.ideal)
+        self.bench, self.cfg, self.tracer = bench, cfg, tracer
+        self.angle_at = angle_at if angle_at is not None else bench.galvo.angle_at
+        sampler = wavelength_sampler(cfg.led, qe)
+        self.wavelength_quantiles_nm = sampler.sample(np.linspace(0.0, 1.0, cfg.wavelength_table_size))
+        lo, hi = sampler.sample([0.01, 0.99])
+        self.wavelength_band_nm = (float(lo), float(hi))
+        self.wavelength_mean_nm = float(np.mean(sampler.sample((np.arange(4096) + 0.5) / 4096)))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(rows, cols)`` of the rendered images."""
+        return self.bench.roi_rows, self.bench.roi_cols
+
+    @staticmethod
+    def _check_window(t_start_s: float, t_end_s: float) -> None:
+        if not t_end_s >= t_start_s:
+            raise ParameterError("t_end_s", t_end_s, f"a step end >= t_start_s={t_start_s}")
+
+
+def make_engine(bench: BenchConfig, cfg: RenderConfig, *, tracer=None, angle_at: Callable | None = None,
+                qe=None) -> RenderEngine:
+    """The engine ``cfg.engine`` names, loaded for ``bench`` (arguments as :class:`EngineBase`)."""
+    module, _, name = ENGINES[cfg.engine].partition(":")
+    engine = getattr(importlib.import_module(module), name)
+    return engine(bench, cfg, tracer=tracer, angle_at=angle_at, qe=qe)
+
+
+@dataclass(frozen=True)
+class RenderRun:
+    """What a render depends on, hashed into the outputs' ``config_hash``."""
+
+    bench: BenchConfig
+    render: RenderConfig
+
+
+@dataclass(frozen=True)
+class RenderResult:
+    """Per-time-step sensor images of one exposure.
+
+    Attributes
+    ----------
+    images : (S, rows, cols) float32 ndarray
+        Sensor-plane irradiance averaged over each step, W/mm^2.
+    t_start_s, t_end_s : (S,) float64 ndarray
+        Step windows in seconds.
+    frame : (S,) int64 ndarray
+        DMD frame shown during the step (-1: dark DMD).
+    galvo_angle_rad : (S, 2) float64 ndarray
+        Galvo drive angle at the start and the end of each step.
+    sampling : dict
+        The engine's sample budget per step (``{"spp": n}`` or ``{"rays_per_mirror": n}``).
+    pixel_pitch_um : float
+        Sensor pixel pitch.
+    wavelength_band_nm : (float, float)
+        1 % and 99 % quantiles of the sampled wavelengths.
+    wavelength_mean_nm : float
+        Mean sampled wavelength.
+    config_hash : str
+        Hash of the bench and render configuration.
+    seconds_per_step : (S,) float64 ndarray
+        Wall-clock render time of each step (0 for dark steps, which are not rendered).
+    """
+
+    images: np.ndarray
+    t_start_s: np.ndarray
+    t_end_s: np.ndarray
+    frame: np.ndarray
+    galvo_angle_rad: np.ndarray
+    sampling: dict
+    pixel_pitch_um: float
+    wavelength_band_nm: tuple[float, float]
+    wavelength_mean_nm: float
+    config_hash: str
+    seconds_per_step: np.ndarray
+
+    @property
+    def exposure_j_per_mm2(self) -> np.ndarray:
+        """Radiant exposure over all steps, ``sum_s images[s] * (t_end - t_start)``, (rows, cols)."""
+        dt = (self.t_end_s - self.t_start_s).astype(np.float64)
+        return np.tensordot(dt, self.images.astype(np.float64), axes=1).astype(np.float32)
+
+
+def apply_psf(images: np.ndarray, psf: np.ndarray) -> np.ndarray:
+    """Convolve each ``(rows, cols)`` image with a PSF sampled on the sensor grid.
+
+    Parameters
+    ----------
+    images : (S, rows, cols) or (rows, cols) ndarray
+    psf : (k, k) ndarray
+        Kernel at the sensor pitch, odd size, centred; normalised here to unit sum.
+
+    Returns
+    -------
+    ndarray
+        Same shape as ``images``, float32 (edges zero-padded, so energy that leaves
+        the region of interest is lost, as on the real sensor).
+    """
+    from scipy.signal import fftconvolve
+
+    psf = check_array("psf", psf, ndim=2).astype(np.float64)
+    if psf.shape[0] % 2 == 0 or psf.shape[1] % 2 == 0 or psf.sum() <= 0:
+        raise ParameterError("psf", psf, "an odd-sized kernel with a positive sum")
+    psf = psf / psf.sum()
+    images = np.asarray(images, dtype=np.float64)
+    kernel = psf if images.ndim == 2 else psf[None]
+    return fftconvolve(images, kernel, mode="same", axes=(-2, -1)).astype(np.float32)
+
+
+def _steps(timeline: Iterable[Sequence]) -> list[tuple[float, float, int]]:
+    steps = []
+    for k, step in enumerate(timeline):
+        if len(step) < 3:
+            raise ParameterError(f"timeline[{k}]", step, "(t_start_s, t_end_s, frame_index)")
+        t0, t1, frame = float(step[0]), float(step[1]), int(step[2])
+        if not t1 > t0:
+            raise ParameterError(f"timeline[{k}]", step, "t_end_s > t_start_s")
+        steps.append((t0, t1, frame))
+    if not steps:
+        raise ParameterError("timeline", timeline, "at least one step")
+    return steps
+
+
+def render_steps(engine: RenderEngine, patterns: np.ndarray, timeline: Iterable[Sequence], *,
+                 psf: np.ndarray | None = None, progress: Callable[[int, int], None] | None = None
+                 ) -> RenderResult:
+    """Render the per-time-step images of one exposure.
+
+    Parameters
+    ----------
+    engine : RenderEngine
+        A loaded engine (:func:`make_engine`).
+    patterns : (F, M, N) ndarray
+        DMD pattern of each frame, in [0, 1].
+    timeline : iterable of (t_start_s, t_end_s, frame_index, ...)
+        Steps in the galvo time base; ``frame_index`` -1 is a dark DMD (not rendered).
+        ``optics_sim.exposure.Timeline`` iterates as such tuples (its ``substeps``
+        cut each frame into several steps).
+    psf : (k, k) ndarray, optional
+        Diffraction PSF on the sensor grid, convolved with every step.
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each step.
+
+    Returns
+    -------
+    RenderResult
+    """
+    cfg = engine.cfg
+    patterns = check_array("patterns", patterns, ndim=3).astype(np.float32)
+    steps = _steps(timeline)
+    rows, cols = engine.shape
+    images = np.zeros((len(steps), rows, cols), np.float32)
+    seconds = np.zeros(len(steps))
+    for s, (t0, t1, frame) in enumerate(steps):
+        if frame >= patterns.shape[0] or frame < -1:
+            raise ParameterError("timeline", frame, f"frame indices in [-1, {patterns.shape[0] - 1}]")
+        if frame >= 0:
+            start = time.perf_counter()
+            images[s] = engine.render(patterns[frame], t0, t1, seed=cfg.seed * 1_000_003 + s)
+            seconds[s] = time.perf_counter() - start
+        if progress is not None:
+            progress(s + 1, len(steps))
+    if psf is not None:
+        images = apply_psf(images, psf)
+    t_start = np.array([s[0] for s in steps])
+    t_end = np.array([s[1] for s in steps])
+    angles = np.stack([np.asarray(engine.angle_at(t_start), float), np.asarray(engine.angle_at(t_end), float)],
+                      axis=1)
+    return RenderResult(
+        images=images, t_start_s=t_start, t_end_s=t_end, frame=np.array([s[2] for s in steps], np.int64),
+        galvo_angle_rad=angles, sampling=dict(engine.sampling), pixel_pitch_um=engine.bench.sensor_pitch_um,
+        wavelength_band_nm=engine.wavelength_band_nm, wavelength_mean_nm=engine.wavelength_mean_nm,
+        config_hash=config_hash(RenderRun(engine.bench, cfg)), seconds_per_step=seconds,
+    )
+
+
+def diffraction_psf(bench: BenchConfig, wavelength_nm: float) -> np.ndarray:
+    """The relay's diffraction PSF on the sensor grid (from ``optics.diffraction``)."""
+    from ..optics import diffraction
+
+    # Point samples of the PSF at pixel offsets: the rendered image is already averaged
+    # over each pixel, so a pixel-integrated kernel would apply the pixel box twice.
+    return diffraction.psf_kernel(bench, wavelength_nm, oversample=1)

@@ -1,0 +1,99 @@
+"""The ``'mitsuba'`` render engine: backward paths from the film through the bench's Mitsuba scene.
+
+One :class:`MitsubaEngine` loads the scene once (:func:`optics_sim.render.scene.build_scene`,
+the relay as the registered sensor plugin of :mod:`optics_sim.render.plugins`); each
+time step then only changes the DMD texture and the sensor's opaque time window through
+``mi.traverse``, so the render kernel compiles at the first step and is reused for
+every later one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from ..optics.bench import BenchConfig
+from .config import RenderConfig, dmd_reflectance
+from .engine import EngineBase
+
+
+class MitsubaEngine(EngineBase):
+    """The bench's Mitsuba scene, loaded once and re-rendered per time step (arguments as :class:`EngineBase`)."""
+
+    def __init__(self, bench: BenchConfig, cfg: RenderConfig, *, tracer=None, angle_at: Callable | None = None,
+                 qe=None):
+        super().__init__(bench, cfg, tracer=tracer, angle_at=angle_at, qe=qe)
+        import drjit as dr
+        import mitsuba as mi
+
+        from .plugins import hold_relay, register_plugins
+        from .scene import DMD_ID, SENSOR_ID, build_scene, mirror_raster
+
+        self.spp = cfg.budget("spp")
+        register_plugins()
+        self._dr, self._mi = dr, mi
+        quantiles = self.wavelength_quantiles_nm
+        self.raster = mirror_raster(bench.dmd, cfg.texels_per_pitch)
+        self._relay_key = hold_relay(self.tracer, self.angle_at)
+        self.scene = mi.load_dict(build_scene(cfg, bench, self.raster, self._relay_key,
+                                              wavelength_nm=float(quantiles[quantiles.size // 2])))
+        self.params = mi.traverse(self.scene)
+        self._pattern_key = (f"{DMD_ID}.emitter.radiance.data" if cfg.emissive_dmd
+                             else f"{DMD_ID}.bsdf.bsdf_1.weight.data")
+        self._t_start_key = f"{SENSOR_ID}.t_start_s"
+        self._t_span_key = f"{SENSOR_ID}.t_span_s"
+        missing = [k for k in (self._pattern_key, self._t_start_key, self._t_span_key) if k not in self.params]
+        if missing:
+            raise RuntimeError(f"scene parameters {missing} not found; Mitsuba named them differently")
+        self.params[f"{SENSOR_ID}.wavelength_quantiles_nm"] = mi.Float(quantiles.astype(np.float32))
+        self.params.update()
+        if cfg.emissive_dmd:
+            from ..radiometry import led_radiance_w_per_mm2_sr
+
+            self._texture_scale = self.raster.coverage * np.float32(
+                led_radiance_w_per_mm2_sr(cfg.led) * dmd_reflectance(cfg, bench.dmd))
+        else:
+            self._texture_scale = None
+
+    @property
+    def sampling(self) -> dict:
+        """``{"spp": samples per pixel per step}``."""
+        return {"spp": int(self.spp)}
+
+    def set_pattern(self, pattern: np.ndarray) -> None:
+        """Show an ``(M, N)`` pattern in [0, 1] on the DMD."""
+        pattern = self.bench.dmd.check_pattern(pattern)
+        texture = self.raster.pattern_texture(pattern)
+        if self._texture_scale is not None:
+            texture = texture * self._texture_scale
+        self.params[self._pattern_key] = self._mi.TensorXf(texture[..., None])
+
+    def render(self, pattern: np.ndarray, t_start_s: float, t_end_s: float, *, seed: int = 0,
+               spp: int | None = None) -> np.ndarray:
+        """Render one time step.
+
+        Parameters
+        ----------
+        pattern : (M, N) ndarray
+            DMD pattern in [0, 1] (scene frame x coded aperture).
+        t_start_s, t_end_s : float
+            Step window in seconds (galvo time base).
+        seed : int
+            Sampler seed of this step.
+        spp : int, optional
+            Override ``cfg.spp``.
+
+        Returns
+        -------
+        (rows, cols) float32 ndarray
+            Irradiance in W/mm^2 averaged over the window (before diffraction).
+        """
+        dr, mi = self._dr, self._mi
+        self._check_window(t_start_s, t_end_s)
+        self.set_pattern(pattern)
+        self.params[self._t_start_key] = dr.opaque(mi.Float, float(t_start_s))
+        self.params[self._t_span_key] = dr.opaque(mi.Float, float(t_end_s - t_start_s))
+        self.params.update()
+        image = mi.render(self.scene, seed=int(seed), spp=int(spp or self.spp))
+        return np.array(image, dtype=np.float32)[..., 0]

@@ -1,0 +1,116 @@
+"""The configuration of one run: scene, coded aperture, forward model, reconstruction, and the bench.
+
+A :class:`RunConfig` is everything a run depends on. It is saved as ``config.toml``
+with the run's outputs, and the saved file reruns the run exactly
+(``optics-sim run --config out/config.toml``). Settings that follow from others are not
+stored (see :mod:`optics_sim.bench.setup` for the bench's derived settings).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from physics._validate import check_choice, check_int
+from physics.noise import NoiseConfig
+
+from ..bench.setup import BenchSetup, CameraConfig
+from ..coded_aperture import MaskConfig
+from ..exposure import ExposureConfig
+from ..optics.bench import BenchConfig
+from ..render.config import RenderConfig
+from ..sensor import SensorConfig
+
+MODELS = ("ideal", "bench")
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """The dynamic scene: a procedural scene name (see ``scenes.list_scenes()``) or a video path.
+
+    Attributes
+    ----------
+    name : str
+    rows, cols : int
+        Size of the DMD pattern region in DMD pixels.
+    start : int
+        First frame taken from a video file (procedural scenes ignore it).
+    seed : int
+        Seed of a procedural scene.
+    """
+
+    name: str = "fan"
+    rows: int = 256
+    cols: int = 256
+    start: int = 0
+    seed: int = 0
+
+    def __post_init__(self):
+        check_int("scene.rows", self.rows, low=2)
+        check_int("scene.cols", self.cols, low=2)
+        check_int("scene.start", self.start, low=0)
+        check_int("scene.seed", self.seed, low=0)
+
+
+@dataclass(frozen=True)
+class ReconConfig:
+    """Reconstruction method and its options (keyword arguments of the method).
+
+    Both are checked on construction: the method against :func:`reconstruct.method_names`,
+    the options against the method's keyword-only parameters.
+    """
+
+    method: str = "nni"
+    options: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        import reconstruct
+
+        check_choice("recon.method", self.method, reconstruct.method_names())
+        reconstruct.check_options(self.method, self.options, prefix="recon.options")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one run depends on; saved as ``config.toml`` with its outputs.
+
+    Attributes
+    ----------
+    scene : SceneConfig
+    mask : MaskConfig
+        The coded aperture; ``mask.T`` is the number of frames.
+    model : {'bench', 'ideal'}
+        Forward model: ``bench`` renders the physical bench (Mitsuba: LED, DMD, real
+        relay lenses, galvo sweep) and takes a raw frame with the sensor model, then
+        calibrates; ``ideal`` is the discrete eq. 1 model.
+    noise : NoiseConfig
+        Ideal-model noise (the bench's noise is the sensor's).
+    recon : ReconConfig
+    seed : int
+        Seed of the measurement noise.
+    bench, render, exposure, sensor, camera
+        The bench model's optics, rendering, timing, camera sensor and shot settings
+        (:class:`~optics_sim.bench.setup.BenchSetup`; the settings it derives from the
+        scene, T and the sensor are left unset here).
+    """
+
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    mask: MaskConfig = field(default_factory=MaskConfig)
+    model: Literal["bench", "ideal"] = "bench"
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    recon: ReconConfig = field(default_factory=ReconConfig)
+    seed: int = 0
+    bench: BenchConfig = field(default_factory=BenchConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+    exposure: ExposureConfig = field(default_factory=ExposureConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+
+    def __post_init__(self):
+        check_choice("model", self.model, MODELS)
+        check_int("seed", self.seed, low=0)
+
+    @property
+    def bench_setup(self) -> BenchSetup:
+        """The bench-side settings as a :class:`~optics_sim.bench.setup.BenchSetup`."""
+        return BenchSetup(self.bench, self.render, self.exposure, self.sensor, self.camera)

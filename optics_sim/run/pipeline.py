@@ -1,0 +1,129 @@
+"""One run: scene -> measurement -> reconstruction -> metrics (and outputs).
+
+``scenes`` provides the video, ``optics_sim`` the coded aperture and the forward model
+(the ideal eq. 1 model, or a shot of the rendered bench), ``reconstruct`` the solver.
+Every output folder receives the ``config.toml`` that reproduces it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from physics import ForwardOperator, StreakOperator
+from physics.noise import add_noise
+
+from ..bench.setup import effective_setup
+from ..bench.shot import BenchShot
+from ..coded_aperture import make_mask
+from ..config import config_hash
+from .config import ReconConfig, RunConfig, SceneConfig
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """A measurement and the forward model that explains it; ``shot`` for the bench model."""
+
+    measurement: np.ndarray
+    operator: ForwardOperator
+    shot: BenchShot | None = None
+
+
+def load_scene_video(config: SceneConfig, T: int) -> np.ndarray:
+    """The ``(T, rows, cols)`` video of a scene configuration."""
+    import scenes
+
+    options = {} if config.name in scenes.SCENES else {"start": config.start}
+    return scenes.load_scene(config.name, size=(config.rows, config.cols), frames=T, seed=config.seed, **options)
+
+
+def check_config(config: RunConfig) -> None:
+    """Raise a ParameterError for what would fail later: the bench's derived settings (before any computation)."""
+    if config.model == "bench":
+        effective_setup(config.bench_setup, (config.scene.rows, config.scene.cols), config.mask.T)
+
+
+def simulate(config: RunConfig, video: np.ndarray, mask: np.ndarray, *, log=print) -> Simulation:
+    """Measure ``video`` (T, H, W) through coded aperture ``mask`` (H, W) with the configured model."""
+    if config.model == "bench":
+        from ..bench.shot import take_shot
+
+        shot = take_shot(config.bench_setup, video, mask, seed=config.seed, log=log)
+        return Simulation(shot.measurement, shot.operator, shot)
+    operator = StreakOperator(mask, config.mask.T)
+    clean = operator.forward(video.astype(np.float32))
+    noisy = add_noise(clean, config.noise, np.random.default_rng(config.seed))
+    return Simulation(noisy, operator)
+
+
+def run_reconstruction(y: np.ndarray, operator: ForwardOperator, recon: ReconConfig):
+    """Run the configured method on ``(y, operator)``."""
+    import reconstruct
+
+    return reconstruct.reconstruct(y, operator, recon.method, **recon.options)
+
+
+def run(config: RunConfig, out_dir: str | Path | None = None, *, log=print) -> dict:
+    """Run scene -> measurement -> reconstruction -> metrics, writing outputs to ``out_dir``.
+
+    Returns
+    -------
+    dict
+        The metrics (also written to ``metrics.json``): ``psnr_db``, ``ssim``,
+        ``psnr_per_frame``, ``ssim_per_frame``, ``seconds`` per stage, ``config_hash``.
+    """
+    import reconstruct
+
+    check_config(config)
+    seconds = {}
+    tic = time.perf_counter()
+    video = load_scene_video(config.scene, config.mask.T)
+    seconds["scene"] = time.perf_counter() - tic
+    log(f"scene {config.scene.name!r}: {video.shape[0]} frames of {video.shape[1]}x{video.shape[2]}")
+
+    tic = time.perf_counter()
+    aperture = make_mask(config.mask, video.shape[1:])
+    seconds["mask"] = time.perf_counter() - tic
+
+    tic = time.perf_counter()
+    sim = simulate(config, video, aperture.mask, log=log)
+    seconds["measurement"] = time.perf_counter() - tic
+    if sim.shot is not None:
+        seconds.update({f"measurement.{k}": v for k, v in sim.shot.seconds.items()})
+    log(f"measurement ({config.model} model): {sim.measurement.shape[0]}x{sim.measurement.shape[1]}")
+
+    tic = time.perf_counter()
+    result = run_reconstruction(sim.measurement, sim.operator, config.recon)
+    seconds["reconstruction"] = time.perf_counter() - tic
+    metrics = reconstruct.video_metrics(video, result.video)
+    log(f"reconstruction ({config.recon.method}): PSNR {metrics['psnr_db']:.2f} dB, SSIM {metrics['ssim']:.3f}")
+
+    metrics.update(
+        {
+            "seconds": seconds,
+            "config_hash": config_hash(config),
+            "method_info": result.info,
+            "mask": aperture.info,
+        }
+    )
+    if sim.shot is not None:
+        cal = sim.shot.calibration
+        metrics["calibration"] = {
+            "magnification_px": float(cal.magnification_px),
+            "shear_px_per_frame": float(cal.geometry.shear_per_frame[1]),
+            "residual_px": float(cal.residual_px),
+            "psf_sigma_px": float(cal.geometry.psf_sigma_px),
+        }
+    if out_dir is not None:
+        from .. import io
+        from .outputs import write_run_outputs
+
+        tic = time.perf_counter()
+        write_run_outputs(Path(out_dir), config, video, aperture, sim.measurement, sim.shot, result.video, metrics)
+        seconds["outputs"] = time.perf_counter() - tic
+        io.write_json(Path(out_dir) / "metrics.json", metrics)
+        log(f"outputs written to {out_dir}")
+    return metrics

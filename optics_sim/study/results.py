@@ -1,0 +1,82 @@
+"""A study folder's results: one part file per finished point, consolidated into Parquet and CSV."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+from .. import io
+
+
+def part_path(out_dir: str | Path, key: str) -> Path:
+    """The part file of point ``key``."""
+    return Path(out_dir) / "parts" / f"{key}.json"
+
+
+def read_parts(out_dir: str | Path) -> dict[str, dict]:
+    """Every finished row of a study folder, by key (temporary files of interrupted writes ignored)."""
+    out = {}
+    for path in sorted((Path(out_dir) / "parts").glob("*.json")):
+        if not path.name.startswith("."):
+            out[path.stem] = json.loads(path.read_text())
+    return out
+
+
+def remove_stale_temporaries(out_dir: str | Path) -> list[Path]:
+    """Delete temporary files that a killed write left in ``parts/`` (never a finished part)."""
+    stale = [p for p in (Path(out_dir) / "parts").glob(".*.part.json")]
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return stale
+
+
+def _csv_value(value):
+    if isinstance(value, (list, dict)):
+        return json.dumps(value)
+    return "" if value is None else value
+
+
+_LEADING = ("key", "point", "status", "error", "psnr_db", "ssim")
+_GROUPS = ("grid.", "seconds.", "", "metrics.", "versions.")
+
+
+def _column_rank(name: str) -> tuple:
+    """Identity and headline results first, then grid coordinates, timings, configuration, the rest."""
+    if name in _LEADING:
+        return (0, _LEADING.index(name), name)
+    group = next((k for k, g in enumerate(_GROUPS) if g and name.startswith(g)), _GROUPS.index(""))
+    return (1 + group, 0, name)
+
+
+def consolidate(out_dir: str | Path) -> tuple[Path, Path]:
+    """Rebuild ``results.parquet`` and ``results.csv`` from the part files (atomically).
+
+    Returns
+    -------
+    (Path, Path)
+        The Parquet and CSV paths. Rows are sorted by grid index, then key.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out_dir = Path(out_dir)
+    rows = sorted(read_parts(out_dir).values(), key=lambda r: (r.get("point", 0), r["key"]))
+    columns = sorted(dict.fromkeys(key for row in rows for key in row), key=_column_rank)
+    table = pa.Table.from_pylist([{c: row.get(c) for c in columns} for row in rows])
+    parquet, csv_path = out_dir / "results.parquet", out_dir / "results.csv"
+    with io.atomic_path(parquet) as tmp:
+        pq.write_table(table, tmp)
+    with io.atomic_path(csv_path) as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=columns)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({c: _csv_value(row.get(c)) for c in columns})
+    return parquet, csv_path
+
+
+def load_results(out_dir: str | Path):
+    """The results table of a study folder as a ``pyarrow.Table`` (consolidated first)."""
+    import pyarrow.parquet as pq
+
+    return pq.read_table(consolidate(out_dir)[0])

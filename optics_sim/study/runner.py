@@ -1,0 +1,130 @@
+"""Running a study: every point not yet in the study folder, one part file per finished point.
+
+Output folder::
+
+    study.json          the parsed study and its point plan (key and parameters)
+    parts/<key>.json    one row per finished point, written atomically when it ends
+    results.parquet     the consolidated table (rebuilt from ``parts/``)
+    results.csv         the same, as CSV (lists and tables as JSON text)
+    artifacts/          per-optical-configuration artefacts (:func:`optics_sim.cache.artifact_cache`)
+
+``parts/`` is the durable record: a kill at any moment loses at most the points in
+flight, and a restart skips every key that has a part file.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+from physics._validate import check_choice, check_int
+
+from .. import io
+from ..cache import ARTIFACT_DIR_ENV
+from ..config import to_dict
+from .executors import EXECUTORS, default_workers, local_rows, ray_rows
+from .results import consolidate, part_path, read_parts, remove_stale_temporaries
+from .spec import Point, Study, load_study
+
+CONSOLIDATE_EVERY_S = 10.0
+
+
+def plan(study: Study, points: list[Point]) -> dict:
+    """The JSON description of a study written to ``study.json`` (read by the plots)."""
+    return {
+        "name": study.name,
+        "description": study.description,
+        "source": str(study.source) if study.source else None,
+        "base": to_dict(study.base),
+        "axes": [{"keys": list(a.keys), "values": list(a.values), "log": a.log} for a in study.axes],
+        "scenes": list(study.scenes),
+        "masks": list(study.masks),
+        "methods": [to_dict(m) for m in study.methods],
+        "repeats": study.repeats,
+        "seed_keys": list(study.seed_keys),
+        "plot": to_dict(study.plot),
+        "points": [{"key": p.key, "index": p.index, "params": p.params} for p in points],
+    }
+
+
+def run_study(
+    path: str | Path | Study,
+    out_dir: str | Path,
+    *,
+    executor: str = "local",
+    ray_address: str | None = None,
+    workers: int | None = None,
+    retry_failed: bool = False,
+    progress: bool = True,
+) -> dict:
+    """Run every point of a study not yet in ``out_dir``, appending one row per finished point.
+
+    Parameters
+    ----------
+    path : path or Study
+        The study file (or a parsed study).
+    out_dir : path
+        The study folder; an existing one is resumed.
+    executor : {'local', 'ray'}
+        A local process pool, or Ray tasks of one CPU each.
+    ray_address : str, optional
+        ``ray.init`` address (``"auto"``, ``"ray://host:10001"``); default a local Ray.
+    workers : int, optional
+        Local processes (default: the cores available); 1 runs in this process.
+    retry_failed : bool
+        Run points whose earlier attempt failed again (default: keep their error row).
+    progress : bool
+        Show a progress bar with the time left.
+
+    Returns
+    -------
+    dict
+        ``points`` (in the grid), ``skipped`` (already finished), ``ran``, ``ok``,
+        ``failed`` (over the whole grid), ``seconds``, ``results`` and ``csv`` paths.
+    """
+    study = path if isinstance(path, Study) else load_study(path)
+    check_choice("executor", executor, EXECUTORS)
+    workers = check_int("workers", workers if workers is not None else default_workers(), low=1)
+    out_dir = Path(out_dir)
+    points = study.points()
+    io.write_json(out_dir / "study.json", plan(study, points))
+    if study.source is not None:
+        io.write_text(out_dir / "study.toml", study.source.read_text())
+    remove_stale_temporaries(out_dir)
+    finished = read_parts(out_dir)
+    todo = [p for p in points if p.key not in finished or (retry_failed and finished[p.key]["status"] != "ok")]
+    keep = study.keep_outputs
+    os.environ[ARTIFACT_DIR_ENV] = str((out_dir / "artifacts").resolve())
+    if executor == "ray":
+        rows = ray_rows(todo, str(out_dir.resolve()), keep, ray_address)
+    else:
+        rows = local_rows(todo, str(out_dir.resolve()), keep, min(workers, max(len(todo), 1)))
+    from tqdm.auto import tqdm
+
+    started = last = time.perf_counter()
+    with tqdm(total=len(points), initial=len(points) - len(todo), desc=study.name, unit="point",
+              disable=not progress, dynamic_ncols=True) as bar:
+        for row in rows:
+            io.write_json(part_path(out_dir, row["key"]), row)
+            finished[row["key"]] = row
+            bar.update(1)
+            if row["status"] != "ok":
+                bar.write(f"point {row['point']} ({row['key']}) failed: {row['error']}")
+            if time.perf_counter() - last > CONSOLIDATE_EVERY_S:
+                consolidate(out_dir)
+                last = time.perf_counter()
+    parquet, csv_path = consolidate(out_dir)
+    statuses = [finished[p.key]["status"] for p in points if p.key in finished]
+    return {
+        "study": study.name,
+        "out_dir": str(out_dir),
+        "points": len(points),
+        "skipped": len(points) - len(todo),
+        "ran": len(todo),
+        "ok": statuses.count("ok"),
+        "failed": len(statuses) - statuses.count("ok"),
+        "seconds": time.perf_counter() - started,
+        "results": str(parquet),
+        "csv": str(csv_path),
+    }

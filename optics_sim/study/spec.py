@@ -1,0 +1,411 @@
+"""Study files: the parsed, validated study and its grid of points.
+
+A study file names a base :class:`~optics_sim.run.config.RunConfig`, the axes to vary
+(any configuration field by its dotted name), the scenes, coded apertures,
+reconstruction methods and noise repeats, and what to plot; see ``docs/studies.md``.
+Every point of the grid is a complete ``RunConfig``; its key is the configuration
+hash, so a point is the same point whichever study or order produced it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import tomllib
+
+from physics._validate import ParameterError, check_choice, check_int
+
+from ..config import config_hash, from_dict, get_dotted, load_toml, replace_dotted
+from ..run.config import ReconConfig, RunConfig
+
+STUDY_KEYS = ("study", "base", "axes", "scenes", "masks", "methods", "repeats", "plot")
+@dataclass(frozen=True)
+class Axis:
+    """One varied parameter.
+
+    Attributes
+    ----------
+    keys : tuple of str
+        Dotted configuration names set together to each value (a linked axis, e.g.
+        ``scene.rows`` and ``scene.cols``); the first names the axis.
+    values : tuple
+        The values, in order.
+    log : bool
+        Whether plots use a logarithmic x axis.
+    """
+
+    keys: tuple[str, ...]
+    values: tuple
+    log: bool = False
+
+    @property
+    def name(self) -> str:
+        return self.keys[0]
+
+
+@dataclass(frozen=True)
+class PlotSpec:
+    """What :func:`optics_sim.study.plots.plot_study` draws.
+
+    Attributes
+    ----------
+    metrics : tuple of str
+        Result columns on the y axis.
+    x : tuple of str
+        Axes drawn against (default: every axis).
+    heatmaps : tuple of (str, str)
+        Axis pairs drawn as heat maps (default: the two axes of a two-axis study).
+    spread : {'std', 'minmax'}
+        The band around the mean over scenes, seeds and the other axes.
+    formats : tuple of str
+        File formats (``png``, ``pdf``, ``svg``).
+    """
+
+    metrics: tuple[str, ...] = ("psnr_db", "ssim")
+    x: tuple[str, ...] = ()
+    heatmaps: tuple[tuple[str, str], ...] = ()
+    spread: str = "std"
+    formats: tuple[str, ...] = ("png", "pdf")
+
+
+@dataclass(frozen=True)
+class Point:
+    """One run of the grid: its key (the configuration hash), configuration and grid coordinates."""
+
+    key: str
+    index: int
+    config: RunConfig
+    params: dict
+
+
+@dataclass(frozen=True)
+class Study:
+    """A parsed, validated study file.
+
+    Attributes
+    ----------
+    name, description : str
+    base : RunConfig
+    axes : tuple of Axis
+    scenes, masks : tuple of str
+        Values of ``scene.name`` and ``mask.kind`` (empty: the base's).
+    methods : tuple of ReconConfig
+        Reconstructions (empty: the base's). An entry of the base's method keeps the
+        base's options, its own options taking precedence.
+    repeats : int
+        Noise realisations per point.
+    seed_keys : tuple of str
+        Dotted seeds that repeat ``r`` sets to their base value plus ``r``.
+    plot : PlotSpec
+    keep_outputs : bool
+        Also write every point's images (``points/<key>/``), not only its row.
+    source : Path or None
+        The study file.
+    """
+
+    name: str
+    description: str
+    base: RunConfig
+    axes: tuple[Axis, ...] = ()
+    scenes: tuple[str, ...] = ()
+    masks: tuple[str, ...] = ()
+    methods: tuple[ReconConfig, ...] = ()
+    repeats: int = 1
+    seed_keys: tuple[str, ...] = ("seed",)
+    plot: PlotSpec = field(default_factory=PlotSpec)
+    keep_outputs: bool = False
+    source: Path | None = None
+
+    def points(self) -> list[Point]:
+        """Expand the grid (scenes x masks x methods x axes x repeats, the last varying fastest).
+
+        Every point's configuration is built and validated here, so a bad value is
+        an error before anything runs; identical configurations are kept once.
+        """
+        dims: list[list[tuple[dict, dict]]] = []
+        if self.scenes:
+            dims.append([({"scene.name": s}, {"scene.name": s}) for s in self.scenes])
+        if self.masks:
+            dims.append([({"mask.kind": m}, {"mask.kind": m}) for m in self.masks])
+        if self.methods:
+            dims.append([({"recon": self._with_base_options(r)}, {"recon.method": r.method}) for r in self.methods])
+        for axis in self.axes:
+            dims.append([({k: v for k in axis.keys}, {axis.name: v}) for v in axis.values])
+        points, seen = [], set()
+        for combo in itertools.product(*dims, range(self.repeats)):
+            config, params = self.base, {}
+            for updates, labels in combo[:-1]:
+                for key, value in updates.items():
+                    config = _replace(config, key, value, params)
+                params.update(labels)
+            # Labels hold the coerced values (2 -> 2.0 for a float field), so columns keep one type.
+            params = {k: get_dotted(config, k) for k in params}
+            # A repeat offsets the seeds the point already has, so an axis over a seed still counts.
+            repeat = combo[-1]
+            for key in self.seed_keys:
+                config = _replace(config, key, get_dotted(config, key) + repeat, params)
+            params["repeat"] = repeat
+            key = config_hash(config)
+            if key not in seen:
+                seen.add(key)
+                points.append(Point(key, len(points), config, params))
+        return points
+
+
+    def _with_base_options(self, recon: ReconConfig) -> ReconConfig:
+        """A ``methods`` entry of the base's method keeps the base's options (its own take precedence)."""
+        if recon.method != self.base.recon.method:
+            return recon
+        return ReconConfig(recon.method, {**self.base.recon.options, **recon.options})
+
+
+def _replace(config: RunConfig, key: str, value, where: dict) -> RunConfig:
+    try:
+        return replace_dotted(config, key, value)
+    except ParameterError as err:
+        context = f" (study point {where})" if where else ""
+        raise ParameterError(err.name, err.value, err.allowed + context) from None
+    except (TypeError, ValueError) as err:
+        raise ParameterError(key, value, str(err)) from None
+
+
+def _expect(name: str, value, types, what: str):
+    if isinstance(value, bool) and bool not in (types if isinstance(types, tuple) else (types,)):
+        raise ParameterError(name, value, what)
+    if not isinstance(value, types):
+        raise ParameterError(name, value, what)
+    return value
+
+
+def _check_keys(name: str, table: dict, allowed: Iterable[str]) -> None:
+    allowed = tuple(allowed)
+    for key in table:
+        if key not in allowed:
+            prefix = f"{name}." if name else ""
+            raise ParameterError(f"{prefix}{key}", table[key], "unknown key; allowed: " + ", ".join(allowed))
+
+
+def _number(name: str, value) -> float:
+    return _expect(name, value, (int, float), "expected a number")
+
+
+def range_values(name: str, spec: dict) -> tuple:
+    """Values of a range table.
+
+    Parameters
+    ----------
+    name : str
+        The axis, for error messages.
+    spec : dict
+        ``{start, stop, step}`` (``stop`` included when a step lands on it) or
+        ``{start, stop, num}`` (``num`` evenly spaced values, both ends included);
+        ``log = true`` spaces ``num`` values geometrically.
+
+    Returns
+    -------
+    tuple of int or float
+        Integers when start, stop and step are all integers.
+    """
+    _check_keys(name, spec, ("start", "stop", "step", "num", "log", "keys"))
+    for key in ("start", "stop"):
+        if key not in spec:
+            raise ParameterError(f"{name}.{key}", None, "a range needs start and stop, and step or num")
+    start, stop = _number(f"{name}.start", spec["start"]), _number(f"{name}.stop", spec["stop"])
+    log = _expect(f"{name}.log", spec.get("log", False), bool, "expected true or false")
+    if ("step" in spec) == ("num" in spec):
+        raise ParameterError(name, spec, "give exactly one of step and num")
+    if "num" in spec:
+        num = check_int(f"{name}.num", spec["num"], low=1)
+        if log:
+            if start <= 0 or stop <= 0:
+                raise ParameterError(f"{name}.start", start, "a logarithmic range needs start and stop > 0")
+            ratio = (stop / start) ** (1.0 / max(num - 1, 1))
+            return tuple(start * ratio**k for k in range(num))
+        return tuple(start + (stop - start) * k / max(num - 1, 1) for k in range(num))
+    if log:
+        raise ParameterError(f"{name}.log", log, "a logarithmic range takes num, not step")
+    step = _number(f"{name}.step", spec["step"])
+    if step == 0 or (stop - start) * step < 0:
+        raise ParameterError(f"{name}.step", step, f"a non-zero step going from {start} towards {stop}")
+    count = math.floor((stop - start) / step + 1e-9) + 1
+    if all(isinstance(v, int) for v in (start, stop, step)):
+        return tuple(start + k * step for k in range(count))
+    # Rounding to 12 digits keeps 0.1-steps from producing 0.30000000000000004 as a label.
+    return tuple(round(start + k * step, 12) for k in range(count))
+
+
+def _parse_axis(key: str, spec) -> Axis:
+    name = f"axes.{key}"
+    if key in STUDY_KEYS:
+        raise ParameterError(name, spec, f"a dotted configuration name; to set the study's {key!r}, put it "
+                             "above the first [table] of the file (TOML puts later keys into that table)")
+    if isinstance(spec, list):
+        if not spec:
+            raise ParameterError(name, spec, "a non-empty list of values")
+        return Axis((key,), tuple(tuple(v) if isinstance(v, list) else v for v in spec))
+    if not isinstance(spec, dict):
+        raise ParameterError(name, spec, "a list of values or a table {start, stop, step|num} or {values}")
+    keys = spec.get("keys", [key])
+    if not (isinstance(keys, list) and keys and all(isinstance(k, str) for k in keys)):
+        raise ParameterError(f"{name}.keys", keys, "a non-empty list of dotted names")
+    keys = tuple(keys if key in keys else [key, *keys])
+    log = _expect(f"{name}.log", spec.get("log", False), bool, "expected true or false")
+    if "values" in spec:
+        _check_keys(name, spec, ("values", "keys", "log"))
+        return dataclasses.replace(_parse_axis(key, spec["values"]), keys=keys, log=log)
+    return Axis(keys, range_values(name, spec), log)
+
+
+def _parse_methods(entries) -> tuple[ReconConfig, ...]:
+    import reconstruct
+
+    out = []
+    for k, entry in enumerate(_expect("methods", entries, list, "a list of method names or tables")):
+        name = f"methods[{k}]"
+        if isinstance(entry, str):
+            entry = {"method": entry}
+        if not isinstance(entry, dict):
+            raise ParameterError(name, entry, "a method name or a table {method, options}")
+        _check_keys(name, entry, ("method", "options"))
+        method = check_choice(f"{name}.method", entry.get("method"), sorted(reconstruct.METHODS))
+        options = _expect(f"{name}.options", entry.get("options", {}), dict, "a table of method options")
+        out.append(ReconConfig(method, dict(options)))
+    return tuple(out)
+
+
+def _parse_scenes(entries, root: Path) -> tuple[str, ...]:
+    import scenes
+
+    out = []
+    for k, entry in enumerate(_expect("scenes", entries, list, "a list of scene names or video paths")):
+        _expect(f"scenes[{k}]", entry, str, "a scene name or a video path")
+        if entry in scenes.SCENES:
+            out.append(entry)
+            continue
+        path = Path(entry) if Path(entry).is_absolute() else root / entry
+        if not path.exists():
+            allowed = ", ".join(scenes.list_scenes())
+            raise ParameterError(f"scenes[{k}]", entry, f"a procedural scene ({allowed}) or an existing video path")
+        out.append(str(path.resolve()))
+    return tuple(out)
+
+
+def _parse_repeats(spec, base: RunConfig) -> tuple[int, tuple[str, ...]]:
+    if isinstance(spec, int) and not isinstance(spec, bool):
+        spec = {"count": spec}
+    _expect("repeats", spec, dict, "a count or a table {count, seed_keys}")
+    _check_keys("repeats", spec, ("count", "seed_keys"))
+    count = check_int("repeats.count", spec.get("count", 1), low=1)
+    keys = spec.get("seed_keys", ["seed"])
+    if not (isinstance(keys, list) and all(isinstance(k, str) for k in keys)):
+        raise ParameterError("repeats.seed_keys", keys, "a list of dotted names of integer seeds")
+    for key in keys:
+        value = get_dotted(base, key)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParameterError("repeats.seed_keys", key, f"an integer seed field (it holds {value!r})")
+    return count, tuple(keys)
+
+
+def _parse_plot(spec, axes: tuple[Axis, ...]) -> PlotSpec:
+    _expect("plot", spec, dict, "a table")
+    _check_keys("plot", spec, [f.name for f in dataclasses.fields(PlotSpec)])
+    names = [a.name for a in axes]
+
+    def strings(key, default):
+        value = spec.get(key, list(default))
+        if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+            raise ParameterError(f"plot.{key}", value, "a list of strings")
+        return tuple(value)
+
+    x = strings("x", names)
+    for name in x:
+        check_choice("plot.x", name, names)
+    default_pairs = [names] if len(names) == 2 else []
+    pairs = spec.get("heatmaps", default_pairs)
+    if not (isinstance(pairs, list) and all(isinstance(p, list) and len(p) == 2 for p in pairs)):
+        raise ParameterError("plot.heatmaps", pairs, "a list of [x axis, y axis] pairs")
+    for pair in pairs:
+        for name in pair:
+            check_choice("plot.heatmaps", name, names)
+    formats = strings("formats", PlotSpec.formats)
+    for fmt in formats:
+        check_choice("plot.formats", fmt, ("png", "pdf", "svg"))
+    spread = check_choice("plot.spread", spec.get("spread", "std"), ("std", "minmax"))
+    return PlotSpec(strings("metrics", PlotSpec.metrics), x, tuple(map(tuple, pairs)), spread, formats)
+
+
+def _parse_base(spec, root: Path) -> RunConfig:
+    if isinstance(spec, str):
+        path = Path(spec) if Path(spec).is_absolute() else root / spec
+        if not path.is_file():
+            raise ParameterError("base", spec, "an inline table or the path of an existing config.toml")
+        return load_toml(RunConfig, str(path))
+    return from_dict(RunConfig, _expect("base", spec, dict, "an inline table or a config.toml path"))
+
+
+def parse_study(data: dict, *, root: str | Path = ".", source: Path | None = None) -> Study:
+    """Build and fully validate a :class:`Study` from the dict form of a study file.
+
+    Parameters
+    ----------
+    data : dict
+        The parsed TOML.
+    root : path
+        Folder that relative paths (base config, videos) are relative to.
+    source : Path, optional
+        The study file, recorded in the study.
+
+    Raises
+    ------
+    ParameterError
+        Naming the offending key, for an unknown key, a bad value, or a grid point
+        whose configuration is invalid.
+    """
+    root = Path(root)
+    _check_keys("", data, STUDY_KEYS)
+    meta = _expect("study", data.get("study", {}), dict, "a table {name, description, keep_outputs}")
+    _check_keys("study", meta, ("name", "description", "keep_outputs"))
+    name = _expect("study.name", meta.get("name", source.stem if source else "study"), str, "a string")
+    description = _expect("study.description", meta.get("description", ""), str, "a string")
+    keep = _expect("study.keep_outputs", meta.get("keep_outputs", False), bool, "true or false")
+    base = _parse_base(data.get("base", {}), root)
+    axes_table = _expect("axes", data.get("axes", {}), dict, 'a table of "dotted.name" = values')
+    axes = tuple(_parse_axis(key, spec) for key, spec in axes_table.items())
+    for axis in axes:
+        for key in axis.keys:
+            _replace(base, key, axis.values[0], {})
+    count, seed_keys = _parse_repeats(data.get("repeats", 1), base)
+    study = Study(
+        name=name,
+        description=description,
+        base=base,
+        axes=axes,
+        scenes=_parse_scenes(data["scenes"], root) if "scenes" in data else (),
+        masks=tuple(_expect(f"masks[{k}]", m, str, "a coded-aperture kind")
+                    for k, m in enumerate(_expect("masks", data.get("masks", []), list, "a list of mask kinds"))),
+        methods=_parse_methods(data["methods"]) if "methods" in data else (),
+        repeats=count,
+        seed_keys=seed_keys,
+        plot=_parse_plot(data.get("plot", {}), axes),
+        keep_outputs=keep,
+        source=source,
+    )
+    study.points()
+    return study
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study file (see :func:`parse_study`)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ParameterError("study", str(path), "no such file")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ParameterError("study", str(path), f"not valid TOML ({err})") from None
+    return parse_study(data, root=path.parent, source=path.resolve())

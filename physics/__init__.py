@@ -1,0 +1,36 @@
+"""The COSUP operator contract: forward models, their samples and the shared checks.
+
+The bottom layer of the toolkit; it imports nothing of the other packages. ``scenes``
+and ``reconstruct`` build on it, ``optics_sim`` (the physical bench) on top of all.
+
+- :class:`ForwardOperator`: the base class (shapes, forward/adjoint on numpy and torch,
+  eq. 6 ``expand``, ``row_sums_AAt``, ``support``, adjointness check);
+- :class:`StreakOperator`: the ideal discrete model of eq. 1;
+- :class:`SensorGridOperator` with its :class:`Geometry`: the calibrated model on the
+  sensor grid (pixel mismatch, continuous sweep, blur, flat field);
+- :class:`Samples`: the known samples of the data cube;
+- :class:`NoiseConfig` / :func:`add_noise`: the ideal model's measurement noise;
+  :func:`estimate_noise`: the noise level of a measurement;
+- :class:`ParameterError`: every bad input, naming the parameter, its value and what is allowed.
+
+Videos are ``(T, H, W)`` (frame, row, column); the galvo shears along columns.
+"""
+
+from ._validate import ParameterError
+from .noise import NoiseConfig, add_noise, estimate_noise
+from .operator import ForwardOperator
+from .samples import Samples
+from .sensor_grid import Geometry, SensorGridOperator
+from .streak import StreakOperator
+
+__all__ = [
+    "ForwardOperator",
+    "Geometry",
+    "NoiseConfig",
+    "ParameterError",
+    "Samples",
+    "SensorGridOperator",
+    "StreakOperator",
+    "add_noise",
+    "estimate_noise",
+]

@@ -1,0 +1,103 @@
+"""Checks at the public boundary; every error names the parameter, its value and what is allowed.
+
+The one copy for every package of the toolkit (``physics``, ``scenes``, ``reconstruct``,
+``optics_sim``): :class:`ParameterError` is what a command line catches and prints as
+one line.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+
+class ParameterError(ValueError):
+    """A parameter has a value outside what is allowed."""
+
+    def __init__(self, name: str, value, allowed: str):
+        self.name, self.value, self.allowed = name, value, allowed
+        super().__init__(f"{name}={_short(value)} is not allowed: {allowed}")
+
+
+def _short(value) -> str:
+    if isinstance(value, np.ndarray):
+        return f"<array shape {value.shape} dtype {value.dtype}>"
+    text = repr(str(value)) if hasattr(value, "__fspath__") else repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def check_positive(name: str, value, *, allow_zero: bool = False) -> float:
+    """Return ``value`` as a float if it is finite and > 0 (>= 0 with ``allow_zero``)."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, "expected a number") from None
+    ok = number >= 0 if allow_zero else number > 0
+    if not (math.isfinite(number) and ok):
+        raise ParameterError(name, value, "must be a finite number " + (">= 0" if allow_zero else "> 0"))
+    return number
+
+
+def check_int(name: str, value, *, low: int | None = None, high: int | None = None) -> int:
+    """Return ``value`` as an int within ``[low, high]``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise ParameterError(name, value, "expected an integer")
+    value = int(value)
+    if (low is not None and value < low) or (high is not None and value > high):
+        bounds = f"[{low if low is not None else '-inf'}, {high if high is not None else 'inf'}]"
+        raise ParameterError(name, value, f"must be an integer in {bounds}")
+    return value
+
+
+def check_range(name: str, value, low: float = -math.inf, high: float = math.inf) -> float:
+    """Return ``value`` as a finite float within the closed interval ``[low, high]``."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, "expected a number") from None
+    if not (math.isfinite(number) and low <= number <= high):
+        raise ParameterError(name, value, f"must be in [{low}, {high}]")
+    return number
+
+
+def check_choice(name: str, value, allowed: Iterable[str]) -> str:
+    """Return ``value`` if it is one of ``allowed``."""
+    allowed = tuple(allowed)
+    if value not in allowed:
+        raise ParameterError(name, value, "must be one of " + ", ".join(map(repr, allowed)))
+    return value
+
+
+def check_array(name: str, array, *, ndim: int | tuple[int, ...], finite: bool = True) -> np.ndarray:
+    """Return ``array`` as a numpy array with the given number of dimensions and finite values."""
+    array = np.asarray(array)
+    dims = (ndim,) if isinstance(ndim, int) else tuple(ndim)
+    if array.ndim not in dims:
+        raise ParameterError(name, array, f"expected {' or '.join(map(str, dims))} dimensions, got {array.ndim}")
+    if finite and array.dtype.kind in "fc" and not np.all(np.isfinite(array)):
+        raise ParameterError(name, array, "contains NaN or Inf values")
+    return array
+
+
+def parse_size(name: str, text) -> tuple[int, int]:
+    """Parse ``"256x256"`` (rows x columns), an int, or a pair into ``(H, W)``."""
+    if isinstance(text, (tuple, list)) and len(text) == 2:
+        return check_int(name, text[0], low=1), check_int(name, text[1], low=1)
+    if isinstance(text, (int, np.integer)):
+        size = check_int(name, text, low=1)
+        return size, size
+    parts = str(text).lower().replace("*", "x").split("x")
+    try:
+        values = [int(p) for p in parts]
+    except ValueError:
+        raise ParameterError(name, text, "expected HxW such as 256x256") from None
+    if len(values) == 1:
+        values = values * 2
+    if len(values) != 2 or min(values) < 1:
+        raise ParameterError(name, text, "expected HxW with positive integers such as 256x256")
+    return values[0], values[1]

@@ -1,0 +1,57 @@
+"""Measurement noise for the ideal model, and a noise estimate of a measurement.
+
+Each draw takes an explicit generator. The physically complete camera model (shot
+noise in electrons, read noise, dark current, ADC) is ``optics_sim.sensor``; these are
+the ideal model's simple options.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validate import check_positive
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Noise added to an ideal measurement.
+
+    Attributes
+    ----------
+    sigma : float
+        Standard deviation of additive Gaussian noise, in units of the scene's full
+        scale (the scene is in [0, 1]); 0 disables it.
+    photons : float
+        Expected photon count for a unit-valued sample; > 0 enables Poisson noise
+        (``y ~ Poisson(photons * y) / photons``), 0 disables it.
+    """
+
+    sigma: float = 0.0
+    photons: float = 0.0
+
+    def __post_init__(self):
+        check_positive("noise.sigma", self.sigma, allow_zero=True)
+        check_positive("noise.photons", self.photons, allow_zero=True)
+
+
+def add_noise(y: np.ndarray, config: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
+    """Return a noisy copy of measurement ``y`` (float32, same shape)."""
+    out = np.asarray(y, dtype=np.float64)
+    if config.photons > 0:
+        out = rng.poisson(np.clip(out, 0, None) * config.photons) / config.photons
+    if config.sigma > 0:
+        out = out + rng.normal(0.0, config.sigma, size=out.shape)
+    return out.astype(np.float32)
+
+
+def estimate_noise(y: np.ndarray) -> float:
+    """Standard deviation of white noise in an image, from the median absolute Laplacian.
+
+    The 4-neighbour Laplacian of white noise of std s has std ``s * sqrt(20)``; the
+    median absolute deviation (times 1.4826) estimates it robustly against edges.
+    """
+    y = np.asarray(y, np.float64)
+    lap = 4 * y[1:-1, 1:-1] - y[:-2, 1:-1] - y[2:, 1:-1] - y[1:-1, :-2] - y[1:-1, 2:]
+    return float(1.4826 * np.median(np.abs(lap - np.median(lap))) / np.sqrt(20.0))

@@ -1,0 +1,203 @@
+"""The operator contract: what every COSUP forward model offers the reconstruction methods.
+
+A forward model is a linear map ``A`` from a video ``x`` of shape ``(T, H, W)`` on the
+DMD grid (frame, row, column) to a measurement ``y`` of shape ``(rows, cols)``; the
+coded aperture ``mask`` (H, W) is part of it. :class:`ForwardOperator` checks shapes
+at the boundary and leaves the arithmetic to its subclasses, which implement it once
+for numpy arrays and torch tensors alike (the torch path differentiable). Solvers see
+only this interface: ``forward``, ``adjoint``, ``expand`` (eq. 6), ``row_sums_AAt``
+(the majorising diagonal of GAP), ``support`` and ``check_measurement``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._validate import ParameterError, check_array, check_int, check_positive
+from .samples import Samples
+
+
+def is_numpy(array) -> bool:
+    """True for a numpy array, False for a torch tensor."""
+    return isinstance(array, np.ndarray)
+
+
+def like(array: np.ndarray, reference):
+    """``array`` (numpy) in the backend of ``reference``: itself, or a torch tensor on its device and dtype."""
+    if is_numpy(reference):
+        return array
+    import torch
+
+    return torch.as_tensor(array, dtype=reference.dtype, device=reference.device)
+
+
+class ForwardOperator:
+    """Base class of the linear COSUP forward models.
+
+    Subclasses set ``mask`` ((H, W) float32, transmission >= 0), ``T``, ``video_shape``
+    ``(T, H, W)`` and ``measurement_shape`` ``(rows, cols)`` in their constructor and
+    implement :meth:`_forward`, :meth:`_adjoint` (numpy and torch) and :meth:`expand`.
+    """
+
+    mask: np.ndarray
+    T: int
+    video_shape: tuple[int, int, int]
+    measurement_shape: tuple[int, int]
+
+    def _forward(self, x):
+        raise NotImplementedError
+
+    def _adjoint(self, y):
+        raise NotImplementedError
+
+    def expand(self, y, *, damp: float | str = "auto", iterations: int = 60) -> Samples:
+        """Eq. 6 for any operator: the samples at the open voxels, by damped least squares.
+
+        The open voxels are found about their mean value ``x0``,
+        ``min |y - A x|^2 + damp^2 |x - x0|^2`` over the open voxels only (LSQR). With a
+        non-multiplexed mask the sensor holds more pixels than open voxels, so this
+        inverts the pixel mismatch, the sub-pixel shear and the blur rather than
+        averaging them; the damping keeps the deconvolution from amplifying noise. The
+        ideal :class:`~physics.StreakOperator` replaces it by its exact closed form.
+
+        Parameters
+        ----------
+        y : (rows, cols) array
+            Measurement in scene units.
+        damp : float or 'auto'
+            Tikhonov weight. ``'auto'``: the Wiener choice ``sigma_noise / sigma_scene``,
+            with the noise estimated from the measurement's finest scale
+            (:func:`physics.noise.estimate_noise`) and a scene contrast of 0.25; near 0
+            for a clean measurement.
+        iterations : int
+            LSQR iteration limit.
+        """
+        from scipy.sparse.linalg import LinearOperator, lsqr
+
+        from .noise import estimate_noise
+
+        y = check_array("y", y, ndim=2)
+        self._check_shape("y", y, self.measurement_shape)
+        if damp == "auto":
+            damp = estimate_noise(y) / 0.25
+        damp = check_positive("damp", damp, allow_zero=True)
+        iterations = check_int("iterations", iterations, low=1)
+        known = self.known()
+        cols = np.flatnonzero(known.ravel())
+        matvec, rmatvec = self._restricted(cols)
+        rows = int(np.prod(self.measurement_shape))
+        A = LinearOperator((rows, cols.size), matvec=matvec, rmatvec=rmatvec, dtype=np.float64)
+        reach = rmatvec(np.ones(rows))
+        x0 = float(y.sum() / max(reach.sum(), 1e-12))
+        rhs = y.ravel().astype(np.float64) - x0 * matvec(np.ones(cols.size))
+        solution = lsqr(A, rhs, damp=damp, iter_lim=iterations, atol=1e-8, btol=1e-8)[0] + x0
+        values = np.zeros(int(np.prod(self.video_shape)), np.float32)
+        values[cols] = solution
+        return Samples(values=values.reshape(self.video_shape), known=known)
+
+    def _restricted(self, cols: np.ndarray):
+        """``(matvec, rmatvec)``: ``A`` on values of the voxels ``cols`` (flat, C order) and ``A^T`` back to them."""
+        size = int(np.prod(self.video_shape))
+
+        def matvec(v):
+            x = np.zeros(size, np.float32)
+            x[cols] = np.ravel(v)
+            return np.asarray(self.forward(x.reshape(self.video_shape))).ravel()
+
+        def rmatvec(u):
+            y = np.reshape(u, self.measurement_shape).astype(np.float32)
+            return np.asarray(self.adjoint(y)).ravel()[cols]
+
+        return matvec, rmatvec
+
+    def _check_shape(self, name: str, array, shape) -> None:
+        if tuple(array.shape) != tuple(shape):
+            raise ParameterError(name, tuple(array.shape), f"expected shape {tuple(shape)} for this operator")
+
+    def forward(self, x):
+        """Measurement ``A x`` (rows, cols) of a video ``x`` (T, H, W); numpy array or torch tensor."""
+        self._check_shape("x", x, self.video_shape)
+        return self._forward(x)
+
+    def adjoint(self, y):
+        """``A^T y`` (T, H, W) of a measurement ``y`` (rows, cols); numpy array or torch tensor."""
+        self._check_shape("y", y, self.measurement_shape)
+        return self._adjoint(y)
+
+    def known(self) -> np.ndarray:
+        """Open voxels of the mask in every frame, (T, H, W) bool: where :meth:`expand` puts samples."""
+        return np.broadcast_to(self.mask > 0, self.video_shape).copy()
+
+    def row_sums_AAt(self, reference=None):
+        """``A A^T 1``, the row sums of ``A A^T`` on the measurement grid, (rows, cols).
+
+        For an operator with non-negative entries ``diag(A A^T 1)`` majorises ``A A^T``,
+        so a projection with its inverse never overshoots (GAP's step); for eq. 1, whose
+        ``A A^T`` is diagonal, it is that diagonal. With a torch tensor as ``reference``
+        it is computed on its device and dtype.
+        """
+        ones = np.ones(self.measurement_shape, np.float32)
+        if reference is not None:
+            ones = like(ones, reference)
+        return self.forward(self.adjoint(ones))
+
+    def support(self) -> np.ndarray:
+        """Flat indices (C order) of the voxels that reach the measurement (``A^T 1 > 0``)."""
+        ones = np.ones(self.measurement_shape, np.float32)
+        return np.flatnonzero(np.asarray(self.adjoint(ones)).ravel() > 0)
+
+    def check_measurement(self, y) -> np.ndarray:
+        """Return ``y`` as float32 after checking it is finite and fits this operator.
+
+        Raises
+        ------
+        ParameterError
+            ``y`` with NaN/Inf or the wrong number of dimensions; ``T`` when the
+            measurement is narrower than the operator's T frames need; ``mask`` when the
+            rows (or the width) of the measurement do not match the operator's mask.
+        """
+        y = check_array("y", y, ndim=2).astype(np.float32)
+        want = tuple(self.measurement_shape)
+        T, H, W = self.video_shape
+        if y.shape == want:
+            return y
+        if y.shape[0] != want[0]:
+            raise ParameterError(
+                "mask", (H, W), f"its {want[0]} sensor rows do not match the measurement's {y.shape[0]} rows"
+            )
+        if y.shape[1] < want[1]:
+            raise ParameterError(
+                "T",
+                T,
+                f"too large: {T} frames of a {H}x{W} mask need a measurement "
+                f"{want[1]} columns wide, this one has {y.shape[1]}",
+            )
+        raise ParameterError("mask", (H, W), f"with T={T} it gives a {want} measurement, not {y.shape}")
+
+    def adjointness_error(self, *, seed: int = 0, backend: str = "numpy") -> float:
+        """``|<A x, y> - <x, A^T y>| / (|A x| |y|)`` for random ``x``, ``y`` (0 for an exact adjoint).
+
+        Parameters
+        ----------
+        seed : int
+            Seed of the random pair.
+        backend : {'numpy', 'torch'}
+            Which implementation to check (torch in float64).
+        """
+        rng = np.random.default_rng(seed)
+        x = rng.standard_normal(self.video_shape)
+        y = rng.standard_normal(self.measurement_shape)
+        if backend == "torch":
+            import torch
+
+            x, y = torch.from_numpy(x), torch.from_numpy(y)
+            ax, aty = self.forward(x).numpy(), self.adjoint(y).numpy()
+            x, y = x.numpy(), y.numpy()
+        elif backend == "numpy":
+            x, y = x.astype(np.float32), y.astype(np.float32)
+            ax, aty = self.forward(x), self.adjoint(y)
+        else:
+            raise ParameterError("backend", backend, "must be 'numpy' or 'torch'")
+        lhs = np.vdot(np.asarray(ax, np.float64), y)
+        rhs = np.vdot(x.astype(np.float64), np.asarray(aty, np.float64))
+        return float(abs(lhs - rhs) / max(np.linalg.norm(ax) * np.linalg.norm(y), 1e-300))

@@ -1,0 +1,80 @@
+"""The ideal discrete COSUP forward model (eq. 1) as a linear operator.
+
+``y = sum_k shift_k(x_k * C)``: frame k of the video, multiplied by the coded
+aperture C, moves ``k * shear_px`` columns to the right on the sensor. Works on numpy
+arrays and on torch tensors (differentiable) alike; the adjoint is exact, and eq. 6
+(the expansion of the measurement into the data cube) is the adjoint restricted to
+the open pixels, divided by the number of samples that share each sensor pixel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._validate import ParameterError, check_array, check_int
+from .operator import ForwardOperator, is_numpy, like
+from .samples import Samples
+
+
+class StreakOperator(ForwardOperator):
+    """Eq. 1 with mask ``C`` (H, W), ``T`` frames and a shear of ``shear_px`` columns per frame.
+
+    Parameters
+    ----------
+    mask : (H, W) array
+        Coded aperture transmission (binary or grey, >= 0).
+    T : int
+        Number of frames.
+    shear_px : int
+        Columns moved per frame (the paper: 1).
+
+    Notes
+    -----
+    Shapes: video ``(T, H, W)``; measurement ``(H, W + (T - 1) * shear_px)``.
+    """
+
+    def __init__(self, mask, T: int, shear_px: int = 1):
+        mask = check_array("mask", mask, ndim=2).astype(np.float32)
+        if mask.min(initial=0.0) < 0:
+            raise ParameterError("mask", mask, "transmission must be >= 0")
+        self.mask = mask
+        self.T = check_int("T", T, low=1)
+        self.shear_px = check_int("shear_px", shear_px, low=0)
+        H, W = mask.shape
+        self.video_shape = (self.T, H, W)
+        self.measurement_shape = (H, W + (self.T - 1) * self.shear_px)
+
+    def _forward(self, x):
+        C = like(self.mask, x)
+        W = self.mask.shape[1]
+        if is_numpy(x):
+            y = np.zeros(self.measurement_shape, dtype=x.dtype if x.dtype.kind == "f" else np.float32)
+        else:
+            y = x.new_zeros(self.measurement_shape)
+        for k in range(self.T):
+            a = k * self.shear_px
+            y[:, a : a + W] = y[:, a : a + W] + x[k] * C
+        return y
+
+    def _adjoint(self, y):
+        C = like(self.mask, y)
+        W = self.mask.shape[1]
+        slices = [y[:, k * self.shear_px : k * self.shear_px + W] * C for k in range(self.T)]
+        if is_numpy(y):
+            return np.stack(slices)
+        import torch
+
+        return torch.stack(slices)
+
+    def expand(self, y) -> Samples:
+        """Eq. 6: the samples of the data cube that the measurement holds.
+
+        Returns ``A^T (y / diag(A A^T))`` on the open pixels: for a non-multiplexed mask
+        this is exactly the scene value at each sample (eq. 6 for a binary mask); where
+        several samples share a sensor pixel (random masks) each gets their mean.
+        """
+        y = check_array("y", y, ndim=2)
+        self._check_shape("y", y, self.measurement_shape)
+        weight = self.row_sums_AAt()
+        normalised = np.divide(y, weight, out=np.zeros(y.shape, np.float32), where=weight > 0)
+        return Samples(values=self.adjoint(normalised.astype(np.float32)), known=self.known())

@@ -1,0 +1,278 @@
+"""Fitting a SIREN (:mod:`reconstruct.inr.siren`): losses, minibatches, the Adam loop, inference.
+
+Training uses Adam on minibatches of known samples drawn with a seeded generator, so
+seeded runs on a fixed thread count repeat exactly (with an iteration budget: a
+wall-clock budget makes the step count, and the learning-rate schedule, depend on
+the machine's load).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from physics import Samples
+from physics._validate import check_choice, check_int, check_positive
+
+from ..progress import Iterations, check_budget, torch_threads
+from ..registry import Reconstruction
+from .siren import Siren, grid_coordinates, sample_coordinates
+
+LOSSES = ("l1", "l2")
+
+
+def loss_fn(name: str):
+    """``'l1'`` (the paper's eq. 8) or ``'l2'`` mean loss between two tensors."""
+    check_choice("loss", name, LOSSES)
+    return nn.functional.l1_loss if name == "l1" else nn.functional.mse_loss
+
+
+class Minibatches:
+    """Seeded random minibatches of ``range(n)``; every index once per sweep.
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    batch_size : int or None
+        Indices per batch; ``None`` or >= n: all of them.
+    generator : torch.Generator
+    device : torch.device
+        Where the index tensors live.
+    """
+
+    def __init__(self, n: int, batch_size: int | None, generator: torch.Generator, device):
+        self.n = n
+        self.batch = n if batch_size is None else min(check_int("batch_size", batch_size, low=1), n)
+        self.generator, self.device = generator, device
+        self._perm, self._pos = self._shuffle(), 0
+
+    def _shuffle(self) -> torch.Tensor:
+        return torch.randperm(self.n, generator=self.generator).to(self.device)
+
+    def next(self) -> torch.Tensor:
+        """The next batch of indices, (batch,) int64."""
+        if self._pos + self.batch > self.n:
+            self._perm, self._pos = self._shuffle(), 0
+        self._pos += self.batch
+        return self._perm[self._pos - self.batch : self._pos]
+
+
+def decay_lr(optimiser: torch.optim.Optimizer, lr: float, lr_final: float, fraction: float) -> None:
+    """Set the learning rate to ``lr (lr_final / lr) ** fraction`` (geometric decay, fraction in [0, 1])."""
+    for group in optimiser.param_groups:
+        group["lr"] = lr * (lr_final / lr) ** fraction
+
+
+def fit_samples(
+    model: nn.Module,
+    coords: torch.Tensor,
+    values: torch.Tensor,
+    *,
+    lr: float,
+    iterations: int,
+    batch_size: int | None,
+    time_budget_s: float | None,
+    loss: str = "l1",
+    generator: torch.Generator,
+    progress: bool | None = None,
+    desc: str = "inr",
+    lr_final: float | None = None,
+) -> Iterations:
+    """Fit ``model(coords) ~ values`` with Adam on random minibatches.
+
+    Parameters
+    ----------
+    model : nn.Module
+        Maps (B, 3) coordinates to (B, 1) values.
+    coords, values : (N, 3), (N,) tensors
+        Training samples.
+    lr : float
+        Adam learning rate (> 0).
+    iterations, time_budget_s
+        Stop rule (see :class:`reconstruct.progress.Iterations`).
+    batch_size : int or None
+        Samples per step; ``None`` or >= N: full batch.
+    loss : {'l1', 'l2'}
+    generator : torch.Generator
+        Source of the minibatches.
+    lr_final : float or None
+        Decay the learning rate geometrically to this value over the run (by the
+        elapsed share of the iterations or of the time budget, the larger).
+
+    Returns
+    -------
+    Iterations
+        ``count``, ``seconds`` and the last minibatch ``loss``.
+    """
+    lr = check_positive("lr", lr)
+    criterion = loss_fn(loss)
+    optimiser = torch.optim.Adam(model.parameters(), lr=lr)
+    batches = Minibatches(coords.shape[0], batch_size, generator, coords.device)
+    loop = Iterations(iterations, time_budget_s, progress=progress, desc=desc)
+    for i in loop:
+        if lr_final is not None:
+            decay_lr(optimiser, lr, lr_final, loop.fraction_done(i))
+        idx = batches.next()
+        optimiser.zero_grad(set_to_none=True)
+        value = criterion(model(coords[idx]).squeeze(-1), values[idx])
+        value.backward()
+        optimiser.step()
+        loop.report(value.item())
+    return loop
+
+
+@torch.no_grad()
+def predict_video(
+    model: nn.Module, shape: tuple[int, int, int], *, coords: torch.Tensor | None = None, chunk: int = 65536
+) -> tuple[np.ndarray, float]:
+    """Evaluate ``model`` on every voxel of ``shape`` (T, H, W).
+
+    Parameters
+    ----------
+    model : nn.Module
+    shape : (T, H, W)
+    coords : (T * H * W, 3) tensor or None
+        The network's input for every voxel, C order; ``None``: :func:`grid_coordinates`.
+    chunk : int
+        Voxels per evaluation.
+
+    Returns
+    -------
+    video : (T, H, W) ndarray of float32
+    seconds : float
+        Wall time of the evaluation (the paper's inference time).
+    """
+    start = time.perf_counter()
+    coords = grid_coordinates(shape) if coords is None else coords
+    device = next(model.parameters()).device
+    parts = [model(coords[i : i + chunk].to(device)).squeeze(-1).cpu() for i in range(0, coords.shape[0], chunk)]
+    return torch.cat(parts).reshape(shape).numpy().astype(np.float32), time.perf_counter() - start
+
+
+def timed_coordinates(
+    coordinates: Callable[[Samples], torch.Tensor] | None, samples: Samples
+) -> tuple[torch.Tensor | None, float]:
+    """``coordinates(samples)``, the network's input for every voxel, and the seconds it took.
+
+    ``(None, 0.0)`` without a callable (the voxel grid).
+    """
+    if coordinates is None:
+        return None, 0.0
+    start = time.perf_counter()
+    voxels = coordinates(samples)
+    return voxels, time.perf_counter() - start
+
+
+def seeded_generator(seed: int) -> torch.Generator:
+    """Seed torch's global state (weight initialisation) and return a minibatch generator."""
+    seed = check_int("seed", seed, low=0)
+    torch.manual_seed(seed)
+    return torch.Generator().manual_seed(seed)
+
+
+def resolve_device(device: str) -> torch.device:
+    """``'auto'`` (CUDA when present, else CPU), ``'cpu'`` or ``'cuda'``."""
+    check_choice("device", device, ("auto", "cpu", "cuda"))
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    return torch.device(device)
+
+
+def reconstruct_from_samples(
+    y,
+    operator,
+    *,
+    model: dict,
+    lr: float,
+    iterations: int,
+    time_budget_s: float | None,
+    batch_size: int | None,
+    loss: str = "l1",
+    lr_final: float | None = None,
+    seed: int = 0,
+    threads: int | None = None,
+    device: str = "auto",
+    progress: bool | None = None,
+    desc: str = "inr",
+    coordinates: Callable[[Samples], torch.Tensor] | None = None,
+) -> Reconstruction:
+    """Fit a SIREN to the expanded samples (eq. 6) of ``y`` and evaluate it on every voxel.
+
+    Parameters
+    ----------
+    y : (H, W') array
+        Measurement.
+    operator
+        Forward model with ``video_shape``, ``measurement_shape`` and ``expand``.
+    model : dict
+        Keyword arguments of :class:`Siren`.
+    lr, iterations, time_budget_s, batch_size, loss, lr_final
+        See :func:`fit_samples`.
+    seed : int
+        Seeds the initialisation and the minibatches.
+    threads : int or None
+        Torch CPU threads for the run (``None``: as set).
+    device : {'auto', 'cpu', 'cuda'}
+    progress : bool or None
+        tqdm bar; ``None``: when stderr is a terminal.
+    coordinates : callable or None
+        Maps the expanded samples to the network's input for every voxel, a
+        (T * H * W, 3) tensor in C order (e.g. motion-compensated positions, see
+        :func:`reconstruct.inr.coordinates.motion_coordinates`); ``None``: the voxel grid (:func:`grid_coordinates`).
+
+    Returns
+    -------
+    Reconstruction
+        ``info``: ``final_loss`` (last minibatch loss), ``sample_loss`` (the loss over
+        all samples after training), ``iterations``, ``train_seconds``,
+        ``coordinate_seconds`` (computing ``coordinates``), ``inference_seconds``,
+        ``seconds``, ``parameters``, ``samples``.
+    """
+    start = time.perf_counter()
+    y = operator.check_measurement(y)
+    check_budget(iterations, time_budget_s)
+    dev = resolve_device(device)
+    samples = operator.expand(y)
+    with torch_threads(threads):
+        voxels, coordinate_seconds = timed_coordinates(coordinates, samples)
+        generator = seeded_generator(seed)
+        net = Siren(**model).to(dev)
+        coords, flat = sample_coordinates(samples.known)
+        if voxels is not None:
+            coords = voxels[torch.from_numpy(flat)]
+        values = torch.from_numpy(samples.values.ravel()[flat].astype(np.float32))
+        coords, values = coords.to(dev), values.to(dev)
+        loop = fit_samples(
+            net,
+            coords,
+            values,
+            lr=lr,
+            iterations=iterations,
+            batch_size=batch_size,
+            time_budget_s=time_budget_s,
+            loss=loss,
+            generator=generator,
+            progress=progress,
+            desc=desc,
+            lr_final=lr_final,
+        )
+        net.eval()
+        video, inference_seconds = predict_video(net, tuple(operator.video_shape), coords=voxels)
+        sample_loss = float(loss_fn(loss)(torch.from_numpy(video.ravel()[flat]), values.cpu()))
+    info = {
+        "final_loss": loop.loss,
+        "sample_loss": sample_loss,
+        "iterations": loop.count,
+        "train_seconds": loop.seconds,
+        "coordinate_seconds": coordinate_seconds,
+        "inference_seconds": inference_seconds,
+        "seconds": time.perf_counter() - start,
+        "parameters": sum(p.numel() for p in net.parameters()),
+        "samples": int(flat.size),
+    }
+    return Reconstruction(video, info)

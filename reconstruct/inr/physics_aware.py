@@ -1,0 +1,204 @@
+"""Physics-aware INR: a SIREN fitted to the measurement itself through the forward model.
+
+Nothing is lost to the expansion: multiplexed masks (several samples per sensor pixel),
+sub-pixel shears and blur are explained by the operator, whichever it is (the ideal
+:class:`~physics.StreakOperator` or a calibrated :class:`~physics.SensorGridOperator`),
+through the operator contract (:class:`~physics.ForwardOperator`) only.
+
+The network and its input are those of ``'inr'`` (motion-compensated coordinates from
+the expanded samples, :func:`reconstruct.inr.coordinates.motion_coordinates`). It is first
+fitted to the expanded samples (a warm start, as ``'inr'``), then
+to the measurement by alternating projection: once per sweep over the support (the
+voxels with ``adjoint(1) > 0``), the current values ``x`` are moved by the GAP step
+``x + A^T D^-1 (y - A x)`` (``D = A A^T 1``, :meth:`~physics.ForwardOperator.row_sums_AAt`), and the
+network is fitted (mean squared error, minibatches) to these targets for the next
+sweep; the network's smoothness across space and time is the prior that GAP-TV takes
+from TV. This replaced fitting ``|A x - y|^2`` by autograd through ``forward``, which
+needed the whole support in every step to stay stable through a blurred model
+(minibatches with stale values for the other voxels fell from 21.9 to 12.8 dB on a
+bench shot) and so made only a few dozen steps at 256 x 256; the measurements are in
+``docs/reconstruction.md``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+from physics._validate import check_positive, check_range
+
+from ..progress import Iterations, check_budget, torch_threads
+from ..registry import Reconstruction
+from .coordinates import motion_input
+from .fitting import (
+    Minibatches,
+    decay_lr,
+    fit_samples,
+    predict_video,
+    resolve_device,
+    seeded_generator,
+    timed_coordinates,
+)
+from .siren import SPACE_TIME_MODEL, Siren, sample_coordinates, voxel_coordinates
+
+
+def inr_physics(
+    y,
+    operator,
+    *,
+    time_budget_s: float | None = 30.0,
+    iterations: int = 100_000,
+    batch_size: int = 2048,
+    lr: float = 5e-4,
+    lr_final: float = 5e-5,
+    warm_start: float = 0.5,
+    physics_lr: float = 1e-4,
+    motion: bool = True,
+    time_scale: float = 0.1,
+    motion_passes: int = 2,
+    bf16: bool = True,
+    seed: int = 0,
+    threads: int | None = None,
+    device: str = "cpu",
+    progress: bool | None = None,
+) -> Reconstruction:
+    """Reconstruct by fitting the space-time SIREN of ``'inr'`` to the measurement (module docstring).
+
+    Parameters
+    ----------
+    y : (H, W') array
+        Measurement.
+    operator
+        Forward model with ``video_shape``, ``measurement_shape``, ``forward`` and
+        ``adjoint`` on torch tensors (non-negative entries), and ``expand``.
+    time_budget_s : float or None
+        Training budget in seconds (> 0); ``None``: run ``iterations`` steps (only then
+        do seeded runs repeat bit for bit).
+    iterations : int
+        Maximum number of Adam steps.
+    batch_size : int
+        Samples (warm start) or support voxels (measurement fit) per step.
+    lr, lr_final : float
+        Initial and final learning rate of the warm start (geometric decay over it).
+    warm_start : float
+        Share of the budget (time or iterations) spent first fitting the expanded
+        samples (eq. 6), as ``'inr'`` does, in [0, 1). Through a blurred sensor-grid
+        model a fit from scratch drifted into the operator's near-null space (on a
+        bench shot: 13 dB, below NNI's 20.8); started from the sample fit it only
+        corrects what the expansion got wrong. 0: fit the measurement from the start.
+    physics_lr : float
+        Learning rate of the measurement fit after a warm start (decaying to a
+        tenth of it); without a warm start ``lr`` decays to ``lr_final``.
+    motion, time_scale, motion_passes
+        The network's input, as for ``'inr'``: motion-compensated coordinates from the
+        expanded samples (:func:`reconstruct.inr.coordinates.motion_coordinates`), or the voxel
+        grid when ``motion`` is False.
+    bf16 : bool
+        bfloat16 autocast on the hidden layers.
+    seed : int
+    threads : int or None
+        Torch CPU threads (``None``: as set).
+    device : {'auto', 'cpu', 'cuda'}
+        Where the network runs; the operator is applied on the same device.
+    progress : bool or None
+
+    Returns
+    -------
+    Reconstruction
+        ``info``: ``final_loss`` (relative residual ``||A x - y|| / ||y||`` at the last
+        projection),
+        ``relative_residual`` (``||A x - y|| / ||y||`` of the returned video),
+        ``iterations``, ``train_seconds``, ``coordinate_seconds`` (the motion
+        estimate), ``inference_seconds``, ``seconds``, ``support``.
+    """
+    start = time.perf_counter()
+    y = operator.check_measurement(y)
+    iterations, time_budget_s = check_budget(iterations, time_budget_s)
+    lr, lr_final = check_positive("lr", lr), check_positive("lr_final", lr_final)
+    physics_lr = check_positive("physics_lr", physics_lr)
+    warm_start = check_range("warm_start", warm_start, 0.0, 0.99)
+    coordinates = motion_input(motion, time_scale, motion_passes)
+    dev = resolve_device(device)
+    shape = tuple(operator.video_shape)
+    flat = operator.support()
+    if flat.size == 0:
+        raise ValueError("the operator maps every voxel to zero: nothing to fit")
+    with torch_threads(threads):
+        samples = operator.expand(y) if coordinates or warm_start > 0 else None
+        voxels, coordinate_seconds = timed_coordinates(coordinates, samples)
+        generator = seeded_generator(seed)
+        net = Siren(**SPACE_TIME_MODEL, bf16=bf16).to(dev)
+        coords = (voxel_coordinates(flat, shape) if voxels is None else voxels[torch.from_numpy(flat)]).to(dev)
+        target = torch.from_numpy(y).to(dev)
+        norm_y = float(torch.linalg.vector_norm(target)) or 1.0
+        flat_t = torch.from_numpy(flat).to(dev)
+        n = flat.size
+        warm = None
+        if warm_start > 0:
+            s_coords, s_flat = sample_coordinates(samples.known)
+            if voxels is not None:
+                s_coords = voxels[torch.from_numpy(s_flat)]
+            s_values = torch.from_numpy(samples.values.ravel()[s_flat].astype(np.float32)).to(dev)
+            warm = fit_samples(
+                net,
+                s_coords.to(dev),
+                s_values,
+                lr=lr,
+                lr_final=lr_final,
+                loss="l1",
+                iterations=max(1, int(warm_start * iterations)),
+                time_budget_s=None if time_budget_s is None else warm_start * time_budget_s,
+                batch_size=batch_size,
+                generator=generator,
+                progress=progress,
+                desc="inr-physics warm start",
+            )
+            lr = physics_lr
+            iterations = max(1, iterations - warm.count)
+            time_budget_s = None if time_budget_s is None else (1.0 - warm_start) * time_budget_s
+        with torch.no_grad():
+            cache = torch.cat([net(coords[i : i + 65536]).squeeze(-1) for i in range(0, n, 65536)])
+        inverse = 1.0 / operator.row_sums_AAt(target).clamp_min(1e-12)
+
+        def project(values):
+            """GAP step of the support values towards the measurement, and the relative residual."""
+            video = torch.zeros(int(np.prod(shape)), device=dev).index_put((flat_t,), values).reshape(shape)
+            residual = target - operator.forward(video)
+            step = operator.adjoint(residual * inverse).reshape(-1)[flat_t]
+            return values + step, float(torch.linalg.vector_norm(residual)) / norm_y
+
+        optimiser = torch.optim.Adam(net.parameters(), lr=lr)
+        batches = Minibatches(n, batch_size, generator, dev)
+        sweep = max(1, n // batches.batch)
+        lr_end = 0.1 * lr if warm else lr_final
+        loop = Iterations(iterations, time_budget_s, progress=progress, desc="inr-physics")
+        goal, residual_norm = project(cache)
+        for i in loop:
+            decay_lr(optimiser, lr, lr_end, loop.fraction_done(i))
+            if i and i % sweep == 0:
+                goal, residual_norm = project(cache)
+            idx = batches.next()
+            optimiser.zero_grad(set_to_none=True)
+            pred = net(coords[idx]).squeeze(-1)
+            nn.functional.mse_loss(pred, goal[idx]).backward()
+            optimiser.step()
+            cache[idx] = pred.detach()
+            loop.report(residual_norm)
+        net.eval()
+        video, inference_seconds = predict_video(net, shape, coords=voxels)
+    residual = np.asarray(operator.forward(video)) - y
+    info = {
+        "final_loss": loop.loss,
+        "relative_residual": float(np.linalg.norm(residual) / (np.linalg.norm(y) or 1.0)),
+        "iterations": loop.count + (warm.count if warm else 0),
+        "warm_start_iterations": warm.count if warm else 0,
+        "train_seconds": loop.seconds + (warm.seconds if warm else 0.0),
+        "coordinate_seconds": coordinate_seconds,
+        "inference_seconds": inference_seconds,
+        "seconds": time.perf_counter() - start,
+        "support": int(n),
+    }
+    return Reconstruction(video, info)

@@ -1,0 +1,189 @@
+"""Motion-compensated interpolation: each frame from its samples and its neighbours' moved samples."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from physics._validate import check_int, check_positive
+
+from ..interpolation import scattered_interpolation
+from .matching import block_grid, block_index, estimate_motion, frame_samples
+
+
+def _gaussian_blur(images: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Separable Gaussian blur of (F, H, W) images, zero outside."""
+    radius = max(1, int(3.0 * sigma + 0.5))
+    x = torch.arange(-radius, radius + 1, dtype=torch.float32)
+    kernel = torch.exp(-(x**2) / (2.0 * sigma**2))
+    kernel = kernel / kernel.sum()
+    out = F.conv2d(images[:, None], kernel.view(1, 1, -1, 1), padding=(radius, 0))
+    return F.conv2d(out, kernel.view(1, 1, 1, -1), padding=(0, radius))[:, 0]
+
+
+def compensated_frames(
+    samples,
+    velocity: np.ndarray,
+    fallback: np.ndarray,
+    *,
+    block: int = 16,
+    reach: int = 3,
+    sigma: float | None = None,
+    support: float = 0.02,
+) -> np.ndarray:
+    """Each frame from its samples and its neighbours' samples moved along ``velocity``.
+
+    The moved samples are splatted bilinearly and normalised by their Gaussian-blurred
+    weight (normalised convolution, Knutsson & Westin 1993); where that weight is low
+    (no sample within a few ``sigma``) the result blends into ``fallback``.
+
+    Parameters
+    ----------
+    samples : Samples
+        ``values``, ``known`` (T, H, W).
+    velocity : (T, n_rows, n_cols, 2) array
+        Block velocities (px/frame) from :func:`estimate_motion`.
+    fallback : (T, H, W) array
+        Used where no sample lands nearby.
+    block : int
+        Block size of ``velocity`` in pixels (>= 1), as given to :func:`estimate_motion`.
+    reach : int
+        Neighbouring frames used on either side (>= 0).
+    sigma : float or None
+        Width of the normalising Gaussian, px (> 0); ``None``: the mean spacing of the
+        moved samples, ``sqrt(H W / n)`` for ``n`` samples per frame.
+    support : float
+        Blurred weight at which the result is half samples, half ``fallback`` (> 0).
+
+    Returns
+    -------
+    (T, H, W) ndarray of float32
+    """
+    block = check_int("block", block, low=1)
+    reach = check_int("reach", reach, low=0)
+    support = check_positive("support", support)
+    T, H, W = samples.values.shape
+    if sigma is None:
+        per_frame = samples.known.sum() / T * min(2 * reach + 1, T)
+        sigma = float(np.sqrt(H * W / max(per_frame, 1.0)))
+    sigma = check_positive("sigma", sigma)
+    velocity = np.asarray(velocity, dtype=np.float32)
+    expected = (T, *block_grid((H, W), block), 2)
+    if velocity.shape != expected:
+        raise ValueError(f"velocity has shape {velocity.shape}; expected {expected} for blocks of {block} px")
+    fallback = np.asarray(fallback, dtype=np.float32)
+    if fallback.shape != (T, H, W):
+        raise ValueError(f"fallback has shape {fallback.shape}; expected {(T, H, W)}")
+    frames = frame_samples(samples)
+    numerator, weight = torch.zeros(T * H * W), torch.zeros(T * H * W)
+    for t in range(T):
+        for s in range(max(0, t - reach), min(T, t + reach + 1)):
+            points, values = frames[s]
+            v = velocity[(t, *block_index(points, block))]
+            moved = torch.from_numpy(points + v * (t - s))
+            x = torch.from_numpy(values)
+            r0, c0 = moved[:, 0].floor(), moved[:, 1].floor()
+            fr, fc = moved[:, 0] - r0, moved[:, 1] - c0
+            corners = ((0, 0, (1 - fr) * (1 - fc)), (0, 1, (1 - fr) * fc), (1, 0, fr * (1 - fc)), (1, 1, fr * fc))
+            for dr, dc, w in corners:
+                r, c = (r0 + dr).long(), (c0 + dc).long()
+                inside = (r >= 0) & (r < H) & (c >= 0) & (c < W)
+                flat = (t * H * W + r * W + c)[inside]
+                numerator.index_add_(0, flat, w[inside] * x[inside])
+                weight.index_add_(0, flat, w[inside])
+    numerator = _gaussian_blur(numerator.view(T, H, W), sigma)
+    weight = _gaussian_blur(weight.view(T, H, W), sigma)
+    blend = weight / (weight + support)
+    video = blend * numerator / weight.clamp_min(1e-12) + (1 - blend) * torch.from_numpy(fallback)
+    return video.numpy().astype(np.float32)
+
+
+def iterated_motion(
+    samples,
+    *,
+    passes: int = 1,
+    block: int = 16,
+    max_speed: float = 4.0,
+    step: float = 0.5,
+    reach: int = 3,
+    window: int = 3,
+    refine_reach: int | None = None,
+    subpixel: bool = False,
+    sigma: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Block velocities after ``passes`` rounds of matching, each against a sharper video.
+
+    The first round matches against the cubic interpolation, each later one against the
+    previous round's :func:`compensated_frames`; the last round's video is not built.
+
+    Parameters
+    ----------
+    samples : Samples
+        ``values``, ``known`` (T, H, W).
+    passes : int
+        Rounds of :func:`estimate_motion` (>= 1).
+    block, max_speed, step, reach, window, refine_reach, subpixel
+        See :func:`estimate_motion`.
+    sigma : float
+        See :func:`compensated_frames`.
+
+    Returns
+    -------
+    velocity : (T, n_rows, n_cols, 2) ndarray of float32
+        The last round's block velocities, px/frame.
+    cubic : (T, H, W) ndarray of float32
+        The cubic interpolation of the samples (the first round's reference).
+    """
+    passes = check_int("passes", passes, low=1)
+    cubic = scattered_interpolation(samples, "cubic")
+    options = {
+        "block": block,
+        "max_speed": max_speed,
+        "step": step,
+        "reach": reach,
+        "window": window,
+        "refine_reach": refine_reach,
+        "subpixel": subpixel,
+    }
+    velocity = estimate_motion(samples, cubic, **options)
+    for _ in range(passes - 1):
+        video = compensated_frames(samples, velocity, cubic, block=block, reach=reach, sigma=sigma)
+        velocity = estimate_motion(samples, video, **options)
+    return velocity, cubic
+
+
+def motion_compensated_interpolation(
+    samples,
+    *,
+    passes: int = 1,
+    block: int = 16,
+    max_speed: float = 4.0,
+    step: float = 0.5,
+    reach: int = 3,
+    window: int = 3,
+    sigma: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Alternate motion estimation and compensated interpolation, from the cubic interpolation.
+
+    Parameters
+    ----------
+    samples : Samples
+        ``values``, ``known`` (T, H, W).
+    passes : int
+        Rounds of :func:`estimate_motion` then :func:`compensated_frames` (>= 1), see
+        :func:`iterated_motion`; the cubic interpolation also fills where no sample lands.
+    block, max_speed, step, reach, window
+        See :func:`estimate_motion`.
+    sigma : float
+        See :func:`compensated_frames`.
+
+    Returns
+    -------
+    video : (T, H, W) ndarray of float32
+    velocity : (T, n_rows, n_cols, 2) ndarray of float32
+        The last round's block velocities, px/frame.
+    """
+    options = {"block": block, "reach": reach, "sigma": sigma}
+    velocity, cubic = iterated_motion(samples, passes=passes, max_speed=max_speed, step=step, window=window, **options)
+    return compensated_frames(samples, velocity, cubic, **options), velocity

@@ -1,0 +1,53 @@
+"""The ``'motion'`` method: motion-compensated interpolation of the expanded samples."""
+
+from __future__ import annotations
+
+import time
+
+from ..registry import Reconstruction
+from .compensation import motion_compensated_interpolation
+
+
+def motion(
+    y,
+    operator,
+    *,
+    passes: int = 1,
+    block: int = 16,
+    max_speed: float = 4.0,
+    step: float = 0.5,
+    reach: int = 3,
+    window: int = 3,
+    sigma: float | None = None,
+) -> Reconstruction:
+    """Motion-compensated interpolation of the expanded samples.
+
+    Parameters
+    ----------
+    y : (H, W') array
+        Measurement.
+    operator
+        Forward model with ``expand``.
+    passes, block, max_speed, step, reach, window, sigma
+        See :func:`motion_compensated_interpolation` (block and sigma in px,
+        max_speed and step in px/frame, reach and window in frames).
+
+    Returns
+    -------
+    Reconstruction
+        ``video`` (T, H, W); ``info``: ``seconds``, ``velocity`` (the block velocities,
+        px/frame, (T, n_rows, n_cols, 2)).
+    """
+    start = time.perf_counter()
+    y = operator.check_measurement(y)
+    video, velocity = motion_compensated_interpolation(
+        operator.expand(y),
+        passes=passes,
+        block=block,
+        max_speed=max_speed,
+        step=step,
+        reach=reach,
+        window=window,
+        sigma=sigma,
+    )
+    return Reconstruction(video, {"seconds": time.perf_counter() - start, "velocity": velocity})

@@ -1,0 +1,75 @@
+"""The bench's derived settings: computed from one source, stored once, contradictions refused."""
+
+import dataclasses
+
+import pytest
+import tomllib
+
+from optics_sim.bench import QUALITIES, effective_setup
+from optics_sim.cli import main
+from optics_sim.config import dump_toml, replace_dotted
+from optics_sim.run.config import RunConfig
+from physics import ParameterError
+
+SMALL = RunConfig(scene=dataclasses.replace(RunConfig().scene, rows=32, cols=40))
+DERIVED = ("exposure.n_frames", "bench.dmd.rows", "bench.dmd.cols", "bench.galvo.span_rad", "bench.galvo.duration_s",
+           "bench.roi_rows", "bench.roi_cols", "bench.sensor_pitch_um", "bench.sensor_rows", "bench.sensor_cols",
+           "render.spp", "render.rays_per_mirror")
+
+
+def _effective(config: RunConfig):
+    return effective_setup(config.bench_setup, (config.scene.rows, config.scene.cols), config.mask.T)
+
+
+def test_a_saved_configuration_holds_no_derived_setting():
+    saved = tomllib.loads(dump_toml(SMALL))
+    for name in DERIVED:
+        *tables, key = name.split(".")
+        table = saved
+        for part in tables:
+            table = table[part]
+        assert key not in table, name
+    assert "rows" in saved["scene"] and "T" in saved["mask"] and "pitch_um" in saved["sensor"]
+
+
+def test_derived_settings_follow_their_sources():
+    config = replace_dotted(replace_dotted(SMALL, "mask.T", 12), "sensor.pitch_um", 6.0)
+    setup = _effective(config)
+    assert setup.bench.dmd.shape == (32, 40)
+    assert setup.exposure.n_frames == 12
+    assert setup.bench.sensor_pitch_um == 6.0
+    assert (setup.bench.sensor_rows, setup.bench.sensor_cols) == (2048, 2048)
+    assert setup.bench.galvo.duration_s == pytest.approx(12 / setup.exposure.frame_rate_hz)
+    assert setup.render.spp == QUALITIES["default"]["spp"]
+    assert setup.render.rays_per_mirror == QUALITIES["default"]["rays_per_mirror"]
+    assert _effective(replace_dotted(config, "camera.quality", "draft")).render.spp == QUALITIES["draft"]["spp"]
+    # An explicit budget overrides the quality; an explicit value equal to the derived one is accepted.
+    assert _effective(replace_dotted(config, "render.spp", 25)).render.spp == 25
+    assert _effective(replace_dotted(config, "exposure.n_frames", 12)) == setup
+    # Twice the shear per frame: twice the sweep, a longer streak.
+    fast = _effective(replace_dotted(config, "camera.shear_dmd_px_per_frame", 2.0))
+    assert fast.bench.galvo.span_rad == pytest.approx(2 * setup.bench.galvo.span_rad)
+    assert fast.bench.roi_cols > setup.bench.roi_cols and fast.bench.roi_rows == setup.bench.roi_rows
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "source"),
+    [
+        ("bench.dmd.rows", 100, "scene.rows"),
+        ("exposure.n_frames", 16, "mask.T"),
+        ("bench.sensor_pitch_um", 6.0, "sensor.pitch_um"),
+        ("bench.sensor_cols", 1024, "sensor.array_cols_px"),
+        ("bench.galvo.span_rad", 0.01, "camera.shear_dmd_px_per_frame"),
+        ("bench.galvo.duration_s", 1e-3, "exposure"),
+        ("bench.roi_cols", 50, "camera.margin_px"),
+    ],
+)
+def test_a_contradicting_derived_setting_names_both(tmp_path, capsys, key, value, source):
+    with pytest.raises(ParameterError) as err:
+        _effective(replace_dotted(SMALL, key, value))
+    assert err.value.name == key and source in str(err.value)
+    out = tmp_path / "run"
+    assert main(["run", "--size", "32x40", "--set", f"{key}={value}", "--out", str(out)]) == 2
+    message = capsys.readouterr().err
+    assert key in message and source in message and len(message.strip().splitlines()) == 1
+    assert not out.exists()
