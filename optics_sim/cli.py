@@ -49,9 +49,20 @@ def _add_recon_args(p: argparse.ArgumentParser, default: str | None) -> None:
     )
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line, like every other failure of the command line."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="optics-sim", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    from . import __version__
+
+    parser = _Parser(prog="optics-sim", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an internal error")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("mask", help="build a coded aperture and its coverage map")
     p.add_argument("--T", type=int, default=16, help="number of frames (default 16)")
@@ -60,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--kind", default="spca", choices=KINDS)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output folder whole")
 
     p = sub.add_parser("run", help="scene -> measurement -> reconstruction, with metrics and figures")
     p.add_argument("--config", type=Path, help="a config.toml (e.g. from an earlier run); flags override it")
@@ -82,10 +94,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_recon_args(p, None)
     p.add_argument("--out", type=Path, default=Path("out/run"), help="output folder (default out/run)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output folder whole")
 
     p = sub.add_parser("optics", help="lens report: EFL/BFL, magnification, spots, distortion, PSFs")
     p.add_argument("--config", type=Path, help="a config.toml whose [bench] (and scene size) to analyse")
     p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output folder whole")
 
     p = sub.add_parser("render", help="render the bench's per-time-step sensor images (EXR), no sensor noise")
     p.add_argument("--config", type=Path, help="a config.toml; flags override it")
@@ -96,6 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quality", choices=("draft", "default", "high"))
     p.add_argument("--set", action="append", metavar="DOTTED=VALUE")
     p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output folder whole")
 
     p = sub.add_parser("study", help="run (or resume) a sensitivity study from a TOML file")
     p.add_argument("file", type=Path, help="study file (see docs/studies.md)")
@@ -120,6 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--truth", type=Path, help="ground-truth video to score against")
     _add_recon_args(p, "nni")
     p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output folder whole")
     return parser
 
 
@@ -159,72 +175,112 @@ def _run_config(args):
     return config
 
 
+def _mask(args) -> None:
+    from .run.commands import mask_command
+
+    rows, cols = parse_size("--size", args.size)
+    config = MaskConfig(args.kind, args.T, args.lattice, args.seed)
+    info = mask_command(config, (rows, cols), args.out, overwrite=args.overwrite)
+    shown = ("alpha", "beta", "permuted_alpha", "permuted_beta", "min_sq_distance", "density", "transmittance")
+    figures = " ".join(f"{k}={info[k]:.4g}" if isinstance(info[k], float) else f"{k}={info[k]}"
+                       for k in shown if k in info)
+    print(f"mask {args.kind} T={args.T}: {figures} -> {args.out}")
+
+
+def _run(args) -> None:
+    from .run.pipeline import run
+
+    run(_run_config(args), args.out, overwrite=args.overwrite)
+
+
+def _optics(args) -> None:
+    from .run.commands import optics_command
+    from .run.config import RunConfig
+
+    config = load_toml(RunConfig, args.config) if args.config else RunConfig()
+    summary = optics_command(config, args.out, overwrite=args.overwrite)
+    print(
+        f"relay-1 magnification {summary['relay1_magnification']:.4f}, galvo shear "
+        f"{summary['galvo_shear_mm_per_rad']:.2f} mm/rad -> {args.out}"
+    )
+
+
+def _render(args) -> None:
+    from .run.commands import render_command
+
+    render_command(_run_config(args), args.out, overwrite=args.overwrite)
+
+
+def _study(args) -> None:
+    from .study import run_study
+
+    summary = run_study(
+        args.file,
+        args.out,
+        executor="ray" if args.ray else "local",
+        ray_address=None if args.ray in (None, "local") else args.ray,
+        workers=args.workers,
+        retry_failed=args.retry_failed,
+    )
+    print(
+        f"{summary['ok']} ok, {summary['failed']} failed of {summary['points']} points "
+        f"({summary['skipped']} already done) -> {summary['results']}"
+    )
+
+
+def _plot(args) -> None:
+    from .study.plots import plot_study
+
+    for path in plot_study(args.dir):
+        print(path)
+
+
+def _reconstruct(args) -> None:
+    from .run.commands import reconstruct_command
+    from .run.config import ReconConfig
+
+    reconstruct_command(
+        args.measurement,
+        args.mask,
+        args.out,
+        T=args.T,
+        truth=args.truth,
+        recon=ReconConfig(args.method, _parse_options(args.option)),
+        overwrite=args.overwrite,
+    )
+
+
+COMMANDS = {"mask": _mask, "run": _run, "optics": _optics, "render": _render, "study": _study, "plot": _plot,
+            "reconstruct": _reconstruct}
+
+
+def _one_line(text) -> str:
+    return " ".join(str(text).split())
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit code: 0, 2 for a bad input (one line on stderr), 1 for an
+    internal error (one line; ``--debug`` shows the traceback), 130 when interrupted."""
     args = build_parser().parse_args(argv)
+    prefix = f"optics-sim {args.command}"
     try:
-        if args.command == "mask":
-            from .run.commands import mask_command
-
-            rows, cols = parse_size("--size", args.size)
-            info = mask_command(MaskConfig(args.kind, args.T, args.lattice, args.seed), (rows, cols), args.out)
-            print(
-                f"mask {args.kind} T={args.T}: alpha={info['alpha']} beta={info['beta']} "
-                f"min_sq_distance={info['min_sq_distance']} density={info['density']:.3f} "
-                f"transmittance={info['transmittance']:.4f} -> {args.out}"
-            )
-        elif args.command == "run":
-            from .run.pipeline import run
-
-            run(_run_config(args), args.out)
-        elif args.command == "optics":
-            from .run.commands import optics_command
-            from .run.config import RunConfig
-
-            config = load_toml(RunConfig, args.config) if args.config else RunConfig()
-            summary = optics_command(config, args.out)
-            print(
-                f"relay-1 magnification {summary['relay1_magnification']:.4f}, galvo shear "
-                f"{summary['galvo_shear_mm_per_rad']:.2f} mm/rad -> {args.out}"
-            )
-        elif args.command == "render":
-            from .run.commands import render_command
-
-            render_command(_run_config(args), args.out)
-        elif args.command == "study":
-            from .study import run_study
-
-            summary = run_study(
-                args.file,
-                args.out,
-                executor="ray" if args.ray else "local",
-                ray_address=None if args.ray in (None, "local") else args.ray,
-                workers=args.workers,
-                retry_failed=args.retry_failed,
-            )
-            print(
-                f"{summary['ok']} ok, {summary['failed']} failed of {summary['points']} points "
-                f"({summary['skipped']} already done) -> {summary['results']}"
-            )
-        elif args.command == "plot":
-            from .study.plots import plot_study
-
-            for path in plot_study(args.dir):
-                print(path)
-        elif args.command == "reconstruct":
-            from .run.commands import reconstruct_command
-            from .run.config import ReconConfig
-
-            reconstruct_command(
-                args.measurement,
-                args.mask,
-                args.out,
-                T=args.T,
-                truth=args.truth,
-                recon=ReconConfig(args.method, _parse_options(args.option)),
-            )
+        COMMANDS[args.command](args)
     except ParameterError as err:
-        print(f"optics-sim {args.command}: error: {err}", file=sys.stderr)
+        print(f"{prefix}: error: {_one_line(err)}", file=sys.stderr)
         return 2
+    except OSError as err:
+        where = f" ({err.filename})" if err.filename else ""
+        print(f"{prefix}: error: {_one_line(err.strerror or err)}{where}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prefix}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as err:  # noqa: BLE001  (one line for the user; --debug for the traceback)
+        if args.debug:
+            raise
+        print(f"{prefix}: internal error: {type(err).__name__}: {_one_line(err)} (rerun with --debug for the "
+              "traceback)", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -97,83 +97,122 @@ def min_sq_distance_bruteforce(K: np.ndarray, lattice: str = "square") -> float:
 
 
 @lru_cache(maxsize=64)
-def _offsets(T: int, lattice: str) -> list[tuple[int, int, float]]:
-    """Displacements (dy, dx, planar squared distance) between kernel points, nearest first.
+def _offsets(T: int, lattice: str) -> tuple[np.ndarray, ...]:
+    """Displacements ``(dy, dx, parity, planar)`` between kernel points, nearest first.
 
-    Each unordered pair is listed once (dy > 0, or dy = 0 and dx > 0). On a diamond
-    lattice an odd dy gives two planar distances, one per parity of the start row;
-    both are listed with ``dx`` and the start-row parity encoded in the sign convention
-    of :func:`_min_sq_distance`.
+    Each unordered pair is listed once (dy > 0, or dy = 0 and dx > 0); ``planar`` is the
+    squared distance in the DMD plane. On a diamond lattice an odd dy gives two planar
+    distances, one per parity of the start row (0: even start row, the other point's row
+    shifted by -0.5; 1: odd start row); ``parity`` is -1 where the start row does not matter.
     """
-    out = []
-    for dy in range(T):
-        for dx in range(-(T - 1), T):
-            if dy == 0 and dx <= 0:
-                continue
-            if lattice == "diamond" and dy % 2 == 1:
-                # Start row even: the second point's row is odd, shifted by -0.5.
-                out.append((dy, dx, 0, (dx - 0.5) ** 2 + dy * dy))
-                out.append((dy, dx, 1, (dx + 0.5) ** 2 + dy * dy))
-            else:
-                out.append((dy, dx, -1, float(dx * dx + dy * dy)))
-    out.sort(key=lambda o: o[3])
-    return out
+    dy, dx = np.meshgrid(np.arange(T), np.arange(-(T - 1), T), indexing="ij")
+    keep = (dy > 0) | (dx > 0)
+    dy, dx = dy[keep], dx[keep]
+    if lattice == "diamond":
+        odd = dy % 2 == 1
+        ey, ex, oy, ox = dy[~odd], dx[~odd], dy[odd], dx[odd]
+        dy, dx = np.concatenate([ey, oy, oy]), np.concatenate([ex, ox, ox])
+        parity = np.concatenate([np.full(ey.size, -1), np.zeros(oy.size, np.int64), np.ones(oy.size, np.int64)])
+        planar = np.concatenate([(ex * ex + ey * ey).astype(np.float64), (ox - 0.5) ** 2 + oy * oy,
+                                 (ox + 0.5) ** 2 + oy * oy])
+    else:
+        parity = np.full(dy.size, -1)
+        planar = (dx * dx + dy * dy).astype(np.float64)
+    order = np.argsort(planar, kind="stable")
+    return dy[order], dx[order], parity[order], planar[order]
+
+
+def _value_differences(T: int, alpha: int, beta: int, dy: int, dx: int, parity: int) -> tuple[bool, bool]:
+    """Whether the value difference ``r`` and ``r - T`` occur for displacement (dy, dx), by enumeration.
+
+    ``r = (alpha dy + beta dx) mod T``; a start point with residue ``s = (alpha y + beta x)
+    mod T`` below ``T - r`` gives ``r``, one at or above it gives ``r - T``.
+    """
+    r = (alpha * dy + beta * dx) % T
+    y0 = np.arange(0 if parity < 1 else 1, T - dy, 1 if parity < 0 else 2)
+    x0 = np.arange(max(0, -dx), T - max(0, dx))
+    if y0.size == 0 or x0.size == 0:
+        return False, False
+    s = (alpha * y0[:, None] + beta * x0[None, :]) % T
+    return bool(s.min() < T - r), bool(s.max() >= T - r)
+
+
+def _min_sq_distances(T: int, alphas: np.ndarray, betas: np.ndarray, lattice: str) -> np.ndarray:
+    """Exact minimum squared distance of the kernel points (eq. 3) of every pair ``(alphas[k], betas[k])``.
+
+    Distances depend only on the displacement (dy, dx) between two points: the planar
+    part, plus the square of the value difference ``r`` or ``r - T`` with
+    ``r = (alpha dy + beta dx) mod T``. Displacements are visited nearest first, for all
+    pairs at once, and a pair drops out once the planar distance alone cannot improve its
+    minimum. The nearer of the two value differences always occurs when
+    ``T - |dx| > min(r, T - r)``: the ``T - |dx|`` start columns of one row give as many
+    distinct residues when ``gcd(beta, T) = 1``, more than fit in the ``min(r, T - r)``
+    residues that exclude it; other cases (and other betas) are enumerated.
+    """
+    alphas = np.asarray(alphas, np.int64)
+    betas = np.asarray(betas, np.int64)
+    best = np.full(alphas.size, np.inf)
+    for dy, dx, parity, planar in zip(*_offsets(T, lattice), strict=True):
+        active = np.flatnonzero(planar < best)
+        if active.size == 0:
+            break
+        if T - dy <= (0 if parity < 1 else 1):
+            continue
+        r = (alphas[active] * dy + betas[active] * dx) % T
+        near = np.minimum(r, T - r)
+        sure = (T - abs(dx) > near) & (np.gcd(betas[active], T) == 1)
+        best[active[sure]] = np.minimum(best[active[sure]], planar + near[sure] ** 2)
+        for k, rk in zip(active[~sure], r[~sure], strict=True):
+            has_r, has_r_minus_t = _value_differences(T, int(alphas[k]), int(betas[k]), int(dy), int(dx),
+                                                       int(parity))
+            if has_r:
+                best[k] = min(best[k], planar + int(rk) ** 2)
+            if has_r_minus_t:
+                best[k] = min(best[k], planar + (T - int(rk)) ** 2)
+    return best
 
 
 def _min_sq_distance(T: int, alpha: int, beta: int, lattice: str) -> float:
-    """Exact minimum squared distance of the kernel points, using the structure of K.
-
-    For a displacement (dy, dx) between two kernel points the value difference is
-    ``r = (alpha dy + beta dx) mod T`` or ``r - T``, depending on the residue
-    ``s = (alpha y + beta x) mod T`` of the first point: ``r`` needs some valid
-    ``s < T - r``, ``r - T`` some ``s >= T - r``. Displacements are visited nearest
-    first, so the search stops once the planar distance alone cannot improve.
-    """
-    best = math.inf
-    for dy, dx, parity, planar in _offsets(T, lattice):
-        if planar >= best:
-            break
-        r = (alpha * dy + beta * dx) % T
-        if planar + min(r, T - r) ** 2 >= best:
-            continue
-        y0 = np.arange(0 if parity < 1 else 1, T - dy, 1 if parity < 0 else 2)
-        x0 = np.arange(max(0, -dx), T - max(0, dx))
-        if y0.size == 0 or x0.size == 0:
-            continue
-        s = (alpha * y0[:, None] + beta * x0[None, :]) % T
-        if s.min() < T - r:
-            best = min(best, planar + r * r)
-        if s.max() >= T - r:
-            best = min(best, planar + (T - r) ** 2)
-    return best
+    """Exact minimum squared distance of the kernel points of one pair (see :func:`_min_sq_distances`)."""
+    return float(_min_sq_distances(T, np.array([alpha]), np.array([beta]), lattice)[0])
 
 
 @lru_cache(maxsize=256)
 def _spca_search(T: int, lattice: str) -> tuple[int, int, float, int]:
-    candidates = []
-    for beta in range(1, T):
-        if math.gcd(beta, T) != 1:
-            continue
-        for alpha in range(1, T):
-            d = _min_sq_distance(T, alpha, beta, lattice)
-            candidates.append((d, alpha, beta))
-    top = max(c[0] for c in candidates)
-    ties = [(a, b) for d, a, b in candidates if d == top]
-    ranked = sorted(ties, key=lambda ab: (-_lattice_min_sq_distance(T, ab[0], ab[1], lattice), ab))
-    alpha, beta = ranked[0]
-    return alpha, beta, top, len(ties)
+    betas = np.array([b for b in range(1, T) if math.gcd(b, T) == 1], np.int64)
+    alpha_grid, beta_grid = np.meshgrid(np.arange(1, T, dtype=np.int64), betas, indexing="ij")
+    alphas, betas = alpha_grid.ravel(), beta_grid.ravel()
+    distance = _min_sq_distances(T, alphas, betas, lattice)
+    top = distance.max()
+    ties = np.flatnonzero(distance == top)
+    spatial = _lattice_min_sq_distances(T, alphas[ties], betas[ties], lattice)
+    winner = ties[np.lexsort((betas[ties], alphas[ties], -spatial))[0]]
+    return int(alphas[winner]), int(betas[winner]), float(top), int(ties.size)
 
 
-def _lattice_min_sq_distance(T: int, alpha: int, beta: int, lattice: str) -> float:
-    """Minimum squared 2-D distance between open pixels of the tiled mask (one frame's samples)."""
+def _lattice_min_sq_distances(T: int, alphas: np.ndarray, betas: np.ndarray, lattice: str) -> np.ndarray:
+    """Minimum squared 2-D distance between open pixels of the tiled mask (one frame's samples), per pair.
+
+    Open pixels differ by the displacements with ``alpha dy + beta dx = 0 (mod T)``; the
+    nearest such displacement of each pair is found by visiting them nearest first.
+    """
     dy, dx = np.meshgrid(np.arange(0, T + 1), np.arange(-T, T + 1), indexing="ij")
-    keep = ((dy > 0) | (dx > 0)) & ((alpha * dy + beta * dx) % T == 0)
-    dy, dx = dy[keep].astype(np.float64), dx[keep].astype(np.float64)
-    planar = dx * dx + dy * dy
+    keep = (dy > 0) | (dx > 0)
+    dy, dx = dy[keep].astype(np.int64), dx[keep].astype(np.int64)
+    planar = (dx * dx + dy * dy).astype(np.float64)
     if lattice == "diamond":
         odd = dy % 2 == 1
         planar[odd] = np.minimum((dx[odd] + 0.5) ** 2, (dx[odd] - 0.5) ** 2) + dy[odd] ** 2
-    return float(planar.min())
+    order = np.argsort(planar, kind="stable")
+    out = np.full(len(alphas), np.inf)
+    todo = np.arange(len(alphas))
+    for a, b, p in zip(dy[order], dx[order], planar[order], strict=True):
+        hit = (alphas[todo] * a + betas[todo] * b) % T == 0
+        out[todo[hit]] = p
+        todo = todo[~hit]
+        if todo.size == 0:
+            break
+    return out
 
 
 def spca_parameters(T: int, lattice: str = "square") -> dict:
@@ -199,7 +238,8 @@ def spca_parameters(T: int, lattice: str = "square") -> dict:
         "beta": beta,
         "min_sq_distance": float(dmin),
         "ties": ties,
-        "spatial_min_sq_distance": float(_lattice_min_sq_distance(T, alpha, beta, lattice)),
+        "spatial_min_sq_distance": float(_lattice_min_sq_distances(T, np.array([alpha]), np.array([beta]),
+                                                                   lattice)[0]),
         "density": packing_density(T, dmin),
     }
 
@@ -242,29 +282,42 @@ class CodedAperture:
 
 
 def make_mask(config: MaskConfig, shape: tuple[int, int]) -> CodedAperture:
-    """Build the coded aperture of ``config`` on an ``(H, W)`` DMD region."""
+    """Build the coded aperture of ``config`` on an ``(H, W)`` DMD region.
+
+    ``info`` describes the mask built: the SPCA's parameters (:func:`spca_parameters`);
+    for ``random`` the SPCA kernel it permutes (``permuted_alpha``, ``permuted_beta``)
+    and the permuted kernel's own ``min_sq_distance`` and ``density``; for ``bernoulli``
+    (no kernel) only the ``transmittance``, which every kind reports.
+    """
     H = check_int("size[0]", shape[0], low=1)
     W = check_int("size[1]", shape[1], low=1)
     T = config.T
-    params = spca_parameters(T, config.lattice)
-    K = kernel(T, params["alpha"], params["beta"])
     rng = np.random.default_rng(config.seed)
-    if config.kind == "spca":
-        mask = tile(K, (H, W)) == 1
-    elif config.kind == "random":
-        mask = tile(rng.permutation(K.ravel()).reshape(K.shape), (H, W)) == 1
-    elif config.kind == "bernoulli":
-        mask = rng.random((H, W)) < 1.0 / T
-    else:  # pragma: no cover - MaskConfig validates kind
-        raise ParameterError("mask.kind", config.kind, "one of " + ", ".join(KINDS))
+    if config.kind == "bernoulli":
+        mask, info = rng.random((H, W)) < 1.0 / T, {}
+    else:
+        params = spca_parameters(T, config.lattice)
+        K = kernel(T, params["alpha"], params["beta"])
+        if config.kind == "spca":
+            mask, info = tile(K, (H, W)) == 1, params
+        else:
+            permuted = rng.permutation(K.ravel()).reshape(K.shape)
+            own = _kernel_min_sq_distance(permuted, config.lattice)
+            mask = tile(permuted, (H, W)) == 1
+            info = {"permuted_alpha": params["alpha"], "permuted_beta": params["beta"], "min_sq_distance": own,
+                    "density": packing_density(T, own)}
     mask = mask.astype(np.float32)
-    info = dict(params)
-    if config.kind != "spca":
-        # The random baselines are not packings; report the permuted kernel's own distance.
-        info.pop("ties")
-        info.pop("spatial_min_sq_distance")
-    info["transmittance"] = float(mask.mean())
-    return CodedAperture(mask=mask, config=config, info=info)
+    return CodedAperture(mask=mask, config=config, info={**info, "transmittance": float(mask.mean())})
+
+
+def _kernel_min_sq_distance(K: np.ndarray, lattice: str) -> float:
+    """Minimum pairwise squared distance of any kernel's points (eq. 3), by a k-d tree."""
+    from scipy.spatial import cKDTree
+
+    points = kernel_points(K, lattice)
+    distance, _ = cKDTree(points).query(points, k=2)
+    # squared distances are multiples of 1/4 (half-pixel diamond shift): undo the square root's rounding
+    return round(4.0 * float(np.min(distance[:, 1])) ** 2) / 4.0
 
 
 def coverage_map(mask: np.ndarray, T: int, shear_px: int = 1) -> np.ndarray:

@@ -1,7 +1,8 @@
-"""File output: atomic writes, OpenEXR images with header metadata, 16-bit PNG, previews.
+"""File output: atomic writes and output folders, OpenEXR images with header metadata, 16-bit PNG, previews.
 
 Every writer goes through :func:`atomic_path`, so an interrupted run never leaves a
-half-written file behind.
+half-written file behind, and a command writes its folder through :func:`output_folder`,
+so a folder holds the outputs of one complete run or nothing.
 """
 
 from __future__ import annotations
@@ -9,11 +10,17 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from physics._validate import ParameterError
+
+PARTIAL = ".partial-"
+"""Marks the temporary sibling folder of an output folder being written (``.<name>.partial-XXXX``)."""
 
 
 @contextlib.contextmanager
@@ -25,14 +32,81 @@ def atomic_path(path: str | Path):
     os.close(fd)
     try:
         yield Path(tmp)
-        # mkstemp makes the file private (0600); give it the mode a plain open() would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        _plain_mode(tmp, 0o666)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        raise
+
+
+def _plain_mode(path: str | Path, mode: int) -> None:
+    """Give ``path`` the permission bits a plain open() / mkdir() would (mkstemp / mkdtemp make them private)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, mode & ~umask)
+
+
+def remove_partials(path: str | Path) -> list[Path]:
+    """Delete what killed runs left beside output folder ``path``: its ``.partial-`` siblings."""
+    path = Path(path)
+    stale = sorted(path.parent.glob(f".{path.name}{PARTIAL}*")) if path.parent.is_dir() else []
+    for item in stale:
+        shutil.rmtree(item, ignore_errors=True)
+    return stale
+
+
+def check_output_folder(path: str | Path, *, overwrite: bool = False, name: str = "out_dir") -> Path:
+    """Check that ``path`` can receive a run's outputs, before anything is computed.
+
+    Allowed: a new folder (its parent is created), an empty one, or with ``overwrite`` an
+    earlier run's folder (replaced whole when the new run is complete). What killed runs
+    left beside it is removed.
+    """
+    path = Path(path)
+    remove_partials(path)
+    if path.exists() and not path.is_dir():
+        raise ParameterError(name, str(path), "a folder, not an existing file")
+    if path.is_dir() and any(p for p in path.iterdir()) and not overwrite:
+        raise ParameterError(name, str(path), "a new or empty folder: this one holds earlier outputs "
+                             "(pass --overwrite, or overwrite=True, to replace it whole)")
+    parent = path.parent
+    for ancestor in (parent, *parent.parents):
+        if ancestor.exists():
+            if not ancestor.is_dir() or not os.access(ancestor, os.W_OK | os.X_OK):
+                raise ParameterError(name, str(path), f"a folder that can be created: {str(ancestor)!r} is "
+                                     f"{'not a folder' if not ancestor.is_dir() else 'not writable'}")
+            break
+    return path
+
+
+@contextlib.contextmanager
+def output_folder(path: str | Path, *, overwrite: bool = False, name: str = "out_dir"):
+    """Yield a temporary folder beside ``path``; when the block succeeds it becomes ``path``.
+
+    Checks ``path`` first (:func:`check_output_folder`). On success an earlier folder at
+    ``path`` (only with ``overwrite``) is replaced whole, so no file of an earlier run
+    survives; on failure or interruption the temporary folder is deleted and ``path`` is
+    untouched.
+    """
+    path = check_output_folder(path, overwrite=overwrite, name=name)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}{PARTIAL}", dir=path.parent))
+    except OSError as err:
+        raise ParameterError(name, str(path), f"a folder that can be created ({err.strerror})") from None
+    try:
+        _plain_mode(tmp, 0o777)
+        yield tmp
+        if path.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{path.name}{PARTIAL}old-", dir=path.parent))
+            os.replace(path, old / path.name)
+            os.replace(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 
@@ -105,16 +179,23 @@ def write_exr(
     return Path(path)
 
 
-def read_exr(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Read an OpenEXR file: ``(channels, header)`` with float32 ``(H, W)`` channels."""
+def read_exr(path: str | Path, *, name: str = "path") -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Read an OpenEXR file: ``(channels, header)`` with float32 ``(H, W)`` channels.
+
+    A missing or unreadable file is a ParameterError naming ``name``.
+    """
     import OpenEXR
 
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"EXR file {str(path)!r} does not exist")
-    with OpenEXR.File(str(path), separate_channels=True) as exr:
-        channels = {name: np.array(ch.pixels, dtype=np.float32) for name, ch in exr.channels().items()}
-        header = dict(exr.header())
+        raise ParameterError(name, str(path), "no such file")
+    try:
+        with OpenEXR.File(str(path), separate_channels=True) as exr:
+            channels = {key: np.array(ch.pixels, dtype=np.float32) for key, ch in exr.channels().items()}
+            header = dict(exr.header())
+    except Exception as err:  # noqa: BLE001  (OpenEXR raises several types for damaged files)
+        raise ParameterError(name, str(path), f"could not be read as an OpenEXR file ({type(err).__name__}: "
+                             f"{err})") from None
     return channels, header
 
 

@@ -11,7 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import check_positive
+from ._validate import check_range
+
+SIGMA_MAX = 1e3
+PHOTONS_MAX = 1e12
 
 
 @dataclass(frozen=True)
@@ -22,18 +25,19 @@ class NoiseConfig:
     ----------
     sigma : float
         Standard deviation of additive Gaussian noise, in units of the scene's full
-        scale (the scene is in [0, 1]); 0 disables it.
+        scale (the scene is in [0, 1]); 0 disables it; at most 1000.
     photons : float
         Expected photon count for a unit-valued sample; > 0 enables Poisson noise
-        (``y ~ Poisson(photons * y) / photons``), 0 disables it.
+        (``y ~ Poisson(photons * y) / photons``), 0 disables it; at most 1e12 (the
+        Poisson draw of a measurement summing up to 512 frames must stay in range).
     """
 
     sigma: float = 0.0
     photons: float = 0.0
 
     def __post_init__(self):
-        check_positive("noise.sigma", self.sigma, allow_zero=True)
-        check_positive("noise.photons", self.photons, allow_zero=True)
+        check_range("noise.sigma", self.sigma, 0.0, SIGMA_MAX)
+        check_range("noise.photons", self.photons, 0.0, PHOTONS_MAX)
 
 
 def add_noise(y: np.ndarray, config: NoiseConfig, rng: np.random.Generator) -> np.ndarray:

@@ -5,12 +5,18 @@ from __future__ import annotations
 import numpy as np
 from skimage.metrics import peak_signal_noise_ratio, structural_similarity
 
+from physics._validate import ParameterError
+
+SSIM_SIGMA = 1.5
+SSIM_MIN_SIDE = 2 * int(3.5 * SSIM_SIGMA + 0.5) + 1
+"""Frames need at least this many pixels per side: the Gaussian window of SSIM (11 for sigma 1.5)."""
+
 
 def _pair(truth, estimate):
     truth = np.asarray(truth, dtype=np.float64)
     estimate = np.asarray(estimate, dtype=np.float64)
     if truth.shape != estimate.shape or truth.ndim != 3:
-        raise ValueError(f"truth and estimate must be (T, H, W) of one shape, got {truth.shape} and {estimate.shape}")
+        raise ParameterError("estimate", estimate, f"a (T, H, W) video of the truth's shape {truth.shape}")
     return truth, estimate
 
 
@@ -23,12 +29,15 @@ def psnr_per_frame(truth, estimate, *, data_range: float = 1.0) -> np.ndarray:
 
 
 def ssim_per_frame(truth, estimate, *, data_range: float = 1.0) -> np.ndarray:
-    """SSIM (Gaussian-weighted, sigma 1.5, as Wang et al.) of each frame."""
+    """SSIM (Gaussian-weighted, sigma 1.5, as Wang et al.) of each frame (frames of at least 11 x 11 pixels)."""
     truth, estimate = _pair(truth, estimate)
+    if min(truth.shape[1:]) < SSIM_MIN_SIDE:
+        raise ParameterError("truth", truth, f"frames of at least {SSIM_MIN_SIDE} x {SSIM_MIN_SIDE} pixels "
+                             "(the Gaussian window of SSIM)")
     return np.array(
         [
             structural_similarity(
-                t, e, data_range=data_range, gaussian_weights=True, sigma=1.5, use_sample_covariance=False
+                t, e, data_range=data_range, gaussian_weights=True, sigma=SSIM_SIGMA, use_sample_covariance=False
             )
             for t, e in zip(truth, estimate, strict=True)
         ]

@@ -71,10 +71,8 @@ def load_video(path, *, size=None, frames: int | None = None, start: int = 0) ->
 
     Raises
     ------
-    FileNotFoundError
-        ``path`` does not exist.
     ParameterError
-        Unsupported or unreadable file, missing ``orig`` key, wrong dimensionality,
+        ``path`` does not exist; unsupported or unreadable file, missing ``orig`` key, wrong dimensionality,
         NaN/Inf values, fewer frames than requested, or a bad ``size``/``frames``/``start``.
     """
     path = Path(path)
@@ -83,7 +81,7 @@ def load_video(path, *, size=None, frames: int | None = None, start: int = 0) ->
         frames = check_int("frames", frames, low=1)
     target = None if size is None else parse_size("size", size)
     if not path.exists():
-        raise FileNotFoundError(f"video {str(path)!r} does not exist (supported: {SUPPORTED})")
+        raise ParameterError("path", path, f"an existing video file or frame folder (supported: {SUPPORTED})")
     stop = None if frames is None else start + frames
     raw = _read(path, stop)
     video = _select_frames(path, raw, start, frames)
@@ -284,6 +282,9 @@ def normalise(video: np.ndarray, *, name: str = "video") -> np.ndarray:
     video = np.asarray(video)
     if video.ndim != 3:
         raise ParameterError(name, video, f"expected 3 dimensions (T, H, W), got {video.ndim}")
+    if video.size == 0:
+        raise ParameterError(name, video, f"expected at least one frame of at least 1 x 1 pixels, got shape "
+                             f"{video.shape}")
     kind = video.dtype.kind
     if kind == "b":
         return video.astype(np.float32)

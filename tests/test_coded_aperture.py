@@ -102,3 +102,39 @@ def test_bad_mask_config_names_parameter(field, value):
     kwargs[field] = value
     with pytest.raises(ParameterError, match=f"mask.{field}"):
         MaskConfig(**kwargs)
+
+
+def _reference_search(T: int, lattice: str) -> tuple[int, int]:
+    """The documented choice by enumeration: brute-force distances, then the spatial lattice, alpha, beta."""
+    from optics_sim.coded_aperture import kernel_points
+
+    def spatial(a, b):
+        K = kernel(T, a, b)
+        open_points = kernel_points(K, lattice)[(K == 1).ravel(), :2]
+        tiled = np.concatenate([open_points + (dx * T, dy * T) for dx in (-1, 0, 1) for dy in (-1, 0, 1)])
+        d = ((open_points[:, None] - tiled[None]) ** 2).sum(-1)
+        return float(d[d > 0].min())
+
+    pairs = [(a, b) for a in range(1, T) for b in range(1, T) if math.gcd(b, T) == 1]
+    dist = {p: min_sq_distance_bruteforce(kernel(T, *p), lattice) for p in pairs}
+    top = max(dist.values())
+    return min((p for p in pairs if dist[p] == top), key=lambda p: (-spatial(*p), p))
+
+
+@pytest.mark.parametrize("lattice", ["square", "diamond"])
+@pytest.mark.parametrize("T", [5, 8, 9, 12, 16])
+def test_the_search_picks_the_documented_pair(T, lattice):
+    p = spca_parameters(T, lattice)
+    assert (p["alpha"], p["beta"]) == _reference_search(T, lattice)
+
+
+def test_T_512_builds_and_the_baselines_report_their_own_statistics():
+    spca = make_mask(MaskConfig("spca", 512), (512, 600)).info
+    assert spca["min_sq_distance"] > 0 and math.gcd(spca["beta"], 512) == 1
+    random = make_mask(MaskConfig("random", 16), (64, 64)).info
+    assert "alpha" not in random and random["permuted_beta"] == spca_parameters(16)["beta"]
+    own = make_mask(MaskConfig("random", 16), (16, 16)).mask
+    assert random["min_sq_distance"] < spca_parameters(16)["min_sq_distance"]  # a permutation packs worse
+    assert random["transmittance"] == pytest.approx(own.mean())
+    bernoulli = make_mask(MaskConfig("bernoulli", 512), (64, 600)).info
+    assert set(bernoulli) == {"transmittance"}

@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from physics._validate import ParameterError, check_choice, check_int, check_positive
+from physics._validate import ParameterError, check_choice, check_int, check_positive, check_range
 from physics.sensor_grid import Geometry
 
 from ..exposure import ExposureConfig
@@ -59,7 +59,8 @@ class CameraConfig:
         Galvo sweep per DMD frame, in DMD pixel images (1: the non-multiplexed design).
     signal_e : float
         Mean photoelectrons of the brightest 1 % of pixels; the LED power is scaled to
-        give it. 0 uses the LED's configured radiometry as is.
+        give it (at most 1e9; the full well saturates far below). 0 uses the LED's
+        configured radiometry as is.
     margin_px : int
         Sensor pixels kept around the streak in the ROI.
     calibration_file : str
@@ -79,7 +80,7 @@ class CameraConfig:
     def __post_init__(self):
         check_choice("camera.quality", self.quality, tuple(QUALITIES))
         check_positive("camera.shear_dmd_px_per_frame", self.shear_dmd_px_per_frame)
-        check_positive("camera.signal_e", self.signal_e, allow_zero=True)
+        check_range("camera.signal_e", self.signal_e, 0.0, 1e9)
         check_int("camera.margin_px", self.margin_px, low=0)
         check_int("camera.dot_spacing", self.dot_spacing, low=4)
 

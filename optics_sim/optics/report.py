@@ -88,7 +88,8 @@ def write_optics_report(bench: BenchConfig, out_dir) -> dict:
     Returns
     -------
     dict
-        The summary written to ``optics.json``, plus ``"files"``: the paths written.
+        The summary written to ``optics.json``, plus ``"files"``: the names of the files
+        written in ``out_dir``.
     """
     out = Path(out_dir)
     summary, data = optics_summary(bench)
@@ -106,6 +107,6 @@ def write_optics_report(bench: BenchConfig, out_dir) -> dict:
     if data["wavefront_kernels"]:
         files.append(plots.save(plots.plot_kernels(data["wavefront_kernels"]),
                                 out / "wavefront_psf.png"))
-    summary["files"] = [str(f) for f in files]
+    summary["files"] = [f.name for f in files]
     write_json(out / "optics.json", summary)
     return summary

@@ -13,6 +13,7 @@ from typing import Literal
 
 from physics._validate import check_choice, check_int
 from physics.noise import NoiseConfig
+from reconstruct.metrics import SSIM_MIN_SIDE
 
 from ..bench.setup import BenchSetup, CameraConfig
 from ..coded_aperture import MaskConfig
@@ -32,7 +33,8 @@ class SceneConfig:
     ----------
     name : str
     rows, cols : int
-        Size of the DMD pattern region in DMD pixels.
+        Size of the DMD pattern region in DMD pixels (at least 11, the window of the
+        SSIM the run reports).
     start : int
         First frame taken from a video file (procedural scenes ignore it).
     seed : int
@@ -46,8 +48,8 @@ class SceneConfig:
     seed: int = 0
 
     def __post_init__(self):
-        check_int("scene.rows", self.rows, low=2)
-        check_int("scene.cols", self.cols, low=2)
+        check_int("scene.rows", self.rows, low=SSIM_MIN_SIDE)
+        check_int("scene.cols", self.cols, low=SSIM_MIN_SIDE)
         check_int("scene.start", self.start, low=0)
         check_int("scene.seed", self.seed, low=0)
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from physics import ForwardOperator, StreakOperator
+from physics._validate import ParameterError
 from physics.noise import add_noise
 
 from ..bench.setup import effective_setup
@@ -41,7 +42,15 @@ def load_scene_video(config: SceneConfig, T: int) -> np.ndarray:
 
 
 def check_config(config: RunConfig) -> None:
-    """Raise a ParameterError for what would fail later: the bench's derived settings (before any computation)."""
+    """Raise a ParameterError for what would fail later, before any computation.
+
+    T against the scene's width (every row of the mask must hold one sample of each
+    frame) and, for the bench model, its derived settings
+    (:func:`~optics_sim.bench.setup.effective_setup`).
+    """
+    if config.mask.T > config.scene.cols:
+        raise ParameterError("mask.T", config.mask.T, f"at most scene.cols = {config.scene.cols}: every row of "
+                             "the mask holds one sample of each frame")
     if config.model == "bench":
         effective_setup(config.bench_setup, (config.scene.rows, config.scene.cols), config.mask.T)
 
@@ -66,8 +75,13 @@ def run_reconstruction(y: np.ndarray, operator: ForwardOperator, recon: ReconCon
     return reconstruct.reconstruct(y, operator, recon.method, **recon.options)
 
 
-def run(config: RunConfig, out_dir: str | Path | None = None, *, log=print) -> dict:
+def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool = False, log=print) -> dict:
     """Run scene -> measurement -> reconstruction -> metrics, writing outputs to ``out_dir``.
+
+    The configuration and ``out_dir`` are checked before anything is computed; the
+    outputs are written to a temporary folder that replaces ``out_dir`` when complete
+    (:func:`optics_sim.io.output_folder`), so ``out_dir`` holds one whole run or nothing.
+    An ``out_dir`` that holds files is refused unless ``overwrite``.
 
     Returns
     -------
@@ -77,7 +91,11 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, log=print) -> d
     """
     import reconstruct
 
+    from .. import io
+
     check_config(config)
+    if out_dir is not None:
+        io.check_output_folder(out_dir, overwrite=overwrite)
     seconds = {}
     tic = time.perf_counter()
     video = load_scene_video(config.scene, config.mask.T)
@@ -118,12 +136,12 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, log=print) -> d
             "psf_sigma_px": float(cal.geometry.psf_sigma_px),
         }
     if out_dir is not None:
-        from .. import io
         from .outputs import write_run_outputs
 
         tic = time.perf_counter()
-        write_run_outputs(Path(out_dir), config, video, aperture, sim.measurement, sim.shot, result.video, metrics)
-        seconds["outputs"] = time.perf_counter() - tic
-        io.write_json(Path(out_dir) / "metrics.json", metrics)
+        with io.output_folder(out_dir, overwrite=overwrite) as folder:
+            write_run_outputs(folder, config, video, aperture, sim.measurement, sim.shot, result.video, metrics)
+            seconds["outputs"] = time.perf_counter() - tic
+            io.write_json(folder / "metrics.json", metrics)
         log(f"outputs written to {out_dir}")
     return metrics

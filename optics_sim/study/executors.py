@@ -35,6 +35,25 @@ def limit_threads() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
+def start_worker(parent_pid: int, *, poll_s: float = 1.0) -> None:
+    """Initialise a local worker: one thread per pool, and exit as soon as the parent process is gone.
+
+    A pool worker otherwise outlives a killed parent (holding its memory) until its next
+    task fails; a daemon thread checks the parent every ``poll_s`` seconds.
+    """
+    import threading
+    import time
+
+    limit_threads()
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
+
+
 def default_workers() -> int:
     """Cores this process may use."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
@@ -68,8 +87,9 @@ def local_rows(points: list[Point], out_dir: str, keep: bool, workers: int, run=
     # spawn, not fork: a forked child would inherit the parent's thread pools and locks.
     context = multiprocessing.get_context("spawn")
     pending = list(points)
+    start = {"mp_context": context, "initializer": start_worker, "initargs": (os.getpid(),)}
     with _thread_env():
-        with cf.ProcessPoolExecutor(workers, mp_context=context, initializer=limit_threads) as pool:
+        with cf.ProcessPoolExecutor(workers, **start) as pool:
             futures = {pool.submit(run, p, out_dir, keep): p for p in pending}
             try:
                 for future in cf.as_completed(futures):
@@ -84,7 +104,7 @@ def local_rows(points: list[Point], out_dir: str, keep: bool, workers: int, run=
         # After a crash every unfinished point runs alone, so only the one that kills its
         # worker is recorded as failed and the study goes on.
         for point in pending:
-            with cf.ProcessPoolExecutor(1, mp_context=context, initializer=limit_threads) as pool:
+            with cf.ProcessPoolExecutor(1, **start) as pool:
                 try:
                     yield pool.submit(run, point, out_dir, keep).result()
                 except cf.process.BrokenProcessPool as err:

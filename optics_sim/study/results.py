@@ -24,11 +24,27 @@ def read_parts(out_dir: str | Path) -> dict[str, dict]:
 
 
 def remove_stale_temporaries(out_dir: str | Path) -> list[Path]:
-    """Delete temporary files that a killed write left in ``parts/`` (never a finished part)."""
-    stale = [p for p in (Path(out_dir) / "parts").glob(".*.part.json")]
+    """Delete temporary files that killed writes left in the study folder and ``parts/`` (never a finished file)."""
+    out_dir = Path(out_dir)
+    stale = [*out_dir.glob(".*.part*"), *(out_dir / "parts").glob(".*.part*")]
     for path in stale:
         path.unlink(missing_ok=True)
     return stale
+
+
+def drop_points_not_in(out_dir: str | Path, keys: set[str]) -> list[str]:
+    """Delete the part files (and kept outputs) of points no longer in the study's grid (an edited study).
+
+    Returns the keys dropped.
+    """
+    import shutil
+
+    out_dir = Path(out_dir)
+    dropped = [key for key in read_parts(out_dir) if key not in keys]
+    for key in dropped:
+        part_path(out_dir, key).unlink()
+        shutil.rmtree(out_dir / "points" / key, ignore_errors=True)
+    return dropped
 
 
 def _csv_value(value):

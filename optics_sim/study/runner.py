@@ -14,20 +14,47 @@ flight, and a restart skips every key that has a part file.
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import time
 from pathlib import Path
 
-from physics._validate import check_choice, check_int
+from physics._validate import ParameterError, check_choice, check_int
 
 from .. import io
 from ..cache import ARTIFACT_DIR_ENV
 from ..config import to_dict
 from .executors import EXECUTORS, default_workers, local_rows, ray_rows
-from .results import consolidate, part_path, read_parts, remove_stale_temporaries
+from .results import consolidate, drop_points_not_in, part_path, read_parts, remove_stale_temporaries
 from .spec import Point, Study, load_study
 
 CONSOLIDATE_EVERY_S = 10.0
+
+
+def _claim_folder(out_dir: Path, study: Study) -> list[str] | None:
+    """Refuse a folder that holds another study (or anything else); an edited version of the same study is fine.
+
+    Returns the point keys of the study the folder held, None for a new folder.
+    """
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ParameterError("out_dir", str(out_dir), "a folder, not an existing file")
+    saved = out_dir / "study.json"
+    previous = None
+    if saved.is_file():
+        held = json.loads(saved.read_text())
+        name, previous = held.get("name"), [p["key"] for p in held.get("points", [])]
+        if name != study.name:
+            raise ParameterError("out_dir", str(out_dir), f"a folder of study {study.name!r} (or a new one): it holds "
+                                 f"study {name!r}; a folder holds one study")
+    elif out_dir.is_dir() and any(out_dir.iterdir()):
+        raise ParameterError("out_dir", str(out_dir), "a new or empty folder, or one of this study: it holds other "
+                             "files")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ParameterError("out_dir", str(out_dir), f"a folder that can be created ({err.strerror})") from None
+    return previous
 
 
 def plan(study: Study, points: list[Point]) -> dict:
@@ -88,10 +115,15 @@ def run_study(
     workers = check_int("workers", workers if workers is not None else default_workers(), low=1)
     out_dir = Path(out_dir)
     points = study.points()
+    previous = _claim_folder(out_dir, study)
+    remove_stale_temporaries(out_dir)
+    keys = [p.key for p in points]
+    drop_points_not_in(out_dir, set(keys))
+    if previous is not None and previous != keys:
+        shutil.rmtree(out_dir / "plots", ignore_errors=True)  # figures of the study before its edit
     io.write_json(out_dir / "study.json", plan(study, points))
     if study.source is not None:
         io.write_text(out_dir / "study.toml", study.source.read_text())
-    remove_stale_temporaries(out_dir)
     finished = read_parts(out_dir)
     todo = [p for p in points if p.key not in finished or (retry_failed and finished[p.key]["status"] != "ok")]
     keep = study.keep_outputs

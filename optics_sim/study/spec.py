@@ -22,6 +22,7 @@ from physics._validate import ParameterError, check_choice, check_int
 
 from ..config import config_hash, from_dict, get_dotted, load_toml, replace_dotted
 from ..run.config import ReconConfig, RunConfig
+from ..run.pipeline import check_config
 
 STUDY_KEYS = ("study", "base", "axes", "scenes", "masks", "methods", "repeats", "plot")
 @dataclass(frozen=True)
@@ -124,8 +125,9 @@ class Study:
     def points(self) -> list[Point]:
         """Expand the grid (scenes x masks x methods x axes x repeats, the last varying fastest).
 
-        Every point's configuration is built and validated here, so a bad value is
-        an error before anything runs; identical configurations are kept once.
+        Every point's configuration is built and validated here (its values, its method's
+        options, what its run checks first), so a bad value is an error before anything
+        runs; identical configurations are kept once.
         """
         dims: list[list[tuple[dict, dict]]] = []
         if self.scenes:
@@ -153,6 +155,7 @@ class Study:
             key = config_hash(config)
             if key not in seen:
                 seen.add(key)
+                _check_point(config, params)
                 points.append(Point(key, len(points), config, params))
         return points
 
@@ -162,6 +165,15 @@ class Study:
         if recon.method != self.base.recon.method:
             return recon
         return ReconConfig(recon.method, {**self.base.recon.options, **recon.options})
+
+
+def _check_point(config: RunConfig, where: dict) -> None:
+    """What a point's run would check first (:func:`optics_sim.run.pipeline.check_config`), now."""
+    try:
+        check_config(config)
+    except ParameterError as err:
+        context = f" (study point {where})" if where else ""
+        raise ParameterError(err.name, err.value, err.allowed + context) from None
 
 
 def _replace(config: RunConfig, key: str, value, where: dict) -> RunConfig:
@@ -368,6 +380,9 @@ def parse_study(data: dict, *, root: str | Path = ".", source: Path | None = Non
     """
     root = Path(root)
     _check_keys("", data, STUDY_KEYS)
+    if not set(data) - {"study"}:
+        raise ParameterError("study", str(source) if source else data, "a study that says what to run: at least one "
+                             "of " + ", ".join(k for k in STUDY_KEYS if k != "study"))
     meta = _expect("study", data.get("study", {}), dict, "a table {name, description, keep_outputs}")
     _check_keys("study", meta, ("name", "description", "keep_outputs"))
     name = _expect("study.name", meta.get("name", source.stem if source else "study"), str, "a string")

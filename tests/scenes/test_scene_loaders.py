@@ -135,7 +135,7 @@ def test_mp4_without_backend_says_what_to_install(tmp_path, monkeypatch):
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(FileNotFoundError, match="nope.mat"):
+    with pytest.raises(SceneError, match="nope.mat.*existing video"):
         load_video(tmp_path / "nope.mat")
 
 

@@ -37,7 +37,7 @@ def test_unknown_name_lists_the_scenes():
 
 
 def test_missing_path_is_not_taken_for_a_name(tmp_path):
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(SceneError, match="gone.npy"):
         load_scene(tmp_path / "gone.npy", size=8, frames=2)
 
 

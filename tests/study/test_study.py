@@ -67,9 +67,9 @@ def test_identical_points_are_kept_once(tmp_path):
 
 
 def test_linked_axis_sets_every_key(tmp_path):
-    axes = '"mask.T" = { start = 4, stop = 8, step = 2, keys = ["mask.T", "scene.rows"] }'
+    axes = '"scene.rows" = { start = 12, stop = 16, step = 2, keys = ["scene.rows", "scene.cols"] }'
     points = load_study(write(tmp_path, study_text(axes=axes))).points()
-    assert sorted({(p.config.mask.T, p.config.scene.rows) for p in points}) == [(4, 4), (6, 6), (8, 8)]
+    assert sorted({(p.config.scene.rows, p.config.scene.cols) for p in points}) == [(12, 12), (14, 14), (16, 16)]
 
 
 @pytest.mark.parametrize(
