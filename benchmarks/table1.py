@@ -1,4 +1,4 @@
-"""The paper's Table 1 on the shared benchmark videos, for every reconstruction method.
+"""The paper's Table 1 on the CACTI benchmark videos, for every reconstruction method.
 
 Rows: NNI, linear, cubic, motion-compensated interpolation, GAP-TV (from cubic and from
 the motion-compensated interpolation), INR-paper, INR, INR-physics; columns: random CA vs
@@ -8,7 +8,7 @@ not public; an RTX 4070 Ti) are printed beside ours and labelled as the paper's.
 
 Runs can be split: every result is merged into ``--results`` (JSON) and the table is
 printed from everything gathered there. ``--more-frames`` runs the paper's "more
-frames" study instead (T = 32, 64, 128; the shared videos have 40-48 frames, so this
+frames" study instead (T = 32, 64, 128; the CACTI videos have 40-48 frames, so this
 uses the procedural scenes) and draws the per-frame PSNR plot.
 
 Examples::
@@ -31,14 +31,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _common import load_cacti
 
 from optics_sim.coded_aperture import MaskConfig, make_mask
 from physics import StreakOperator
 from reconstruct import reconstruct, video_metrics
 from scenes import load_scene
 
-ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data" / "cacti"
 METHODS = ["nni", "linear", "cubic", "motion", "gaptv", "gaptv-motion", "inr-paper", "inr", "inr-physics"]
 LABELS = {
     "nni": "NNI",
@@ -67,11 +66,6 @@ PAPER = {
     ("inr-paper", "spca"): [(26.74, 0.85), (26.25, 0.82), (25.57, 0.78)],
 }
 PAPER_SECONDS = {"gaptv": [79, 142, 162], "inr-paper": [6.2, 6.1, 6.1]}
-
-
-def load_benchmark_video(name: str, T: int) -> np.ndarray:
-    """First ``T`` frames of a shared ``.mat`` video as (T, H, W) float32 in [0, 1]."""
-    return load_scene(str(DATA / f"{name}.mat"), frames=T)
 
 
 def run_case(video: np.ndarray, kind: str, method: str, options: dict) -> dict:
@@ -225,7 +219,7 @@ def main(argv=None) -> None:
     if not args.report:
         for video_name in videos:
             for T in Ts:
-                video = load_benchmark_video(video_name, T)
+                video = load_cacti(video_name, T)
                 for kind in masks:
                     for method in methods:
                         r = run_case(video, kind, method, method_options(method, args))

@@ -7,7 +7,6 @@ that the workers of a study and its later resumptions share them.
 from __future__ import annotations
 
 import dataclasses
-import fcntl
 import hashlib
 import json
 import os
@@ -64,18 +63,16 @@ def artifact_cache(
     if not folder:
         _MEMORY[key] = build_fn()
         return _MEMORY[key]
+    from filelock import FileLock  # portable (POSIX and Windows)
+
     path = Path(folder) / f"{key}.pkl"
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.with_suffix(".lock"), "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            if path.is_file():
-                value = pickle.loads(path.read_bytes())
-            else:
-                value = build_fn()
-                with io.atomic_path(path) as tmp:
-                    tmp.write_bytes(pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL))
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
+    with FileLock(path.with_suffix(".lock")):
+        if path.is_file():
+            value = pickle.loads(path.read_bytes())
+        else:
+            value = build_fn()
+            with io.atomic_path(path) as tmp:
+                tmp.write_bytes(pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL))
     _MEMORY[key] = value
     return value

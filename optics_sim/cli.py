@@ -128,6 +128,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot", help="draw a study folder's figures (PNG and PDF)")
     p.add_argument("dir", type=Path, help="study folder written by 'optics-sim study'")
 
+    p = sub.add_parser("data", help="benchmark videos: fetch them (pinned SHA-256) or list where they are")
+    p.add_argument("action", choices=("fetch", "list"), help="fetch into the user cache, or list the files")
+    p.add_argument("dataset", nargs="?", default="cacti", help="dataset (default cacti)")
+
     p = sub.add_parser("reconstruct", help="reconstruct a saved measurement")
     p.add_argument("measurement", type=Path, help="measurement .exr/.npy/.png")
     p.add_argument("--mask", required=True, type=Path, help="mask .npy or .png")
@@ -250,8 +254,19 @@ def _reconstruct(args) -> None:
     )
 
 
-COMMANDS = {"mask": _mask, "run": _run, "optics": _optics, "render": _render, "study": _study, "plot": _plot,
-            "reconstruct": _reconstruct}
+def _data(args) -> None:
+    from scenes import data
+
+    if args.action == "fetch":
+        for path in data.fetch(args.dataset):
+            print(path)
+    else:
+        for video, state in data.verify(args.dataset).items():
+            print(f"{args.dataset}:{video}  {state}")
+
+
+COMMANDS = {"data": _data, "mask": _mask, "run": _run, "optics": _optics, "render": _render, "study": _study,
+            "plot": _plot, "reconstruct": _reconstruct}
 
 
 def _one_line(text) -> str:

@@ -1,13 +1,28 @@
-"""GAP-TV: generalised alternating projection with a total-variation prior (Yuan, 2016).
+"""GAP-TV: the measurement's projection step and a total-variation prior, as a convergent method.
 
-Each iteration projects the estimate onto the measurement with the row sums of
-``A A^T`` (:meth:`physics.ForwardOperator.row_sums_AAt`: its diagonal, the exact
-projection, for the shear operator of eq. 1; a majorising diagonal, so a convergent
-step, for blurred or resampled models), then
-denoises it with TV (:func:`reconstruct.tv.denoise_tv`, 2-D per frame or space-time),
-for all frames at once. The accelerated variant adds the measurement residual back
-into the target (``y1 += y - A x``). Works for any operator that offers ``forward``
-and ``adjoint`` on torch tensors (non-negative operators).
+The estimate minimises the convex objective
+
+    F(x) = 1/2 |y - A x|^2_{D^-1}  +  anchor_weight / 2 |x - c|^2  +  tv_weight TV(x)
+
+with ``D = A A^T 1`` (:meth:`physics.ForwardOperator.row_sums_AAt`: the diagonal of
+``A A^T`` for eq. 1, a majorising diagonal for blurred or resampled models, so the data
+term's gradient ``A^T D^-1 (A x - y)`` is 1-Lipschitz), TV the isotropic total variation
+(2-D per frame or space-time, :mod:`reconstruct.tv`) and ``c`` an interpolation of the
+expanded samples (cubic by default; ``anchor_weight = 0`` leaves TV alone). Its unique
+minimiser does not depend on the start. The solver is FISTA (Beck & Teboulle, 2009) kept
+monotone: a gradient step, which for ``anchor_weight = 0`` and step 1 is GAP's projection
+``x + A^T D^-1 (y - A x)``, the TV denoiser as proximal step (Chambolle's iteration, its
+dual variable carried from step to step so that a few iterations per step suffice), and
+momentum, restarted whenever a step would raise ``F`` (that step is rejected). It stops
+when two iterations in a row lower ``F`` by less than ``tol`` (relative) or after
+``iterations``. TV alone converges to a poor video here (about 27 dB on drop40 at T = 16
+against 33 for cubic interpolation, measured; docs/reconstruction.md): the
+interpolation's smoothness between the samples is the prior the anchor keeps.
+
+``solver = 'gap'`` runs the published accelerated GAP-TV instead (Yuan, 2016; the
+PnP-SCI code): ``y1 += y - A x``, ``x = TV(x + A^T D^-1 (y1 - A x))`` from ``init`` for a
+fixed number of iterations. It does not converge (from the expansion 50 iterations gave
+4.1 dB on drop40 at T = 16) and its results depend on the start and on early stopping.
 """
 
 from __future__ import annotations
@@ -17,19 +32,20 @@ import time
 import numpy as np
 import torch
 
-from physics._validate import check_choice, check_positive
+from physics._validate import check_choice, check_positive, check_range
 
 from .interpolation import nni, scattered_interpolation
 from .motion import motion_compensated_interpolation
 from .progress import Iterations
 from .registry import Reconstruction
-from .tv import denoise_tv
+from .tv import denoise_tv, tv_dual, tv_norm
 
 INITS = ("expand", "nni", "linear", "cubic", "motion")
+SOLVERS = ("fista", "gap")
 
 
 def initial_estimate(y: np.ndarray, operator, init: str) -> np.ndarray:
-    """Starting video (T, H, W): the expansion (eq. 6) or one of the interpolations of it."""
+    """A video (T, H, W) from the samples: the expansion (eq. 6) or one of its interpolations."""
     check_choice("init", init, INITS)
     if init == "nni":
         return nni(y, operator).video
@@ -45,43 +61,55 @@ def gaptv(
     y,
     operator,
     *,
-    iterations: int = 8,
+    iterations: int = 50,
+    tol: float = 1e-4,
     time_budget_s: float | None = None,
     tv_weight: float = 0.01,
+    anchor_weight: float = 0.1,
+    anchor: str = "cubic",
+    init: str | None = None,
     tv_iterations: int = 5,
     space_time: bool = True,
     temporal_weight: float = 1.0,
+    solver: str = "fista",
     accelerate: bool = True,
     step: float = 1.0,
-    init: str = "cubic",
     progress: bool | None = None,
 ) -> Reconstruction:
-    """Reconstruct with GAP-TV.
+    """Reconstruct with GAP-TV (module docstring).
 
     Parameters
     ----------
     y : (H, W') array
         Measurement.
-    operator
-        Forward model (``forward``/``adjoint`` on torch tensors, ``expand``).
+    operator : physics.ForwardOperator
+        Forward model (non-negative entries).
     iterations : int
-        Maximum number of GAP iterations.
+        Most iterations (``'fista'``: it usually stops on ``tol`` first; ``'gap'``: exactly these).
+    tol : float
+        ``'fista'`` stops once two iterations in a row lower ``F`` by less than ``tol``
+        times ``F`` (a rejected step lowers it by 0), >= 0; 0: run ``iterations``.
     time_budget_s : float or None
-        Stop after this many seconds of iterating (> 0).
+        Stop after this many seconds of iterating (> 0); None: no wall-clock budget, so
+        the result does not depend on the machine's load.
     tv_weight : float
-        TV weight of the denoising step (video values in [0, 1]).
+        Weight of TV in ``F`` (video values in [0, 1]).
+    anchor_weight : float
+        Weight of the distance to the anchor video in ``F`` (>= 0; ``'fista'`` only).
+    anchor : {'expand', 'nni', 'linear', 'cubic', 'motion'}
+        The anchor ``c`` (:func:`initial_estimate`).
+    init : str or None
+        Start (same choices); None: the anchor (``'fista'``) or ``'cubic'`` (``'gap'``).
     tv_iterations : int
-        Chambolle iterations per denoising step.
+        Chambolle iterations of each TV proximal step.
     space_time : bool
         3-D TV (with the difference between frames) instead of 2-D TV per frame.
     temporal_weight : float
         Weight of the temporal difference in the space-time TV.
-    accelerate : bool
-        Accelerated GAP (residual fed back into the target).
-    step : float
-        Relaxation of the projection step, in (0, 2).
-    init : {'expand', 'nni', 'linear', 'cubic', 'motion'}
-        Starting estimate ('motion': :func:`reconstruct.motion.motion_compensated_interpolation`).
+    solver : {'fista', 'gap'}
+        Monotone FISTA on ``F`` (the default), or the published accelerated GAP.
+    accelerate, step : bool, float
+        ``'gap'`` only: residual fed back into the target; relaxation of the projection, in (0, 2).
     progress : bool or None
         tqdm bar; ``None``: when stderr is a terminal.
 
@@ -89,41 +117,112 @@ def gaptv(
     -------
     Reconstruction
         ``video`` (T, H, W); ``info``: ``final_loss`` (relative data residual
-        ``||y - A x|| / ||y||`` of the returned estimate), ``residual_history`` (after each iteration),
-        ``iterations``, ``train_seconds``, ``init_seconds``, ``inference_seconds`` (0: the
-        estimate is the video), ``seconds``.
+        ``||y - A x|| / ||y||`` of the returned video), ``residual_history`` and, for
+        ``'fista'``, ``objective_history`` (``F`` after each iteration, non-increasing),
+        ``iterations``, ``stopped_by`` (``'tolerance'``, ``'iterations'`` or
+        ``'time_budget'``), ``init_seconds`` (anchor and start), ``train_seconds``,
+        ``inference_seconds`` (0: the estimate is the video), ``seconds``.
     """
     start = time.perf_counter()
     y = operator.check_measurement(y)
     tv_weight = check_positive("tv_weight", tv_weight)
-    step = check_positive("step", step)
+    anchor_weight = check_positive("anchor_weight", anchor_weight, allow_zero=True)
+    tol = check_positive("tol", tol, allow_zero=True)
+    solver = check_choice("solver", solver, SOLVERS)
+    step = check_range("step", step, 1e-6, 2.0)
     loop = Iterations(iterations, time_budget_s, progress=progress, desc="gaptv")
-    x = torch.from_numpy(np.ascontiguousarray(initial_estimate(y, operator, init)))
+    check_choice("anchor", anchor, INITS)
+    init = (anchor if solver == "fista" else "cubic") if init is None else check_choice("init", init, INITS)
+    tv = {"n_iter": tv_iterations, "space_time": space_time, "temporal_weight": temporal_weight}
+    centre = None
+    if solver == "fista" and anchor_weight > 0:
+        centre = torch.from_numpy(np.ascontiguousarray(initial_estimate(y, operator, anchor)))
+    x = centre.clone() if centre is not None and init == anchor else torch.from_numpy(
+        np.ascontiguousarray(initial_estimate(y, operator, init)))
     init_seconds = time.perf_counter() - start
     target = torch.from_numpy(y)
     diag = operator.row_sums_AAt(target)
     inverse = torch.where(diag > 0, 1.0 / diag.clamp_min(1e-12), torch.zeros_like(diag))
-    y1 = torch.zeros_like(target)
     norm_y = float(torch.linalg.vector_norm(target)) or 1.0
-    history = []
     with torch.no_grad():
-        residual = target - operator.forward(x)
-        for _ in loop:
-            if accelerate:
-                y1 = y1 + residual
-                residual = y1 - (target - residual)
-            x = x + step * operator.adjoint(residual * inverse)
-            x = denoise_tv(x, tv_weight, n_iter=tv_iterations, space_time=space_time, temporal_weight=temporal_weight)
-            residual = target - operator.forward(x)  # also the next iteration's
-            history.append(float(torch.linalg.vector_norm(residual)) / norm_y)
-            loop.report(history[-1])
+        if solver == "fista":
+            x, residuals, objectives, stopped = _fista(x, operator, target, inverse, centre, anchor_weight,
+                                                       tv_weight, tv, tol, loop)
+        else:
+            x, residuals, stopped = _gap(x, operator, target, inverse, tv_weight, tv, accelerate, step, loop)
+            objectives = None
     info = {
-        "final_loss": history[-1] if history else float("nan"),
-        "residual_history": history,
+        "final_loss": residuals[-1] / norm_y if residuals else float("nan"),
+        "residual_history": [r / norm_y for r in residuals],
         "iterations": loop.count,
+        "stopped_by": stopped,
         "train_seconds": loop.seconds,
         "init_seconds": init_seconds,
         "inference_seconds": 0.0,
         "seconds": time.perf_counter() - start,
     }
+    if objectives is not None:
+        info["objective_history"] = objectives
     return Reconstruction(x.numpy().astype(np.float32), info)
+
+
+def _fista(x, operator, target, inverse, centre, anchor_weight, tv_weight, tv, tol, loop):
+    """Monotone FISTA on F; returns the minimiser found, the residual norms, F after each iteration, the stop."""
+    lipschitz = 1.0 + anchor_weight
+
+    def objective(v, Av):
+        r = target - Av
+        value = 0.5 * float((r * r * inverse).sum()) + tv_weight * tv_norm(v, space_time=tv["space_time"],
+                                                                           temporal_weight=tv["temporal_weight"])
+        if centre is not None:
+            value += 0.5 * anchor_weight * float(((v - centre) ** 2).sum())
+        return value, float(torch.linalg.vector_norm(r))
+
+    Ax = operator.forward(x)
+    best, _ = objective(x, Ax)
+    t, v, Av = 1.0, x, Ax
+    dual = tv_dual(x, space_time=tv["space_time"])
+    residuals, objectives, converged, small = [], [], False, 0
+    for _ in loop:
+        gradient = operator.adjoint((Av - target) * inverse)
+        if centre is not None:
+            gradient = gradient + anchor_weight * (v - centre)
+        z = denoise_tv(v - gradient / lipschitz, tv_weight / lipschitz, dual=dual, **tv)
+        Az = operator.forward(z)
+        value, residual = objective(z, Az)
+        previous = best
+        if value <= best:
+            t_next = 0.5 * (1.0 + (1.0 + 4.0 * t * t) ** 0.5)
+            v = z + ((t - 1.0) / t_next) * (z - x)
+            Av = Az + ((t - 1.0) / t_next) * (Az - Ax)
+            x, Ax, t, best = z, Az, t_next, value
+        else:  # monotone: keep x and restart the momentum from it (O'Donoghue & Candes, 2015)
+            t, v, Av = 1.0, x, Ax
+            residual = float(torch.linalg.vector_norm(target - Ax))
+        residuals.append(residual)
+        objectives.append(best)
+        loop.report(best)
+        # Two iterations in a row that lower F by less than tol (a rejected step lowers it by 0):
+        # converged to the accuracy of the TV step.
+        small = small + 1 if previous - best < tol * abs(previous) else 0
+        if tol > 0 and small == 2:
+            converged = True
+            break
+    return x, residuals, objectives, "tolerance" if converged else loop.stopped_by
+
+
+def _gap(x, operator, target, inverse, tv_weight, tv, accelerate, step, loop):
+    """The published accelerated GAP-TV; returns the last estimate, the residual norms, the stop."""
+    y1 = torch.zeros_like(target)
+    residuals = []
+    residual = target - operator.forward(x)
+    for _ in loop:
+        if accelerate:
+            y1 = y1 + residual
+            residual = y1 - (target - residual)
+        x = x + step * operator.adjoint(residual * inverse)
+        x = denoise_tv(x, tv_weight, **tv)
+        residual = target - operator.forward(x)  # also the next iteration's
+        residuals.append(float(torch.linalg.vector_norm(residual)))
+        loop.report(residuals[-1])
+    return x, residuals, loop.stopped_by

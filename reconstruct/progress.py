@@ -75,12 +75,21 @@ class Iterations:
             for i in range(self.iterations):
                 if self.time_budget_s is not None and time.perf_counter() - start >= self.time_budget_s:
                     break
+                self.count = i + 1  # counted when it starts, so a caller's break keeps it
                 yield i
-                self.count = i + 1
-                self.seconds = time.perf_counter() - start
                 self._bar.update(1)
         finally:
+            self.seconds = time.perf_counter() - start
             self._bar.close()
+
+    @property
+    def stopped_by(self) -> str:
+        """Why the loop ended: ``'iterations'``, ``'time_budget'``, or ``'caller'`` (it broke out itself)."""
+        if self.count >= self.iterations:
+            return "iterations"
+        if self.time_budget_s is not None and self.seconds >= self.time_budget_s:
+            return "time_budget"
+        return "caller"
 
     def fraction_done(self, i: int) -> float:
         """Share of the run spent before step ``i``: of the iterations or of the time budget, the larger."""

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from physics._validate import check_int, check_positive
+from physics._validate import ParameterError, check_int, check_positive
 
 
 def _gradient(
@@ -53,8 +53,8 @@ def _magnitude(g: torch.Tensor) -> torch.Tensor:
 
 
 def tv_norm(video, *, space_time: bool = False, temporal_weight: float = 1.0) -> float:
-    """Isotropic TV of ``video`` (T, H, W): the sum over voxels of the gradient magnitude."""
-    u = torch.as_tensor(np.asarray(video, dtype=np.float32))
+    """Isotropic TV of ``video`` (T, H, W), array or tensor: the sum over voxels of the gradient magnitude."""
+    u = video if isinstance(video, torch.Tensor) else torch.as_tensor(np.asarray(video, dtype=np.float32))
     axes, scales = _axes(space_time, temporal_weight)
     return float(_magnitude(_gradient(u, axes, scales)).sum())
 
@@ -65,7 +65,13 @@ def _axes(space_time: bool, temporal_weight: float) -> tuple[tuple[int, ...], tu
     return (1, 2), (1.0, 1.0)
 
 
-def denoise_tv(video, weight: float, *, n_iter: int = 5, space_time: bool = False, temporal_weight: float = 1.0):
+def tv_dual(video: torch.Tensor, *, space_time: bool = False) -> torch.Tensor:
+    """A zero dual variable for :func:`denoise_tv` of videos shaped like ``video`` (T, H, W)."""
+    return video.new_zeros((3 if space_time else 2,) + tuple(video.shape))
+
+
+def denoise_tv(video, weight: float, *, n_iter: int = 5, space_time: bool = False, temporal_weight: float = 1.0,
+               dual: torch.Tensor | None = None):
     """Chambolle TV denoising of a video.
 
     Solves ``min_u ||u - f||^2 / 2 + weight * TV(u)`` approximately.
@@ -82,6 +88,11 @@ def denoise_tv(video, weight: float, *, n_iter: int = 5, space_time: bool = Fals
         Include the difference between consecutive frames.
     temporal_weight : float
         Scale of the temporal difference relative to the spatial ones (> 0).
+    dual : (A, T, H, W) tensor or None
+        Chambolle's dual variable to start from and update in place (``A`` = 3 with
+        ``space_time``, else 2), from :func:`tv_dual`: a sequence of denoisings of slowly
+        changing videos with one weight (a proximal method's steps) then refines one
+        solution instead of restarting from zero each time. None: start from zero.
 
     Returns
     -------
@@ -94,12 +105,14 @@ def denoise_tv(video, weight: float, *, n_iter: int = 5, space_time: bool = Fals
     f = video if is_tensor else torch.as_tensor(np.asarray(video, dtype=np.float32))
     axes, scales = _axes(space_time, temporal_weight)
     tau = 1.0 / (2.0 * len(axes))
-    p = f.new_zeros((len(axes),) + f.shape)
+    p = f.new_zeros((len(axes),) + f.shape) if dual is None else dual
+    if p.shape != (len(axes),) + f.shape:
+        raise ParameterError("dual", tuple(p.shape), f"shape {(len(axes),) + tuple(f.shape)} (tv_dual)")
     g = torch.zeros_like(p)
     out = f
     with torch.no_grad():
         for i in range(n_iter):
-            if i > 0:
+            if i > 0 or dual is not None:
                 out = f + _neg_divergence(p, axes, scales)
             _gradient(out, axes, scales, out=g)
             p.add_(g, alpha=-tau).div_(_magnitude(g).mul_(tau / weight).add_(1.0))

@@ -1,4 +1,4 @@
-"""Scene registry: procedural scenes by name, video files by path, one entry point."""
+"""Scene registry: procedural scenes by name, dataset videos (``cacti:drop40``), video files by path."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import numpy as np
 from physics._validate import ParameterError, check_int
 
 from . import procedural
+from .data import DATASETS, data_path, is_data_name
 from .loaders import FRAME_SUFFIXES, VIDEO_SUFFIXES, load_video
 
 #: Name -> generator ``(size, frames, *, seed=0, **options) -> (T, H, W) float32``.
@@ -26,8 +27,8 @@ _PATH_SUFFIXES = {".mat", ".npy", *VIDEO_SUFFIXES, *FRAME_SUFFIXES}
 
 
 def list_scenes() -> list[str]:
-    """Names of the procedural scenes, sorted."""
-    return sorted(SCENES)
+    """Names of the procedural scenes and of the dataset videos (``cacti:drop40``, ...), sorted."""
+    return sorted(SCENES) + sorted(f"{d}:{v}" for d, dataset in DATASETS.items() for v in dataset.files)
 
 
 def _looks_like_path(text: str) -> bool:
@@ -43,7 +44,9 @@ def load_scene(
     Parameters
     ----------
     name_or_path : str or path-like
-        A name from :func:`list_scenes`, or a path accepted by :func:`scenes.load_video`.
+        A name from :func:`list_scenes` (a procedural scene, or a dataset video such as
+        ``"cacti:drop40"``, see :mod:`scenes.data`), or a path accepted by
+        :func:`scenes.load_video`.
     size : (H, W), int or str such as ``"256x256"``
         Frame size in pixels; required for procedural scenes, ``None`` keeps a file's size.
     frames : int
@@ -69,6 +72,8 @@ def load_scene(
         return generator(size, frames, seed=check_int("seed", seed), **options)
     if not isinstance(name_or_path, (str, Path)):
         raise ParameterError("name_or_path", name_or_path, "expected a scene name or a path")
+    if is_data_name(name_or_path):
+        return load_video(data_path(name_or_path), size=size, frames=frames, **options)
     if not _looks_like_path(str(name_or_path)):
         raise ParameterError(
             "scene",

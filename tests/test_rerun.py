@@ -3,10 +3,10 @@
 import json
 import math
 import textwrap
+import tomllib
 
 import numpy as np
 import pytest
-import tomllib
 
 import reconstruct
 from optics_sim.cli import main

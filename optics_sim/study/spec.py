@@ -12,11 +12,10 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import tomllib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import tomllib
 
 from physics._validate import ParameterError, check_choice, check_int
 
@@ -297,6 +296,10 @@ def _parse_scenes(entries, root: Path) -> tuple[str, ...]:
     for k, entry in enumerate(_expect("scenes", entries, list, "a list of scene names or video paths")):
         _expect(f"scenes[{k}]", entry, str, "a scene name or a video path")
         if entry in scenes.SCENES:
+            out.append(entry)
+            continue
+        if scenes.data.is_data_name(entry):
+            scenes.data.data_path(entry)  # fetched or copied: else an error saying how to get it
             out.append(entry)
             continue
         path = Path(entry) if Path(entry).is_absolute() else root / entry

@@ -229,7 +229,7 @@ def reconstruct_from_samples(
     -------
     Reconstruction
         ``info``: ``final_loss`` (last minibatch loss), ``sample_loss`` (the loss over
-        all samples after training), ``iterations``, ``train_seconds``,
+        all samples after training), ``iterations``, ``stopped_by``, ``train_seconds``,
         ``coordinate_seconds`` (computing ``coordinates``), ``inference_seconds``,
         ``seconds``, ``parameters``, ``samples``.
     """
@@ -268,6 +268,7 @@ def reconstruct_from_samples(
         "final_loss": loop.loss,
         "sample_loss": sample_loss,
         "iterations": loop.count,
+        "stopped_by": loop.stopped_by,
         "train_seconds": loop.seconds,
         "coordinate_seconds": coordinate_seconds,
         "inference_seconds": inference_seconds,

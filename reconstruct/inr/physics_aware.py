@@ -49,8 +49,8 @@ def inr_physics(
     y,
     operator,
     *,
-    time_budget_s: float | None = 30.0,
-    iterations: int = 100_000,
+    iterations: int = 2800,
+    time_budget_s: float | None = None,
     batch_size: int = 2048,
     lr: float = 5e-4,
     lr_final: float = 5e-5,
@@ -74,11 +74,14 @@ def inr_physics(
     operator
         Forward model with ``video_shape``, ``measurement_shape``, ``forward`` and
         ``adjoint`` on torch tensors (non-negative entries), and ``expand``.
-    time_budget_s : float or None
-        Training budget in seconds (> 0); ``None``: run ``iterations`` steps (only then
-        do seeded runs repeat bit for bit).
     iterations : int
-        Maximum number of Adam steps.
+        Adam steps, warm start and measurement fit together (the default 2800: what a
+        30 s budget bought on an idle 2-core CPU at 256 x 256 x 31, 2465-2890 measured).
+    time_budget_s : float or None
+        Optional wall-clock budget in seconds (> 0; ``inf``: none), shared as
+        ``warm_start`` says; the result then depends on the machine's load
+        (``info['stopped_by']``). None (default): the steps alone, so seeded runs repeat
+        bit for bit.
     batch_size : int
         Samples (warm start) or support voxels (measurement fit) per step.
     lr, lr_final : float
@@ -111,7 +114,7 @@ def inr_physics(
         ``info``: ``final_loss`` (relative residual ``||A x - y|| / ||y||`` at the last
         projection),
         ``relative_residual`` (``||A x - y|| / ||y||`` of the returned video),
-        ``iterations``, ``train_seconds``, ``coordinate_seconds`` (the motion
+        ``iterations``, ``stopped_by``, ``train_seconds``, ``coordinate_seconds`` (the motion
         estimate), ``inference_seconds``, ``seconds``, ``support``.
     """
     start = time.perf_counter()
@@ -194,6 +197,7 @@ def inr_physics(
         "final_loss": loop.loss,
         "relative_residual": float(np.linalg.norm(residual) / (np.linalg.norm(y) or 1.0)),
         "iterations": loop.count + (warm.count if warm else 0),
+        "stopped_by": loop.stopped_by,
         "warm_start_iterations": warm.count if warm else 0,
         "train_seconds": loop.seconds + (warm.seconds if warm else 0.0),
         "coordinate_seconds": coordinate_seconds,

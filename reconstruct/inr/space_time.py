@@ -3,8 +3,11 @@
 A SIREN of 4 hidden layers x 256 (the paper's size) with a lower first-layer frequency
 (``omega_0 = 20``: the samples of one frame are ~sqrt(T) pixels apart, so the field
 must stay smooth in space between them), bfloat16 hidden layers, Adam on minibatches of
-2048 samples (within a time budget many small steps beat few large ones), the learning
-rate decaying from 5e-4 to 5e-5 over the budget, L1 loss.
+2048 samples (for a given CPU time many small steps beat few large ones), the learning
+rate decaying from 5e-4 to 5e-5 over the run, L1 loss. The default 2400 steps are what
+a 30 s budget bought on an idle 2-core CPU (2358-2529 on the CACTI videos at T = 31,
+measured); counted in steps, the result depends on the seed only, not on the machine's
+load.
 
 Its input is not the voxel grid but motion-compensated coordinates
 (:mod:`reconstruct.inr.coordinates`). The measurements that chose these settings are in
@@ -23,8 +26,8 @@ def inr(
     y,
     operator,
     *,
-    time_budget_s: float | None = 30.0,
-    iterations: int = 100_000,
+    iterations: int = 2400,
+    time_budget_s: float | None = None,
     motion: bool = True,
     time_scale: float = 0.1,
     motion_passes: int = 2,
@@ -45,12 +48,13 @@ def inr(
         Measurement.
     operator
         Forward model with ``expand``.
-    time_budget_s : float or None
-        Training budget in seconds (> 0); ``None``: run ``iterations`` steps. With a
-        budget the learning-rate schedule follows elapsed time, so only runs with
-        ``time_budget_s=None`` repeat bit for bit.
     iterations : int
-        Maximum number of Adam steps.
+        Adam steps (the learning rate decays over them).
+    time_budget_s : float or None
+        Optional wall-clock budget for the training, in seconds (> 0; ``inf``: none):
+        it then stops at whichever of the two ends first and the learning-rate schedule
+        follows the elapsed time, so the result depends on the machine's load
+        (``info['stopped_by']`` says which). None (default): the steps alone.
     motion : bool
         Motion-compensated coordinates (:func:`reconstruct.inr.coordinates.motion_coordinates`); ``False``: the
         voxel grid ``(t, r, c)``.
@@ -72,7 +76,7 @@ def inr(
     -------
     Reconstruction
         See :func:`reconstruct.inr.fitting.reconstruct_from_samples`; the motion estimate's time
-        is ``info['coordinate_seconds']``, outside the training budget.
+        is ``info['coordinate_seconds']``, apart from the training.
     """
     return reconstruct_from_samples(
         y,

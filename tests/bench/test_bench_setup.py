@@ -1,9 +1,9 @@
 """The bench's derived settings: computed from one source, stored once, contradictions refused."""
 
 import dataclasses
+import tomllib
 
 import pytest
-import tomllib
 
 from optics_sim.bench import QUALITIES, effective_setup
 from optics_sim.cli import main

@@ -62,3 +62,22 @@ def test_seeded_runs_are_identical(method):
     if method != "gaptv":
         options["seed"] = 4
         assert not np.array_equal(a, reconstruct(y, operator, method, **options).video)
+
+
+@pytest.mark.parametrize("method", ["inr", "inr-physics", "gaptv", "motion"])
+def test_default_budgets_give_the_same_output_under_a_cpu_hog(method):
+    """Defaults stop on steps or convergence, never on the clock: a busy machine changes nothing."""
+    import subprocess
+    import sys
+
+    _, operator, y = setup("spca", T=4, size=16)
+    options = {"iterations": 40} if method.startswith("inr") else {}  # the default stop rule, shorter
+    quiet = reconstruct(y, operator, method, **options)
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(3)]
+    try:
+        busy = reconstruct(y, operator, method, **options)
+    finally:
+        for hog in hogs:
+            hog.kill()
+    assert np.array_equal(quiet.video, busy.video)
+    assert quiet.info.get("stopped_by", "iterations") in ("iterations", "tolerance")

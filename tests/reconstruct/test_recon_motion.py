@@ -76,13 +76,14 @@ def test_static_content_stays_static_with_subpixel_refinement():
     assert np.all(velocity == 0)
 
 
-def test_gaptv_from_the_motion_estimate_improves_on_it():
+def test_gaptv_anchored_on_the_motion_estimate_fits_the_data_better():
     video = texture_video(10, 48, VELOCITY, seed=1)
     operator, y, samples = spca_case(video)
     start, _ = motion_compensated_interpolation(samples)
-    out = reconstruct(y, operator, "gaptv", init="motion", progress=False).video
+    # a fine texture: little TV, so that the data term, not the prior, moves the anchor
+    out = reconstruct(y, operator, "gaptv", anchor="motion", tv_weight=0.002, progress=False).video
     residual = np.linalg.norm(operator.forward(out) - y)
-    assert residual < np.linalg.norm(operator.forward(start) - y)
+    assert residual < 0.5 * np.linalg.norm(operator.forward(start) - y)
 
 
 def test_blocks_follow_the_block_size_when_it_does_not_divide_the_image():

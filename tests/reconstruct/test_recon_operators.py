@@ -11,8 +11,11 @@ def test_gaptv_on_a_blurred_operator():
     video, streak, _ = setup("random", T=4, size=16)
     operator = BlurredStreak(streak)
     y = operator.forward(video)
-    out = reconstruct(y, operator, "gaptv", init="expand", iterations=30, progress=False)
-    assert out.info["residual_history"][-1] < 0.5 * out.info["residual_history"][0]
+    start = operator.expand(y).values
+    out = reconstruct(y, operator, "gaptv", init="expand", iterations=30, tol=0, progress=False)
+    start_residual = np.linalg.norm(operator.forward(start) - y) / np.linalg.norm(y)
+    assert out.info["final_loss"] < 0.7 * start_residual
+    assert np.all(np.diff(out.info["objective_history"]) <= 0)
 
 
 def test_physics_inr_on_a_blurred_operator():

@@ -12,8 +12,6 @@ import scipy.io
 
 from scenes import SceneError, fit_size, load_video, loaders
 
-CACTI = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "cacti"
-
 
 @pytest.fixture
 def video_u8() -> np.ndarray:
@@ -192,10 +190,8 @@ def test_fit_size_resizes_after_cropping_to_the_aspect_ratio():
     assert out[0, 3, 0] > 0.2 and out[0, 3, -1] < 0.8  # the sides were cropped away
 
 
-def test_shared_benchmark_video():
-    path = CACTI / "drop40.mat"
-    if not path.is_file():
-        pytest.skip(f"shared benchmark videos not found at {CACTI.resolve()}")
+def test_cacti_benchmark_video(cacti_dir):
+    path = cacti_dir / "drop40.mat"
     video = load_video(path, frames=8, start=4)
     raw = scipy.io.loadmat(path)["orig"]
     np.testing.assert_allclose(video, np.moveaxis(raw[:, :, 4:12], -1, 0) / 255.0, atol=1e-6)

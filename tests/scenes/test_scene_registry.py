@@ -16,7 +16,7 @@ def test_list_scenes_has_the_required_ones():
     assert {"fan", "spinner", "lightning", "bars", "moving_disc", "static_blocks"} <= set(
         list_scenes()
     )
-    assert list_scenes() == sorted(SCENES)
+    assert list_scenes()[: len(SCENES)] == sorted(SCENES) and "cacti:traffic48" in list_scenes()
 
 
 def test_name_dispatches_to_the_generator():
@@ -56,3 +56,36 @@ def test_scenes_imports_nothing_of_ours():
                 names = [node.module or ""]
             for name in names:
                 assert name.split(".")[0] not in {"optics_sim", "reconstruct"}, source.name
+
+
+def test_dataset_videos_are_scenes(cacti_dir):
+    from scenes.data import verify
+
+    assert "cacti:drop40" in list_scenes()
+    assert set(verify("cacti")) == {"drop40", "runner40", "traffic48"}
+    video = load_scene("cacti:drop40", size=32, frames=4)
+    assert video.shape == (4, 32, 32)
+
+
+def test_a_missing_dataset_says_how_to_get_it(tmp_path, monkeypatch):
+    monkeypatch.setenv("COSUP_DATA", str(tmp_path))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    with pytest.raises(SceneError, match="optics-sim data fetch cacti"):
+        load_scene("cacti:drop40", size=8, frames=2)
+    with pytest.raises(SceneError, match="cacti:drop40"):
+        load_scene("cacti:nothing", size=8, frames=2)
+
+
+def test_fetch_checks_the_pinned_hash(tmp_path, monkeypatch):
+    """A download whose bytes differ from the pinned SHA-256 is refused and not kept."""
+    import io
+    import urllib.request
+
+    from scenes import data
+
+    monkeypatch.setenv("COSUP_DATA", str(tmp_path / "none"))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.setattr(urllib.request, "urlopen", lambda url, timeout: io.BytesIO(b"not the video"))
+    with pytest.raises(SceneError, match="SHA-256"):
+        data.fetch("cacti", log=lambda _msg: None)
+    assert not list((tmp_path / "cache").rglob("*.mat")) and not list((tmp_path / "cache").rglob(".*part"))

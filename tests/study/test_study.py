@@ -8,6 +8,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from datasets import cacti_available
 
 from optics_sim.cache import artifact_cache
 from optics_sim.config import config_hash
@@ -308,6 +309,6 @@ def test_plots_show_the_mean_over_repeats(tmp_path):
 @pytest.mark.parametrize("path", sorted((Path(__file__).parents[2] / "docs" / "studies").glob("*.toml")),
                          ids=lambda p: p.name)
 def test_shipped_example_studies_validate(path):
-    if "shared/data" in path.read_text() and not (Path(__file__).parents[3] / "shared" / "data").is_dir():
-        pytest.skip("the study reads the shared videos, and ../shared/data is absent")
+    if "cacti:" in path.read_text() and not cacti_available():
+        pytest.skip("the study reads the CACTI videos, which are not at hand")
     assert load_study(path).points()
