@@ -38,14 +38,16 @@ from physics import StreakOperator
 from reconstruct import reconstruct, video_metrics
 from scenes import load_scene
 
-METHODS = ["nni", "linear", "cubic", "motion", "gaptv", "gaptv-motion", "inr-paper", "inr", "inr-physics"]
+METHODS = ["nni", "linear", "cubic", "motion", "gaptv-published", "gaptv", "gaptv-motion", "inr-paper", "inr",
+           "inr-physics"]
 LABELS = {
     "nni": "NNI",
     "linear": "linear",
     "cubic": "cubic",
     "motion": "motion-comp.",
+    "gaptv-published": "GAP-TV as published (8 it.)",
     "gaptv": "GAP-TV",
-    "gaptv-motion": "GAP-TV, motion init",
+    "gaptv-motion": "GAP-TV, motion anchor",
     "inr-paper": "INR-paper",
     "inr": "INR",
     "inr-physics": "INR-physics",
@@ -53,19 +55,22 @@ LABELS = {
 VIDEOS = ["drop40", "runner40", "traffic48"]
 MASKS = ["random", "spca"]
 TS = [16, 25, 31]
-ITERATIVE = {"gaptv", "gaptv-motion", "inr-paper", "inr", "inr-physics"}
+ITERATIVE = {"gaptv", "gaptv-motion", "gaptv-published", "inr-paper", "inr", "inr-physics"}
 # Table rows that are a registered method with other options.
-VARIANTS = {"gaptv-motion": ("gaptv", {"init": "motion"})}
+VARIANTS = {
+    "gaptv-motion": ("gaptv", {"anchor": "motion"}),
+    "gaptv-published": ("gaptv", {"solver": "gap", "iterations": 8}),
+}
 # The paper's Table 1 (its 10 videos): PSNR dB, SSIM by (method, CA, T).
 PAPER = {
     ("nni", "random"): [(28.03, 0.85), (26.17, 0.82), (26.19, 0.81)],
     ("nni", "spca"): [(28.83, 0.86), (27.48, 0.84), (25.97, 0.81)],
-    ("gaptv", "random"): [(28.61, 0.87), (26.68, 0.82), (26.58, 0.81)],
-    ("gaptv", "spca"): [(29.11, 0.87), (27.81, 0.84), (26.28, 0.81)],
+    ("gaptv-published", "random"): [(28.61, 0.87), (26.68, 0.82), (26.58, 0.81)],
+    ("gaptv-published", "spca"): [(29.11, 0.87), (27.81, 0.84), (26.28, 0.81)],
     ("inr-paper", "random"): [(26.44, 0.85), (25.30, 0.79), (25.63, 0.80)],
     ("inr-paper", "spca"): [(26.74, 0.85), (26.25, 0.82), (25.57, 0.78)],
 }
-PAPER_SECONDS = {"gaptv": [79, 142, 162], "inr-paper": [6.2, 6.1, 6.1]}
+PAPER_SECONDS = {"gaptv-published": [79, 142, 162], "inr-paper": [6.2, 6.1, 6.1]}
 
 
 def run_case(video: np.ndarray, kind: str, method: str, options: dict) -> dict:
@@ -99,7 +104,7 @@ def method_options(method: str, args) -> dict:
     if method == "inr-paper":
         options["time_budget_s"] = args.paper_budget_s
         options["batch_size"] = args.paper_batch
-    if method in ("gaptv", "gaptv-motion") and args.gaptv_budget_s is not None:
+    if method in ("gaptv", "gaptv-motion", "gaptv-published") and args.gaptv_budget_s is not None:
         options["time_budget_s"] = args.gaptv_budget_s
     return options
 
@@ -189,7 +194,10 @@ def main(argv=None) -> None:
     parser.add_argument("--T", default=",".join(map(str, TS)))
     parser.add_argument("--masks", default=",".join(MASKS))
     parser.add_argument(
-        "--budget-s", type=float, default=None, help="training budget of inr and inr-physics (default: their own, 30 s)"
+        "--budget-s",
+        type=float,
+        default=None,
+        help="optional training budget of inr and inr-physics (default: none, their iterations)",
     )
     parser.add_argument(
         "--paper-budget-s",

@@ -47,18 +47,32 @@ def comparison_figure(
 
 
 def image_figure(
-    path: str | Path, image: np.ndarray, *, title: str = "", cmap: str = "gray", colorbar: bool = False
+    path: str | Path,
+    image: np.ndarray,
+    *,
+    title: str = "",
+    cmap: str = "gray",
+    colorbar: bool = False,
+    axes: tuple[str, str] | None = None,
+    colorbar_label: str = "",
 ) -> Path:
-    """One image with a title (a measurement, a mask's coverage map)."""
+    """One image with a title (a measurement, a mask's coverage map, a raw frame).
+
+    ``axes``: labels of the (x, y) axes, drawn with pixel ticks; None: no axes.
+    """
     plt = _pyplot()
     h, w = image.shape
     fig, ax = plt.subplots(figsize=(min(10.0, 2.0 + 6.0 * w / max(h, w)), min(8.0, 1.0 + 6.0 * h / max(h, w))))
     im = ax.imshow(image, cmap=cmap, interpolation="nearest")
     ax.set_title(title, fontsize=10)
-    ax.set_xticks([])
-    ax.set_yticks([])
+    if axes is None:
+        ax.set_xticks([])
+        ax.set_yticks([])
+    else:
+        ax.set_xlabel(axes[0], fontsize=9)
+        ax.set_ylabel(axes[1], fontsize=9)
     if colorbar:
-        fig.colorbar(im, ax=ax, fraction=0.046)
+        fig.colorbar(im, ax=ax, fraction=0.046, label=colorbar_label)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format=Path(path).suffix.lstrip(".") or "png")

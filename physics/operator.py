@@ -125,8 +125,18 @@ class ForwardOperator:
         return self._adjoint(y)
 
     def known(self) -> np.ndarray:
-        """Open voxels of the mask in every frame, (T, H, W) bool: where :meth:`expand` puts samples."""
-        return np.broadcast_to(self.mask > 0, self.video_shape).copy()
+        """Where :meth:`expand` puts samples, (T, H, W) bool: open voxels of the mask that reach the measurement."""
+        reach = np.asarray(self.adjoint(np.ones(self.measurement_shape, np.float32))) > 0
+        return np.broadcast_to(self.mask > 0, self.video_shape) & reach
+
+    def subset(self, keep) -> ForwardOperator:
+        """This operator seen through the measurement pixels where ``keep`` (rows, cols) is true.
+
+        ``diag(keep) A``: the other pixels are held out (a validation split,
+        :mod:`reconstruct.holdout`) or dead. Subclasses return an exact, fast version of
+        themselves; the default wraps any operator (:class:`PixelSubset`).
+        """
+        return PixelSubset(self, keep)
 
     def row_sums_AAt(self, reference=None):
         """``A A^T 1``, the row sums of ``A A^T`` on the measurement grid, (rows, cols).
@@ -143,8 +153,7 @@ class ForwardOperator:
 
     def support(self) -> np.ndarray:
         """Flat indices (C order) of the voxels that reach the measurement (``A^T 1 > 0``)."""
-        ones = np.ones(self.measurement_shape, np.float32)
-        return np.flatnonzero(np.asarray(self.adjoint(ones)).ravel() > 0)
+        return np.flatnonzero(self.known().ravel())
 
     def check_measurement(self, y) -> np.ndarray:
         """Return ``y`` as float32 after checking it is finite and fits this operator.
@@ -201,3 +210,32 @@ class ForwardOperator:
         lhs = np.vdot(np.asarray(ax, np.float64), y)
         rhs = np.vdot(x.astype(np.float64), np.asarray(aty, np.float64))
         return float(abs(lhs - rhs) / max(np.linalg.norm(ax) * np.linalg.norm(y), 1e-300))
+
+
+def check_keep(keep, shape) -> np.ndarray:
+    """``keep`` as a (rows, cols) float32 0/1 array of the measurement ``shape``, else a ParameterError."""
+    keep = check_array("keep", keep, ndim=2)
+    if keep.shape != tuple(shape):
+        raise ParameterError("keep", keep, f"a mask of the measurement's shape {tuple(shape)}")
+    return (keep > 0).astype(np.float32)
+
+
+class PixelSubset(ForwardOperator):
+    """Any operator restricted to the measurement pixels where ``keep`` is true: ``diag(keep) A``.
+
+    Its :meth:`expand` is the base class's least squares over the kept pixels; a voxel is
+    known where it still reaches a kept pixel.
+    """
+
+    def __init__(self, operator: ForwardOperator, keep):
+        self.parent = operator
+        self.keep = check_keep(keep, operator.measurement_shape)
+        self.mask, self.T = operator.mask, operator.T
+        self.video_shape, self.measurement_shape = operator.video_shape, operator.measurement_shape
+
+    def _forward(self, x):
+        return like(self.keep, x) * self.parent.forward(x)
+
+    def _adjoint(self, y):
+        return self.parent.adjoint(like(self.keep, y) * y)
+

@@ -12,6 +12,7 @@ numpy and (differentiable) torch.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._validate import ParameterError, check_array, check_int
-from .operator import ForwardOperator, is_numpy, like
+from .operator import ForwardOperator, check_keep, is_numpy, like
 
 
 def _as_torch_csr(matrix: sp.csr_matrix):
@@ -260,6 +261,13 @@ class SensorGridOperator(ForwardOperator):
         if self._torch is None:
             self._torch = (_as_torch_csr(self.sampling), _as_torch_csr(self.sampling.T.tocsr()))
         return tuple(m.to(reference.device, reference.dtype) for m in self._torch)
+
+    def subset(self, keep) -> SensorGridOperator:
+        """The same model with the pixels where ``keep`` is false given no response (gain 0)."""
+        keep = check_keep(keep, self.measurement_shape)
+        restricted = copy.copy(self)
+        restricted.gain = keep if self.gain is None else keep * self.gain
+        return restricted
 
     def _restricted(self, cols: np.ndarray):
         """``A`` and ``A^T`` restricted to the voxels ``cols``, on the sampling matrix's columns directly."""

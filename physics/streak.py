@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._validate import ParameterError, check_array, check_int
-from .operator import ForwardOperator, is_numpy, like
+from .operator import ForwardOperator, check_keep, is_numpy, like
 from .samples import Samples
 
 
@@ -27,13 +27,15 @@ class StreakOperator(ForwardOperator):
         Number of frames.
     shear_px : int
         Columns moved per frame (the paper: 1).
+    pixel_weight : (H, W') array, optional
+        Response of each sensor pixel (>= 0; 0: a dead or held-out pixel); default 1.
 
     Notes
     -----
     Shapes: video ``(T, H, W)``; measurement ``(H, W + (T - 1) * shear_px)``.
     """
 
-    def __init__(self, mask, T: int, shear_px: int = 1):
+    def __init__(self, mask, T: int, shear_px: int = 1, *, pixel_weight=None):
         mask = check_array("mask", mask, ndim=2).astype(np.float32)
         if mask.min(initial=0.0) < 0:
             raise ParameterError("mask", mask, "transmission must be >= 0")
@@ -43,6 +45,12 @@ class StreakOperator(ForwardOperator):
         H, W = mask.shape
         self.video_shape = (self.T, H, W)
         self.measurement_shape = (H, W + (self.T - 1) * self.shear_px)
+        self.pixel_weight = None
+        if pixel_weight is not None:
+            weight = check_array("pixel_weight", pixel_weight, ndim=2).astype(np.float32)
+            if weight.shape != self.measurement_shape or weight.min(initial=0.0) < 0:
+                raise ParameterError("pixel_weight", weight, f"weights >= 0 of shape {self.measurement_shape}")
+            self.pixel_weight = weight
 
     def _forward(self, x):
         C = like(self.mask, x)
@@ -54,9 +62,11 @@ class StreakOperator(ForwardOperator):
         for k in range(self.T):
             a = k * self.shear_px
             y[:, a : a + W] = y[:, a : a + W] + x[k] * C
-        return y
+        return y if self.pixel_weight is None else y * like(self.pixel_weight, y)
 
     def _adjoint(self, y):
+        if self.pixel_weight is not None:
+            y = y * like(self.pixel_weight, y)
         C = like(self.mask, y)
         W = self.mask.shape[1]
         slices = [y[:, k * self.shear_px : k * self.shear_px + W] * C for k in range(self.T)]
@@ -78,3 +88,9 @@ class StreakOperator(ForwardOperator):
         weight = self.row_sums_AAt()
         normalised = np.divide(y, weight, out=np.zeros(y.shape, np.float32), where=weight > 0)
         return Samples(values=self.adjoint(normalised.astype(np.float32)), known=self.known())
+
+    def subset(self, keep) -> StreakOperator:
+        """Eq. 1 through the pixels where ``keep`` is true (their weights times ``keep``), exactly."""
+        keep = check_keep(keep, self.measurement_shape)
+        weight = keep if self.pixel_weight is None else keep * self.pixel_weight
+        return StreakOperator(self.mask, self.T, self.shear_px, pixel_weight=weight)

@@ -48,6 +48,7 @@ METHODS: dict[str, str | Method] = {
     "inr-paper": "reconstruct.inr.paper:inr_paper",
     "inr": "reconstruct.inr.space_time:inr",
     "inr-physics": "reconstruct.inr.physics_aware:inr_physics",
+    "auto": "reconstruct.auto:auto",
 }
 """Method name -> the function, or ``"module:function"`` until it is first used."""
 

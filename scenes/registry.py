@@ -9,7 +9,7 @@ import numpy as np
 
 from physics._validate import ParameterError, check_int
 
-from . import procedural
+from . import photo, procedural
 from .data import DATASETS, data_path, is_data_name
 from .loaders import FRAME_SUFFIXES, VIDEO_SUFFIXES, load_video
 
@@ -21,6 +21,7 @@ SCENES: dict[str, Callable[..., np.ndarray]] = {
     "bars": procedural.bars,
     "moving_disc": procedural.moving_disc,
     "static_blocks": procedural.static_blocks,
+    "photo": photo.photo,
 }
 
 _PATH_SUFFIXES = {".mat", ".npy", *VIDEO_SUFFIXES, *FRAME_SUFFIXES}

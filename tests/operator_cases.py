@@ -70,6 +70,11 @@ def _sensor_grid(mask: np.ndarray, T: int, geometry: Geometry, sensor_shape, **o
     return SensorGridOperator(mask, T, geometry, sensor_shape, gain=gain, **options)
 
 
+def _keep(operator: ForwardOperator, fraction: float = 0.15, seed: int = 7) -> np.ndarray:
+    """A random tenth-or-so of the measurement pixels held out."""
+    return np.random.default_rng(seed).random(operator.measurement_shape) >= fraction
+
+
 CASES = [
     Case("streak-spca", lambda: StreakOperator(_spca(6, (10, 12)), 6), True, 1e-6, {}),
     Case("streak-grey-random-shear-2", lambda: StreakOperator(_grey_random(5, (9, 11)), 5, shear_px=2), False, 0.0,
@@ -84,4 +89,12 @@ CASES = [
         1e-6,
     ),
     Case("blurred-streak", lambda: BlurredStreak(StreakOperator(_spca(4, (8, 10)), 4)), True, 1e-5),
+    Case("streak-spca-subset", lambda: (lambda op: op.subset(_keep(op)))(StreakOperator(_spca(6, (10, 12)), 6)),
+         True, 1e-6, {}),
+    Case("sensor-grid-subset",
+         lambda: (lambda op: op.subset(_keep(op)))(_sensor_grid(_spca(4, (12, 12)), 4, MISMATCH, (24, 30))), True,
+         1e-4),
+    # held-out pixels leave some voxels only weakly determined through the blur: not exact
+    Case("blurred-streak-subset",
+         lambda: (lambda op: op.subset(_keep(op)))(BlurredStreak(StreakOperator(_spca(4, (8, 10)), 4))), True, 2e-2),
 ]

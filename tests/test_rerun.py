@@ -27,6 +27,7 @@ NON_DEFAULT = {
     "inr-paper": {"setting": "experimental", "iterations": 12, "batch_size": 256, "threads": 1},
     "inr": {"time_budget_s": math.inf, "iterations": 15, "batch_size": 512, "lr_final": 1e-4, "threads": 1},
     "inr-physics": {"time_budget_s": math.inf, "iterations": 20, "warm_start": 0.3, "threads": 1, "batch_size": 512},
+    "auto": {"candidates": ["nni", "cubic", "motion"], "holdout": 0.2, "seed": 3},
 }
 SMALL = ["--model", "ideal", "--scene", "moving_disc", "--size", "24x24", "--T", "4", "--noise-sigma", "0.01"]
 
@@ -34,14 +35,22 @@ SMALL = ["--model", "ideal", "--scene", "moving_disc", "--size", "24x24", "--T",
 def _option_flags(options: dict) -> list[str]:
     flags = []
     for key, value in options.items():
-        text = "inf" if value == math.inf else json.dumps(value) if isinstance(value, str) else str(value)
+        text = "inf" if value == math.inf else json.dumps(value) if isinstance(value, (str, list)) else str(value)
         flags += ["--option", f"{key}={text}"]
     return flags
 
 
+def _without_timings(value):
+    if isinstance(value, dict):
+        return {k: _without_timings(v) for k, v in value.items() if "seconds" not in k}
+    if isinstance(value, list):
+        return [_without_timings(v) for v in value]
+    return value
+
+
 def _outputs(folder):
     metrics = json.loads((folder / "metrics.json").read_text())
-    info = {k: v for k, v in metrics["method_info"].items() if "seconds" not in k}
+    info = _without_timings(metrics["method_info"])
     channels, _ = read_exr(folder / "reconstruction.exr")
     return metrics["psnr_per_frame"], info, channels, np.load(folder / "measurement.npy")
 

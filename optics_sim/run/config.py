@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from physics._validate import check_choice, check_int
+from physics._validate import check_choice, check_int, check_range
 from physics.noise import NoiseConfig
 from reconstruct.metrics import SSIM_MIN_SIDE
 
@@ -60,16 +60,28 @@ class ReconConfig:
 
     Both are checked on construction: the method against :func:`reconstruct.method_names`,
     the options against the method's keyword-only parameters.
+
+    Attributes
+    ----------
+    method : str
+    options : dict
+    holdout : float
+        > 0: also reconstruct from all but this share of the lit measurement pixels and
+        report the error on them (``metrics.json``: ``holdout_rmse``,
+        :func:`reconstruct.holdout.holdout_error`), an estimate of the error that needs no
+        ground truth; at most 0.5. 0: no hold-out run.
     """
 
     method: str = "nni"
     options: dict = field(default_factory=dict)
+    holdout: float = 0.0
 
     def __post_init__(self):
         import reconstruct
 
         check_choice("recon.method", self.method, reconstruct.method_names())
         reconstruct.check_options(self.method, self.options, prefix="recon.options")
+        check_range("recon.holdout", self.holdout, 0.0, 0.5)
 
 
 @dataclass(frozen=True)

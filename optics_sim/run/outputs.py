@@ -65,11 +65,16 @@ def write_run_outputs(
 def write_bench_outputs(out_dir: Path, shot: BenchShot, header: dict) -> None:
     """The bench shot's per-step irradiance EXRs, the raw camera frame, the calibration and effective setup."""
     from ..bench.calibration import save_calibration
+    from ..figures import image_figure
     from ..render.outputs import write_steps
     from ..sensor import write_frame_exr, write_raw16
 
     write_steps(out_dir / "steps", shot.render, extra_header=header)
     write_raw16(out_dir / "raw.png", shot.frame, shot.setup.sensor)
+    # raw.png keeps the DN exactly (right-aligned, so 12-bit data looks black); a preview to look at
+    image_figure(out_dir / "raw_preview.png", shot.frame.dn.astype(np.float32), colorbar=True,
+                 colorbar_label=f"DN ({shot.setup.sensor.adc_bits}-bit)",
+                 axes=("sensor column (px)", "sensor row (px)"), title="raw camera frame")
     write_frame_exr(out_dir / "raw.exr", shot.frame, shot.setup.sensor, extra=header)
     save_calibration(out_dir / "calibration.npz", shot.calibration)
     io.write_text(out_dir / "bench_effective.toml", dump_toml(shot.setup))
@@ -88,6 +93,8 @@ def write_mask(out_dir: Path, mask: np.ndarray, mask_config: MaskConfig, info: d
         coverage,
         cmap="viridis",
         colorbar=True,
+        colorbar_label="samples per sensor pixel",
+        axes=("sensor column (px)", "sensor row (px)"),
         title=f"samples per sensor pixel ({mask_config.kind}, T = {mask_config.T})",
     )
     description = {**to_dict(mask_config), **info, **sampling_statistics(mask, mask_config.T)}

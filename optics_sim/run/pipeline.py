@@ -118,6 +118,15 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
     seconds["reconstruction"] = time.perf_counter() - tic
     metrics = reconstruct.video_metrics(video, result.video)
     log(f"reconstruction ({config.recon.method}): PSNR {metrics['psnr_db']:.2f} dB, SSIM {metrics['ssim']:.3f}")
+    if config.recon.holdout > 0:
+        from reconstruct.holdout import holdout_error
+
+        tic = time.perf_counter()
+        held = holdout_error(sim.measurement, sim.operator, config.recon.method, fraction=config.recon.holdout,
+                             seed=config.seed, **config.recon.options)
+        seconds["holdout"] = time.perf_counter() - tic
+        metrics.update({"holdout_rmse": held["holdout_rmse"], "holdout_pixels": held["holdout_pixels"]})
+        log(f"held-out error ({config.recon.holdout:.0%} of the pixels): {held['holdout_rmse']:.4g}")
 
     metrics.update(
         {

@@ -82,3 +82,40 @@ def test_spinner_spins_down():
 def test_bad_parameters_name_themselves(call, match):
     with pytest.raises(SceneError, match=match):
         call()
+
+
+@pytest.mark.parametrize("motion", ["pan", "rotate", "zoom", "deform", "flash", "occlusion"])
+def test_photo_motions_move_and_stay_in_range(motion):
+    from scenes.photo import photo
+
+    speed = {"pan": 2.0, "rotate": 3.0, "zoom": 0.03, "deform": 3.0, "flash": 0.5, "occlusion": 6.0}[motion]
+    video = photo((40, 48), 6, image="camera", motion=motion, speed=speed)
+    assert video.shape == (6, 40, 48) and video.dtype == np.float32
+    assert 0.0 <= video.min() and video.max() <= 1.0
+    assert np.abs(np.diff(video, axis=0)).mean() > 1e-3  # something changes from frame to frame
+    still = photo((40, 48), 2, image="camera", motion=motion, speed=0.0)
+    np.testing.assert_allclose(still[1], still[0], atol=1e-6)
+
+
+def test_photo_pan_is_a_translation():
+    from scenes.photo import photo
+
+    video = photo((64, 64), 3, image="camera", motion="pan", speed=2.0)
+    # 2 px/frame at 30 degrees: frame 2 is frame 0 moved by (2, 3.46) px; compare the interiors
+    shift_r, shift_c = 2 * 2 * 0.5, 2 * 2 * np.cos(np.radians(30))
+    from scipy import ndimage
+
+    moved = ndimage.shift(video[0], (shift_r, shift_c), order=1)
+    inner = (slice(12, -12), slice(12, -12))
+    assert np.abs(moved[inner] - video[2][inner]).mean() < 0.35 * np.abs(video[0][inner] - video[2][inner]).mean()
+
+
+def test_photo_names_its_bad_parameters():
+    from scenes.photo import photo
+
+    with pytest.raises(SceneError, match="image"):
+        photo(16, 2, image="no_such_image")
+    with pytest.raises(SceneError, match="motion"):
+        photo(16, 2, motion="wobble")
+    with pytest.raises(SceneError, match="speed"):
+        photo(16, 2, motion="flash", speed=2.0)

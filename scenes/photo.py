@@ -1,0 +1,138 @@
+"""Dynamic scenes from photographs that scikit-image ships: motions a COSUP camera meets.
+
+``photo(size, frames, *, image, motion, speed)`` moves a grey photograph
+(``skimage.data``: ``camera``, ``astronaut``, ``coffee``, ``brick``, ``grass``, ``moon``,
+``coins``, ...) through one kind of motion, frame k at time k:
+
+- ``pan``: translation by ``speed`` pixels per frame along a fixed diagonal direction;
+- ``rotate``: rotation about the centre by ``speed`` degrees per frame;
+- ``zoom``: scaling about the centre by ``1 + speed`` per frame (``speed = 0.01``: 1 %);
+- ``deform``: a smooth sinusoidal displacement field of amplitude ``speed`` pixels,
+  travelling one wavelength every 16 frames (non-rigid motion);
+- ``flash``: the static image with its brightness modulated by ``1 + speed sin(...)``
+  (a flashing source, no motion);
+- ``occlusion``: the static image behind a dark bar sweeping across at ``speed`` px/frame.
+
+The photograph is first cropped to the frame's aspect ratio and resized to twice the
+frame size, the motion applied there (bilinear), then each frame is box-filtered down,
+so motion and edges stay anti-aliased. Values are in [0, 1].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from physics._validate import ParameterError, check_choice, check_int, check_range, parse_size
+
+MOTIONS = ("pan", "rotate", "zoom", "deform", "flash", "occlusion")
+_OVERSAMPLE = 2
+
+
+def _grey_image(name: str) -> np.ndarray:
+    import skimage.data
+
+    loader = getattr(skimage.data, name, None)
+    if name.startswith("_") or not callable(loader):
+        raise ParameterError("image", name, "the name of an image of skimage.data (camera, astronaut, coffee, "
+                             "brick, grass, moon, coins, ...)")
+    image = np.asarray(loader(), dtype=np.float64)
+    if image.ndim == 3:
+        image = image[..., :3] @ np.array([0.2126, 0.7152, 0.0722])
+    if image.ndim != 2:
+        raise ParameterError("image", name, "an image of skimage.data with one or three channels")
+    return image / (image.max() or 1.0)
+
+
+def photo(
+    size,
+    frames: int,
+    *,
+    seed: int = 0,
+    image: str = "camera",
+    motion: str = "pan",
+    speed: float = 1.0,
+) -> np.ndarray:
+    """A photograph in motion (module docstring).
+
+    Parameters
+    ----------
+    size : (H, W), int or str
+        Frame size in pixels.
+    frames : int
+        Number of frames T.
+    seed : int
+        0: the central crop of the photograph; another seed: a random window of 90 % of
+        that crop's size (the motions themselves are deterministic).
+    image : str
+        An image of ``skimage.data``.
+    motion : {'pan', 'rotate', 'zoom', 'deform', 'flash', 'occlusion'}
+    speed : float
+        Pixels per frame (``pan``, ``occlusion``), degrees per frame (``rotate``), the
+        relative scale change per frame (``zoom``), the amplitude in pixels
+        (``deform``) or of the brightness modulation (``flash``, in [0, 1]).
+
+    Returns
+    -------
+    (T, H, W) ndarray of float32
+    """
+    from skimage.transform import resize, warp
+
+    height, width = parse_size("size", size)
+    frames = check_int("frames", frames, low=1)
+    check_int("seed", seed, low=0)
+    check_choice("motion", motion, MOTIONS)
+    speed = check_range("speed", speed, -1e3, 1e3)
+    if motion == "flash":
+        check_range("speed", speed, 0.0, 1.0)
+    source = _grey_image(image)
+    rows, cols = source.shape
+    # crop to the frame's aspect ratio, then the oversampled working size
+    if cols * height > rows * width:
+        crop = (rows, max(1, round(rows * width / height)))
+    else:
+        crop = (max(1, round(cols * height / width)), cols)
+    if seed:
+        crop = (max(1, round(0.9 * crop[0])), max(1, round(0.9 * crop[1])))
+        rng = np.random.default_rng(seed)
+        top, left = int(rng.integers(0, rows - crop[0] + 1)), int(rng.integers(0, cols - crop[1] + 1))
+    else:
+        top, left = (rows - crop[0]) // 2, (cols - crop[1]) // 2
+    big_h, big_w = _OVERSAMPLE * height, _OVERSAMPLE * width
+    base = resize(source[top : top + crop[0], left : left + crop[1]], (big_h, big_w), order=1, anti_aliasing=True)
+    centre = np.array([(big_w - 1) / 2, (big_h - 1) / 2])
+    yy, xx = np.mgrid[0:big_h, 0:big_w].astype(np.float64)
+    out = np.empty((frames, height, width), np.float32)
+    for k in range(frames):
+        if motion in ("pan", "rotate", "zoom"):
+            frame = warp(base, _inverse_map(motion, speed, k, centre), order=1, mode="reflect")
+        elif motion == "deform":
+            phase = 2 * math.pi * k / 16
+            amplitude = _OVERSAMPLE * speed
+            dy = amplitude * np.sin(2 * math.pi * xx / big_w * 2 + phase)
+            dx = amplitude * np.sin(2 * math.pi * yy / big_h * 2 + phase)
+            frame = warp(base, np.array([yy - dy, xx - dx]), order=1, mode="reflect")
+        elif motion == "flash":
+            frame = base * (1.0 + speed * math.sin(2 * math.pi * k / 8)) / (1.0 + speed)
+        else:  # occlusion: a dark bar a sixth of the width wide, entering from the left
+            edge = _OVERSAMPLE * speed * k - big_w / 6
+            frame = np.where((xx >= edge) & (xx < edge + big_w / 6), 0.05, base)
+        out[k] = frame.reshape(height, _OVERSAMPLE, width, _OVERSAMPLE).mean(axis=(1, 3))
+    return np.clip(out, 0.0, 1.0)
+
+
+def _inverse_map(motion: str, speed: float, k: int, centre: np.ndarray):
+    """Output (col, row) -> source (col, row) of frame ``k`` for ``warp``."""
+    from skimage.transform import AffineTransform, EuclideanTransform, SimilarityTransform
+
+    to_centre = EuclideanTransform(translation=-centre)
+    back = EuclideanTransform(translation=centre)
+    if motion == "pan":
+        shift = _OVERSAMPLE * speed * k * np.array([math.cos(math.radians(30)), math.sin(math.radians(30))])
+        return EuclideanTransform(translation=-shift)
+    if motion == "rotate":
+        turn = EuclideanTransform(rotation=-math.radians(speed * k))
+        return AffineTransform(matrix=back.params @ turn.params @ to_centre.params)
+    scale = SimilarityTransform(scale=(1.0 + speed) ** -k)
+    return AffineTransform(matrix=back.params @ scale.params @ to_centre.params)

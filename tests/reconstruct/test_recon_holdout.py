@@ -1,0 +1,61 @@
+"""Held-out validation and the auto method."""
+
+import numpy as np
+import pytest
+from operator_cases import BlurredStreak
+from recon_cases import setup
+
+from physics import ParameterError
+from reconstruct import reconstruct
+from reconstruct.holdout import holdout_error, split
+
+
+def test_the_split_is_seeded_and_holds_out_lit_pixels():
+    _, operator, _ = setup("spca", T=4, size=24)
+    keep = split(operator, 0.2, seed=1)
+    lit = np.asarray(operator.row_sums_AAt()) > 0
+    assert 0.12 < (~keep)[lit].mean() < 0.28 and keep[~lit].all()
+    np.testing.assert_array_equal(keep, split(operator, 0.2, seed=1))
+    assert not np.array_equal(keep, split(operator, 0.2, seed=2))
+    with pytest.raises(ParameterError, match="holdout"):
+        split(operator, 0.9, seed=0)
+
+
+def test_held_out_pixels_are_unseen_and_predicted():
+    """An SPCA pixel holds one sample: the held-out error of interpolation is its error at unseen samples."""
+    video, operator, y = setup("spca", T=4, size=24)
+    nni = holdout_error(y, operator, "nni", fraction=0.2, seed=0)
+    cubic = holdout_error(y, operator, "cubic", fraction=0.2, seed=0)
+    assert nni["holdout_pixels"] > 0 and 0 < cubic["holdout_rmse"] < nni["holdout_rmse"]
+    # the true errors rank the same way
+    true = {m: np.abs(reconstruct(y, operator, m).video - video).mean() for m in ("nni", "cubic")}
+    assert true["cubic"] < true["nni"]
+    # nothing leaks: the held-out values do not change the training reconstruction
+    keep = split(operator, 0.2, seed=0)
+    tampered = np.where(keep, y, 123.0).astype(np.float32)
+    assert holdout_error(tampered, operator, "cubic", fraction=0.2, seed=0)["holdout_rmse"] > 10
+
+
+def test_a_blurred_operator_is_validated_through_its_generic_subset():
+    video, streak, _ = setup("spca", T=4, size=16)
+    operator = BlurredStreak(streak)
+    y = operator.forward(video)
+    score = holdout_error(y, operator, "gaptv", fraction=0.15, seed=0, progress=False)
+    assert np.isfinite(score["holdout_rmse"]) and score["holdout_rmse"] < 0.2
+
+
+def test_auto_chooses_the_smallest_held_out_error_and_refits_it():
+    video, operator, y = setup("spca", T=4, size=24)
+    out = reconstruct(y, operator, "auto", candidates=["nni", "cubic", {"method": "gaptv", "options": {"tol": 0}}])
+    scores = {s["method"]: s["holdout_rmse"] for s in out.info["holdout"]}
+    assert out.info["choice"]["method"] == min(scores, key=scores.get)
+    refit = reconstruct(y, operator, out.info["choice"]["method"], **out.info["choice"]["options"])
+    np.testing.assert_array_equal(out.video, refit.video)
+
+
+def test_auto_names_bad_candidates():
+    _, operator, y = setup("spca", T=4, size=16)
+    with pytest.raises(ParameterError, match="candidates"):
+        reconstruct(y, operator, "auto", candidates=[])
+    with pytest.raises(ParameterError, match=r"candidates\[0\].options.bogus"):
+        reconstruct(y, operator, "auto", candidates=[{"method": "gaptv", "options": {"bogus": 1}}])
