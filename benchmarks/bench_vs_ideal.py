@@ -10,7 +10,7 @@ per-stage seconds.
 Usage::
 
     python benchmarks/bench_vs_ideal.py [--T 16 31] [--videos drop40 ...]
-        [--methods nni,inr,inr-physics] [--engine mitsuba|light_trace] [--quality default]
+        [--methods nni,inr,inr-physics] [--engine mitsuba_forward|mitsuba|light_trace] [--quality default]
         [--results bench_vs_ideal.json]
 """
 
@@ -28,7 +28,7 @@ from _common import VIDEOS, load_cacti, machine_line
 
 from optics_sim.bench import BenchSetup, CameraConfig, take_shot
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.render.config import RenderConfig
+from optics_sim.render.config import ENGINES, RenderConfig
 from physics import StreakOperator
 from reconstruct import reconstruct, video_metrics
 
@@ -49,7 +49,7 @@ def main() -> None:
     parser.add_argument("--T", type=int, nargs="+", default=[16, 31])
     parser.add_argument("--videos", nargs="+", default=list(VIDEOS))
     parser.add_argument("--methods", default="nni")
-    parser.add_argument("--engine", choices=("mitsuba", "light_trace"), default="mitsuba")
+    parser.add_argument("--engine", choices=tuple(ENGINES), default=RenderConfig().engine)
     parser.add_argument("--quality", choices=("draft", "default", "high"), default="default")
     parser.add_argument("--budget-s", type=float, default=None, help="training budget of inr / inr-physics")
     parser.add_argument("--results", type=Path, default=Path("bench_vs_ideal.json"))

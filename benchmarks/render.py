@@ -51,7 +51,7 @@ def step_times(renderer, pattern, spp: int, steps: int = 3):
     times, hits = [], []
     for s in range(steps):
         start = time.perf_counter()
-        renderer.render(pattern, s * 2.5e-5, (s + 1) * 2.5e-5, seed=s, spp=spp)
+        renderer.render(pattern, s * 2.5e-5, (s + 1) * 2.5e-5, seed=s, budget=spp)
         times.append(time.perf_counter() - start)
         hits.append(all(k["cache_hit"] for k in dr.kernel_history([dr.KernelType.JIT])))
     dr.set_flag(dr.JitFlag.KernelHistory, False)

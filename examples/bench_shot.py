@@ -1,4 +1,4 @@
-"""A bench shot: render the COSUP bench (light tracer), take a raw frame, calibrate, reconstruct.
+"""A bench shot: render the COSUP bench (Mitsuba forward integrator), take a raw frame, calibrate, reconstruct.
 
 Run: ``python examples/bench_shot.py [--size 64] [--T 8]``. The shot's measurement lives on
 the 5.5 um sensor grid; its calibrated operator maps DMD-grid videos onto it, so the same
@@ -13,7 +13,6 @@ import reconstruct
 import scenes
 from optics_sim.bench import BenchSetup, CameraConfig, take_shot
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from optics_sim.render.config import RenderConfig
 
 
 def main(argv=None) -> dict:
@@ -24,7 +23,7 @@ def main(argv=None) -> dict:
 
     video = scenes.load_scene("fan", size=args.size, frames=args.T)
     mask = make_mask(MaskConfig("spca", args.T), video.shape[1:]).mask
-    setup = BenchSetup(render=RenderConfig(engine="light_trace"), camera=CameraConfig(quality="draft"))
+    setup = BenchSetup(camera=CameraConfig(quality="draft"))
     shot = take_shot(setup, video, mask, seed=0, log=print)
     print(f"raw frame {shot.frame.dn.shape} DN, measurement {shot.measurement.shape}, "
           f"{shot.calibration.magnification_px:.3f} sensor px per DMD px")

@@ -189,6 +189,10 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int) -> BenchS
         roi_cols=_derived("bench.roi_cols", bench.roi_cols, cols, streak_source),
     )
     build_layout(bench)  # the ROI checks of the complete bench
+    if render.engine != "light_trace" and not render.emissive_dmd:
+        from ..render.scene import led_placement
+
+        led_placement(bench, render)  # the LED's clearance, before anything is rendered
     return dataclasses.replace(setup, bench=bench, exposure=exposure, render=render)
 
 

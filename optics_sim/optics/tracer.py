@@ -348,6 +348,22 @@ class RelayTracer:
         return self._land(o, d, valid, self.s_sensor_mm if sensor_s_mm is None else sensor_s_mm,
                           Array2, Array3)
 
+    def source_slopes(self, dmd_xy_mm, pupil_sample, galvo_angle_rad):
+        """Start slopes of the rays :meth:`trace_from_dmd` traces with ``aim='paraxial'``.
+
+        Parameters are those of :meth:`trace_from_dmd`.
+
+        Returns
+        -------
+        ax, ay : Float
+            Slopes ``(dx/dz, dy/dz)`` of the rays leaving the DMD, uniform over a disc.
+        area : float
+            Area of that slope disc: a ray stands for the projected solid angle
+            ``area * cos^4(theta) / n`` of ``n`` (radiance to power per unit DMD area).
+        """
+        Float_, Array2, _ = _TYPES[_bits(dmd_xy_mm.x)]
+        return self._aimed_slopes(dmd_xy_mm, Float_(galvo_angle_rad), pupil_sample, self._aim_dmd, Array2)
+
     def _land(self, o, d, valid, sensor_s_mm: float, Array2, Array3):
         """Intersect segment-2 rays with the (tilted) sensor plane centred at ``sensor_s_mm``."""
         rot = self._rot

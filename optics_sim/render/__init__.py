@@ -3,7 +3,9 @@
 - :mod:`~optics_sim.render.config`: :class:`RenderConfig` and the engine names;
 - :mod:`~optics_sim.render.engine`: the engine protocol, :func:`make_engine`,
   :func:`render_steps`, :class:`RenderResult`, the PSF convolution;
-- :mod:`~optics_sim.render.mitsuba_engine`, :mod:`~optics_sim.render.light_trace`: the engines;
+- :mod:`~optics_sim.render.mitsuba_engine`, :mod:`~optics_sim.render.light_trace`: the engines
+  (the Mitsuba scene forwards or backwards; the light tracer without it);
+- :mod:`~optics_sim.render.mirror_sampling`: rays on the lit mirrors, shared by the forward engines;
 - :mod:`~optics_sim.render.scene`, :mod:`~optics_sim.render.plugins`: the Mitsuba scene
   dictionary and its plugins (registered in one place);
 - :mod:`~optics_sim.render.outputs`: EXR files of the steps.

@@ -14,6 +14,7 @@ from ..radiometry import LEDConfig
 SAMPLERS = ("multijitter", "independent", "ldsampler", "stratified")
 VARIANTS = ("llvm_ad_mono",)
 ENGINES = {
+    "mitsuba_forward": "optics_sim.render.mitsuba_engine:MitsubaEngine",
     "mitsuba": "optics_sim.render.mitsuba_engine:MitsubaEngine",
     "light_trace": "optics_sim.render.light_trace:LightTraceEngine",
 }
@@ -30,8 +31,8 @@ class RenderConfig:
         Mitsuba variant. Mono: the sensor draws one wavelength per ray itself and the
         tracer handles the dispersion (see docs/render.md for the choice).
     spp : int or None
-        Mitsuba engine: samples per pixel per time step. None: set by the bench's
-        ``camera.quality`` (``optics_sim.bench.setup.QUALITIES``).
+        Backward Mitsuba engine: samples per pixel per time step. None: set by the
+        bench's ``camera.quality`` (``optics_sim.bench.setup.QUALITIES``).
     sampler : {'multijitter', 'independent', 'ldsampler', 'stratified'}
         Mitsuba sampler; the stratified ones halve the noise of ``independent``.
     max_depth : int or None
@@ -56,14 +57,19 @@ class RenderConfig:
         acceptance, so no accepted ray misses it).
     led : LEDConfig
         Spectrum, radiance and incidence of the LED.
-    engine : {'mitsuba', 'light_trace'}
-        The render engine (:data:`ENGINES`): ``'mitsuba'``, backward rays from the film
-        through the Mitsuba scene (:mod:`optics_sim.render.mitsuba_engine`);
-        ``'light_trace'``, forward rays from the lit mirrors splatted onto the film
-        (:mod:`optics_sim.render.light_trace`; ``spp``, ``sampler``, ``max_depth``,
-        ``emissive_dmd`` and ``texels_per_pitch`` are then unused).
+    engine : {'mitsuba_forward', 'mitsuba', 'light_trace'}
+        The render engine (:data:`ENGINES`): ``'mitsuba_forward'`` (default), forward
+        paths from the lit mirrors of the LED-lit Mitsuba scene through the relay,
+        splatted onto the film (the ``cosup_forward`` integrator,
+        :mod:`optics_sim.render.plugins`); ``'mitsuba'``, backward paths from the film
+        through the same scene with Mitsuba's ``path`` integrator
+        (:mod:`optics_sim.render.mitsuba_engine`); ``'light_trace'``, forward rays from
+        a DMD that emits the pattern itself, without the Mitsuba scene
+        (:mod:`optics_sim.render.light_trace`). The forward engines use
+        ``rays_per_mirror``, not ``spp``, ``sampler``, ``max_depth`` or
+        ``texels_per_pitch``; ``emissive_dmd`` is a mode of ``'mitsuba'`` only.
     rays_per_mirror : int or None
-        Light-tracing budget: rays per time step for each mirror of pattern value 1.
+        Forward engines' budget: rays per time step for each mirror of pattern value 1.
         None: set by the bench's ``camera.quality``.
     """
 
@@ -80,7 +86,7 @@ class RenderConfig:
     led_distance_mm: float = 40.0
     led_cover_half_angle_deg: float = 10.0
     led: LEDConfig = field(default_factory=LEDConfig)
-    engine: Literal["mitsuba", "light_trace"] = "mitsuba"
+    engine: Literal["mitsuba_forward", "mitsuba", "light_trace"] = "mitsuba_forward"
     rays_per_mirror: int | None = None
 
     def __post_init__(self):
@@ -99,6 +105,9 @@ class RenderConfig:
         check_positive("render.led_distance_mm", self.led_distance_mm)
         check_range("render.led_cover_half_angle_deg", self.led_cover_half_angle_deg, 0.1, 45.0)
         check_choice("render.engine", self.engine, tuple(ENGINES))
+        if self.emissive_dmd and self.engine != "mitsuba":
+            raise ParameterError("render.emissive_dmd", self.emissive_dmd,
+                                 f"False with render.engine={self.engine!r} (an emissive DMD is a mode of 'mitsuba')")
         if self.rays_per_mirror is not None:
             check_int("render.rays_per_mirror", self.rays_per_mirror, low=1, high=1 << 24)
 

@@ -3,12 +3,14 @@
 An engine renders what the sensor sees during one time step: given the DMD pattern and
 the step window, the sensor-plane irradiance in W/mm^2 averaged over each pixel and the
 window (the galvo sweeps during it, so the sweep is motion blur), before diffraction.
-Two engines implement it (:data:`optics_sim.render.config.ENGINES`):
+Three engines implement it (:data:`optics_sim.render.config.ENGINES`):
 
-- ``'mitsuba'`` (:class:`~optics_sim.render.mitsuba_engine.MitsubaEngine`): backward
-  paths from the film through the LED-lit Mitsuba scene;
+- ``'mitsuba_forward'`` (the default, :class:`~optics_sim.render.mitsuba_engine.MitsubaEngine`):
+  the ``cosup_forward`` integrator, paths from the lit mirrors of the LED-lit Mitsuba
+  scene through the relay tracer, splatted onto the film;
+- ``'mitsuba'`` (the same class): backward paths from the film through that scene;
 - ``'light_trace'`` (:class:`~optics_sim.render.light_trace.LightTraceEngine`): forward
-  rays from the lit mirrors through the relay tracer, splatted onto the film.
+  rays from a DMD that emits the pattern itself, without the Mitsuba scene.
 
 :func:`make_engine` builds the one a :class:`RenderConfig` names; :func:`render_steps`
 renders an exposure's timeline with any engine. Wavelengths are drawn from the LED x QE

@@ -1,19 +1,29 @@
 """Mitsuba plugins of the COSUP bench, registered in one place.
 
-The only plugin is ``cosup_relay_sensor``: a Python :class:`mitsuba.Sensor` whose
-``sample_ray`` maps a film sample to a point of the sensor region of interest, draws
-a wavelength from the band's quantile table, turns the ray's shutter time into a
-galvo angle through the galvo drive (per ray, so the sweep within a step is rendered
-as motion blur) and asks the relay tracer for the ray leaving lens 1 towards the DMD.
+- ``cosup_relay_sensor``: a Python :class:`mitsuba.Sensor` whose ``sample_ray`` maps a
+  film sample to a point of the sensor region of interest, draws a wavelength from the
+  band's quantile table, turns the ray's shutter time into a galvo angle through the
+  galvo drive (per ray, so the sweep within a step is rendered as motion blur) and asks
+  the relay tracer for the ray leaving lens 1 towards the DMD. The backward render
+  (Mitsuba's ``path`` integrator) starts its paths here.
+- ``cosup_forward``: a Python :class:`mitsuba.AdjointIntegrator` that renders the same
+  image forwards, in the manner of Mitsuba's particle tracer: paths are sampled on the
+  lit mirrors only (importance by the pattern, :mod:`optics_sim.render.mirror_sampling`),
+  connected to the scene's LED by the DMD surface's BSDF (the tilted on-state mirror:
+  ``bsdf.sample`` gives the incident direction, ``emitter.eval`` the LED's radiance
+  there, so the LED's size, incidence and spectrum-free radiance, the tilt and the
+  mirror's reflectance all come from the scene), traced through the relay tracer to the
+  sensor the ``cosup_relay_sensor`` describes, and splatted into an ``ImageBlock`` at
+  the sensor pitch. ``spp`` is the budget of rays for a mirror of pattern value 1.
 
-Mitsuba cannot hold arbitrary Python objects in a scene dictionary, so the tracer and
-the drive are kept in a small registry (:func:`hold_relay`) and the scene names them
-by key.
+Mitsuba cannot hold arbitrary Python objects in a scene dictionary, so the tracer, the
+drive and the DMD geometry are kept in a small registry (:func:`hold_relay`,
+:func:`hold_dmd`) and the scene names them by key.
 
-What changes between time steps (the time window) lives in ``dr.opaque`` leaves
-exposed through ``traverse``, so one compiled kernel serves every step. The shutter
-given to Mitsuba is always ``[0, 1]``: the shutter times are literals of the
-generated code and would recompile it per step.
+What changes between time steps (the time window, the pattern) lives in ``dr.opaque``
+leaves or input arrays exposed through ``traverse``, so one compiled kernel serves every
+step. The shutter given to Mitsuba is always ``[0, 1]``: the shutter times are literals
+of the generated code and would recompile it per step.
 """
 
 from __future__ import annotations
@@ -22,14 +32,34 @@ import itertools
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 from .config import VARIANTS
 
 SENSOR_PLUGIN = "cosup_relay_sensor"
+FORWARD_PLUGIN = "cosup_forward"
+START_Z_MM = 1.0
+"""Height above the DMD plane at which the sensor's backward rays start (mm)."""
 
 _REGISTERED: set[str] = set()
-_RELAYS: dict[str, tuple[object, object]] = {}
+_HELD: dict[str, object] = {}
 _KEYS = itertools.count()
+
+
+def _hold(value, same) -> str:
+    for key, held in _HELD.items():
+        if same(held):
+            return key
+    key = f"held-{next(_KEYS)}"
+    _HELD[key] = value
+    return key
+
+
+def _held(key, prop: str, kind: type):
+    value = _HELD.get(key)
+    if not isinstance(value, kind):
+        raise ValueError(f"{prop}={key!r} names nothing held by hold_{'relay' if kind is tuple else 'dmd'}()")
+    return value
 
 
 def hold_relay(tracer, angle_at) -> str:
@@ -53,17 +83,22 @@ def hold_relay(tracer, angle_at) -> str:
         raise TypeError(f"tracer {tracer!r} has no trace_from_sensor method")
     if not callable(angle_at):
         raise TypeError(f"angle_at {angle_at!r} is not callable")
-    for key, (held, drive) in _RELAYS.items():
-        if held is tracer and drive == angle_at:
-            return key
-    key = f"relay-{next(_KEYS)}"
-    _RELAYS[key] = (tracer, angle_at)
-    return key
+    return _hold((tracer, angle_at),
+                 lambda held: isinstance(held, tuple) and held[0] is tracer and held[1] == angle_at)
 
 
-def release_relay(key: str) -> None:
-    """Forget the tracer and drive held under ``key`` (no error if none is held)."""
-    _RELAYS.pop(key, None)
+def hold_dmd(dmd) -> str:
+    """Keep a DMD geometry (``DMDConfig``) for integrators built later; return its key."""
+    from ..optics.dmd import DMDConfig
+
+    if not isinstance(dmd, DMDConfig):
+        raise TypeError(f"dmd {dmd!r} is not a DMDConfig")
+    return _hold(dmd, lambda held: held == dmd)
+
+
+def release(key: str) -> None:
+    """Forget what is held under ``key`` (no error if nothing is held)."""
+    _HELD.pop(key, None)
 
 
 def register_plugins() -> None:
@@ -81,6 +116,7 @@ def register_plugins() -> None:
     if variant in _REGISTERED:
         return
     mi.register_sensor(SENSOR_PLUGIN, _relay_sensor_class())
+    mi.register_integrator(FORWARD_PLUGIN, _forward_integrator_class())
     _REGISTERED.add(variant)
 
 
@@ -128,10 +164,7 @@ def _relay_sensor_class():
             mi.Sensor.__init__(self, props)
             # Without this flag the integrator passes sample3 = (0.5, 0.5): one pupil point.
             self.m_needs_sample_3 = True
-            key = props.get("relay_key")
-            if key not in _RELAYS:
-                raise ValueError(f"relay_key={key!r} names no relay held by hold_relay()")
-            self.tracer, self.angle_at = _RELAYS[key]
+            self.tracer, self.angle_at = _held(props.get("relay_key"), "relay_key", tuple)
             self.pitch_mm = float(props.get("pitch_mm"))
             if not self.pitch_mm > 0:
                 raise ValueError(f"pitch_mm={self.pitch_mm} must be > 0")
@@ -170,7 +203,12 @@ def _relay_sensor_class():
             origin, direction, weight = self.tracer.trace_from_sensor(
                 mi.Point2f(u, v), mi.Point2f(sample3), mi.Float(wavelength), mi.Float(angle)
             )
-            ray = mi.Ray3f(mi.Point3f(origin), mi.Vector3f(direction))
+            # Start just above the DMD: between lens 1 and the DMD there is only air, and the
+            # LED rectangle (a stand-in for the illumination's radiance field) must not
+            # shadow the imaging cone, which it reaches at large fields (7 % at 2 mm of a
+            # 714 x 574 pattern when the rays started at lens 1).
+            origin = mi.Point3f(origin) + mi.Vector3f(direction) * ((START_Z_MM - origin.z) / direction.z)
+            ray = mi.Ray3f(origin, mi.Vector3f(direction))
             ray.time = t_s
             weight = dr.select(active & dr.isfinite(weight), weight, 0.0)
             return ray, mi.Spectrum(weight)
@@ -184,3 +222,86 @@ def _relay_sensor_class():
                     f"offset {self.offset_mm} mm, tracer {type(self.tracer).__name__}]")
 
     return RelaySensor
+
+
+def _forward_integrator_class():
+    from ..optics.dmd import DMDConfig
+    from .mirror_sampling import MirrorSampler, relay_rays, splat
+
+    class ForwardIntegrator(mi.AdjointIntegrator):
+        """Forward (particle) rendering of the COSUP bench; see the module docstring.
+
+        Properties (scene dictionary)
+        -----------------------------
+        dmd_key : str
+            Key from :func:`hold_dmd`: the pattern region's geometry (mirror centres,
+            outlines, layout). The scene's DMD shape must lie in the plane z = 0, facing
+            +z, with the on-state mirror as its BSDF.
+
+        Traversed parameters
+        --------------------
+        pattern : Float
+            The ``M x N`` displayed pattern in [0, 1], row-major (``M * N`` entries).
+
+        ``render(scene, sensor, seed, spp)`` needs a ``cosup_relay_sensor`` (its tracer,
+        galvo drive, time window, wavelength table and pixel grid) and returns the
+        ``(rows, cols, 1)`` sensor irradiance in W/mm^2, averaged over each pixel and
+        the step window; ``spp`` is the rays for a mirror of value 1.
+        """
+
+        def __init__(self, props):
+            mi.AdjointIntegrator.__init__(self, props)
+            self.dmd = _held(props.get("dmd_key"), "dmd_key", DMDConfig)
+            self.mirrors = MirrorSampler(self.dmd)
+            self.pattern = dr.zeros(mi.Float, self.dmd.rows * self.dmd.cols)
+
+        def traverse(self, callback):
+            callback.put("pattern", self.pattern, mi.ParamFlags.NonDifferentiable)
+
+        def parameters_changed(self, keys):
+            if dr.width(self.pattern) != self.dmd.rows * self.dmd.cols:
+                raise ValueError(f"pattern has {dr.width(self.pattern)} entries; the DMD needs "
+                                 f"{self.dmd.rows} x {self.dmd.cols}")
+
+        def render(self, scene, sensor=0, seed=0, spp=0, develop=True, evaluate=True):
+            if isinstance(sensor, int):
+                sensor = scene.sensors()[sensor]
+            if not hasattr(sensor, "tracer"):
+                raise ValueError(f"{FORWARD_PLUGIN} renders through a {SENSOR_PLUGIN} sensor, not {sensor}")
+            shape = (sensor.rows, sensor.cols)
+            pattern = np.asarray(self.pattern, dtype=np.float64).reshape(self.dmd.rows, self.dmd.cols)
+            table = self.mirrors.allocate(pattern, spp, int(seed))
+            if table is None:
+                return mi.TensorXf(dr.zeros(mi.Float, shape[0] * shape[1]), (*shape, 1))
+            starts = self.mirrors.starts(table, sensor.t_start_s, sensor.t_span_s,
+                                         lambda u: _interp_table(sensor.wavelength_quantiles_nm, u))
+            uv, direction, throughput, valid = relay_rays(sensor.tracer, sensor.angle_at, starts)
+            radiance = self._illumination(scene, starts.xy_mm, direction, valid, table.seed32)
+            scale = dr.opaque(mi.Float, table.area_per_ray_mm2 / sensor.pitch_mm**2)
+            image = splat(uv, scale * throughput * radiance, valid, shape, sensor.pitch_mm, sensor.offset_mm)
+            return mi.TensorXf(image, (*shape, 1))
+
+        @staticmethod
+        def _illumination(scene, xy_mm, direction, active, seed32):
+            """Radiance the DMD sends along ``direction`` from ``xy_mm``: its BSDF times the LED behind it."""
+            n = dr.width(direction)
+            si = scene.ray_intersect(mi.Ray3f(mi.Point3f(xy_mm.x, xy_mm.y, 1.0), mi.Vector3f(0.0, 0.0, -1.0)),
+                                     active)
+            active = active & si.is_valid()
+            si.wi = si.to_local(mi.Vector3f(direction))
+            sampler = mi.PCG32(n, dr.opaque(mi.UInt64, seed32))
+            bs, bsdf_weight = si.bsdf().sample(mi.BSDFContext(mi.TransportMode.Radiance), si,
+                                               sampler.next_float32(),
+                                               mi.Point2f(sampler.next_float32(), sampler.next_float32()), active)
+            active = active & (bs.pdf > 0)
+            incident = si.to_world(bs.wo)
+            # The DMD is a plane: a micrometre along the ray clears it (spawn_ray's offset is tens of um here).
+            led = scene.ray_intersect(mi.Ray3f(si.p + incident * 1e-3, incident), active)
+            active = active & led.is_valid()
+            emitted = led.emitter(scene, active).eval(led, active)
+            return dr.select(active, mi.Float(bsdf_weight[0] * emitted[0]), 0.0)
+
+        def to_string(self):
+            return f"ForwardIntegrator[DMD {self.dmd.rows} x {self.dmd.cols}, {self.dmd.layout}]"
+
+    return ForwardIntegrator

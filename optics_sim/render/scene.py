@@ -15,6 +15,11 @@ send the LED along the DMD normal into the relay and off-mirrors send it away at
 ``4 * tilt``. In the
 emissive mode the DMD itself emits ``radiance * footprint * pattern`` (no LED, no
 tilt): faster, and the reference the LED-lit mode is checked against.
+
+For the forward engine (``render.engine = 'mitsuba_forward'``) the DMD is a plain
+rectangle with the on-state mirror as its BSDF and no textures: the ``cosup_forward``
+integrator samples points on the lit mirrors' exact outlines itself, by the pattern it
+holds, and asks this surface only how it reflects the LED.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from physics._validate import ParameterError, check_int
 from ..optics.bench import BenchConfig
 from ..optics.dmd import DMDConfig
 from .config import RenderConfig, dmd_reflectance
-from .plugins import SENSOR_PLUGIN
+from .plugins import FORWARD_PLUGIN, SENSOR_PLUGIN, START_Z_MM, hold_dmd
 
 _SUBSAMPLES_PER_PITCH = 128  # coverage subsamples per mirror pitch and axis (jittered)
 DMD_ID = "dmd"
@@ -206,25 +211,36 @@ def led_placement(bench: BenchConfig, cfg: RenderConfig) -> tuple[np.ndarray, fl
     half_dmd = math.hypot(*bench.dmd.half_extent_mm) + bench.dmd.pitch_mm
     cover = math.radians(cfg.led_cover_half_angle_deg)
     half = (half_dmd + cfg.led_distance_mm * math.tan(cover)) / math.cos(cover)
+    # The LED must stay above the plane where the sensor's backward rays start: below it,
+    # the rectangle would shadow the relay's rays (a corner drops at most sqrt 2 half sin i).
+    lowest = cfg.led_distance_mm * math.cos(incidence) - math.sqrt(2.0) * half * math.sin(incidence)
+    if not lowest > START_Z_MM:
+        slope = math.cos(incidence) - math.sqrt(2.0) * math.sin(incidence) * math.tan(cover) / math.cos(cover)
+        need = (START_Z_MM + math.sqrt(2.0) * math.sin(incidence) * half_dmd / math.cos(cover)) / slope
+        allowed = (f"> {need:.3g} mm for this DMD and LED" if slope > 0 else
+                   "no distance: lower render.led_cover_half_angle_deg or render.led.incidence_deg")
+        raise ParameterError("render.led_distance_mm", cfg.led_distance_mm,
+                             f"{allowed} (the LED would reach within {START_Z_MM} mm of the DMD and shadow the relay)")
     return direction * cfg.led_distance_mm, half
 
 
-def build_scene(cfg: RenderConfig, bench: BenchConfig, raster: MirrorRaster, relay_key: str,
+def build_scene(cfg: RenderConfig, bench: BenchConfig, raster: MirrorRaster | None, relay_key: str,
                 *, pattern: np.ndarray | None = None, wavelength_nm: float = 525.0) -> dict:
     """Return the Mitsuba scene dictionary of the bench.
 
     Parameters
     ----------
     cfg : RenderConfig
-        Rendering options (mode, sampler, spp, LED, reflectance).
+        Rendering options (engine, mode, sampler, spp, LED, reflectance).
     bench : BenchConfig
         DMD pattern region (``bench.dmd``) and sensor region of interest.
-    raster : MirrorRaster
-        From :func:`mirror_raster` for ``bench.dmd``.
+    raster : MirrorRaster or None
+        From :func:`mirror_raster` for ``bench.dmd``; None (unused) for the forward engine.
     relay_key : str
         From :func:`optics_sim.render.plugins.hold_relay`.
     pattern : (M, N) ndarray, optional
-        Initial DMD pattern in [0, 1]; all mirrors off by default.
+        Initial DMD pattern in [0, 1] of the backward engine; all mirrors off by default
+        (the forward engine's pattern is its integrator's ``pattern`` parameter).
     wavelength_nm : float
         Initial wavelength of the sensor (the renderer then sets the band's table).
 
@@ -238,15 +254,18 @@ def build_scene(cfg: RenderConfig, bench: BenchConfig, raster: MirrorRaster, rel
     from ..radiometry import led_radiance_w_per_mm2_sr
 
     mi.set_variant(cfg.variant)  # the dict holds transforms and tensors of this variant
-    if raster.index.shape != raster.coverage.shape:
-        raise ParameterError("raster", raster.index.shape, "index and coverage of one shape")
     dmd_cfg = bench.dmd
-    if pattern is None:
-        pattern = np.zeros((dmd_cfg.rows, dmd_cfg.cols), np.float32)
-    patt = raster.pattern_texture(pattern)
+    forward = cfg.engine == "mitsuba_forward"
+    if forward:
+        half_x, half_y = (h + dmd_cfg.pitch_mm for h in dmd_cfg.half_extent_mm)
+        x0, x1, y0, y1 = -half_x, half_x, -half_y, half_y
+    else:
+        if raster is None or raster.index.shape != raster.coverage.shape:
+            raise ParameterError("raster", raster, "a MirrorRaster of the DMD (index and coverage of one shape)")
+        x0, x1, y0, y1 = raster.extent_mm
+        patt = raster.pattern_texture(np.zeros(dmd_cfg.shape, np.float32) if pattern is None else pattern)
     radiance = led_radiance_w_per_mm2_sr(cfg.led)
     reflectance = dmd_reflectance(cfg, dmd_cfg)
-    x0, x1, y0, y1 = raster.extent_mm
     dmd_to_world = mi.ScalarTransform4f().translate([0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.0]).scale(
         [0.5 * (x1 - x0), 0.5 * (y1 - y0), 1.0]
     )
@@ -255,13 +274,15 @@ def build_scene(cfg: RenderConfig, bench: BenchConfig, raster: MirrorRaster, rel
     black = {"type": "conductor", "material": "none", "specular_reflectance": 0.0}
     dmd = {"type": "rectangle", "id": DMD_ID, "to_world": dmd_to_world}
     scene = {"type": "scene"}
-    if cfg.emissive_dmd:
+    tilt = math.radians(dmd_cfg.tilt_deg)
+    azimuth = led_azimuth_rad(dmd_cfg.layout)
+    if forward:
+        dmd["bsdf"] = _tilted_mirror(tilt, azimuth, reflectance)
+    elif cfg.emissive_dmd:
         dmd["bsdf"] = black
         dmd["emitter"] = {"type": "area", "radiance": _bitmap(radiance * reflectance * raster.coverage * patt,
                                                               "pattern")}
     else:
-        tilt = math.radians(dmd_cfg.tilt_deg)
-        azimuth = led_azimuth_rad(dmd_cfg.layout)
         dmd["bsdf"] = {
             "type": "blendbsdf",
             "weight": _bitmap(raster.coverage, "footprint"),
@@ -273,6 +294,7 @@ def build_scene(cfg: RenderConfig, bench: BenchConfig, raster: MirrorRaster, rel
                 "bsdf_1": _tilted_mirror(tilt, azimuth, reflectance),
             },
         }
+    if not cfg.emissive_dmd:
         centre, half = led_placement(bench, cfg)
         scene[LED_ID] = {
             "type": "rectangle",
@@ -284,8 +306,11 @@ def build_scene(cfg: RenderConfig, bench: BenchConfig, raster: MirrorRaster, rel
             "emitter": {"type": "area", "radiance": float(radiance)},
         }
     scene[DMD_ID] = dmd
-    max_depth = cfg.max_depth if cfg.max_depth is not None else (1 if cfg.emissive_dmd else 2)
-    scene["integrator"] = {"type": "path", "max_depth": int(max_depth)}
+    if forward:
+        scene["integrator"] = {"type": FORWARD_PLUGIN, "dmd_key": hold_dmd(dmd_cfg)}
+    else:
+        max_depth = cfg.max_depth if cfg.max_depth is not None else (1 if cfg.emissive_dmd else 2)
+        scene["integrator"] = {"type": "path", "max_depth": int(max_depth)}
     scene[SENSOR_ID] = {
         "type": SENSOR_PLUGIN,
         "relay_key": relay_key,
@@ -303,6 +328,7 @@ def build_scene(cfg: RenderConfig, bench: BenchConfig, raster: MirrorRaster, rel
             "pixel_format": "luminance",
             "component_format": "float32",
         },
-        "sampler": {"type": cfg.sampler, "sample_count": int(cfg.budget("spp"))},
+        "sampler": ({"type": "independent"} if forward
+                    else {"type": cfg.sampler, "sample_count": int(cfg.budget("spp"))}),
     }
     return scene

@@ -18,26 +18,26 @@ from scenes import load_scene
 QUIET = SensorConfig(read_noise_e=0.0, prnu_rms=0.0, dsnu_rms_e_per_s=0.0, dark_current_e_per_s=0.0)
 
 
-def _setup(*, ideal: bool, spp: int, sensor=QUIET, **bench):
+def _setup(*, ideal: bool, rays: int, sensor=QUIET, **bench):
     return BenchSetup(
         bench=BenchConfig(ideal=ideal, **bench),
-        render=RenderConfig(spp=spp, diffraction=False, emissive_dmd=True),
+        render=RenderConfig(rays_per_mirror=rays, diffraction=False),
         sensor=sensor,
         camera=CameraConfig(signal_e=12000.0),
     )
 
 
-def _integer_ratio_case(spp: int, T: int = 4, shape=(24, 24)):
+def _integer_ratio_case(rays: int, T: int = 4, shape=(24, 24)):
     """Ideal optics with the sensor pitch = the DMD pixel's image: one DMD pixel per sensor
     pixel, shear 1 px per frame. Returns the setup, a moving-disc video and an SPCA."""
     pitch = abs(build_layout(BenchConfig(ideal=True)).magnification) * 10.8
-    setup = _setup(ideal=True, spp=spp, sensor=dataclasses.replace(QUIET, pitch_um=pitch),
+    setup = _setup(ideal=True, rays=rays, sensor=dataclasses.replace(QUIET, pitch_um=pitch),
                    dmd=DMDConfig(layout="square", fill_factor=1.0))
     return setup, load_scene("moving_disc", size=shape, frames=T), make_mask(MaskConfig("spca", T), shape).mask
 
 
 def test_ideal_optics_integer_ratio_recovers_equation_one_samples():
-    setup, video, mask = _integer_ratio_case(spp=144)
+    setup, video, mask = _integer_ratio_case(rays=1024)
     shot = take_shot(setup, video, mask, seed=0, log=lambda *_: None)
     assert shot.calibration.magnification_px == pytest.approx(1.0, rel=5e-3)
     samples = shot.operator.expand(shot.measurement, iterations=100)
@@ -49,7 +49,7 @@ def test_ideal_optics_integer_ratio_recovers_equation_one_samples():
 @pytest.mark.parametrize("layout", ["diamond"])
 def test_real_bench_calibration_matches_tracer_analysis(layout):
     T, shape = 8, (96, 96)  # 6 x 6 calibration dots, far enough apart for the 15 um RMS spots
-    setup = _setup(ideal=False, spp=144, dmd=DMDConfig(layout=layout))
+    setup = _setup(ideal=False, rays=1024, dmd=DMDConfig(layout=layout))
     video = np.ones((T, *shape), np.float32)
     mask = make_mask(MaskConfig("spca", T), shape).mask
     shot = take_shot(setup, video, mask, seed=1, log=lambda *_: None)
@@ -74,7 +74,7 @@ def test_real_bench_calibration_matches_tracer_analysis(layout):
 def test_calibration_file_is_reused_only_for_the_same_configuration(tmp_path):
     T, shape = 4, (16, 16)
     path = tmp_path / "cal.npz"
-    base = _setup(ideal=True, spp=9)
+    base = _setup(ideal=True, rays=64)
     setup = dataclasses.replace(base, camera=dataclasses.replace(base.camera, calibration_file=str(path)))
     video = np.ones((T, *shape), np.float32)
     mask = make_mask(MaskConfig("spca", T), shape).mask
@@ -92,7 +92,7 @@ def test_a_new_calibration_method_refuses_old_calibration_files(tmp_path, monkey
     from optics_sim.bench import calibration
 
     T, shape = 4, (16, 16)
-    base = _setup(ideal=True, spp=9)
+    base = _setup(ideal=True, rays=64)
     setup = dataclasses.replace(base, camera=dataclasses.replace(base.camera, calibration_file=str(tmp_path / "c.npz")))
     video = np.ones((T, *shape), np.float32)
     mask = make_mask(MaskConfig("spca", T), shape).mask
@@ -106,7 +106,7 @@ def test_a_new_calibration_method_refuses_old_calibration_files(tmp_path, monkey
 
 def test_one_calibration_serves_scenes_of_any_brightness():
     """Each shot scales the LED to its signal level; the reused calibration must follow."""
-    setup, bright, mask = _integer_ratio_case(spp=64)
+    setup, bright, mask = _integer_ratio_case(rays=512)
     means = []
     for video in (bright, 0.4 * bright):  # the second reuses the first's cached calibration
         shot = take_shot(setup, video, mask, seed=0, log=lambda *_: None)

@@ -20,11 +20,23 @@ def small_bench(*, rows=8, cols=8, layout="square", fill=1.0, roi=(16, 22), offs
     return standalone_bench(ideal=ideal, dmd=dmd, roi_rows=roi[0], roi_cols=roi[1], roi_offset_mm=offset)
 
 
+MITSUBA_ENGINES = ("mitsuba", "mitsuba_forward")
+
+
 def render_cfg(**kw):
-    """Render options for tests: unit LED radiance, no diffraction."""
+    """Render options for tests: unit LED radiance, no diffraction, the backward engine unless named.
+
+    ``budget`` sets the engine's own budget (``spp`` or ``rays_per_mirror``).
+    """
     kw.setdefault("diffraction", False)
-    kw.setdefault("spp", 16)
-    return RenderConfig(led=LEDConfig(radiance_w_per_mm2_sr=1.0), **kw)
+    kw.setdefault("engine", "mitsuba")
+    key = "spp" if kw["engine"] == "mitsuba" else "rays_per_mirror"
+    budget = kw.pop("budget", None)
+    if budget is not None:
+        kw[key] = budget
+    kw.setdefault(key, 16 if key == "spp" else 64)
+    kw.setdefault("led", LEDConfig(radiance_w_per_mm2_sr=1.0))
+    return RenderConfig(**kw)
 
 
 def constant_drive(angle_rad: float):

@@ -4,6 +4,8 @@ Sensor point ``(u, v)`` images DMD point ``((u - 2 f4 theta) / m, v / m)``; the 
 telecentric on both sides with image-space numerical aperture ``na``, so a uniform
 sample of the object-side direction cosines over the disk of radius ``m * na`` gives
 the constant weight ``pi * na^2`` (irradiance = radiance x projected solid angle).
+Forwards, the same cone of half-angle ``asin(m na)`` is a slope disc of radius
+``tan(asin(m na))``, whose projected solid angle is again ``pi (m na)^2``.
 """
 
 from __future__ import annotations
@@ -51,3 +53,14 @@ class ParaxialRelay:
         origin = mi.Point3f(x, y, 0.0) - direction * travel
         weight = mi.Float(self.irradiance_per_radiance) + 0.0 * wavelength_nm
         return origin, direction, weight
+
+    def source_slopes(self, dmd_xy_mm, pupil_sample, galvo_angle_rad):
+        sin_max = abs(self.magnification) * self.na
+        radius = sin_max / math.sqrt(1.0 - sin_max**2)
+        disk = mi.warp.square_to_uniform_disk_concentric(pupil_sample) * radius
+        return disk.x, disk.y, math.pi * radius**2
+
+    def trace_from_dmd(self, dmd_xy_mm, pupil_sample, wavelength_nm, galvo_angle_rad, *, aim="paraxial"):
+        m = self.magnification
+        uv = mi.Point2f(m * dmd_xy_mm.x + 2.0 * self.f4_mm * galvo_angle_rad, m * dmd_xy_mm.y)
+        return uv, mi.Point2f(0.0, 0.0), dr.full(mi.Bool, True, dr.width(uv.x))

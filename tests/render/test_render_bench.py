@@ -4,20 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import centroids, render_cfg, small_bench
+from conftest import MITSUBA_ENGINES, centroids, render_cfg, small_bench
 
 from optics_sim.render.engine import make_engine, render_steps
 
 SPACING = 8  # dot-grid period in mirrors
 
 
-@pytest.fixture(scope="module")
-def renderer():
+@pytest.fixture(scope="module", params=MITSUBA_ENGINES)
+def renderer(request):
     from optics_sim.optics.tracer import cached_tracer
 
     bench = small_bench(rows=48, cols=48, roi=(80, 100), ideal=False)
-    return make_engine(bench, render_cfg(spp=64), tracer=cached_tracer(bench))
-
+    budget = 64 if request.param == "mitsuba" else 1024
+    return make_engine(bench, render_cfg(engine=request.param, budget=budget), tracer=cached_tracer(bench))
 
 
 def _dots(bench):

@@ -62,12 +62,31 @@ def test_scene_dict_has_dmd_led_and_sensor():
     assert emissive["integrator"]["max_depth"] == 1 and lit["integrator"]["max_depth"] == 2
 
 
+def test_forward_scene_has_the_on_mirror_the_led_and_the_forward_integrator():
+    from optics_sim.render.plugins import FORWARD_PLUGIN
+
+    bench = small_bench()
+    scene = build_scene(render_cfg(engine="mitsuba_forward"), bench, None, "relay-x")
+    assert scene["integrator"]["type"] == FORWARD_PLUGIN
+    assert scene["dmd"]["bsdf"]["type"] == "normalmap" and "emitter" not in scene["dmd"]
+    assert "led" in scene
+    with pytest.raises(ParameterError, match="raster"):
+        build_scene(render_cfg(), bench, None, "relay-x")
+
+
 def test_led_is_at_the_configured_incidence():
     bench = small_bench()
     centre, half = led_placement(bench, render_cfg())
     cos_incidence = centre[2] / np.linalg.norm(centre)
     assert np.degrees(np.arccos(cos_incidence)) == pytest.approx(24.0)
     assert half > 0
+
+
+def test_an_led_that_would_shadow_the_relay_is_refused():
+    bench = small_bench(rows=574, cols=714)
+    assert led_placement(bench, render_cfg())[1] > 0  # the default clears it
+    with pytest.raises(ParameterError, match=r"render.led_distance_mm=3.0 .*> \d"):
+        led_placement(bench, render_cfg(led_distance_mm=3.0))
 
 
 @pytest.mark.parametrize(
@@ -86,5 +105,11 @@ def test_ldsampler_needs_power_of_two():
 
 
 def test_render_config_round_trips():
-    cfg = RenderConfig(spp=32, emissive_dmd=True)
+    cfg = RenderConfig(engine="mitsuba", spp=32, emissive_dmd=True)
     assert from_dict(RenderConfig, to_dict(cfg)) == cfg
+
+
+@pytest.mark.parametrize("engine", ["mitsuba_forward", "light_trace"])
+def test_an_emissive_dmd_is_a_mode_of_the_backward_engine_only(engine):
+    with pytest.raises(ParameterError, match="render.emissive_dmd=True"):
+        RenderConfig(engine=engine, emissive_dmd=True)

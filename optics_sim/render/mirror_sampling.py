@@ -1,0 +1,293 @@
+"""Rays that start on the lit micromirrors, shared by the forward engines.
+
+The backward render traces each film sample and lets the DMD decide its radiance, so
+for sparse COSUP patterns (1 mirror in T lit, a relay that blurs over several pixels)
+most backward rays end on dark mirrors. The forward engines (the Mitsuba integrator
+``cosup_forward`` of :mod:`optics_sim.render.plugins` and the light tracer of
+:mod:`optics_sim.render.light_trace`) launch rays only where there is light:
+
+1. **Mirror** (importance sampling, :func:`allocate_rays`): ``N = rays_per_mirror *
+   sum(pattern)`` rays per step are shared among the mirrors in proportion to their
+   pattern value by systematic sampling (one random offset, ``u_k = (k + xi) / N``
+   through the cumulative pattern), so a mirror of value ``p`` gets ``floor`` or
+   ``ceil`` of ``N p / sum(pattern)`` rays.
+2. **Point, pupil, time, wavelength** per ray (:meth:`MirrorSampler.starts`): the
+   ``j``-th ray of a mirror takes the ``j``-th point of a 6-D Kronecker (R_d) lattice,
+   shifted by a per-mirror random Cranley-Patterson rotation (unbiased, stratified
+   within each mirror). The point is uniform on the mirror outline of
+   :meth:`DMDConfig.mirror_outline_mm`; points nearer to a neighbour's centre get
+   weight 0, which is the nearest-centre clipping of the diamond outlines in
+   :func:`optics_sim.render.scene.mirror_raster`. The time is uniform in the step
+   window and the wavelength is drawn from the LED x QE photoelectron spectrum.
+3. **Relay** (:func:`relay_rays`): the pupil sample is spread over the tracer's
+   paraxial slope disc seen from the DMD point (``RelayTracer.trace_from_dmd(...,
+   aim='paraxial')``), the galvo angle follows the ray's time.
+4. **Splat** (:func:`splat`): the landing point ``(u, v)`` is put into a Mitsuba
+   :class:`ImageBlock` at the sensor pitch (box filter: the pixel that contains it;
+   parallel atomic adds, so a rerun with the same seed agrees to float rounding).
+
+Radiometry: a point of an on-mirror that sends radiance ``L`` towards the relay, with
+slopes ``a = (a_x, a_y)`` uniform over a disc of area ``A_s``, ``d omega = cos^3(theta)
+da`` and emitted power ``L cos(theta) dA d omega``, makes a ray carry ``L A_mirror A_s
+cos^4(theta) / n`` for ``n`` rays per mirror, with ``A_mirror = fill_factor * pitch^2``
+the outline's area. Divided by the pixel area, the splatted image is the sensor
+irradiance in W/mm^2 averaged over the pixel and the step window, before diffraction:
+the quantity of the backward render.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from physics._validate import ParameterError
+
+from ..optics.dmd import DMDConfig
+
+_DIMENSIONS = 6  # point (2), pupil (2), time, wavelength
+_TWO_POW_M24 = 1.0 / (1 << 24)
+
+
+def kronecker_generators(dimensions: int = _DIMENSIONS) -> list[int]:
+    """32-bit fixed-point generators ``alpha_i = phi_d^-i mod 1`` of the R_d sequence (Roberts 2018).
+
+    ``phi_d`` is the positive root of ``x^(d+1) = x + 1``; point ``j`` of the sequence is
+    ``frac(shift + j * alpha)``, computed exactly in wrapping 32-bit integers.
+    """
+    phi = 2.0
+    for _ in range(64):
+        phi = (1.0 + phi) ** (1.0 / (dimensions + 1))
+    return [int((phi ** -(i + 1) % 1.0) * 2**32) & 0xFFFFFFFF for i in range(dimensions)]
+
+
+def neighbour_offsets_mm(dmd: DMDConfig) -> np.ndarray:
+    """Centre offsets (x, y) of the mirrors that can claim part of a mirror's outline."""
+    p = dmd.pitch_mm
+    if dmd.layout == "diamond":
+        return np.array([(p, 0.0), (-p, 0.0), (0.5 * p, p), (-0.5 * p, p), (0.5 * p, -p), (-0.5 * p, -p)])
+    return np.array([(dn * p, dm * p) for dm in (-1, 0, 1) for dn in (-1, 0, 1) if (dm, dn) != (0, 0)])
+
+
+def allocate_rays(pattern: np.ndarray, n_rays: int, offset: float) -> np.ndarray:
+    """Rays per mirror by systematic sampling of the pattern's cumulative sum.
+
+    Parameters
+    ----------
+    pattern : (K,) ndarray
+        Non-negative values of the mirrors, not all zero.
+    n_rays : int
+        Total number of rays.
+    offset : float
+        Random offset ``xi`` in [0, 1) shared by all rays.
+
+    Returns
+    -------
+    (K,) int64 ndarray
+        Ray counts summing to ``n_rays``; their expectation over ``xi`` is
+        ``n_rays * pattern / pattern.sum()``.
+    """
+    cdf = np.concatenate([[0.0], np.cumsum(pattern, dtype=np.float64)])
+    edges = np.ceil(cdf / cdf[-1] * n_rays - offset).astype(np.int64)
+    edges[-1] = n_rays
+    return np.diff(np.clip(edges, 0, n_rays))
+
+
+@dataclass(frozen=True)
+class RayTable:
+    """One step's rays, mirror by mirror (host arrays).
+
+    Attributes
+    ----------
+    ray_mirror : (N,) uint32 ndarray
+        Index into ``lit`` of each ray's mirror.
+    lit : (L,) uint32 ndarray
+        Flat DMD index ``m * cols + n`` of the mirrors that get rays.
+    first : (L,) uint32 ndarray
+        Index of each lit mirror's first ray.
+    area_per_ray_mm2 : float
+        ``A_mirror * sum(pattern) / N``: the mirror area each ray stands for.
+    seed32 : int
+        Seed of the per-mirror lattice shifts.
+    """
+
+    ray_mirror: np.ndarray
+    lit: np.ndarray
+    first: np.ndarray
+    area_per_ray_mm2: float
+    seed32: int
+
+
+@dataclass(frozen=True)
+class RayStarts:
+    """Per-ray start samples (Dr.Jit arrays of one width)."""
+
+    xy_mm: object
+    """Start point on the DMD (Array2f, mm)."""
+    pupil: object
+    """Pupil sample in [0, 1)^2 (Array2f)."""
+    t_s: object
+    """Time in the galvo time base (Float, s)."""
+    wavelength_nm: object
+    """Wavelength (Float, nm)."""
+    inside: object
+    """False where the point belongs to a neighbour's outline (Bool)."""
+
+
+class MirrorSampler:
+    """Ray starts on the lit mirrors of one DMD (see the module docstring).
+
+    Parameters
+    ----------
+    dmd : DMDConfig
+        Pattern region: rows, columns, pitch, layout, fill factor.
+    """
+
+    def __init__(self, dmd: DMDConfig):
+        self.dmd = dmd
+        outline = dmd.mirror_outline_mm()
+        self._corner, self._edge1, self._edge2 = outline[0], outline[1] - outline[0], outline[3] - outline[0]
+        self.mirror_area_mm2 = float(abs(self._edge1[0] * self._edge2[1] - self._edge1[1] * self._edge2[0]))
+        self._neighbours = neighbour_offsets_mm(dmd)
+        x, y = dmd.pixel_centres_mm()
+        self._centres = (x.ravel().astype(np.float32), y.ravel().astype(np.float32))
+        self._generators = kronecker_generators()
+
+    def allocate(self, pattern: np.ndarray, rays_per_mirror: float, seed: int) -> RayTable | None:
+        """Share ``rays_per_mirror * sum(pattern)`` rays among the mirrors (None for a dark pattern).
+
+        Parameters
+        ----------
+        pattern : (M, N) ndarray
+            DMD pattern in [0, 1] (already checked against the DMD).
+        rays_per_mirror : float
+            Rays for a mirror of value 1 (> 0).
+        seed : int
+            Seed of this step (>= 0).
+        """
+        if not (isinstance(rays_per_mirror, int | float) and rays_per_mirror > 0):
+            raise ParameterError("rays_per_mirror", rays_per_mirror, "a number > 0")
+        flat = np.asarray(pattern, dtype=np.float64).ravel()
+        lit = np.flatnonzero(flat > 0)
+        total = float(flat[lit].sum())
+        n_rays = int(math.ceil(rays_per_mirror * total)) if lit.size else 0
+        if n_rays == 0:
+            return None
+        rng = np.random.default_rng(seed)
+        counts = allocate_rays(flat[lit], n_rays, float(rng.random()))
+        keep = counts > 0
+        lit, counts = lit[keep], counts[keep]
+        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        return RayTable(ray_mirror=np.repeat(np.arange(lit.size, dtype=np.uint32), counts),
+                        lit=lit.astype(np.uint32), first=first.astype(np.uint32),
+                        area_per_ray_mm2=self.mirror_area_mm2 * total / n_rays,
+                        seed32=int(rng.integers(0, 2**32)))
+
+    def starts(self, table: RayTable, t_start_s, t_span_s, wavelength_at) -> RayStarts:
+        """The rays' start samples, in the Dr.Jit kernel being recorded.
+
+        Parameters
+        ----------
+        table : RayTable
+            From :meth:`allocate`.
+        t_start_s, t_span_s : float or Float
+            Step window (s); made opaque here when given as Python numbers.
+        wavelength_at : callable
+            Uniform sample in [0, 1) (Float) -> wavelength (nm, Float).
+        """
+        import drjit as dr
+        from drjit.llvm.ad import PCG32, Array2f, Bool, Float, UInt32, UInt64
+
+        k = dr.arange(UInt32, table.ray_mirror.size)
+        mirror = UInt32(table.ray_mirror)
+        flat = dr.gather(UInt32, UInt32(table.lit), mirror)
+        j = k - dr.gather(UInt32, UInt32(table.first), mirror)
+        # Per-mirror random shift of the lattice: a PCG32 stream seeded by the mirror alone.
+        rng = PCG32(dr.width(k))
+        rng.seed(UInt64(dr.opaque(UInt32, table.seed32)), UInt64(flat))
+        u = [Float((j * alpha + rng.next_uint32()) >> 8) * _TWO_POW_M24 for alpha in self._generators]
+        c0, e1, e2 = self._corner, self._edge1, self._edge2
+        dx = float(c0[0]) + u[0] * float(e1[0]) + u[1] * float(e2[0])
+        dy = float(c0[1]) + u[0] * float(e1[1]) + u[1] * float(e2[1])
+        inside = dr.full(Bool, True, dr.width(k))
+        for cx, cy in self._neighbours:
+            inside &= dx * float(cx) + dy * float(cy) <= 0.5 * float(cx * cx + cy * cy)
+        xy = Array2f(dr.gather(Float, Float(self._centres[0]), flat) + dx,
+                     dr.gather(Float, Float(self._centres[1]), flat) + dy)
+        t_s = dr.fma(u[4], _opaque(t_span_s), _opaque(t_start_s))
+        return RayStarts(xy_mm=xy, pupil=Array2f(u[2], u[3]), t_s=t_s,
+                         wavelength_nm=Float(wavelength_at(u[5])), inside=inside)
+
+
+def _opaque(value):
+    import drjit as dr
+    from drjit.llvm.ad import Float
+
+    return dr.opaque(Float, float(value)) if isinstance(value, int | float) else value
+
+
+def relay_rays(tracer, angle_at, starts: RayStarts):
+    """Trace the rays of ``starts`` through the relay to the sensor.
+
+    Parameters
+    ----------
+    tracer : RelayTracer
+        Offers ``trace_from_dmd`` and ``source_slopes`` (the forward part of the tracer
+        contract, docs/architecture.md).
+    angle_at : callable
+        Galvo drive, time (s) -> angle (rad), on Dr.Jit arrays.
+    starts : RayStarts
+
+    Returns
+    -------
+    uv : Array2f
+        Landing point on the sensor (mm).
+    direction : Array3f
+        Unit start direction at the DMD (towards lens 1).
+    throughput : Float
+        ``A_s cos^4(theta)``: the projected solid angle each ray stands for (sr).
+    valid : Bool
+        False where an aperture clipped the ray or the point is a neighbour's.
+    """
+    import drjit as dr
+    from drjit.llvm.ad import Array3f, Float
+
+    angle = Float(angle_at(starts.t_s))
+    uv, _, valid = tracer.trace_from_dmd(starts.xy_mm, starts.pupil, starts.wavelength_nm, angle, aim="paraxial")
+    # Same call as inside trace_from_dmd, so the kernel computes the slopes once.
+    ax, ay, disc_area = tracer.source_slopes(starts.xy_mm, starts.pupil, angle)
+    cos2 = 1.0 / (1.0 + ax * ax + ay * ay)
+    direction = dr.normalize(Array3f(ax, ay, 1.0))
+    return uv, direction, float(disc_area) * cos2 * cos2, valid & starts.inside
+
+
+def splat(uv, value, active, shape: tuple[int, int], pitch_mm: float, offset_mm: tuple[float, float]):
+    """Add ``value`` at sensor points ``uv`` (mm) into a ``rows x cols`` Mitsuba image block.
+
+    The block's pixel ``(row, col)`` covers ``u`` in ``offset_u + (col - cols/2 + [0, 1]) *
+    pitch`` and ``v`` in ``offset_v + (rows/2 - row - [1, 0]) * pitch`` (the sensor-frame
+    grid of docs/architecture.md). Returns the image as a flat Dr.Jit Float, row-major.
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    rows, cols = shape
+    du, dv = (float(o) for o in offset_mm)
+    pos = mi.Point2f((uv.x - du) * (1.0 / pitch_mm) + 0.5 * cols, 0.5 * rows - (uv.y - dv) * (1.0 / pitch_mm))
+    hit = active & (pos.x >= 0) & (pos.x < cols) & (pos.y >= 0) & (pos.y < rows)
+    block = mi.ImageBlock([cols, rows], [0, 0], 1, _box_filter(), border=False)
+    block.put(pos, [dr.select(hit, value, 0.0)], hit)
+    return block.tensor().array
+
+
+_BOX = {}
+
+
+def _box_filter():
+    import mitsuba as mi
+
+    variant = mi.variant()
+    if variant not in _BOX:
+        _BOX[variant] = mi.load_dict({"type": "box"})
+    return _BOX[variant]
