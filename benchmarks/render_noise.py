@@ -99,7 +99,8 @@ def _default_run(setup, tracer, pattern, t0, t1) -> None:
     for name, seconds in sorted(metrics["seconds"].items()):
         print(f"| {name} | {seconds:.2f} |")
     print(f"calibration residual {metrics['calibration']['residual_px']:.3f} px; lit-pixel noise of one step "
-          f"{noise:.3f}; {cfg.recon.method} {metrics['psnr']:.2f} dB")
+          f"{noise:.3f}; {cfg.recon.method} {metrics['psnr_db']:.2f} dB")
+
 
 if __name__ == "__main__":
     main()

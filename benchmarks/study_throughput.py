@@ -1,14 +1,19 @@
 """Study throughput: points per minute locally, and what reusing per-configuration artefacts saves.
 
-Runs tiny studies (32 x 32 DMD pixels, T = 4) in fresh temporary folders:
+Runs small studies (32 x 32 DMD pixels, T = 4, unless ``--size`` / ``--T``) in fresh
+temporary folders:
 
 - the ideal model with the local process pool (1 worker, then every core);
 - the bench model (draft quality) in-process, with the calibration rebuilt for every
   point (the artefact cache bypassed), and as the pipeline runs it: through
   :func:`optics_sim.cache.artifact_cache`, keyed by what the calibration depends on,
-  so that repeats with other noise seeds reuse it.
+  so that repeats with other noise seeds reuse it;
+- both models on a local Ray instance (one task per point, artefacts through the
+  store actor), with Ray's start-up timed apart; and the size of one calibration, the
+  artefact a cluster ships to its workers.
 
-Usage: ``python benchmarks/study_throughput.py [--points N]``. Prints a table.
+Usage: ``python benchmarks/study_throughput.py [--points N] [--bench-points N] [--size S] [--T T] [--no-ray]``.
+Prints a table.
 """
 
 from __future__ import annotations
@@ -21,17 +26,20 @@ from pathlib import Path
 from optics_sim.bench import calibration as calibration_module
 from optics_sim.study import default_workers, parse_study, run_study
 
+SIZE = {"rows": 32, "cols": 32, "T": 4}
+
 
 def _study(model: str, points: int) -> dict:
-    base = {"model": model, "scene": {"rows": 32, "cols": 32}, "mask": {"T": 4}}
+    base = {"model": model, "scene": {"rows": SIZE["rows"], "cols": SIZE["cols"]}, "mask": {"T": SIZE["T"]}}
     if model == "bench":
         base["camera"] = {"quality": "draft"}
     return {"study": {"name": f"{model}_throughput"}, "base": base, "repeats": points}
 
 
-def _run(model: str, points: int, workers: int) -> dict:
+def _run(model: str, points: int, workers: int, executor: str = "local") -> dict:
     with tempfile.TemporaryDirectory() as tmp:
-        summary = run_study(parse_study(_study(model, points)), Path(tmp), workers=workers, progress=False)
+        summary = run_study(parse_study(_study(model, points)), Path(tmp), workers=workers, executor=executor,
+                            progress=False)
     if summary["failed"]:
         raise RuntimeError(f"{summary['failed']} of {points} {model} points failed")
     return summary
@@ -53,7 +61,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=24, help="ideal-model points per run (default 24)")
     parser.add_argument("--bench-points", type=int, default=4, help="bench-model points per run (default 4)")
+    parser.add_argument("--no-ray", action="store_true", help="leave out the Ray rows")
+    parser.add_argument("--size", type=int, default=32, help="DMD region side in pixels (default 32)")
+    parser.add_argument("--T", type=int, default=4, help="frames (default 4)")
     args = parser.parse_args()
+    SIZE.update(rows=args.size, cols=args.size, T=args.T)
 
     cores = default_workers()
     rows = []
@@ -71,6 +83,9 @@ def main() -> None:
         s = _run("bench", args.bench_points, 1)
         rows.append(("bench", "in-process", "artifact_cache", s["ran"], s["seconds"]))
 
+    if not args.no_ray:
+        rows += _ray_rows(args, cores)
+
     print(f"{'model':<6} {'executor':<20} {'calibration':<18} {'points':>6} {'seconds':>8} {'points/min':>10}")
     for model, executor, calibration, n, seconds in rows:
         print(f"{model:<6} {executor:<20} {calibration:<18} {n:>6} {seconds:>8.2f} {60 * n / seconds:>10.1f}")
@@ -78,6 +93,35 @@ def main() -> None:
     if len(bench) == 2:
         speedup = bench[0][4] / bench[1][4]
         print(f"artefact cache speed-up (bench, {args.bench_points} seeds of one setup): {speedup:.2f}x")
+
+
+def _ray_rows(args, cores: int) -> list[tuple]:
+    import pickle
+    import time
+
+    import ray
+
+    tic = time.perf_counter()
+    ray.init(num_cpus=cores, include_dashboard=False, log_to_driver=False)
+    print(f"ray.init: {time.perf_counter() - tic:.1f} s ({cores} CPUs)")
+    rows = []
+    try:
+        _run("ideal", 2, 1, "ray")  # warm-up: the workers start and import the toolkit
+        s = _run("ideal", args.points, 1, "ray")
+        rows.append(("ideal", f"ray, {cores} CPUs", "-", s["ran"], s["seconds"]))
+        _run("bench", 2, 1, "ray")  # warm-up: each worker imports Mitsuba and compiles its kernels once
+        s = _run("bench", args.bench_points, 1, "ray")
+        rows.append(("bench", f"ray, {cores} CPUs", "store actor", s["ran"], s["seconds"]))
+    finally:
+        ray.shutdown()
+    from optics_sim.bench import BenchSetup, effective_setup
+    from optics_sim.bench.calibration import calibrate_camera, calibration_key
+    from optics_sim.bench.camera import BenchCamera
+
+    setup = effective_setup(BenchSetup(), (256, 256), 31)
+    size = len(pickle.dumps(calibrate_camera(BenchCamera(setup), calibration_key(setup))))
+    print(f"one calibration pickled (the default 256 x 256 DMD, T = 31): {size / 1e6:.2f} MB")
+    return rows
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ from ._validate import ParameterError
 from .noise import NoiseConfig, add_noise, estimate_noise
 from .operator import ForwardOperator
 from .samples import Samples
-from .sensor_grid import Geometry, SensorGridOperator
+from .sensor_grid import Geometry, SensorGridOperator, open_response
 from .streak import StreakOperator
 
 __all__ = [
@@ -33,4 +33,5 @@ __all__ = [
     "StreakOperator",
     "add_noise",
     "estimate_noise",
+    "open_response",
 ]

@@ -41,6 +41,7 @@ def _as_torch_csr(matrix: sp.csr_matrix):
         )
 
 
+
 def _gaussian_blur_1d(n: int, sigma_px: float) -> np.ndarray:
     """(n, n) Gaussian blur along one sensor axis; taps that fall off the sensor are dropped (light is lost)."""
     radius = max(1, int(np.ceil(3 * sigma_px)))
@@ -178,20 +179,12 @@ class SensorGridOperator(ForwardOperator):
         self.measurement_shape = (rows, cols)
         ss = check_int("supersample", supersample, low=1)
         nt = check_int("time_samples", time_samples, low=1)
-        if footprint_samples is None:
-            offs = (np.arange(ss) + 0.5) / ss - 0.5
-            dm, dn = np.meshgrid(offs * geometry.footprint[0], offs * geometry.footprint[1], indexing="ij")
-            footprint_samples = np.stack([dm.ravel(), dn.ravel()], axis=1)
-        footprint_samples = check_array("footprint_samples", footprint_samples, ndim=2)
-        if footprint_samples.shape[1] != 2 or len(footprint_samples) == 0:
-            raise ParameterError("footprint_samples", footprint_samples, "a non-empty (K, 2) array of offsets")
+        footprint_samples = _footprint(geometry, ss, footprint_samples)
         # A = diag(gain) (B_rows x B_cols) P: the blur stays a separable factor, because
         # multiplied into P it multiplies the entries by the kernel's area (15 GB for a
         # 128 x 128 scene at a pixel ratio of 3).
         self.sampling = self._sampling_matrix(footprint_samples, nt).astype(np.float32)
-        self.blur = None
-        if geometry.psf_sigma_px > 0:
-            self.blur = (_gaussian_blur_1d(rows, geometry.psf_sigma_px), _gaussian_blur_1d(cols, geometry.psf_sigma_px))
+        self.blur = _blur_pair(geometry, self.measurement_shape)
         self.gain = None
         if gain is not None:
             gain = check_array("gain", gain, ndim=2)
@@ -201,32 +194,11 @@ class SensorGridOperator(ForwardOperator):
         self._torch = None
 
     def _sampling_matrix(self, footprint: np.ndarray, nt: int) -> sp.csr_matrix:
-        H, W = self.mask.shape
-        m, n = np.nonzero(self.mask > 0)
-        weight = self.mask[m, n]
-        taus = (np.arange(nt) + 0.5) / nt
-        rows_out, cols_out, vals = [], [], []
         rows, cols = self.measurement_shape
-        per_sample = 1.0 / (len(footprint) * nt)
-        # The diamond shift belongs to the mirror's row, not to where a sample point falls.
-        shift = 0.5 * (m % 2) if self.geometry.diamond else np.zeros(len(m))
-        geometry = dataclasses.replace(self.geometry, diamond=False)
-        for k in range(self.T):
-            voxel = k * H * W + m * W + n
-            for tau in taus:
-                p0, p1 = geometry.dmd_to_sensor(
-                    m[:, None] + footprint[:, 0], (n + shift)[:, None] + footprint[:, 1], k + tau
-                )
-                i = np.floor(p0 + 0.5).astype(np.int64)
-                j = np.floor(p1 + 0.5).astype(np.int64)
-                inside = (i >= 0) & (i < rows) & (j >= 0) & (j < cols)
-                rows_out.append((i * cols + j)[inside])
-                cols_out.append(np.broadcast_to(voxel[:, None], i.shape)[inside])
-                vals.append(np.broadcast_to(weight[:, None] * per_sample, i.shape)[inside])
-        data = np.concatenate(vals).astype(np.float32)
-        return sp.csr_matrix(
-            (data, (np.concatenate(rows_out), np.concatenate(cols_out))), shape=(rows * cols, self.T * H * W)
-        )
+        samples = _samples(self.mask, self.T, self.geometry, self.measurement_shape, footprint, nt)
+        pixels, voxels, values = (np.concatenate(part) for part in zip(*samples, strict=True))
+        shape = (rows * cols, self.T * self.mask.size)
+        return sp.csr_matrix((values.astype(np.float32), (pixels, voxels)), shape=shape)
 
     def _optics(self, image, transpose: bool = False):
         """Blur then gain on a (rows, cols) image (numpy or torch), or their adjoint."""
@@ -282,3 +254,83 @@ class SensorGridOperator(ForwardOperator):
             return sub_t @ self._optics(np.reshape(u, shape).astype(np.float32), transpose=True).ravel()
 
         return matvec, rmatvec
+
+def open_response(geometry: Geometry, dmd_shape, sensor_shape, *, supersample: int = 4, time_samples: int = 4,
+                  footprint_samples=None) -> np.ndarray:
+    """What a fully open DMD shows during one frame under ``geometry``, with its blur and no gain.
+
+    Equal to ``SensorGridOperator(ones(dmd_shape), 1, geometry, sensor_shape, ...).forward(ones)``
+    (arguments as there), computed without building the sampling matrix: the model a
+    flat-field capture is divided by.
+
+    Returns
+    -------
+    (rows, cols) float32 ndarray
+    """
+    rows, cols = (check_int("sensor_shape", v, low=1) for v in sensor_shape)
+    mask = np.ones(tuple(check_int("dmd_shape", v, low=1) for v in dmd_shape), np.float32)
+    footprint = _footprint(geometry, check_int("supersample", supersample, low=1), footprint_samples)
+    image = np.zeros(rows * cols)
+    for pixels, _, values in _samples(mask, 1, geometry, (rows, cols), footprint,
+                                      check_int("time_samples", time_samples, low=1)):
+        image += np.bincount(pixels, weights=values, minlength=rows * cols)
+    image = image.reshape(rows, cols).astype(np.float32)
+    blur = _blur_pair(geometry, (rows, cols))
+    return image if blur is None else blur[0] @ image @ blur[1].T
+
+
+def _footprint(geometry: Geometry, supersample: int, footprint_samples) -> np.ndarray:
+    """Footprint sample offsets (K, 2): those given, else a ``supersample``-square box of ``geometry.footprint``."""
+    if footprint_samples is None:
+        offs = (np.arange(supersample) + 0.5) / supersample - 0.5
+        dm, dn = np.meshgrid(offs * geometry.footprint[0], offs * geometry.footprint[1], indexing="ij")
+        footprint_samples = np.stack([dm.ravel(), dn.ravel()], axis=1)
+    footprint_samples = check_array("footprint_samples", footprint_samples, ndim=2)
+    if footprint_samples.shape[1] != 2 or len(footprint_samples) == 0:
+        raise ParameterError("footprint_samples", footprint_samples, "a non-empty (K, 2) array of offsets")
+    return footprint_samples
+
+
+def _blur_pair(geometry: Geometry, shape):
+    """The separable Gaussian blur (rows, cols matrices) of ``geometry.psf_sigma_px``, or None."""
+    if geometry.psf_sigma_px <= 0:
+        return None
+    return _gaussian_blur_1d(shape[0], geometry.psf_sigma_px), _gaussian_blur_1d(shape[1], geometry.psf_sigma_px)
+
+
+def _samples(mask, T, geometry: Geometry, shape, footprint: np.ndarray, nt: int, block: int = 32768):
+    """Per block of mirrors and frame: (sensor pixel index, voxel index, weight), an entry per pixel a voxel reaches.
+
+    The footprint and time samples of a voxel fall on a few pixels; summing them here
+    (sorted per voxel) keeps the entries some 25 times fewer than the samples.
+    """
+    H, W = mask.shape
+    m_all, n_all = np.nonzero(mask > 0)
+    taus = (np.arange(nt) + 0.5) / nt
+    rows, cols = shape
+    per_sample = 1.0 / (len(footprint) * nt)
+    diamond = geometry.diamond
+    geometry = dataclasses.replace(geometry, diamond=False)
+    for first in range(0, len(m_all), block):
+        m, n = m_all[first : first + block], n_all[first : first + block]
+        weight = mask[m, n] * per_sample
+        # The diamond shift belongs to the mirror's row, not to where a sample point falls.
+        dm = m[:, None] + footprint[:, 0]
+        dn = (n + 0.5 * (m % 2) if diamond else n)[:, None] + footprint[:, 1]
+        for k in range(T):
+            pixels = np.empty((len(m), nt * len(footprint)), np.int64)
+            for t, tau in enumerate(taus):
+                p0, p1 = geometry.dmd_to_sensor(dm, dn, k + tau)
+                i = np.floor(p0 + 0.5).astype(np.int64)
+                j = np.floor(p1 + 0.5).astype(np.int64)
+                outside = (i < 0) | (i >= rows) | (j < 0) | (j >= cols)
+                pixels[:, t * len(footprint) : (t + 1) * len(footprint)] = np.where(outside, -1, i * cols + j)
+            pixels.sort(axis=1)
+            starts = np.ones(pixels.shape, bool)
+            starts[:, 1:] = pixels[:, 1:] != pixels[:, :-1]
+            row, col = np.nonzero(starts)
+            flat = row * pixels.shape[1] + col
+            counts = np.diff(np.append(flat, pixels.size))
+            pixel = pixels[row, col]
+            keep = pixel >= 0
+            yield pixel[keep], (k * H * W + m * W + n)[row[keep]], (counts * weight[row])[keep]

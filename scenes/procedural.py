@@ -10,6 +10,9 @@ and averaging them (a box filter). Speeds are per frame, so frame k is time k.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
@@ -41,10 +44,18 @@ def _box_down(image: np.ndarray, supersample: int) -> np.ndarray:
 
 
 def _render(size, frames: int, supersample: int, shade) -> np.ndarray:
-    """Box-average ``shade(k) -> (H*s, W*s)`` sample intensities for each frame k."""
+    """Box-average ``shade(k) -> (H*s, W*s)`` sample intensities for each frame k.
+
+    Frames are independent, and numpy's array arithmetic releases the GIL, so they are
+    shaded on a thread per core (the result does not depend on their number).
+    """
     video = np.empty((frames, *size), np.float32)
-    for k in range(frames):
+
+    def one(k):
         video[k] = np.clip(_box_down(shade(k), supersample), 0.0, 1.0)
+
+    with ThreadPoolExecutor(max_workers=min(frames, os.cpu_count() or 1)) as pool:
+        list(pool.map(one, range(frames)))
     return video
 
 

@@ -7,7 +7,7 @@ from optics_sim.bench.calibration import calibrate, load_calibration, save_calib
 from optics_sim.coded_aperture import MaskConfig, make_mask
 from physics import StreakOperator
 from physics._validate import ParameterError
-from physics.sensor_grid import Geometry, SensorGridOperator
+from physics.sensor_grid import Geometry, SensorGridOperator, open_response
 
 
 def test_integer_geometry_is_equation_one():
@@ -60,6 +60,38 @@ def test_expand_inverts_pixel_mismatch_and_blur():
     samples = A.expand(A.forward(x), iterations=200, damp=1e-5)
     err = samples.values[samples.known] - x[samples.known]
     assert np.sqrt(np.mean(err**2)) < 1e-3
+
+
+def test_open_response_is_the_forward_of_an_open_dmd():
+    for geometry in (MISMATCH, Geometry(((1.2, 0.0), (0.0, 1.25)), (3.0, 2.0), (0.0, 1.2), distortion_k1=2e-5,
+                                        centre=(20.0, 25.0))):
+        A = SensorGridOperator(np.ones((24, 30), np.float32), 1, geometry, (40, 50), time_samples=3)
+        np.testing.assert_allclose(open_response(geometry, (24, 30), (40, 50), time_samples=3),
+                                   A.forward(np.ones(A.video_shape, np.float32)), rtol=1e-5, atol=1e-6)
+
+
+def test_smoothed_flat_field_removes_capture_noise():
+    """A vignetting with 5 % per-pixel capture noise: the smoothed gain is within 1 %, the raw one is not."""
+    shape, sensor_shape, T = (64, 64), (100, 120), 4
+    clean = _synthetic_capture(MISMATCH, shape, sensor_shape)
+    rows, cols = np.mgrid[: sensor_shape[0], : sensor_shape[1]]
+    vignetting = 1.0 - 0.2 * (((rows - 50) / 60.0) ** 2 + ((cols - 60) / 70.0) ** 2)
+    rng = np.random.default_rng(4)
+
+    def capture(pattern, t0, t1):
+        image = clean(pattern, t0, t1) * vignetting
+        return image * (1 + 0.05 * rng.standard_normal(image.shape)) if np.all(pattern == 1) else image
+
+    errors = {}
+    for sigma in (0.0, 4.0):
+        cal = calibrate(capture, dmd_shape=shape, T=T, sensor_shape=sensor_shape, frame_period_s=1.0, t0_s=0.0,
+                        nominal=MISMATCH, fill_factor=0.96, config_hash="abc", distortion=False,
+                        flat_smoothing_px=sigma)
+        model = open_response(cal.geometry, shape, sensor_shape)
+        inner = model > 0.9 * model.max()
+        truth = vignetting[inner] / np.median(vignetting[model > 0.5 * model.max()])
+        errors[sigma] = np.sqrt(np.mean((cal.gain[inner] / truth - 1) ** 2))
+    assert errors[4.0] < 0.01 < errors[0.0]
 
 
 def _synthetic_capture(truth: Geometry, shape, sensor_shape):

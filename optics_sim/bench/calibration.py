@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from physics._validate import ParameterError, check_int
-from physics.sensor_grid import Geometry, SensorGridOperator
+from physics.sensor_grid import Geometry, SensorGridOperator, open_response
 
 from .. import io
 from ..cache import artifact_cache
@@ -38,7 +38,7 @@ from .setup import BenchSetup, nominal_geometry
 
 Capture = Callable[[np.ndarray, float, float], np.ndarray]
 
-METHOD_VERSION = 1
+METHOD_VERSION = 2
 """Version of what :func:`calibrate` computes; part of every calibration's configuration
 hash. Increase it with any change that alters its results, so that calibration files and
 cached calibrations made by the older code are refused and rebuilt, not silently reused."""
@@ -232,6 +232,7 @@ def calibrate(
     dot_spacing: int = 16,
     distortion: bool = True,
     footprint_samples: np.ndarray | None = None,
+    flat_smoothing_px: float = 4.0,
 ) -> Calibration:
     """Estimate the sensor <-> DMD geometry and the flat field from simulated captures.
 
@@ -256,6 +257,11 @@ def calibrate(
         Fit a radial distortion term.
     footprint_samples : (K, 2) array, optional
         One mirror's reflecting area, from the DMD specification (kept in the result).
+    flat_smoothing_px : float
+        Gaussian sigma (sensor pixels) of the smoothing of the flat field's ratio to the
+        model, within the lit area; 0 keeps it per pixel. The ratio is the relay's
+        relative illumination, smooth on this scale, so smoothing removes a capture's
+        noise (a noisy per-pixel gain would be a fixed-pattern error of the operator).
 
     Returns
     -------
@@ -298,14 +304,15 @@ def calibrate(
     )
 
     open_image = capture(np.ones(dmd_shape, np.float32), t0_s, t0_s + frame_period_s)
-    model = SensorGridOperator(
-        np.ones(dmd_shape, np.float32), 1, geometry, sensor_shape, footprint_samples=footprint_samples
-    ).forward(np.ones((1, *dmd_shape), np.float32))
-    gain = np.divide(open_image, model, out=np.ones(sensor_shape, np.float32), where=model > 0.5 * model.max())
+    model = open_response(geometry, dmd_shape, sensor_shape, footprint_samples=footprint_samples)
     # Pixels the open DMD barely reaches keep gain 1 (their ratio is noise). The median over
     # the lit area is the overall throughput, which the measurement shares; keep only the
     # relative response.
     lit = model > 0.5 * model.max()
+    gain = np.ones(sensor_shape, np.float32)
+    gain[lit] = open_image[lit] / model[lit]
+    if flat_smoothing_px > 0:
+        gain[lit] = _masked_gaussian(gain, lit, flat_smoothing_px)[lit]
     throughput = float(np.median(gain[lit]))
     gain[lit] /= throughput
     return Calibration(
@@ -319,6 +326,15 @@ def calibrate(
         residual_px=rms,
         footprint_samples=footprint_samples,
     )
+
+
+def _masked_gaussian(image: np.ndarray, where: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Gaussian smoothing of ``image`` over the pixels ``where`` only (normalised by their weight)."""
+    from scipy.ndimage import gaussian_filter
+
+    weight = gaussian_filter(where.astype(np.float64), sigma_px)
+    total = gaussian_filter(np.where(where, image, 0.0).astype(np.float64), sigma_px)
+    return np.divide(total, weight, out=np.zeros_like(total), where=weight > 0)
 
 
 def calibration_key(setup: BenchSetup) -> str:
@@ -345,11 +361,18 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str) -> Calibration:
     setup = camera.setup
     step = [0]
 
+    (budget_name, budget), = camera.engine.sampling.items()
+
     def capture(pattern, t0, t1):
         step[0] += 1
+        # The open-DMD flat lights every mirror, and its ratio to the model is smoothed
+        # (flat_smoothing_px), so a quarter of the budget keeps it below the noise of
+        # a per-pixel flat at the full budget (at 714 x 574 it was most of the time).
+        flat = budget_name == "rays_per_mirror" and bool(np.all(pattern == 1))
         # In the LED's configured radiometry, not a shot's signal-level scale: one
         # calibration then serves every shot of this configuration, whatever its scene.
-        return camera.exposure_image(pattern, t0, t1, seed=7_000_001 + step[0])
+        return camera.exposure_image(pattern, t0, t1, seed=7_000_001 + step[0],
+                                     budget=max(1, budget // 4) if flat else None)
 
     rows, cols = setup.bench.dmd.shape
     return calibrate(

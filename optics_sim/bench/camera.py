@@ -57,12 +57,13 @@ class BenchCamera:
         self.timeline = build_timeline(setup.exposure, shear_px_per_frame=shear_px)
 
     def exposure_image(self, pattern: np.ndarray, t_start_s: float, t_end_s: float, *, seed: int = 0,
-                       scale: float = 1.0) -> np.ndarray:
+                       scale: float = 1.0, budget: float | None = None) -> np.ndarray:
         """Expected photoelectrons (rows, cols) while ``pattern`` is shown during ``[t_start_s, t_end_s]``.
 
-        ``scale`` multiplies the LED's configured radiometry (a shot's signal level).
+        ``scale`` multiplies the LED's configured radiometry (a shot's signal level);
+        ``budget`` overrides the engine's sample budget (in the unit of its ``sampling``).
         """
-        image = self.engine.render(pattern, t_start_s, t_end_s, seed=seed)
+        image = self.engine.render(pattern, t_start_s, t_end_s, seed=seed, budget=budget)
         if self.psf is not None:
             image = apply_psf(image[None], self.psf)[0]
         return image * (t_end_s - t_start_s) * self.electrons_per_j_mm2 * scale

@@ -69,7 +69,10 @@ class RenderEngine(Protocol):
     @property
     def sampling(self) -> dict: ...
 
-    def render(self, pattern: np.ndarray, t_start_s: float, t_end_s: float, *, seed: int = 0) -> np.ndarray: ...
+    def render(self, pattern: np.ndarray, t_start_s: float, t_end_s: float, *, seed: int = 0,
+               budget: float | None = None) -> np.ndarray:
+        """One step's sensor irradiance (rows, cols) in W/mm^2; ``budget`` overrides the
+        sample budget of :attr:`sampling` (in its unit) for this step."""
 
 
 class EngineBase:

@@ -55,7 +55,7 @@ class LightTraceEngine(EngineBase):
         return {"rays_per_mirror": int(self.rays_per_mirror)}
 
     def render(self, pattern: np.ndarray, t_start_s: float, t_end_s: float, *, seed: int = 0,
-               rays_per_mirror: float | None = None) -> np.ndarray:
+               budget: float | None = None) -> np.ndarray:
         """Render one time step by forward light tracing.
 
         Parameters
@@ -66,7 +66,7 @@ class LightTraceEngine(EngineBase):
             Step window in seconds (galvo time base), ``t_end_s >= t_start_s``.
         seed : int
             Seed of this step (>= 0).
-        rays_per_mirror : float, optional
+        budget : float, optional
             Rays per mirror of value 1 (a mirror of value ``p`` gets about ``p`` times
             as many); default ``cfg.rays_per_mirror``.
 
@@ -81,8 +81,7 @@ class LightTraceEngine(EngineBase):
         pattern = self.bench.dmd.check_pattern(pattern)
         self._check_window(t_start_s, t_end_s)
         seed = check_int("seed", seed, low=0)
-        table = self.mirrors.allocate(pattern, self.rays_per_mirror if rays_per_mirror is None else rays_per_mirror,
-                                      seed)
+        table = self.mirrors.allocate(pattern, self.rays_per_mirror if budget is None else budget, seed)
         if table is None:
             return np.zeros(self.shape, np.float32)
         starts = self.mirrors.starts(table, t_start_s, t_end_s - t_start_s, self._wavelength_at)

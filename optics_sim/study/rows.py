@@ -15,6 +15,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from .. import cache
 from ..cache import ARTIFACT_DIR_ENV
 from .spec import Point
 
@@ -86,6 +87,7 @@ def run_point(point: Point, out_dir: str, keep_outputs: bool = False) -> dict[st
     os.environ[ARTIFACT_DIR_ENV] = str(Path(out_dir) / "artifacts")
     row = point_row(point)
     started = time.perf_counter()
+    built = len(cache.BUILT)
     try:
         target = Path(out_dir) / "points" / point.key if keep_outputs else None
         metrics = run(point.config, target, log=lambda _msg: None)
@@ -96,6 +98,8 @@ def run_point(point: Point, out_dir: str, keep_outputs: bool = False) -> dict[st
                     "traceback": "".join(traceback.format_exception(err))[-4000:]})
     row["wall_seconds"] = time.perf_counter() - started
     row["finished_at"] = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+    # Which shared artefacts (calibrations, ...) this point had to build rather than reuse.
+    row["artifacts_built"] = " ".join(cache.BUILT[built:])
     return row
 
 

@@ -78,7 +78,7 @@ def test_light_tracer_is_less_noisy_per_ray_budget(bench_and_tracer):
     mitsuba = noise(make_engine(bench, render_cfg(spp=spp), tracer=tracer).render)
     # The same number of traced rays as the Mitsuba render.
     light = noise(make_engine(bench, render_cfg(engine="light_trace", rays_per_mirror=1), tracer=tracer).render,
-                  rays_per_mirror=spp * rows * cols / lit)
+                  budget=spp * rows * cols / lit)
     assert light < 0.5 * mitsuba
 
 

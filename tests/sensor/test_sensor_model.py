@@ -105,11 +105,17 @@ def test_temporal_noise_comes_from_the_given_generator():
 
 def test_full_well_clips_before_the_12_bit_adc():
     cfg = SensorConfig()
-    frame = Sensor(cfg).expose(np.full((32, 32), 1e6), exposure_s=1e-3, rng=0)
+    from scipy.stats import norm
+
+    frame = Sensor(cfg).expose(np.full((128, 128), 1e6), exposure_s=1e-3, rng=0)
     assert frame.electrons.max() == cfg.full_well_e and frame.electrons.min() == cfg.full_well_e
-    expected = cfg.system_gain_dn_per_e * cfg.full_well_e + cfg.offset_dn
-    assert expected < cfg.dn_max
-    assert frame.dn.mean() == pytest.approx(expected, abs=0.2)
+    level = cfg.system_gain_dn_per_e * cfg.full_well_e + cfg.offset_dn
+    assert level < cfg.dn_max
+    # The read noise's upper tail is clipped at the ADC's maximum: E[min(X, c)] of a normal X.
+    sigma = cfg.system_gain_dn_per_e * cfg.read_noise_e
+    a = (cfg.dn_max + 0.5 - level) / sigma
+    expected = level - sigma * (norm.pdf(a) - a * norm.sf(a))
+    assert frame.dn.mean() == pytest.approx(expected, abs=0.1)
 
 
 def test_adc_clips_at_its_maximum_at_10_bit():
@@ -189,3 +195,29 @@ def test_writers_store_dn_and_metadata(tmp_path):
 def test_raw16_rejects_values_beyond_the_bit_depth():
     with pytest.raises(ParameterError, match="dn"):
         to_raw16(np.array([[1024]]), 10)
+
+
+def test_poisson_quantile_is_scipys_inverse_cdf():
+    from scipy.stats import poisson
+
+    from optics_sim.sensor.model import poisson_quantile
+
+    rng = np.random.default_rng(5)
+    mean = np.concatenate([np.zeros(50), rng.random(200) * 2, rng.random(200) * 40, rng.random(200) * 5e4, [1e9] * 50])
+    u = rng.random(mean.shape)
+    np.testing.assert_array_equal(poisson_quantile(u, mean), poisson.ppf(u, mean))
+
+
+def test_a_last_digit_change_of_one_mean_changes_at_most_that_pixel():
+    """Parallel sums in the render differ in their last digits between runs (a dark pixel may get
+    1e-12 instead of 0); the noise must not amplify them. numpy's Poisson sampler draws no uniform
+    for a zero mean, so such a change shifted the noise of every later pixel."""
+    sensor = Sensor(SensorConfig(dark_current_e_per_s=0.0, dsnu_rms_e_per_s=0.0))
+    mean = np.random.default_rng(1).random((60, 80)) * 3000
+    mean[:, :10] = 0.0
+    nudged = mean.copy()
+    nudged[5, 7] = 1e-12
+    a = sensor.expose_electrons(mean, exposure_s=1e-3, rng=3).dn
+    b = sensor.expose_electrons(nudged, exposure_s=1e-3, rng=3).dn
+    changed = np.argwhere(a != b)
+    assert len(changed) == 0 or (len(changed) == 1 and tuple(changed[0]) == (5, 7))

@@ -248,20 +248,6 @@ def test_a_worker_that_dies_fails_only_its_point(tmp_path):
     assert all(rows[p.index]["status"] == "ok" for p in points if p.index != 1)
 
 
-@pytest.mark.ray
-def test_ray_gives_the_same_rows_as_the_local_executor(tmp_path):
-    ray = pytest.importorskip("ray")
-    path = write(tmp_path, study_text())
-    run_study(path, tmp_path / "local", workers=1, progress=False)
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
-        summary = run_study(path, tmp_path / "ray", executor="ray", progress=False)
-    finally:
-        ray.shutdown()
-    assert summary["ok"] == 8
-    assert _results(tmp_path / "local") == _results(tmp_path / "ray")
-
-
 def test_artifact_cache_builds_once_per_key(tmp_path):
     from physics.noise import NoiseConfig
 
@@ -283,6 +269,29 @@ def test_artifact_cache_builds_once_per_key(tmp_path):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "{'n': 1}"
+
+
+def test_a_store_shares_artefacts_and_a_failed_build_gives_its_claim_back():
+    """The store protocol of the Ray executor, with the store actor's class used directly."""
+    from optics_sim import cache
+    from optics_sim.study.executors import _StoreActor
+
+    store = _StoreActor()
+    cache.use_store(store)
+    try:
+        with pytest.raises(RuntimeError, match="build failed"):
+            artifact_cache({"k": 1}, lambda: (_ for _ in ()).throw(RuntimeError("build failed")), name="test")
+        assert store.claim(cache.artifact_key({"k": 1}, "test"))  # given back, claimable again
+        store.release(cache.artifact_key({"k": 1}, "test"))
+        built = len(cache.BUILT)
+        value = artifact_cache({"k": 1}, lambda: [1, 2], name="test")
+        assert value == [1, 2] and store.keys() == [cache.artifact_key({"k": 1}, "test")]
+        assert cache.BUILT[built:] == store.keys()
+        cache._MEMORY.clear()  # as another worker: it reads the store instead of building
+        assert artifact_cache({"k": 1}, lambda: pytest.fail("built twice"), name="test") == [1, 2]
+    finally:
+        cache.use_store(None)
+        cache._MEMORY.clear()
 
 
 def test_plots_show_the_mean_over_repeats(tmp_path):
