@@ -38,7 +38,7 @@ from .setup import BenchSetup, nominal_geometry
 
 Capture = Callable[[np.ndarray, float, float], np.ndarray]
 
-METHOD_VERSION = 2
+METHOD_VERSION = 3
 """Version of what :func:`calibrate` computes; part of every calibration's configuration
 hash. Increase it with any change that alters its results, so that calibration files and
 cached calibrations made by the older code are refused and rebuilt, not silently reused."""

@@ -12,7 +12,7 @@ import numpy as np
 from ..exposure import build_timeline
 from ..optics.bench import build_layout
 from ..radiometry import wavelength_sampler
-from ..render.engine import apply_psf, diffraction_psf, make_engine, render_steps
+from ..render.engine import make_engine, render_steps
 from ..sensor import Sensor
 from .setup import BenchSetup
 
@@ -30,8 +30,6 @@ class BenchCamera:
     engine : RenderEngine
         The render engine ``setup.render.engine`` names.
     sensor : Sensor
-    psf : (k, k) ndarray or None
-        The relay's diffraction PSF on the sensor grid (``render.diffraction``).
     timeline : Timeline
         The exposure's time steps.
     electrons_per_j_mm2 : float
@@ -52,7 +50,6 @@ class BenchCamera:
         self.engine = make_engine(setup.bench, setup.render, qe=qe)
         sampler = wavelength_sampler(setup.render.led, qe)
         self.electrons_per_j_mm2 = setup.bench.pitch_mm**2 * sampler.electrons_per_joule * flat_qe
-        self.psf = diffraction_psf(setup.bench, self.engine.wavelength_mean_nm) if setup.render.diffraction else None
         shear_px = setup.camera.shear_dmd_px_per_frame * abs(build_layout(setup.bench).magnification_px)
         self.timeline = build_timeline(setup.exposure, shear_px_per_frame=shear_px)
 
@@ -64,8 +61,6 @@ class BenchCamera:
         ``budget`` overrides the engine's sample budget (in the unit of its ``sampling``).
         """
         image = self.engine.render(pattern, t_start_s, t_end_s, seed=seed, budget=budget)
-        if self.psf is not None:
-            image = apply_psf(image[None], self.psf)[0]
         return image * (t_end_s - t_start_s) * self.electrons_per_j_mm2 * scale
 
     def render_shot(self, video: np.ndarray, mask: np.ndarray, *, progress=None):
@@ -77,6 +72,6 @@ class BenchCamera:
         mean_e : (rows, cols) ndarray
             Expected photoelectrons in the LED's configured radiometry.
         """
-        result = render_steps(self.engine, video * mask[None], self.timeline, psf=self.psf, progress=progress)
+        result = render_steps(self.engine, video * mask[None], self.timeline, progress=progress)
         # Monte Carlo and PSF ringing can leave tiny negative values; light is never negative.
         return result, np.clip(result.exposure_j_per_mm2, 0.0, None) * self.electrons_per_j_mm2

@@ -1,12 +1,16 @@
-"""Incoherent diffraction PSF of the relay, sampled on the sensor pixel grid.
+"""Incoherent diffraction PSF of the relay: per ray, and sampled on the sensor pixel grid.
 
 The relay's image-side working NA (about 0.115 for the catalogue bench: lens 2's
 clear aperture is the stop) makes the first Airy zero ``0.61 lambda / NA`` about
 2.8 um at 525 nm, half a 5.5 um pixel. The geometric image the tracer renders
 already holds the aberrations; convolving it with the aberration-free Airy
-pattern of the same pupil adds the diffraction blur. The kernel is integrated
-over each pixel's area (``oversample^2`` sub-samples per pixel), so it is the
-blur a point image suffers *as recorded* by the pixels.
+pattern of the same pupil adds the diffraction blur. The renderers do that per ray:
+each landing point moves by a sample of the Airy pattern at the ray's own wavelength
+(:func:`airy_radius_mm`, the inverse of its encircled energy), before the pixel it
+lands in is found, so the blur is integrated over the pixel and none of its tails is
+cut. :func:`psf_kernel` is the same pattern integrated over each pixel's area
+(``oversample^2`` sub-samples per pixel): the blur a point image suffers *as recorded*
+by the pixels.
 """
 
 from __future__ import annotations
@@ -38,12 +42,64 @@ def airy_intensity(r_mm, wavelength_nm: float, na: float) -> np.ndarray:
     return np.where(x == 0, 1.0, (2.0 * j1(safe) / safe) ** 2)
 
 
+AIRY_TABLE_X_MAX = 200.0
+"""Reach of the tabulated inverse encircled energy in ``x = 2 pi NA r / lambda`` (99.68 %
+of the energy); beyond it the tail's asymptote ``1 - EE(x) = 2 / (pi x)`` is inverted."""
+
+
+def airy_encircled_energy(x) -> np.ndarray:
+    """Fraction of the Airy pattern's energy within ``x = 2 pi NA r / lambda``: ``1 - J0(x)^2 - J1(x)^2``."""
+    from scipy.special import j0
+
+    x = np.asarray(x, dtype=float)
+    return 1.0 - j0(x) ** 2 - j1(x) ** 2
+
+
+def airy_radius_table(n: int = 8192) -> tuple[np.ndarray, float]:
+    """The inverse encircled energy ``x(u)`` at ``n`` probabilities spread evenly over ``[0, u_max]``.
+
+    Returns the table and ``u_max = EE(AIRY_TABLE_X_MAX)``; see :func:`airy_radius_mm`.
+    """
+    n = check_int("n", n, low=2)
+    x = np.linspace(0.0, AIRY_TABLE_X_MAX, 400_001)
+    energy = np.maximum.accumulate(airy_encircled_energy(x))  # flat (not decreasing) at the dark rings
+    u_max = float(energy[-1])
+    return np.interp(np.linspace(0.0, u_max, n), energy, x), u_max
+
+
+def airy_radius_mm(u, wavelength_nm, na: float, table: tuple[np.ndarray, float] | None = None) -> np.ndarray:
+    """Radius (mm) at which the Airy pattern's encircled energy is ``u``: a radius sample for uniform ``u``.
+
+    Parameters
+    ----------
+    u : array_like
+        Probabilities in [0, 1).
+    wavelength_nm : array_like
+        Wavelengths (nm), broadcast against ``u``.
+    na : float
+        Image-side numerical aperture.
+    table : (ndarray, float), optional
+        From :func:`airy_radius_table` (built when not given).
+
+    Returns
+    -------
+    ndarray
+        Radii in mm; with a uniform angle, ``(r cos, r sin)`` is a sample of the
+        incoherent Airy PSF, tails included.
+    """
+    values, u_max = airy_radius_table() if table is None else table
+    u = np.asarray(u, dtype=float)
+    inner = np.interp(u / u_max, np.linspace(0.0, 1.0, len(values)), values)
+    x = np.where(u <= u_max, inner, 2.0 / (np.pi * np.maximum(1.0 - u, 1e-300)))
+    return x * np.asarray(wavelength_nm, dtype=float) * 1e-6 / (2.0 * np.pi * check_positive("na", na))
+
+
 def airy_zero_um(wavelength_nm: float, na: float) -> float:
     """Radius of the first dark ring, ``0.61 lambda / NA`` (um)."""
     return 0.6098 * wavelength_nm * 1e-3 / na
 
 
-def psf_kernel(bench: BenchConfig, wavelength_nm: float, *, oversample: int = 8,
+def psf_kernel(bench: BenchConfig, wavelength_nm: float, *, oversample: int | None = None,
                size: int | None = None, na: float | None = None) -> np.ndarray:
     """Pixel-integrated Airy PSF at the bench's working NA.
 
@@ -53,10 +109,12 @@ def psf_kernel(bench: BenchConfig, wavelength_nm: float, *, oversample: int = 8,
         Supplies the sensor pitch and (through the tracer) the working NA.
     wavelength_nm : float
         Wavelength (nm).
-    oversample : int
-        Sub-samples per pixel along each axis for the area integration.
+    oversample : int, optional
+        Sub-samples per pixel along each axis for the area integration; default enough
+        for four per Airy radius (8 to 64).
     size : int, optional
-        Odd kernel size in pixels; default covers 4 dark rings (at least 3).
+        Odd kernel size in pixels; default the smallest whose inscribed circle holds
+        99.5 % of the energy (about 35 px at NA 0.115, 525 nm and 5.5 um pixels).
     na : float, optional
         Override the image-side NA (default: the traced bench's, see
         :func:`optics_sim.optics.analysis.working_na`).
@@ -64,11 +122,14 @@ def psf_kernel(bench: BenchConfig, wavelength_nm: float, *, oversample: int = 8,
     Returns
     -------
     (size, size) ndarray
-        float64 kernel summing to 1, centred on the middle pixel; rows run
-        towards -v like the sensor's.
+        float64 kernel, centred on the middle pixel, rows running towards -v like the
+        sensor's: each entry is the fraction of a point's energy that its pixel
+        receives (the pattern's whole energy is 1, so the sum is what the kernel holds,
+        at least 99.5 % at the default size; nothing is renormalised).
     """
     check_positive("wavelength_nm", wavelength_nm)
-    check_int("oversample", oversample, low=1, high=64)
+    if oversample is not None:
+        check_int("oversample", oversample, low=1, high=64)
     if na is None:
         from .analysis import working_na
         from .tracer import cached_tracer
@@ -76,9 +137,12 @@ def psf_kernel(bench: BenchConfig, wavelength_nm: float, *, oversample: int = 8,
         na = working_na(cached_tracer(bench))
     na = check_positive("na", na)
     pitch = bench.pitch_mm
+    if oversample is None:
+        oversample = int(np.clip(np.ceil(4 * pitch / (airy_zero_um(wavelength_nm, na) * 1e-3)), 8, 64))
     if size is None:
-        rings = 4 * 1.1 * airy_zero_um(wavelength_nm, na) * 1e-3
-        size = max(3, 2 * int(np.ceil(rings / pitch)) + 1)
+        # 1 - EE(x) < 2 / (pi x) bounds the energy beyond x = 2 pi NA r / lambda.
+        reach_mm = 2.0 / (np.pi * 0.005) * wavelength_nm * 1e-6 / (2.0 * np.pi * na)
+        size = max(3, 2 * int(np.ceil(reach_mm / pitch - 0.5)) + 1)
     size = check_int("size", size, low=1)
     if size % 2 == 0:
         size += 1
@@ -86,8 +150,10 @@ def psf_kernel(bench: BenchConfig, wavelength_nm: float, *, oversample: int = 8,
     x = sub * pitch
     r = np.hypot(x[None, :], x[:, None])
     fine = airy_intensity(r, wavelength_nm, na)
-    kernel = fine.reshape(size, oversample, size, oversample).sum(axis=(1, 3))
-    return kernel / kernel.sum()
+    # The peak-1 pattern's integral over the plane is 4 pi / (2 pi NA / lambda)^2.
+    total_mm2 = 4.0 * np.pi / (2.0 * np.pi * na / (wavelength_nm * 1e-6)) ** 2
+    kernel = fine.reshape(size, oversample, size, oversample).sum(axis=(1, 3)) * (pitch / oversample) ** 2
+    return kernel / total_mm2
 
 
 @dataclass(frozen=True)

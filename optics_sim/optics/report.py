@@ -54,6 +54,11 @@ def optics_summary(bench: BenchConfig, *, n_pupil: int = 32) -> tuple[dict, dict
         "working_na_image": na,
         "working_na_object": na * abs(lay.magnification),
         "airy_zero_um": {f"{w:.1f}": diffraction.airy_zero_um(w, na) for w in kernel_wls},
+        # A point centred on a pixel: the fraction of its energy in that pixel, at the
+        # design wavelength (ideal: the Airy pattern alone; per field: the traced wavefront).
+        "central_pixel_energy": {
+            "ideal": float(_centre(kernels[f"{wl:.1f} nm"])),
+            **{n: float(_centre(w.kernel)) for n, w in wavefront.items()}},
         "wavefront_rms_waves": {n: w.rms_opd_waves for n, w in wavefront.items()},
         "strehl": {n: w.strehl for n, w in wavefront.items()},
         "distortion_percent_edge": float(dist[-1]),
@@ -69,6 +74,10 @@ def optics_summary(bench: BenchConfig, *, n_pupil: int = 32) -> tuple[dict, dict
             "kernels": kernels,
             "wavefront_kernels": {f"{n} ({wl:.0f} nm)": w.kernel for n, w in wavefront.items()}}
     return summary, data
+
+
+def _centre(kernel: np.ndarray) -> float:
+    return kernel[kernel.shape[0] // 2, kernel.shape[1] // 2]
 
 
 def write_optics_report(bench: BenchConfig, out_dir) -> dict:

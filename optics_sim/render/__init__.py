@@ -14,13 +14,12 @@ Import order matters: ``optics_sim`` configures libLLVM before drjit / mitsuba l
 """
 
 from .config import RenderConfig
-from .engine import RenderResult, apply_psf, make_engine, render_steps
+from .engine import RenderResult, make_engine, render_steps
 from .outputs import read_steps, write_steps
 
 __all__ = [
     "RenderConfig",
     "RenderResult",
-    "apply_psf",
     "make_engine",
     "read_steps",
     "render_steps",

@@ -46,7 +46,9 @@ class RenderConfig:
     wavelength_table_size : int
         Entries of the inverse-CDF wavelength table handed to the sensor.
     diffraction : bool
-        Convolve each step image with the diffraction PSF of the relay.
+        Diffraction by the relay's working NA: every traced ray's landing point (or,
+        backward, every film sample) moves by a sample of the Airy PSF at its own
+        wavelength (``optics_sim.optics.diffraction``); False renders the geometric image.
     mirror_reflectance : float
         Reflectance of the aluminium micromirrors (the window transmission of the
         DMD, passed twice, comes from ``DMDConfig``).

@@ -187,32 +187,6 @@ class RenderResult:
         return np.tensordot(dt, self.images.astype(np.float64), axes=1).astype(np.float32)
 
 
-def apply_psf(images: np.ndarray, psf: np.ndarray) -> np.ndarray:
-    """Convolve each ``(rows, cols)`` image with a PSF sampled on the sensor grid.
-
-    Parameters
-    ----------
-    images : (S, rows, cols) or (rows, cols) ndarray
-    psf : (k, k) ndarray
-        Kernel at the sensor pitch, odd size, centred; normalised here to unit sum.
-
-    Returns
-    -------
-    ndarray
-        Same shape as ``images``, float32 (edges zero-padded, so energy that leaves
-        the region of interest is lost, as on the real sensor).
-    """
-    from scipy.signal import fftconvolve
-
-    psf = check_array("psf", psf, ndim=2).astype(np.float64)
-    if psf.shape[0] % 2 == 0 or psf.shape[1] % 2 == 0 or psf.sum() <= 0:
-        raise ParameterError("psf", psf, "an odd-sized kernel with a positive sum")
-    psf = psf / psf.sum()
-    images = np.asarray(images, dtype=np.float64)
-    kernel = psf if images.ndim == 2 else psf[None]
-    return fftconvolve(images, kernel, mode="same", axes=(-2, -1)).astype(np.float32)
-
-
 def _steps(timeline: Iterable[Sequence]) -> list[tuple[float, float, int]]:
     steps = []
     for k, step in enumerate(timeline):
@@ -228,8 +202,7 @@ def _steps(timeline: Iterable[Sequence]) -> list[tuple[float, float, int]]:
 
 
 def render_steps(engine: RenderEngine, patterns: np.ndarray, timeline: Iterable[Sequence], *,
-                 psf: np.ndarray | None = None, progress: Callable[[int, int], None] | None = None
-                 ) -> RenderResult:
+                 progress: Callable[[int, int], None] | None = None) -> RenderResult:
     """Render the per-time-step images of one exposure.
 
     Parameters
@@ -242,8 +215,6 @@ def render_steps(engine: RenderEngine, patterns: np.ndarray, timeline: Iterable[
         Steps in the galvo time base; ``frame_index`` -1 is a dark DMD (not rendered).
         ``optics_sim.exposure.Timeline`` iterates as such tuples (its ``substeps``
         cut each frame into several steps).
-    psf : (k, k) ndarray, optional
-        Diffraction PSF on the sensor grid, convolved with every step.
     progress : callable, optional
         Called as ``progress(done, total)`` after each step.
 
@@ -266,8 +237,6 @@ def render_steps(engine: RenderEngine, patterns: np.ndarray, timeline: Iterable[
             seconds[s] = time.perf_counter() - start
         if progress is not None:
             progress(s + 1, len(steps))
-    if psf is not None:
-        images = apply_psf(images, psf)
     t_start = np.array([s[0] for s in steps])
     t_end = np.array([s[1] for s in steps])
     angles = np.stack([np.asarray(engine.angle_at(t_start), float), np.asarray(engine.angle_at(t_end), float)],
@@ -278,12 +247,3 @@ def render_steps(engine: RenderEngine, patterns: np.ndarray, timeline: Iterable[
         wavelength_band_nm=engine.wavelength_band_nm, wavelength_mean_nm=engine.wavelength_mean_nm,
         config_hash=config_hash(RenderRun(engine.bench, cfg)), seconds_per_step=seconds,
     )
-
-
-def diffraction_psf(bench: BenchConfig, wavelength_nm: float) -> np.ndarray:
-    """The relay's diffraction PSF on the sensor grid (from ``optics.diffraction``)."""
-    from ..optics import diffraction
-
-    # Point samples of the PSF at pixel offsets: the rendered image is already averaged
-    # over each pixel, so a pixel-integrated kernel would apply the pixel box twice.
-    return diffraction.psf_kernel(bench, wavelength_nm, oversample=1)

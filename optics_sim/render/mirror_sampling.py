@@ -22,7 +22,10 @@ most backward rays end on dark mirrors. The forward engines (the Mitsuba integra
 3. **Relay** (:func:`relay_rays`): the pupil sample is spread over the tracer's
    paraxial slope disc seen from the DMD point (``RelayTracer.trace_from_dmd(...,
    aim='paraxial')``), the galvo angle follows the ray's time.
-4. **Splat** (:func:`splat`): the landing point ``(u, v)`` is put into a Mitsuba
+4. **Diffraction** (:class:`AiryOffsets`): the landing point moves by a sample of the
+   Airy pattern of the working NA at the ray's wavelength (two uniforms hashed from the
+   ray's index), so the image is the geometric one convolved with it, tails included.
+5. **Splat** (:func:`splat`): the landing point ``(u, v)`` is put into a Mitsuba
    :class:`ImageBlock` at the sensor pitch (box filter: the pixel that contains it;
    parallel atomic adds, so a rerun with the same seed agrees to float rounding).
 
@@ -32,7 +35,7 @@ da`` and emitted power ``L cos(theta) dA d omega``, makes a ray carry ``L A_mirr
 cos^4(theta) / n`` for ``n`` rays per mirror, with ``A_mirror = fill_factor * pitch^2``
 the outline's area. Divided by the pixel area, the splatted image is the sensor
 irradiance in W/mm^2 averaged over the pixel and the step window, before diffraction:
-the quantity of the backward render.
+the quantity of the backward render (with the same diffraction).
 """
 
 from __future__ import annotations
@@ -133,6 +136,46 @@ class RayStarts:
     """Wavelength (Float, nm)."""
     inside: object
     """False where the point belongs to a neighbour's outline (Bool)."""
+    diffraction: object
+    """Two uniforms in [0, 1) hashed from the ray's index, for :class:`AiryOffsets` (Array2f)."""
+
+
+class AiryOffsets:
+    """Displacements of landing points by samples of the incoherent Airy PSF (Dr.Jit).
+
+    Parameters
+    ----------
+    na : float
+        Image-side working NA of the relay.
+
+    Calling it with two uniforms ``(u_r, u_phi)`` and the rays' wavelengths (nm) returns
+    the offsets ``(du, dv)`` in mm: the radius from the inverse encircled energy
+    (:func:`optics_sim.optics.diffraction.airy_radius_mm`), the angle ``2 pi u_phi``.
+    """
+
+    def __init__(self, na: float):
+        from drjit.llvm.ad import Float
+
+        from ..optics.diffraction import airy_radius_table
+
+        self.na = float(na)
+        values, self.u_max = airy_radius_table()
+        self._table = Float(values.astype(np.float32))
+
+    def __call__(self, u, wavelength_nm):
+        import drjit as dr
+        from drjit.llvm.ad import Float, UInt32
+
+        last = dr.width(self._table) - 1
+        pos = dr.clip(u.x * (1.0 / self.u_max), 0.0, 1.0) * float(last)
+        i = dr.minimum(UInt32(pos), last - 1)
+        lo = dr.gather(Float, self._table, i)
+        hi = dr.gather(Float, self._table, i + 1)
+        inner = dr.fma(hi - lo, pos - Float(i), lo)
+        x = dr.select(u.x <= self.u_max, inner, 2.0 / (math.pi * dr.maximum(1.0 - u.x, 1e-7)))
+        r = x * wavelength_nm * (1e-6 / (2.0 * math.pi * self.na))
+        s, c = dr.sincos(2.0 * math.pi * u.y)
+        return r * c, r * s
 
 
 class MirrorSampler:
@@ -197,6 +240,7 @@ class MirrorSampler:
             Uniform sample in [0, 1) (Float) -> wavelength (nm, Float).
         """
         import drjit as dr
+        import mitsuba as mi
         from drjit.llvm.ad import PCG32, Array2f, Bool, Float, UInt32, UInt64
 
         k = dr.arange(UInt32, table.ray_mirror.size)
@@ -216,8 +260,14 @@ class MirrorSampler:
         xy = Array2f(dr.gather(Float, Float(self._centres[0]), flat) + dx,
                      dr.gather(Float, Float(self._centres[1]), flat) + dy)
         t_s = dr.fma(u[4], _opaque(t_span_s), _opaque(t_start_s))
+        # Diffraction needs per-ray randomness independent of the 6-D lattice: the ray index
+        # hashed with the step's seed (PCG32 streams seeded by consecutive indices are
+        # correlated with each other and, through j, with the lattice).
+        seed = dr.opaque(UInt32, table.seed32)
+        diffraction = Array2f(mi.sample_tea_float32(k, seed ^ 0x5BD1E995, 8),
+                              mi.sample_tea_float32(k, seed ^ 0x27D4EB2F, 8))
         return RayStarts(xy_mm=xy, pupil=Array2f(u[2], u[3]), t_s=t_s,
-                         wavelength_nm=Float(wavelength_at(u[5])), inside=inside)
+                         wavelength_nm=Float(wavelength_at(u[5])), inside=inside, diffraction=diffraction)
 
 
 def _opaque(value):
@@ -227,7 +277,7 @@ def _opaque(value):
     return dr.opaque(Float, float(value)) if isinstance(value, int | float) else value
 
 
-def relay_rays(tracer, angle_at, starts: RayStarts):
+def relay_rays(tracer, angle_at, starts: RayStarts, airy: AiryOffsets | None = None):
     """Trace the rays of ``starts`` through the relay to the sensor.
 
     Parameters
@@ -238,6 +288,8 @@ def relay_rays(tracer, angle_at, starts: RayStarts):
     angle_at : callable
         Galvo drive, time (s) -> angle (rad), on Dr.Jit arrays.
     starts : RayStarts
+    airy : AiryOffsets, optional
+        Diffraction: each landing point moves by an Airy sample; None: geometric.
 
     Returns
     -------
@@ -255,6 +307,9 @@ def relay_rays(tracer, angle_at, starts: RayStarts):
 
     angle = Float(angle_at(starts.t_s))
     uv, _, valid = tracer.trace_from_dmd(starts.xy_mm, starts.pupil, starts.wavelength_nm, angle, aim="paraxial")
+    if airy is not None:
+        du, dv = airy(starts.diffraction, starts.wavelength_nm)
+        uv = type(uv)(uv.x + du, uv.y + dv)
     # Same call as inside trace_from_dmd, so the kernel computes the slopes once.
     ax, ay, disc_area = tracer.source_slopes(starts.xy_mm, starts.pupil, angle)
     cos2 = 1.0 / (1.0 + ax * ax + ay * ay)

@@ -18,12 +18,15 @@ def test_airy_first_zero():
     assert diffraction.airy_intensity(0.0, wl, na) == 1.0
 
 
-def test_psf_kernel_is_normalised_and_widens_with_wavelength():
+def test_psf_kernel_keeps_its_energy_and_widens_with_wavelength():
     bench = standalone_bench()
     k5 = diffraction.psf_kernel(bench, 500.0, na=0.05)
     k6 = diffraction.psf_kernel(bench, 650.0, na=0.05, size=k5.shape[0])
     assert k5.shape[0] % 2 == 1
-    assert k5.sum() == pytest.approx(1.0)
+    assert 0.995 <= k5.sum() <= 1.0  # nothing renormalised: the kernel holds 99.5 % of the energy
+    # The paper's relay (NA 0.115, 525 nm, 5.5 um pixels): a centred point leaves 84 % in its pixel.
+    central = diffraction.psf_kernel(bench, 525.0, na=0.115, oversample=32)
+    assert central[central.shape[0] // 2, central.shape[0] // 2] == pytest.approx(0.844, abs=2e-3)
     np.testing.assert_allclose(k5, k5.T, atol=1e-15)
     c = k5.shape[0] // 2
     assert k6[c, c] < k5[c, c]
@@ -43,6 +46,9 @@ def test_report_has_the_issue_keys(tmp_path):
         for key in ("efl_mm", "bfl_mm"):
             assert set(data["lenses"][name][key]) == {"486.1", "525.0", "656.3"}
     assert data["relay1_magnification"] == pytest.approx(-0.668, rel=1e-2)
+    # NA 0.115 at 525 nm on 5.5 um pixels: the pixel-integrated Airy pattern keeps 84 %.
+    assert data["central_pixel_energy"]["ideal"] == pytest.approx(0.843, abs=5e-3)
+    assert 0 < data["central_pixel_energy"]["centre"] < data["central_pixel_energy"]["ideal"]
     assert data["galvo_shear_mm_per_rad"] == pytest.approx(150.0, rel=2e-2)
     assert set(data["rms_spot_um"]) == {"centre", "half", "edge"}
     assert all((tmp_path / f).stat().st_size > 1000 for f in

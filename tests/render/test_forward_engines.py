@@ -136,3 +136,71 @@ def test_the_forward_integrator_lights_the_mirrors_with_the_scenes_led(bench_and
     askew = LEDConfig(radiance_w_per_mm2_sr=1.0, incidence_deg=40.0)
     assert power(led=askew) < 1e-3 * base
     assert power("mitsuba", led=askew) < 1e-3 * base
+
+
+def test_airy_offsets_follow_the_encircled_energy():
+    import drjit as dr
+    from drjit.llvm.ad import Array2f, Float
+
+    from optics_sim.optics.diffraction import airy_encircled_energy
+    from optics_sim.render.mirror_sampling import AiryOffsets
+
+    na, wavelength, n = 0.115, 525.0, 1_000_000
+    u = np.random.default_rng(0).random((2, n)).astype(np.float32)
+    du, dv = AiryOffsets(na)(Array2f(Float(u[0]), Float(u[1])), dr.full(Float, wavelength, n))
+    r = np.hypot(np.asarray(du), np.asarray(dv))
+    x = 2 * np.pi * na * r / (wavelength * 1e-6)
+    for edge in (1.0, 3.83, 7.0, 30.0, 300.0):
+        assert np.mean(x < edge) == pytest.approx(airy_encircled_energy(edge), abs=2e-3), edge
+    angle = np.arctan2(np.asarray(dv), np.asarray(du))
+    assert np.histogram(angle, 8)[0] == pytest.approx(np.full(8, n / 8), rel=0.02)
+
+
+def _pixel_transfer(na, wavelengths_nm, pitch_mm, half, n=4_000_000):
+    """P(a point uniform in a pixel lands, moved by an Airy sample at a wavelength drawn from the
+    quantile table ``wavelengths_nm``, in the pixel at each offset up to ``half``)."""
+    from optics_sim.optics.diffraction import airy_radius_mm
+
+    rng = np.random.default_rng(7)
+    wavelength = np.interp(rng.random(n), np.linspace(0, 1, len(wavelengths_nm)), wavelengths_nm)
+    r = airy_radius_mm(rng.random(n), wavelength, na) / pitch_mm
+    phi = 2 * np.pi * rng.random(n)
+    i = np.floor(rng.random(n) + r * np.sin(phi)).astype(int)
+    j = np.floor(rng.random(n) + r * np.cos(phi)).astype(int)
+    keep = (np.abs(i) <= half) & (np.abs(j) <= half)
+    kernel = np.zeros((2 * half + 1, 2 * half + 1))
+    np.add.at(kernel, (i[keep] + half, j[keep] + half), 1.0 / n)
+    return kernel
+
+
+def test_diffraction_is_the_pixel_integrated_airy_pattern():
+    """With aberration-free lenses diffraction is the only blur. Each engine's diffracted image
+    equals the geometric image rendered on an 8 x finer sensor grid, convolved there with the
+    Airy pattern (per wavelength of the band) and binned to the pixels, within the Monte-Carlo
+    noise (a 4 x finer grid is not fine enough: 2 x the noise); the geometric image differs
+    from it by many times that noise."""
+    from scipy.signal import fftconvolve
+
+    from optics_sim.optics.tracer import cached_tracer
+
+    coarse = small_bench(rows=8, cols=8, roi=(16, 22), ideal=True, fill=0.92)
+    fine = dataclasses.replace(coarse, sensor_pitch_um=coarse.sensor_pitch_um / 8, roi_rows=128, roi_cols=176)
+    pattern = _pattern(coarse, density=1 / 4, seed=3)
+    t = 0.5 * coarse.galvo.duration_s
+
+    def render(bench, engine, diffraction, budget, seeds=(1, 2)):
+        renderer = make_engine(bench, render_cfg(engine=engine, budget=budget, diffraction=diffraction),
+                               tracer=cached_tracer(bench))
+        return renderer, [renderer.render(pattern, t, t, seed=s).astype(np.float64) for s in seeds]
+
+    renderer, (geometric_fine,) = render(fine, "light_trace", False, 1 << 16, seeds=(5,))
+    kernel = _pixel_transfer(renderer.tracer.working_na, renderer.wavelength_quantiles_nm, fine.pitch_mm, half=80)
+    diffracted_fine = fftconvolve(geometric_fine, kernel, mode="same")
+    expected = diffracted_fine.reshape(16, 8, 22, 8).mean(axis=(1, 3))
+    geometric = geometric_fine.reshape(16, 8, 22, 8).mean(axis=(1, 3))
+    for engine, budget in (("light_trace", 1 << 15), ("mitsuba_forward", 1 << 15), ("mitsuba", 1 << 12)):
+        _, (a, b) = render(coarse, engine, True, budget)
+        noise = np.sqrt(np.mean((a - b) ** 2) / 2)
+        image = 0.5 * (a + b)
+        assert np.sqrt(np.mean((image - expected) ** 2)) < 1.5 * noise, engine
+        assert np.sqrt(np.mean((image - geometric) ** 2)) > 10 * noise, engine

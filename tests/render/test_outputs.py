@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from optics_sim.render.engine import RenderResult, apply_psf
+from optics_sim.render.engine import RenderResult
 from optics_sim.render.outputs import EXPOSURE_NAME, read_steps, write_steps
 
 
@@ -41,12 +41,3 @@ def test_write_steps_round_trips_with_headers(tmp_path):
 def test_read_steps_needs_an_index(tmp_path):
     with pytest.raises(FileNotFoundError, match="steps.json"):
         read_steps(tmp_path)
-
-
-def test_apply_psf_conserves_interior_energy():
-    image = np.zeros((21, 21), np.float32)
-    image[10, 10] = 1.0
-    psf = np.outer([1, 2, 1], [1, 2, 1]).astype(float)
-    out = apply_psf(image, psf)
-    assert out.sum() == pytest.approx(1.0, rel=1e-5)
-    assert out[10, 10] == pytest.approx(4 / 16, rel=1e-5)
