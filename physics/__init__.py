@@ -7,7 +7,10 @@ and ``reconstruct`` build on it, ``optics_sim`` (the physical bench) on top of a
   eq. 6 ``expand``, ``row_sums_AAt``, ``support``, adjointness check);
 - :class:`StreakOperator`: the ideal discrete model of eq. 1;
 - :class:`SensorGridOperator` with its :class:`Geometry`: the calibrated model on the
-  sensor grid (pixel mismatch, continuous sweep, blur, flat field);
+  sensor grid (pixel mismatch, continuous sweep, blur, flat field); :func:`open_response`:
+  its image of a fully open DMD (the model of a flat-field capture);
+- ``physics.torch_module.OperatorModule``: any operator as a batched ``torch.nn.Module``
+  (``(B, C, T, H, W)``; imported on its own, so that ``import physics`` needs no torch);
 - :class:`Samples`: the known samples of the data cube;
 - :class:`NoiseConfig` / :func:`add_noise`: the ideal model's measurement noise;
   :func:`estimate_noise`: the noise level of a measurement;

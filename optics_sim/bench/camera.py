@@ -11,6 +11,7 @@ import numpy as np
 
 from ..exposure import build_timeline
 from ..optics.bench import build_layout
+from ..optics.dmd import display_frames
 from ..radiometry import wavelength_sampler
 from ..render.engine import make_engine, render_steps
 from ..sensor import Sensor
@@ -66,12 +67,16 @@ class BenchCamera:
     def render_shot(self, video: np.ndarray, mask: np.ndarray, *, progress=None):
         """Render the per-step images of one shot of ``video`` (T, H, W) through ``mask`` (H, W).
 
+        The DMD shows the frames as ``bench.dmd.bit_depth`` says
+        (:func:`~optics_sim.optics.dmd.display_frames`: analogue, halftoned or bit-planes).
+
         Returns
         -------
         result : RenderResult
         mean_e : (rows, cols) ndarray
             Expected photoelectrons in the LED's configured radiometry.
         """
-        result = render_steps(self.engine, video * mask[None], self.timeline, progress=progress)
-        # Monte Carlo and PSF ringing can leave tiny negative values; light is never negative.
+        patterns, shown = display_frames(video, mask, self.setup.bench.dmd, self.setup.exposure.frame_period_s)
+        result = render_steps(self.engine, patterns, self.timeline, progress=progress, shown=shown)
+        # Light is never negative (a guard for any engine's rounding).
         return result, np.clip(result.exposure_j_per_mm2, 0.0, None) * self.electrons_per_j_mm2

@@ -8,7 +8,8 @@ they cannot disagree:
 - ``bench.dmd.rows``, ``bench.dmd.cols`` from the scene size (``scene.rows``, ``scene.cols``);
 - ``exposure.n_frames`` from T (``mask.T``);
 - ``bench.galvo.duration_s`` from the exposure's duration, ``bench.galvo.span_rad`` from
-  ``camera.shear_dmd_px_per_frame`` over the exposure;
+  ``camera.shear_dmd_px_per_frame`` over the exposure, with the traced magnification and
+  image motion per radian (not the paraxial ones);
 - ``bench.sensor_pitch_um``, ``bench.sensor_rows``, ``bench.sensor_cols`` from
   ``sensor.pitch_um``, ``sensor.array_rows_px``, ``sensor.array_cols_px``;
 - ``bench.roi_rows``, ``bench.roi_cols`` from the streak on the sensor plus ``camera.margin_px``;
@@ -23,6 +24,7 @@ run (``bench_effective.toml``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -32,6 +34,7 @@ from physics.sensor_grid import Geometry
 
 from ..exposure import ExposureConfig
 from ..optics.bench import BenchConfig, build_layout
+from ..optics.galvo import GalvoConfig
 from ..render.config import RenderConfig
 from ..sensor import SensorConfig
 
@@ -111,7 +114,7 @@ def _derived(name: str, value, derived, source: str, *, rel: float = 0.0):
     return value
 
 
-def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int) -> BenchSetup:
+def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, validate_only: bool = False) -> BenchSetup:
     """Fill in the settings derived from the scene size, T and the camera (module docstring).
 
     Parameters
@@ -122,6 +125,11 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int) -> BenchS
         Scene (DMD pattern region) size in DMD pixels.
     T : int
         Number of frames.
+    validate_only : bool
+        Check the settings without tracing: the galvo span then comes from the paraxial
+        sweep (0.35 % off), unless ``bench.galvo.span_rad`` is set and must be checked.
+        Each new optical configuration costs the tracer's compilation (0.4-1.6 s), which
+        a study's validation of its points should not pay; never render such a setup.
 
     Returns
     -------
@@ -159,8 +167,12 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int) -> BenchS
     )
     layout = build_layout(bench)
     scale = abs(layout.magnification_px)
-    shear_mm = camera.shear_dmd_px_per_frame * abs(layout.magnification) * bench.dmd.pitch_mm
-    speed = shear_mm / layout.image_shift_mm_per_rad / exposure.frame_period_s
+    if validate_only and bench.galvo.span_rad is None:
+        magnification, shift_mm_per_rad = abs(layout.magnification), layout.image_shift_mm_per_rad
+    else:
+        magnification, shift_mm_per_rad = _traced_sweep(bench)
+    shear_mm = camera.shear_dmd_px_per_frame * magnification * bench.dmd.pitch_mm
+    speed = shear_mm / shift_mm_per_rad / exposure.frame_period_s
     sweep = "camera.shear_dmd_px_per_frame and the exposure"
     galvo = dataclasses.replace(
         bench.galvo,
@@ -194,6 +206,39 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int) -> BenchS
 
         led_placement(bench, render)  # the LED's clearance, before anything is rendered
     return dataclasses.replace(setup, bench=bench, exposure=exposure, render=render)
+
+
+def _traced_sweep(bench: BenchConfig) -> tuple[float, float]:
+    """|Magnification| and image motion per radian of galvo drive (mm/rad), from spot centroids.
+
+    Both from the centroids of traced spots (over the band; the magnification between the
+    axis and a quarter of the half-width, where distortion adds under 0.02 %), as a
+    calibration sees them. The paraxial values (2 f4 and the thin-lens magnification) are
+    0.35 % and 0.16 % off, which made the sweep 0.994 DMD pixels per frame instead of 1
+    (0.2 px of drift over 31 frames). Neither depends on the sensor grid, the region of
+    interest or the galvo's drive, which are left out of the cache key: a new optical
+    configuration costs 0.4-1.6 s (the tracer's kernels compile), a known one nothing.
+    """
+    optics = dataclasses.replace(
+        bench, sensor_pitch_um=None, sensor_rows=None, sensor_cols=None, roi_rows=None, roi_cols=None,
+        roi_offset_mm=(0.0, 0.0),
+        galvo=GalvoConfig(mirror_diameter_mm=bench.galvo.mirror_diameter_mm, fold_deg=bench.galvo.fold_deg),
+        dmd=dataclasses.replace(bench.dmd, bit_depth=0))
+    return _traced_sweep_of(optics)
+
+
+@functools.lru_cache(maxsize=64)
+def _traced_sweep_of(optics: BenchConfig) -> tuple[float, float]:
+    import numpy as np
+
+    from ..optics import analysis
+    from ..optics.tracer import RelayTracer
+
+    tracer = RelayTracer(optics)
+    band = list(np.linspace(*optics.band_nm, 5))
+    x = 0.25 * optics.dmd.half_extent_mm[0]
+    u = [analysis.spot(tracer, (f, 0.0), wavelengths_nm=band).centroid_mm[0] for f in (0.0, x)]
+    return abs(u[1] - u[0]) / x, abs(analysis.galvo_shear_mm_per_rad(tracer))
 
 
 def nominal_geometry(setup: BenchSetup) -> Geometry:

@@ -51,6 +51,13 @@ def _pupil_grid(n_pupil: int):
     return px.ravel(), py.ravel()
 
 
+def _pupil_lattice(n: int):
+    """The first ``n`` points of the R2 sequence (Roberts 2018), centred: low discrepancy, no grid lines."""
+    plastic = 1.32471795724474602596  # the root of x^3 = x + 1
+    k = np.arange(n)
+    return (0.5 + k / plastic) % 1.0, (0.5 + k / plastic**2) % 1.0
+
+
 @dataclass(frozen=True)
 class Spot:
     """Landing points of the rays from one DMD point.
@@ -162,9 +169,19 @@ def distortion_percent(tracer: RelayTracer, *, n: int = 11,
     wl = tracer.bench.design_wavelength_nm if wavelength_nm is None else wavelength_nm
     hx = tracer.bench.dmd.half_extent_mm[0]
     x = np.linspace(1.0 / n, 1.0, n) * hx
-    u = _chief(tracer, np.concatenate([[1e-3 * hx], x]), wl, 0.0, False)
-    m0 = u[0] / (1e-3 * hx)
-    return x, 100.0 * (u[1:] / (m0 * x) - 1.0)
+    u = _chief(tracer, x, wl, 0.0, False)
+    return x, 100.0 * (u / (magnification(tracer, wavelength_nm=wl) * x) - 1.0)
+
+
+def magnification(tracer: RelayTracer, *, wavelength_nm: float | None = None) -> float:
+    """DMD -> sensor magnification from a traced chief ray near the axis, in the actual sensor plane.
+
+    Signed (the relay images with +0.668, see docs/optics.md); in sensor pixels per DMD
+    pixel it is ``magnification * dmd.pitch_mm / pitch_mm``.
+    """
+    wl = tracer.bench.design_wavelength_nm if wavelength_nm is None else wavelength_nm
+    x = 1e-3 * tracer.bench.dmd.half_extent_mm[0]
+    return float(_chief(tracer, np.array([x]), wl, 0.0, False)[0] / x)
 
 
 def galvo_shear_mm_per_rad(tracer: RelayTracer, *, angle_rad: float = 1e-3,
@@ -176,7 +193,7 @@ def galvo_shear_mm_per_rad(tracer: RelayTracer, *, angle_rad: float = 1e-3,
     return (c[1] - c[0]) / (2.0 * angle_rad)
 
 
-def relative_illumination(tracer: RelayTracer, *, n_field: int = 9, n_pupil: int = 24,
+def relative_illumination(tracer: RelayTracer, *, n_field: int = 9, pupil_samples: int = 65536,
                           extent_mm: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Sensor irradiance for uniform unit radiance on a square grid, relative to the centre.
 
@@ -184,8 +201,11 @@ def relative_illumination(tracer: RelayTracer, *, n_field: int = 9, n_pupil: int
     ----------
     n_field : int
         Grid points per side (odd, so that the centre is on the grid).
-    n_pupil : int
-        Pupil samples per side.
+    pupil_samples : int
+        Pupil samples per field point, on a 2-D Kronecker (R2) lattice. A square grid
+        aliases with the round, vignetted stop: its corner value swings between 0.965
+        (64 x 64) and 0.9999 (96 x 96) and is still 0.2 % high at 512 x 512, where the
+        lattice is within 1e-4 of its converged 0.9890 from 16 384 samples on.
     extent_mm : float, optional
         Half size of the grid on the sensor (mm); default the image of the DMD pattern.
 
@@ -201,7 +221,7 @@ def relative_illumination(tracer: RelayTracer, *, n_field: int = 9, n_pupil: int
         extent_mm = abs(tracer.layout.magnification) * max(tracer.bench.dmd.half_extent_mm)
     g = np.linspace(-extent_mm, extent_mm, n_field)
     uu, vv = np.meshgrid(g, g[::-1])
-    px, py = _pupil_grid(n_pupil)
+    px, py = _pupil_lattice(check_int("pupil_samples", pupil_samples, low=1))
     k = px.size
     uv = Array2f(np.repeat(uu.ravel(), k), np.repeat(vv.ravel(), k))
     _, _, w = tracer.trace_from_sensor(uv, Array2f(np.tile(px, uu.size), np.tile(py, uu.size)),

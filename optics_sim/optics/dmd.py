@@ -40,6 +40,14 @@ class DMDConfig:
         bench setup (:func:`optics_sim.bench.setup.effective_setup`).
     window_transmission : float
         Transmission of the DMD's cover window, in (0, 1].
+    bit_depth : int
+        How grey levels of the displayed frames (scene x code) are shown. 0: as analogue
+        reflectance, the semantics of a real scene imaged onto a binary code (the COSUP
+        camera in use). 1: binary frames, the scene halftoned by Floyd-Steinberg error
+        diffusion and then multiplied by the code (the paper's animations at 10 kHz).
+        2-8: pulse-width modulation, ``bit_depth`` binary bit-planes per frame, plane
+        ``k`` (most significant first) shown for ``2^k / (2^bit_depth - 1)`` of the
+        frame period, so the sweep moves on between planes (see :func:`display_frames`).
     """
 
     pitch_um: float = 10.8
@@ -49,6 +57,7 @@ class DMDConfig:
     rows: int | None = None
     cols: int | None = None
     window_transmission: float = 0.96
+    bit_depth: int = 0
 
     def __post_init__(self):
         check_positive("dmd.pitch_um", self.pitch_um)
@@ -59,6 +68,7 @@ class DMDConfig:
             if getattr(self, name) is not None:
                 check_int(f"dmd.{name}", getattr(self, name), low=1)
         check_range("dmd.window_transmission", self.window_transmission, 1e-6, 1.0)
+        check_int("dmd.bit_depth", self.bit_depth, low=0, high=8)
 
     @property
     def pitch_mm(self) -> float:
@@ -150,3 +160,90 @@ def footprint_samples(dmd: DMDConfig, per_pitch: int = 6) -> np.ndarray:
     nearest = np.min(np.linalg.norm(points[:, None] - neighbours[None], axis=-1), axis=1)
     keep = inside & (own <= nearest)
     return np.stack([-points[keep, 1], points[keep, 0]], axis=1) / dmd.pitch_mm
+
+
+def halftone(frames: np.ndarray) -> np.ndarray:
+    """Floyd-Steinberg error diffusion of frames ``(F, M, N)`` in [0, 1] to binary, all frames at once.
+
+    Raster order, weights 7/16 (right), 3/16, 5/16, 1/16 (next row, left to centre to
+    right), threshold 0.5; on a diamond DMD the rows are taken as stored (the
+    half-pixel shift of odd rows is ignored). Returns float32 0/1 of the same shape.
+    """
+    work = np.array(frames, dtype=np.float64)
+    _, rows, cols = work.shape
+    out = np.zeros_like(work, dtype=np.float32)
+    for i in range(rows):
+        row, below = work[:, i], work[:, i + 1] if i + 1 < rows else None
+        for j in range(cols):
+            value = row[:, j]
+            on = value >= 0.5
+            out[:, i, j] = on
+            error = value - on
+            if j + 1 < cols:
+                row[:, j + 1] += error * (7 / 16)
+            if below is not None:
+                if j > 0:
+                    below[:, j - 1] += error * (3 / 16)
+                below[:, j] += error * (5 / 16)
+                if j + 1 < cols:
+                    below[:, j + 1] += error * (1 / 16)
+    return out
+
+
+class BitPlaneDisplay:
+    """Frames shown by pulse-width modulation: per frame, binary bit-planes in time slots.
+
+    Parameters
+    ----------
+    frames : (F, M, N) ndarray
+        Frames in [0, 1], quantised to ``2^bits - 1`` levels.
+    bits : int
+        Bit-planes per frame (2 to 8).
+    frame_period_s : float
+        Duration of a frame; frame ``f`` is shown during ``[f, f + 1] * frame_period_s``.
+
+    Calling it with ``(frame, t_start_s, t_end_s)`` gives the pattern that a step
+    integrates: each plane weighted by the fraction of the step it is shown in. Within
+    a step the planes' order is not resolved (a step moves the image by at most
+    ``exposure.max_step_px``).
+    """
+
+    def __init__(self, frames: np.ndarray, bits: int, frame_period_s: float):
+        self.bits = check_int("bits", bits, low=2, high=8)
+        self.frame_period_s = check_positive("frame_period_s", frame_period_s)
+        levels = np.rint(np.clip(frames, 0.0, 1.0) * (2**bits - 1)).astype(np.uint16)
+        # Most significant plane first; plane k lasts 2^k of 2^bits - 1 time units.
+        order = np.arange(bits - 1, -1, -1)
+        self.planes = ((levels[:, None] >> order[None, :, None, None]) & 1).astype(np.float32)
+        durations = 2.0 ** order / (2**bits - 1)
+        self.edges = np.concatenate([[0.0], np.cumsum(durations)])
+
+    def __call__(self, frame: int, t_start_s: float, t_end_s: float) -> np.ndarray:
+        start = t_start_s / self.frame_period_s - frame
+        end = t_end_s / self.frame_period_s - frame
+        if end <= start:  # an instant: the plane shown then
+            k = int(np.clip(np.searchsorted(self.edges, start, side="right") - 1, 0, self.bits - 1))
+            return self.planes[frame, k]
+        overlap = np.clip(np.minimum(self.edges[1:], end) - np.maximum(self.edges[:-1], start), 0.0, None)
+        return np.tensordot(overlap / (end - start), self.planes[frame], axes=1).astype(np.float32)
+
+
+def display_frames(video: np.ndarray, mask: np.ndarray, dmd: DMDConfig, frame_period_s: float):
+    """What the DMD shows of a video ``(F, M, N)`` through the code ``mask`` ``(M, N)``, by ``dmd.bit_depth``.
+
+    Returns
+    -------
+    patterns : (F, M, N) float32 ndarray
+        The frames as shown (analogue, halftoned, or the quantised product for PWM).
+    shown : callable or None
+        For PWM a :class:`BitPlaneDisplay` (``(frame, t_start_s, t_end_s) -> pattern``
+        of a step); None when a frame's pattern is the same all through its period.
+    """
+    video = np.asarray(video, dtype=np.float32)
+    if dmd.bit_depth == 0:
+        return video * mask[None], None
+    if dmd.bit_depth == 1:
+        return halftone(video) * mask[None], None
+    display = BitPlaneDisplay(video * mask[None], dmd.bit_depth, frame_period_s)
+    levels = 2**dmd.bit_depth - 1
+    return (np.rint(np.clip(video * mask[None], 0, 1) * levels) / levels).astype(np.float32), display

@@ -202,7 +202,8 @@ def _steps(timeline: Iterable[Sequence]) -> list[tuple[float, float, int]]:
 
 
 def render_steps(engine: RenderEngine, patterns: np.ndarray, timeline: Iterable[Sequence], *,
-                 progress: Callable[[int, int], None] | None = None) -> RenderResult:
+                 progress: Callable[[int, int], None] | None = None,
+                 shown: Callable[[int, float, float], np.ndarray] | None = None) -> RenderResult:
     """Render the per-time-step images of one exposure.
 
     Parameters
@@ -217,6 +218,10 @@ def render_steps(engine: RenderEngine, patterns: np.ndarray, timeline: Iterable[
         cut each frame into several steps).
     progress : callable, optional
         Called as ``progress(done, total)`` after each step.
+    shown : callable, optional
+        ``shown(frame, t_start_s, t_end_s) -> (M, N)`` pattern of a step when a frame's
+        pattern changes within its period (the DMD's bit-planes,
+        :class:`optics_sim.optics.dmd.BitPlaneDisplay`); default ``patterns[frame]``.
 
     Returns
     -------
@@ -233,7 +238,8 @@ def render_steps(engine: RenderEngine, patterns: np.ndarray, timeline: Iterable[
             raise ParameterError("timeline", frame, f"frame indices in [-1, {patterns.shape[0] - 1}]")
         if frame >= 0:
             start = time.perf_counter()
-            images[s] = engine.render(patterns[frame], t0, t1, seed=cfg.seed * 1_000_003 + s)
+            pattern = patterns[frame] if shown is None else shown(frame, t0, t1)
+            images[s] = engine.render(pattern, t0, t1, seed=cfg.seed * 1_000_003 + s)
             seconds[s] = time.perf_counter() - start
         if progress is not None:
             progress(s + 1, len(steps))

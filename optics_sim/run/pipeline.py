@@ -52,7 +52,7 @@ def check_config(config: RunConfig) -> None:
         raise ParameterError("mask.T", config.mask.T, f"at most scene.cols = {config.scene.cols}: every row of "
                              "the mask holds one sample of each frame")
     if config.model == "bench":
-        effective_setup(config.bench_setup, (config.scene.rows, config.scene.cols), config.mask.T)
+        effective_setup(config.bench_setup, (config.scene.rows, config.scene.cols), config.mask.T, validate_only=True)
 
 
 def simulate(config: RunConfig, video: np.ndarray, mask: np.ndarray, *, log=print) -> Simulation:

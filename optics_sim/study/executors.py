@@ -167,7 +167,8 @@ def point_resources(config) -> dict:
         from ..optics.bench import build_layout
 
         try:
-            setup = effective_setup(config.bench_setup, (config.scene.rows, config.scene.cols), config.mask.T)
+            setup = effective_setup(config.bench_setup, (config.scene.rows, config.scene.cols), config.mask.T,
+                                    validate_only=True)
             ratio = abs(build_layout(setup.bench).magnification_px)
         except ParameterError:
             voxels, ratio = 0, 1.0

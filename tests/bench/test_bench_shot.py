@@ -69,6 +69,10 @@ def test_real_bench_calibration_matches_tracer_analysis(layout):
     assert cal.magnification_px == pytest.approx(expected_mag, rel=5e-3)
     assert cal.geometry.shear_per_frame[1] == pytest.approx(expected_shear, rel=5e-3)
     assert nominal_geometry(eff).matrix[0][0] == pytest.approx(expected_mag, rel=0.02)
+    # The sweep moves the image by camera.shear_dmd_px_per_frame DMD pixels per frame, as the
+    # calibration measures it (with the paraxial 2 f4 and magnification it was 0.994).
+    ratio = cal.geometry.shear_per_frame[1] / cal.magnification_px
+    assert ratio == pytest.approx(eff.camera.shear_dmd_px_per_frame, abs=2e-3)
 
 
 def test_calibration_file_is_reused_only_for_the_same_configuration(tmp_path):

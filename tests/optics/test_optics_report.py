@@ -101,3 +101,15 @@ def test_wavefront_psf_refuses_ideal_lenses():
 
     with pytest.raises(ParameterError, match="tracer"):
         diffraction.wavefront_psf(RelayTracer(standalone_bench(), ideal=True), (0, 0), 525.0)
+
+
+def test_relative_illumination_is_converged():
+    """The corner value of the default bench does not move with the pupil sampling (a square
+    grid's moved by 3.5 % between 64 x 64 and 96 x 96)."""
+    from optics_sim.optics import analysis
+    from optics_sim.optics.tracer import cached_tracer
+
+    tracer = cached_tracer(standalone_bench())
+    values = [analysis.relative_illumination(tracer, pupil_samples=n)[1].min() for n in (16384, 65536, 262144)]
+    assert max(values) - min(values) < 3e-4
+    assert 0.98 < values[-1] < 0.995

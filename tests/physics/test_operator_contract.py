@@ -105,3 +105,21 @@ def test_check_measurement_names_what_does_not_fit(case):
         op.check_measurement(np.zeros((rows, cols - 1)))
     with pytest.raises(ParameterError, match="NaN"):
         op.check_measurement(np.full((rows, cols), np.nan))
+
+
+def test_operator_module_batches_and_differentiates(case):
+    from physics.torch_module import OperatorModule
+
+    operator = case.build()
+    module = OperatorModule(operator)
+    rng = np.random.default_rng(3)
+    x = torch.tensor(rng.random((2, 3, *operator.video_shape)), dtype=torch.float32, requires_grad=True)
+    y = module(x)
+    assert y.shape == (2, 3, *operator.measurement_shape)
+    np.testing.assert_allclose(y[1, 2].detach().numpy(), operator.forward(x[1, 2].detach().numpy()),
+                               rtol=1e-5, atol=1e-6)
+    w = torch.tensor(rng.random(tuple(y.shape)), dtype=torch.float32)
+    (y * w).sum().backward()
+    np.testing.assert_allclose(x.grad.numpy(), module.adjoint(w).numpy(), rtol=1e-4, atol=1e-5)
+    with pytest.raises(ParameterError, match="x"):
+        module(x[0])
