@@ -144,6 +144,14 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
             "residual_px": float(cal.residual_px),
             "psf_sigma_px": float(cal.geometry.psf_sigma_px),
         }
+        setup = sim.shot.setup
+        if setup.render.engine != "light_trace" and not setup.render.emissive_dmd:
+            from ..optics.tracer import cached_tracer
+            from ..render.stray import stray_light
+
+            # The illumination's stray paths into the relay (off-state beam, window reflection).
+            fractions = stray_light(setup.bench, setup.render, cached_tracer(setup.bench))
+            metrics["stray_light"] = {k: float(v) for k, v in fractions.items()}
     if out_dir is not None:
         from .outputs import write_run_outputs
 
