@@ -15,6 +15,7 @@ by the pixels.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,10 +56,12 @@ def airy_encircled_energy(x) -> np.ndarray:
     return 1.0 - j0(x) ** 2 - j1(x) ** 2
 
 
+@functools.lru_cache(maxsize=4)
 def airy_radius_table(n: int = 8192) -> tuple[np.ndarray, float]:
     """The inverse encircled energy ``x(u)`` at ``n`` probabilities spread evenly over ``[0, u_max]``.
 
     Returns the table and ``u_max = EE(AIRY_TABLE_X_MAX)``; see :func:`airy_radius_mm`.
+    Computed once per ``n`` (every engine with diffraction asks for it); do not modify it.
     """
     n = check_int("n", n, low=2)
     x = np.linspace(0.0, AIRY_TABLE_X_MAX, 400_001)

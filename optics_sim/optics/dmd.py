@@ -212,6 +212,8 @@ class BitPlaneDisplay:
         self.bits = check_int("bits", bits, low=2, high=8)
         self.frame_period_s = check_positive("frame_period_s", frame_period_s)
         levels = np.rint(np.clip(frames, 0.0, 1.0) * (2**bits - 1)).astype(np.uint16)
+        self.frames = (levels / (2**bits - 1)).astype(np.float32)
+        """The frames as quantised, (F, M, N): what a whole frame period shows on average."""
         # Most significant plane first; plane k lasts 2^k of 2^bits - 1 time units.
         order = np.arange(bits - 1, -1, -1)
         self.planes = ((levels[:, None] >> order[None, :, None, None]) & 1).astype(np.float32)
@@ -245,5 +247,4 @@ def display_frames(video: np.ndarray, mask: np.ndarray, dmd: DMDConfig, frame_pe
     if dmd.bit_depth == 1:
         return halftone(video) * mask[None], None
     display = BitPlaneDisplay(video * mask[None], dmd.bit_depth, frame_period_s)
-    levels = 2**dmd.bit_depth - 1
-    return (np.rint(np.clip(video * mask[None], 0, 1) * levels) / levels).astype(np.float32), display
+    return display.frames, display

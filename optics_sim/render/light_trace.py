@@ -25,7 +25,7 @@ from ..optics.bench import BenchConfig
 from ..radiometry import led_radiance_w_per_mm2_sr
 from .config import RenderConfig, dmd_reflectance
 from .engine import EngineBase
-from .mirror_sampling import AiryOffsets, MirrorSampler, relay_rays, splat
+from .mirror_sampling import AiryOffsets, MirrorSampler, interp_table, relay_rays, splat
 
 
 class LightTraceEngine(EngineBase):
@@ -41,12 +41,10 @@ class LightTraceEngine(EngineBase):
         super().__init__(bench, cfg, tracer=tracer, angle_at=angle_at, qe=qe)
         import mitsuba as mi
 
-        from .plugins import _interp_table
-
         self.rays_per_mirror = cfg.budget("rays_per_mirror")
         self.radiance_w_per_mm2_sr = float(led_radiance_w_per_mm2_sr(cfg.led) * dmd_reflectance(cfg, bench.dmd))
         wavelengths = mi.Float(self.wavelength_quantiles_nm.astype(np.float32))
-        self._wavelength_at = lambda u: _interp_table(wavelengths, u)
+        self._wavelength_at = lambda u: interp_table(wavelengths, u)
         self.mirrors = MirrorSampler(bench.dmd)
         self.airy = AiryOffsets(self.tracer.working_na) if cfg.diffraction else None
 

@@ -140,6 +140,20 @@ class RayStarts:
     """Two uniforms in [0, 1) hashed from the ray's index, for :class:`AiryOffsets` (Array2f)."""
 
 
+def interp_table(table, u):
+    """Piecewise-linear lookup of a uniformly spaced table (Dr.Jit Float) at ``u`` in [0, 1]."""
+    import drjit as dr
+    from drjit.llvm.ad import Float, UInt32
+
+    last = dr.width(table) - 1
+    x = dr.clip(u, 0.0, 1.0) * float(last)
+    i = dr.minimum(UInt32(x), max(last - 1, 0))
+    frac = x - Float(i)
+    lo = dr.gather(Float, table, i)
+    hi = dr.gather(Float, table, dr.minimum(i + 1, last))
+    return dr.fma(hi - lo, frac, lo)
+
+
 class AiryOffsets:
     """Displacements of landing points by samples of the incoherent Airy PSF (Dr.Jit).
 
@@ -164,14 +178,8 @@ class AiryOffsets:
 
     def __call__(self, u, wavelength_nm):
         import drjit as dr
-        from drjit.llvm.ad import Float, UInt32
 
-        last = dr.width(self._table) - 1
-        pos = dr.clip(u.x * (1.0 / self.u_max), 0.0, 1.0) * float(last)
-        i = dr.minimum(UInt32(pos), last - 1)
-        lo = dr.gather(Float, self._table, i)
-        hi = dr.gather(Float, self._table, i + 1)
-        inner = dr.fma(hi - lo, pos - Float(i), lo)
+        inner = interp_table(self._table, u.x * (1.0 / self.u_max))
         x = dr.select(u.x <= self.u_max, inner, 2.0 / (math.pi * dr.maximum(1.0 - u.x, 1e-7)))
         r = x * wavelength_nm * (1e-6 / (2.0 * math.pi * self.na))
         s, c = dr.sincos(2.0 * math.pi * u.y)

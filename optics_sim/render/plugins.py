@@ -120,19 +120,8 @@ def register_plugins() -> None:
     _REGISTERED.add(variant)
 
 
-def _interp_table(table: mi.Float, u: mi.Float) -> mi.Float:
-    """Piecewise-linear lookup of a uniformly spaced table at ``u`` in [0, 1]."""
-    last = dr.width(table) - 1
-    x = dr.clip(u, 0.0, 1.0) * float(last)
-    i = dr.minimum(mi.UInt32(x), max(last - 1, 0))
-    frac = x - mi.Float(i)
-    lo = dr.gather(mi.Float, table, i)
-    hi = dr.gather(mi.Float, table, dr.minimum(i + 1, last))
-    return dr.fma(hi - lo, frac, lo)
-
-
 def _relay_sensor_class():
-    from .mirror_sampling import AiryOffsets
+    from .mirror_sampling import AiryOffsets, interp_table
 
     class RelaySensor(mi.Sensor):
         """Sensor region of interest behind the COSUP relay.
@@ -203,7 +192,7 @@ def _relay_sensor_class():
                 dr.reinterpret_array(mi.UInt32, sample3.y) + dr.reinterpret_array(mi.UInt32, sample2.y),
                 4,
             )
-            wavelength = _interp_table(self.wavelength_quantiles_nm, u_lambda)
+            wavelength = interp_table(self.wavelength_quantiles_nm, u_lambda)
             if self.airy is not None:
                 # The Airy PSF is symmetric: moving the film point backward by a sample of
                 # it blurs the image as moving the landing points forward does.
@@ -240,7 +229,7 @@ def _relay_sensor_class():
 
 def _forward_integrator_class():
     from ..optics.dmd import DMDConfig
-    from .mirror_sampling import MirrorSampler, relay_rays, splat
+    from .mirror_sampling import MirrorSampler, interp_table, relay_rays, splat
 
     class ForwardIntegrator(mi.AdjointIntegrator):
         """Forward (particle) rendering of the COSUP bench; see the module docstring.
@@ -288,7 +277,7 @@ def _forward_integrator_class():
             if table is None:
                 return mi.TensorXf(dr.zeros(mi.Float, shape[0] * shape[1]), (*shape, 1))
             starts = self.mirrors.starts(table, sensor.t_start_s, sensor.t_span_s,
-                                         lambda u: _interp_table(sensor.wavelength_quantiles_nm, u))
+                                         lambda u: interp_table(sensor.wavelength_quantiles_nm, u))
             uv, direction, throughput, valid = relay_rays(sensor.tracer, sensor.angle_at, starts, sensor.airy)
             radiance = self._illumination(scene, starts.xy_mm, direction, valid, table.seed32)
             scale = dr.opaque(mi.Float, table.area_per_ray_mm2 / sensor.pitch_mm**2)
