@@ -49,6 +49,11 @@ def _add_recon_args(p: argparse.ArgumentParser, default: str | None) -> None:
     )
 
 
+def _add_out(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output folder whole")
+
+
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line, like every other failure of the command line."""
 
@@ -70,8 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lattice", default="square", choices=LATTICES)
     p.add_argument("--kind", default="spca", choices=KINDS)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--overwrite", action="store_true", help="replace an existing output folder whole")
+    _add_out(p)
 
     p = sub.add_parser("run", help="scene -> measurement -> reconstruction, with metrics and figures")
     p.add_argument("--config", type=Path, help="a config.toml (e.g. from an earlier run); flags override it")
@@ -94,12 +98,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_recon_args(p, None)
     p.add_argument("--out", type=Path, default=Path("out/run"), help="output folder (default out/run)")
+    p.add_argument("--export-lab", type=Path, metavar="DIR",
+                   help="also write the bench shot as a lab's files (raw frames, patterns, lab.toml) into DIR")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder whole")
 
     p = sub.add_parser("optics", help="lens report: EFL/BFL, magnification, spots, distortion, PSFs")
     p.add_argument("--config", type=Path, help="a config.toml whose [bench] (and scene size) to analyse")
-    p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--overwrite", action="store_true", help="replace an existing output folder whole")
+    _add_out(p)
 
     p = sub.add_parser("render", help="render the bench's per-time-step sensor images (EXR), no sensor noise")
     p.add_argument("--config", type=Path, help="a config.toml; flags override it")
@@ -109,8 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ca", choices=KINDS, help="coded aperture")
     p.add_argument("--quality", choices=("draft", "default", "high"))
     p.add_argument("--set", action="append", metavar="DOTTED=VALUE")
-    p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--overwrite", action="store_true", help="replace an existing output folder whole")
+    _add_out(p)
 
     p = sub.add_parser("study", help="run (or resume) a sensitivity study from a TOML file")
     p.add_argument("file", type=Path, help="study file (see docs/studies.md)")
@@ -132,14 +136,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("action", choices=("fetch", "list"), help="fetch into the user cache, or list the files")
     p.add_argument("dataset", nargs="?", default="cacti", help="dataset (default cacti)")
 
-    p = sub.add_parser("reconstruct", help="reconstruct a saved measurement")
-    p.add_argument("measurement", type=Path, help="measurement .exr/.npy/.png")
+    p = sub.add_parser("calibrate", help="calibrate a bench from a lab folder's files (see docs/lab.md)")
+    p.add_argument("lab", type=Path, help="lab folder with a lab.toml (e.g. written by run --export-lab)")
+    _add_out(p)
+
+    p = sub.add_parser("reconstruct", help="reconstruct a saved measurement or, with --calibration, a raw frame")
+    p.add_argument("measurement", type=Path, help="measurement .exr/.npy/.png, or a raw frame with --calibration")
     p.add_argument("--mask", required=True, type=Path, help="mask .npy or .png")
     p.add_argument("--T", type=int, help="number of frames (default: from the shapes)")
     p.add_argument("--truth", type=Path, help="ground-truth video to score against")
+    p.add_argument("--calibration", type=Path,
+                   help="a lab calibration.npz (optics-sim calibrate): the measurement is then a raw camera frame")
+    p.add_argument("--dark", type=Path, nargs="+", help="dark frames to subtract instead of the calibration's")
     _add_recon_args(p, "nni")
-    p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--overwrite", action="store_true", help="replace an existing output folder whole")
+    _add_out(p)
     return parser
 
 
@@ -194,7 +204,7 @@ def _mask(args) -> None:
 def _run(args) -> None:
     from .run.pipeline import run
 
-    run(_run_config(args), args.out, overwrite=args.overwrite)
+    run(_run_config(args), args.out, overwrite=args.overwrite, export_lab=args.export_lab)
 
 
 def _optics(args) -> None:
@@ -249,9 +259,17 @@ def _reconstruct(args) -> None:
         args.out,
         T=args.T,
         truth=args.truth,
+        calibration=args.calibration,
+        dark=args.dark,
         recon=ReconConfig(args.method, _parse_options(args.option)),
         overwrite=args.overwrite,
     )
+
+
+def _calibrate(args) -> None:
+    from .run.commands import calibrate_command
+
+    calibrate_command(args.lab, args.out, overwrite=args.overwrite)
 
 
 def _data(args) -> None:
@@ -265,8 +283,8 @@ def _data(args) -> None:
             print(f"{args.dataset}:{video}  {state}")
 
 
-COMMANDS = {"data": _data, "mask": _mask, "run": _run, "optics": _optics, "render": _render, "study": _study,
-            "plot": _plot, "reconstruct": _reconstruct}
+COMMANDS = {"calibrate": _calibrate, "data": _data, "mask": _mask, "run": _run, "optics": _optics,
+            "render": _render, "study": _study, "plot": _plot, "reconstruct": _reconstruct}
 
 
 def _one_line(text) -> str:

@@ -78,3 +78,52 @@ def image_figure(
         fig.savefig(tmp, dpi=110, format=Path(path).suffix.lstrip(".") or "png")
     plt.close(fig)
     return Path(path)
+
+
+def calibration_figure(path: str | Path, summary: dict, arrays: dict) -> Path:
+    """A lab calibration's report: dot residuals, fitted distortion, flat field, PSFs across the field.
+
+    ``summary`` and ``arrays`` as :func:`optics_sim.lab.report.calibration_report` returns them.
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 2, figsize=(10, 8.6))
+    rows, cols = arrays["gain"].shape
+    dots, residual, distortion = arrays["dots_sensor"], arrays["residual"], arrays["distortion"]
+    for ax, vectors, what in ((axes[0, 0], residual, "dot residual (measured - model)"),
+                              (axes[0, 1], distortion, "fitted radial distortion")):
+        longest = float(np.max(np.linalg.norm(vectors, axis=1), initial=0.0))
+        scale = 0.08 * max(rows, cols) / longest if longest > 0 else 1.0
+        ax.quiver(dots[:, 1], dots[:, 0], vectors[:, 1] * scale, vectors[:, 0] * scale, angles="xy",
+                  scale_units="xy", scale=1, width=0.004)
+        ax.set_xlim(0, cols)
+        ax.set_ylim(rows, 0)
+        ax.set_aspect("equal")
+        ax.set_xlabel("sensor column (px)")
+        ax.set_ylabel("sensor row (px)")
+        ax.set_title(f"{what}\nlongest {longest:.3f} px, arrows x{scale:.0f}", fontsize=9)
+    im = axes[1, 0].imshow(arrays["gain"], cmap="viridis")
+    fig.colorbar(im, ax=axes[1, 0], label="relative response")
+    axes[1, 0].set_title("flat field (open DMD / geometric model)", fontsize=9)
+    axes[1, 0].set_xlabel("sensor column (px)")
+    axes[1, 0].set_ylabel("sensor row (px)")
+    crops = arrays["psf"]
+    n = int(round(len(crops) ** 0.5))
+    side = max(max(c.shape) for c in crops)
+    mosaic = np.full((n * (side + 1), n * (side + 1)), np.nan)
+    for k, crop in enumerate(crops):
+        i, j = divmod(k, n)
+        mosaic[i * (side + 1): i * (side + 1) + crop.shape[0], j * (side + 1): j * (side + 1) + crop.shape[1]] = (
+            crop / max(float(crop.max()), 1e-30))
+    axes[1, 1].imshow(mosaic, cmap="magma", vmin=0, vmax=1)
+    axes[1, 1].set_xticks([])
+    axes[1, 1].set_yticks([])
+    axes[1, 1].set_title(f"dot images across the field (frame 0, {n} x {n}, each normalised)\n"
+                         f"fitted PSF sigma {summary['psf_sigma_px']:.2f} px", fontsize=9)
+    fig.suptitle(f"calibration: {summary['magnification_px']:.4f} px per DMD pixel, rotation "
+                 f"{summary['rotation_deg']:.3f} deg, sweep {summary['shear_px_per_frame'][1]:.4f} px/frame, "
+                 f"residual {summary['residual_px']:.3f} px RMS ({summary['dots']} dots)", fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+    return Path(path)

@@ -228,3 +228,16 @@ def write_gif(path: str | Path, video: np.ndarray, *, fps: float = 8.0) -> Path:
     with atomic_path(path) as tmp:
         iio.imwrite(tmp, frames, extension=".gif", duration=1000.0 / fps, loop=0)
     return Path(path)
+
+
+def read_array(name: str, path: Path) -> np.ndarray:
+    """An ``.npy`` array or an image file's pixels, else a ParameterError naming ``name``."""
+    try:
+        if path.suffix.lower() == ".npy":
+            return np.asarray(np.load(path, allow_pickle=False))
+        import imageio.v3 as iio
+
+        return np.asarray(iio.imread(path))
+    except (OSError, ValueError, SyntaxError) as err:  # what numpy and imageio raise for unreadable files
+        kind = "a NumPy .npy file" if path.suffix.lower() == ".npy" else "an image file"
+        raise ParameterError(name, str(path), f"could not be read as {kind} ({err})") from None

@@ -38,6 +38,10 @@ from .setup import BenchSetup, nominal_geometry
 
 Capture = Callable[[np.ndarray, float, float], np.ndarray]
 
+FILE_VERSION = 2
+"""Version of the ``calibration.npz`` layout (its arrays and description)."""
+ARRAYS = ("gain", "footprint_samples", "dark_dn")
+
 METHOD_VERSION = 3
 """Version of what :func:`calibrate` computes; part of every calibration's configuration
 hash. Increase it with any change that alters its results, so that calibration files and
@@ -66,6 +70,12 @@ class Calibration:
     footprint_samples : (K, 2) ndarray or None
         One mirror's reflecting area (from the DMD specification), see
         :class:`~physics.SensorGridOperator`; None: a box of ``geometry.footprint``.
+    dark_dn : (rows, cols) ndarray or None
+        A lab calibration's mean dark frame (DN, offset included), subtracted from its
+        raw shots; None for a simulated calibration (whose shots are corrected exactly).
+    camera : dict or None
+        A lab calibration's camera description (:class:`~optics_sim.lab.manifest.LabCamera`
+        fields), how its raw shots are read; ``throughput`` is then in DN.
     """
 
     geometry: Geometry
@@ -77,6 +87,8 @@ class Calibration:
     throughput: float = 1.0
     residual_px: float = 0.0
     footprint_samples: np.ndarray | None = None
+    dark_dn: np.ndarray | None = None
+    camera: dict | None = None
 
     @property
     def magnification_px(self) -> float:
@@ -103,7 +115,10 @@ def save_calibration(path: str | Path, calibration: Calibration) -> Path:
     arrays = {"gain": calibration.gain.astype(np.float32)}
     if calibration.footprint_samples is not None:
         arrays["footprint_samples"] = np.asarray(calibration.footprint_samples, np.float64)
-    meta = {k: v for k, v in dataclasses.asdict(calibration).items() if k not in ("gain", "footprint_samples")}
+    if calibration.dark_dn is not None:
+        arrays["dark_dn"] = np.asarray(calibration.dark_dn, np.float32)
+    meta = {k: v for k, v in dataclasses.asdict(calibration).items() if k not in ARRAYS}
+    meta["file_version"] = FILE_VERSION
     with io.atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(fh, meta=json.dumps(meta), **arrays)
     return Path(path)
@@ -114,10 +129,15 @@ def load_calibration(path: str | Path, *, expected_hash: str | None = None) -> C
     path = Path(path)
     if not path.is_file():
         raise ParameterError("calibration", str(path), "no such file")
-    with np.load(path) as data:
-        meta = json.loads(str(data["meta"]))
-        gain = data["gain"]
-        footprint = data["footprint_samples"] if "footprint_samples" in data else None
+    try:
+        with np.load(path) as data:
+            meta = json.loads(str(data["meta"]))
+            arrays = {k: data[k] if k in data else None for k in ARRAYS}
+    except (OSError, ValueError, KeyError) as err:
+        raise ParameterError("calibration", str(path), f"a calibration.npz ({err})") from None
+    if meta.pop("file_version", None) != FILE_VERSION:
+        raise ParameterError("calibration", str(path), f"was written by another version of the file format "
+                             f"(this one reads version {FILE_VERSION}); recalibrate")
     if expected_hash is not None and meta["config_hash"] != expected_hash:
         raise ParameterError(
             "calibration",
@@ -131,7 +151,7 @@ def load_calibration(path: str | Path, *, expected_hash: str | None = None) -> C
         }
     )
     meta["dmd_shape"], meta["sensor_shape"] = tuple(meta["dmd_shape"]), tuple(meta["sensor_shape"])
-    return Calibration(geometry=geometry, gain=gain, footprint_samples=footprint, **meta)
+    return Calibration(geometry=geometry, **arrays, **meta)
 
 
 def dot_grid(shape: tuple[int, int], spacing: int, *, margin: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -144,6 +164,28 @@ def dot_grid(shape: tuple[int, int], spacing: int, *, margin: int | None = None)
     pattern = np.zeros(shape, np.float32)
     pattern[mm, nn] = 1
     return pattern, np.stack([mm.ravel(), nn.ravel()], axis=1).astype(np.float64)
+
+
+def dots_of(pattern: np.ndarray, dmd_shape: tuple[int, int]) -> np.ndarray:
+    """The (m, n) of the open pixels of a dot pattern (N, 2), checked: its shape, at least 6 dots, isolated."""
+    pattern = np.asarray(pattern)
+    if pattern.shape != tuple(dmd_shape):
+        raise ParameterError("dot pattern", pattern.shape, f"expected the DMD shape {tuple(dmd_shape)}")
+    dots = np.argwhere(pattern > 0).astype(np.float64)
+    if len(dots) < 6:
+        raise ParameterError("dot pattern", f"{len(dots)} open pixels", "at least 6 isolated dots")
+    gap = min_gap(dots)
+    if gap < 3:
+        raise ParameterError("dot pattern", f"dots {gap:.0f} pixels apart", "dots at least 3 pixels apart")
+    return dots
+
+
+def min_gap(points: np.ndarray) -> float:
+    """The smallest distance between two of ``points`` (N, 2)."""
+    from scipy.spatial import cKDTree
+
+    distances, _ = cKDTree(points).query(points, k=2)
+    return float(distances[:, 1].min())
 
 
 def spot_centroids(image: np.ndarray, predicted: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
@@ -230,11 +272,12 @@ def calibrate(
     fill_factor: float = 1.0,
     config_hash: str,
     dot_spacing: int = 16,
+    dot_pattern: np.ndarray | None = None,
     distortion: bool = True,
     footprint_samples: np.ndarray | None = None,
     flat_smoothing_px: float = 4.0,
 ) -> Calibration:
-    """Estimate the sensor <-> DMD geometry and the flat field from simulated captures.
+    """Estimate the sensor <-> DMD geometry and the flat field from captures.
 
     Parameters
     ----------
@@ -252,7 +295,10 @@ def calibrate(
     config_hash : str
         Hash of the optical configuration, stored for the consistency check.
     dot_spacing : int
-        DMD pixels between calibration dots.
+        DMD pixels between calibration dots (of :func:`dot_grid`).
+    dot_pattern : (H, W) array, optional
+        The dot pattern to show instead of the :func:`dot_grid` (a lab's own): its open
+        pixels are the dots, isolated single mirrors.
     distortion : bool
         Fit a radial distortion term.
     footprint_samples : (K, 2) array, optional
@@ -267,7 +313,11 @@ def calibrate(
     -------
     Calibration
     """
-    pattern, dots = dot_grid(dmd_shape, dot_spacing)
+    if dot_pattern is None:
+        pattern, dots = dot_grid(dmd_shape, dot_spacing)
+    else:
+        pattern, dots = dot_pattern, dots_of(dot_pattern, dmd_shape)
+        dot_spacing = min_gap(dots)
     nominal_spacing = float(np.sqrt(abs(np.linalg.det(np.asarray(nominal.matrix))))) * dot_spacing
     radius = max(2.5, 0.35 * nominal_spacing)
 
@@ -356,6 +406,12 @@ def calibration_key(setup: BenchSetup) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+def calibration_dot_spacing(setup: BenchSetup) -> int:
+    """``camera.dot_spacing``, reduced so that small DMD regions still get a 4 x 4 grid of dots."""
+    rows, cols = setup.bench.dmd.shape
+    return min(setup.camera.dot_spacing, max(4, min(rows, cols) // 4))
+
+
 def calibrate_camera(camera: BenchCamera, setup_hash: str) -> Calibration:
     """Simulated lab calibration through the same renderer (noise-free captures)."""
     setup = camera.setup
@@ -385,8 +441,7 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str) -> Calibration:
         nominal=nominal_geometry(setup),
         fill_factor=math.sqrt(setup.bench.dmd.fill_factor),
         config_hash=setup_hash,
-        # Small DMD regions still get a 4 x 4 grid of dots.
-        dot_spacing=min(setup.camera.dot_spacing, max(4, min(rows, cols) // 4)),
+        dot_spacing=calibration_dot_spacing(setup),
         footprint_samples=footprint_samples(setup.bench.dmd),
     )
 

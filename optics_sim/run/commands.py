@@ -14,6 +14,7 @@ from .. import io
 from ..bench.setup import BenchSetup, effective_setup
 from ..coded_aperture import MaskConfig, make_mask
 from ..config import config_hash, dump_toml
+from ..lab.files import load_mask
 from .config import ReconConfig, RunConfig
 from .outputs import write_config, write_mask, write_reconstruction
 from .pipeline import load_scene_video, run_reconstruction
@@ -79,7 +80,7 @@ def load_measurement(path: str | Path) -> np.ndarray:
             raise ParameterError("measurement", str(path), "an EXR file with at least one channel")
         y = channels.get("Y", next(iter(channels.values())))
     else:
-        y = _read_array("measurement", path)
+        y = io.read_array("measurement", path)
         if y.dtype.kind in "ui" and suffix != ".npy":
             y = y.astype(np.float32) / np.iinfo(y.dtype).max
     y = np.asarray(y, dtype=np.float32)
@@ -92,39 +93,6 @@ def load_measurement(path: str | Path) -> np.ndarray:
     return y
 
 
-def load_mask(path: str | Path) -> np.ndarray:
-    """Read a coded aperture from ``.npy`` or a PNG (non-zero = open)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ParameterError("mask", str(path), "no such file")
-    raw = _read_array("mask", path)
-    if raw.dtype.kind not in "biuf":
-        raise ParameterError("mask", str(path), f"expected numbers, got dtype {raw.dtype}")
-    if path.suffix.lower() == ".npy":
-        mask = raw.astype(np.float32)
-    else:
-        mask = (raw[..., 0] if raw.ndim == 3 else raw) > 0
-    if mask.ndim != 2:
-        raise ParameterError("mask", str(path), f"expected a 2-D mask, got shape {mask.shape}")
-    mask = mask.astype(np.float32)
-    if not np.all(np.isfinite(mask)) or mask.min(initial=0.0) < 0:
-        raise ParameterError("mask", str(path), "finite transmissions >= 0")
-    return mask
-
-
-def _read_array(name: str, path: Path) -> np.ndarray:
-    """An ``.npy`` array or an image file's pixels, else a ParameterError naming ``name``."""
-    try:
-        if path.suffix.lower() == ".npy":
-            return np.asarray(np.load(path, allow_pickle=False))
-        import imageio.v3 as iio
-
-        return np.asarray(iio.imread(path))
-    except (OSError, ValueError, SyntaxError) as err:  # what numpy and imageio raise for unreadable files
-        kind = "a NumPy .npy file" if path.suffix.lower() == ".npy" else "an image file"
-        raise ParameterError(name, str(path), f"could not be read as {kind} ({err})") from None
-
-
 def reconstruct_command(
     measurement: Path,
     mask_path: Path,
@@ -133,24 +101,50 @@ def reconstruct_command(
     T: int | None = None,
     recon: ReconConfig,
     truth: Path | None = None,
+    calibration: Path | None = None,
+    dark: list[Path] | None = None,
     overwrite: bool = False,
     log=print,
 ) -> dict:
-    """Reconstruct a saved ideal-model measurement; with a ground truth, also score it."""
+    """Reconstruct a saved measurement; with a ground truth, also score it.
+
+    Without ``calibration``: an ideal-model (eq. 1) measurement. With a lab calibration
+    (``optics-sim calibrate``): ``measurement`` is the raw camera frame, dark-corrected
+    (the calibration's dark frames, or ``dark``), scaled by the calibrated throughput and
+    explained by the calibrated sensor-grid operator; T, the mask and the LED power
+    recorded for it in its folder's ``lab.toml`` are used, and contradictions refused.
+    """
     import reconstruct
 
     io.check_output_folder(out_dir, overwrite=overwrite)
-    y = load_measurement(measurement)
+    if not Path(measurement).is_file():
+        raise ParameterError("measurement", str(measurement), "no such file")
     mask = load_mask(mask_path)
-    H, W = mask.shape
-    if y.shape[0] != H or y.shape[1] < W:
-        raise ParameterError("mask", str(mask_path), f"shape {mask.shape} does not match the measurement {y.shape}")
-    inferred = y.shape[1] - W + 1
-    if T is None:
-        T = inferred
-    elif T != inferred:
-        raise ParameterError("T", T, f"the measurement ({y.shape}) and the mask ({mask.shape}) imply T = {inferred}")
-    operator = StreakOperator(mask, T)
+    if calibration is not None:
+        from ..bench.calibration import load_calibration
+        from ..bench.setup import CameraConfig
+        from ..lab.calibrate import check_shot, lab_measurement
+
+        cal = load_calibration(calibration)
+        T, power = check_shot(measurement, mask, cal, T)
+        y = lab_measurement(measurement, cal, dark=dark, led_relative_power=power)
+        operator = cal.operator(mask, **CameraConfig().operator_density)
+        H, W = mask.shape
+    else:
+        if dark:
+            raise ParameterError("dark", [str(d) for d in dark], "only with a calibration (--calibration)")
+        y = load_measurement(measurement)
+        H, W = mask.shape
+        if y.shape[0] != H or y.shape[1] < W:
+            raise ParameterError("mask", str(mask_path), f"shape {mask.shape} does not match the measurement "
+                                 f"{y.shape}")
+        inferred = y.shape[1] - W + 1
+        if T is None:
+            T = inferred
+        elif T != inferred:
+            raise ParameterError("T", T, f"the measurement ({y.shape}) and the mask ({mask.shape}) imply "
+                                 f"T = {inferred}")
+        operator = StreakOperator(mask, T)
     video = None
     if truth is not None:
         import scenes
@@ -160,6 +154,8 @@ def reconstruct_command(
     result = run_reconstruction(y, operator, recon)
     seconds = {"reconstruction": time.perf_counter() - tic}
     header = {"T": T, "method": recon.method, "source": str(measurement)}
+    if calibration is not None:
+        header["calibration"] = str(calibration)
     summary = {"T": T, "method": recon.method, "seconds": seconds, "method_info": result.info}
     with io.output_folder(out_dir, overwrite=overwrite) as folder:
         write_reconstruction(folder, result.video, header)
@@ -177,4 +173,25 @@ def reconstruct_command(
             log(f"PSNR {summary['psnr_db']:.2f} dB, SSIM {summary['ssim']:.3f}")
         io.write_json(folder / "metrics.json", summary)
     log(f"reconstruction written to {out_dir}")
+    return summary
+
+
+def calibrate_command(lab_dir: Path, out_dir: Path, *, overwrite: bool = False, log=print) -> dict:
+    """Calibrate from a lab folder: ``calibration.npz``, ``calibration.json`` and ``calibration_report.png``."""
+    from ..figures import calibration_figure
+    from ..lab.calibrate import calibrate_lab
+    from ..lab.report import calibration_report
+
+    io.check_output_folder(out_dir, overwrite=overwrite)
+    calibration = calibrate_lab(lab_dir)
+    summary, arrays = calibration_report(lab_dir, calibration)
+    with io.output_folder(out_dir, overwrite=overwrite) as folder:
+        from ..bench.calibration import save_calibration
+
+        save_calibration(folder / "calibration.npz", calibration)
+        io.write_json(folder / "calibration.json", {**summary, "source": str(lab_dir)})
+        calibration_figure(folder / "calibration_report.png", summary, arrays)
+    log(f"calibration: {summary['magnification_px']:.4f} sensor px per DMD px, sweep "
+        f"{summary['shear_px_per_frame'][1]:.4f} px/frame, residual {summary['residual_px']:.3f} px "
+        f"({summary['dots']} dots) -> {out_dir}")
     return summary

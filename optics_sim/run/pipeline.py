@@ -75,13 +75,16 @@ def run_reconstruction(y: np.ndarray, operator: ForwardOperator, recon: ReconCon
     return reconstruct.reconstruct(y, operator, recon.method, **recon.options)
 
 
-def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool = False, log=print) -> dict:
+def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool = False,
+        export_lab: str | Path | None = None, log=print) -> dict:
     """Run scene -> measurement -> reconstruction -> metrics, writing outputs to ``out_dir``.
 
     The configuration and ``out_dir`` are checked before anything is computed; the
     outputs are written to a temporary folder that replaces ``out_dir`` when complete
     (:func:`optics_sim.io.output_folder`), so ``out_dir`` holds one whole run or nothing.
-    An ``out_dir`` that holds files is refused unless ``overwrite``.
+    An ``out_dir`` that holds files is refused unless ``overwrite``. ``export_lab`` (bench
+    model only) names a folder that receives the shot as a lab's files
+    (:func:`optics_sim.lab.export.export_lab`), under the same rules.
 
     Returns
     -------
@@ -96,6 +99,10 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
     check_config(config)
     if out_dir is not None:
         io.check_output_folder(out_dir, overwrite=overwrite)
+    if export_lab is not None:
+        if config.model != "bench":
+            raise ParameterError("export_lab", str(export_lab), "only with model = 'bench' (a lab has a bench)")
+        io.check_output_folder(export_lab, overwrite=overwrite, name="export_lab")
     seconds = {}
     tic = time.perf_counter()
     video = load_scene_video(config.scene, config.mask.T)
@@ -111,6 +118,14 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
     seconds["measurement"] = time.perf_counter() - tic
     if sim.shot is not None:
         seconds.update({f"measurement.{k}": v for k, v in sim.shot.seconds.items()})
+    if export_lab is not None:
+        from ..lab.export import export_lab as write_lab
+
+        tic = time.perf_counter()
+        with io.output_folder(export_lab, overwrite=overwrite, name="export_lab") as folder:
+            write_lab(folder, sim.shot, aperture.mask, seed=config.seed)
+        seconds["export_lab"] = time.perf_counter() - tic
+        log(f"lab files written to {export_lab}")
     log(f"measurement ({config.model} model): {sim.measurement.shape[0]}x{sim.measurement.shape[1]}")
 
     tic = time.perf_counter()

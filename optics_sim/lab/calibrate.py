@@ -1,0 +1,188 @@
+"""Calibration from a lab folder's files, and a raw shot turned into a measurement with it.
+
+The files of a lab folder (:mod:`~optics_sim.lab.manifest`) feed the same
+:func:`~optics_sim.bench.calibration.calibrate` that the simulated bench uses: each
+capture is the mean of its raw frames, less the mean dark frame, divided by its LED's
+relative power, so the captures and the shots share one radiometric scale (DN per unit
+of DMD reflectance during one frame window at the shots' LED power).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from physics import Geometry
+from physics._validate import ParameterError
+
+from ..bench.calibration import METHOD_VERSION, Calibration, calibrate
+from ..config import to_dict
+from ..optics.dmd import DMDConfig, footprint_samples
+from .files import mask_identity, mean_frame, read_pattern, read_raw
+from .manifest import LabManifest, read_manifest
+
+
+def lab_config_hash(manifest: LabManifest) -> str:
+    """Hash of what a lab calibration depends on: camera, DMD, design values, the calibration captures."""
+    key = {"method_version": METHOD_VERSION, "camera": to_dict(manifest.camera), "dmd": to_dict(manifest.dmd),
+           "design": to_dict(manifest.design), "dark": list(manifest.dark),
+           "captures": [to_dict(c) for c in manifest.captures]}
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distortion: bool = True) -> Calibration:
+    """Calibrate a bench from the files of a lab folder.
+
+    Parameters
+    ----------
+    folder : path
+        A lab folder (``lab.toml``, dark frames, an ``open`` capture and ``dots`` captures
+        at frame 0 and at the shots' last frame ``T - 1``).
+    flat_smoothing_px, distortion
+        As :func:`~optics_sim.bench.calibration.calibrate`.
+
+    Returns
+    -------
+    Calibration
+        With ``dark_dn`` (the mean dark frame) and ``camera``; ``T`` is the last dots
+        capture's frame + 1; ``throughput`` is in DN per unit scene value.
+    """
+    folder = Path(folder)
+    manifest = read_manifest(folder)
+    camera, dmd = manifest.camera, manifest.dmd
+    dark = mean_frame([folder / f for f in manifest.dark], camera, name="dark")
+    captures = {}
+    for capture in manifest.captures:
+        pattern = read_pattern(folder / capture.pattern, dmd.shape, name=f"{capture.kind} pattern")
+        if capture.kind == "open" and not np.all(pattern > 0):
+            raise ParameterError("open pattern", capture.pattern, "every mirror on")
+        image = mean_frame([folder / f for f in capture.files], camera, name=f"{capture.kind} capture")
+        if image.shape != dark.shape:
+            raise ParameterError(f"{capture.kind} capture", capture.files[0],
+                                 f"frames of the dark frames' {dark.shape[0]} x {dark.shape[1]} pixels")
+        captures[capture.kind, capture.frame] = (pattern, (image - dark) / capture.led_relative_power)
+    dot_frames = sorted(frame for kind, frame in captures if kind == "dots")
+    if ("open", 0) not in captures or 0 not in dot_frames:
+        raise ParameterError("lab.toml captures", [f"{k}@{f}" for k, f in captures],
+                             "an 'open' and a 'dots' capture at frame 0")
+    T = dot_frames[-1] + 1
+    period = dmd.frame_period_s
+
+    def capture(pattern, t_start_s, t_end_s):
+        frame = int(round(t_start_s / period))
+        kind = "open" if np.all(pattern > 0) else "dots"
+        if (kind, frame) not in captures:
+            raise ParameterError("lab.toml captures", f"no {kind!r} capture at frame {frame}",
+                                 f"'dots' captures at frames 0 and T - 1 = {T - 1}")
+        return captures[kind, frame][1]
+
+    dots_pattern = captures["dots", 0][0]
+    if T > 1 and not np.array_equal(captures["dots", T - 1][0] > 0, dots_pattern > 0):
+        raise ParameterError("dots pattern", f"frame {T - 1}", "the same dots as at frame 0")
+    design = manifest.design
+    nominal = _nominal_geometry(captures["open", 0][1], manifest)
+    spec = DMDConfig(pitch_um=dmd.pitch_um, layout=dmd.layout, fill_factor=dmd.fill_factor, rows=dmd.rows,
+                     cols=dmd.cols)
+    calibration = calibrate(
+        capture,
+        dmd_shape=dmd.shape,
+        T=T,
+        sensor_shape=dark.shape,
+        frame_period_s=period,
+        t0_s=0.0,
+        nominal=nominal,
+        fill_factor=math.sqrt(dmd.fill_factor),
+        config_hash=lab_config_hash(manifest),
+        dot_pattern=dots_pattern,
+        distortion=distortion,
+        footprint_samples=footprint_samples(spec),
+        flat_smoothing_px=flat_smoothing_px,
+    )
+    if design.sweep_px_per_frame > 0 and T > 1:
+        measured = calibration.geometry.shear_per_frame[1]
+        if not 0.5 < measured / design.sweep_px_per_frame < 2:
+            raise ParameterError("design.sweep_px_per_frame", design.sweep_px_per_frame,
+                                 f"within a factor 2 of the measured sweep ({measured:.3f} px per frame)")
+    return dataclasses.replace(calibration, dark_dn=dark.astype(np.float32), camera=to_dict(camera))
+
+
+def _nominal_geometry(open_image: np.ndarray, manifest: LabManifest) -> Geometry:
+    """Design geometry placed where the open capture (frame 0) lights the sensor (its centroid)."""
+    dmd, design = manifest.dmd, manifest.design
+    s = design.magnification_px
+    lit = open_image > 0.5 * np.max(open_image)
+    if lit.sum() < 4:
+        raise ParameterError("open capture", f"{int(lit.sum())} lit pixels", "an open DMD that lights the sensor")
+    ii, jj = np.nonzero(lit)
+    weight = open_image[lit]
+    ci, cj = float((ii * weight).sum() / weight.sum()), float((jj * weight).sum() / weight.sum())
+    return Geometry(
+        matrix=((s, 0.0), (0.0, s)),
+        offset=(ci - s * (dmd.rows - 1) / 2, cj - s * (dmd.cols - 1) / 2 - design.sweep_px_per_frame * 0.5),
+        shear_per_frame=(0.0, design.sweep_px_per_frame),
+        footprint=(math.sqrt(dmd.fill_factor),) * 2,
+        diamond=dmd.layout == "diamond",
+    )
+
+
+def lab_measurement(raw: str | Path, calibration: Calibration, *, dark: list[Path] | None = None,
+                    led_relative_power: float = 1.0) -> np.ndarray:
+    """A raw shot in the calibration's scene units: (DN - dark) / (throughput x LED power), float32.
+
+    Parameters
+    ----------
+    raw : path
+        The raw streak frame (one frame; a stack is averaged).
+    calibration : Calibration
+        A lab calibration (:func:`calibrate_lab`).
+    dark : list of paths, optional
+        Dark frames to subtract instead of the calibration's.
+    led_relative_power : float
+        The shot's LED power relative to the calibration's reference.
+    """
+    from .manifest import LabCamera
+
+    if calibration.camera is None or calibration.dark_dn is None:
+        raise ParameterError("calibration", "a simulated calibration",
+                             "a lab calibration (optics-sim calibrate) for a raw frame")
+    camera = LabCamera(**calibration.camera)
+    frames = read_raw(raw, camera, name="raw")
+    image = frames if frames.ndim == 2 else frames.mean(axis=0)
+    dark_dn = mean_frame(dark, camera, name="dark") if dark else calibration.dark_dn
+    for name, shape in (("raw", image.shape), ("dark", dark_dn.shape)):
+        if shape != tuple(calibration.sensor_shape):
+            raise ParameterError(name, str(raw if name == "raw" else dark[0]),
+                                 f"frames of the calibration's {calibration.sensor_shape[0]} x "
+                                 f"{calibration.sensor_shape[1]} pixels, got {shape[0]} x {shape[1]}")
+    return ((image - dark_dn) / (calibration.throughput * led_relative_power)).astype(np.float32)
+
+
+def check_shot(raw: str | Path, mask: np.ndarray, calibration: Calibration, T: int | None) -> tuple[int, float]:
+    """T and LED power of a raw shot, from its lab folder's ``lab.toml`` when it lists it; refuses contradictions.
+
+    Returns ``(T, led_relative_power)``.
+    """
+    raw = Path(raw)
+    recorded = None
+    if (raw.parent / "lab.toml").is_file():
+        manifest = read_manifest(raw.parent)
+        recorded = next((s for s in manifest.shots if (raw.parent / s.file).resolve() == raw.resolve()), None)
+    if tuple(mask.shape) != tuple(calibration.dmd_shape):
+        raise ParameterError("mask", mask.shape, f"the calibrated DMD shape {tuple(calibration.dmd_shape)}")
+    power = 1.0
+    if recorded is not None:
+        if mask_identity(mask) != recorded.mask_sha256:
+            raise ParameterError("mask", "the given mask", f"the mask that lab.toml records for {raw.name} "
+                                 f"({recorded.mask}, sha256 {recorded.mask_sha256[:12]}...)")
+        if T is not None and T != recorded.T:
+            raise ParameterError("T", T, f"lab.toml records T = {recorded.T} for {raw.name}")
+        T, power = recorded.T, recorded.led_relative_power
+    T = calibration.T if T is None else T
+    if T != calibration.T:
+        raise ParameterError("T", T, f"the calibration was made for T = {calibration.T} (its last dots frame + 1)")
+    return T, power

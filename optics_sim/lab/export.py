@@ -1,0 +1,110 @@
+"""A simulated bench shot written as a lab would have it: raw frames, DMD patterns, ``lab.toml``.
+
+What is written is what a real bench produces and nothing of the simulator: the raw
+streak frame, a stack of dark frames, repeated raw captures of a fully open DMD and of
+a dot grid (shown during frame 0 and during the last frame), the patterns the DMD
+showed, and the camera's, DMD's and design values a lab knows. ``calibrate`` and
+``reconstruct`` from these files alone reproduce the run's reconstruction.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .. import io
+from ..bench.calibration import calibration_dot_spacing, dot_grid
+from ..bench.camera import BenchCamera
+from ..bench.setup import nominal_geometry
+from ..bench.shot import BenchShot
+from ..sensor import to_raw16
+from .files import mask_identity
+from .manifest import CaptureSet, LabCamera, LabDesign, LabDMD, LabManifest, Shot, write_manifest
+
+WELL_FILL = 0.5
+"""Calibration captures are lit (by the LED's power) to this fraction of the full well at their peak."""
+
+
+def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int = 8, dark_frames: int = 16,
+               seed: int = 0) -> LabManifest:
+    """Write the lab files of ``shot`` (taken through ``mask``) into ``folder``, which must exist.
+
+    Parameters
+    ----------
+    folder : Path
+        An empty folder.
+    shot : BenchShot
+        The shot, as :func:`~optics_sim.bench.shot.take_shot` took it.
+    mask : (H, W) ndarray
+        The coded aperture of the shot.
+    repeats : int
+        Raw frames per calibration capture (the calibration averages them).
+    dark_frames : int
+        Dark frames (LED off, the shot's exposure), written as one TIFF stack.
+    seed : int
+        Seed of the captures' sensor noise.
+
+    Returns
+    -------
+    LabManifest
+        What ``lab.toml`` says.
+    """
+    setup = shot.setup
+    camera = BenchCamera(setup)
+    cfg, exposure_s = setup.sensor, setup.exposure.exposure_s
+    period, T = setup.exposure.frame_period_s, setup.exposure.n_frames
+    dmd_shape = setup.bench.dmd.shape
+    origin = shot.frame.origin_px
+    rng = np.random.default_rng(seed)
+
+    def raw(mean_e):
+        frame = camera.sensor.expose_electrons(mean_e, exposure_s=exposure_s, rng=rng, origin_px=origin)
+        return to_raw16(frame.dn, cfg.adc_bits)
+
+    for sub in ("dark", "captures", "patterns"):
+        (folder / sub).mkdir()
+    io.write_png(folder / "streak.png", to_raw16(shot.frame.dn, cfg.adc_bits))
+    zeros = np.zeros(shot.frame.dn.shape)
+    _write_tiff_stack(folder / "dark" / "dark.tif", np.stack([raw(zeros) for _ in range(dark_frames)]))
+
+    dots, _ = dot_grid(dmd_shape, calibration_dot_spacing(setup))
+    patterns = {"open": np.ones(dmd_shape, np.float32), "dots": dots}
+    for name, pattern in {**patterns, "mask": mask}.items():
+        io.write_png(folder / "patterns" / f"{name}.png", (pattern > 0).astype(np.uint8) * 255)
+    captures = []
+    for kind, frame in (("open", 0), ("dots", 0), ("dots", T - 1)):
+        mean_e = camera.exposure_image(patterns[kind], frame * period, (frame + 1) * period,
+                                       seed=8_000_001 + frame + len(captures)) * shot.led_scale
+        # A lab notes the LED power to two digits.
+        power = float(f"{WELL_FILL * cfg.full_well_e / max(float(mean_e.max()), 1e-30):.2g}")
+        files = []
+        for r in range(repeats):
+            name = f"captures/{kind}_frame{frame:03d}_{r:02d}.png"
+            io.write_png(folder / name, raw(mean_e * power))
+            files.append(name)
+        captures.append(CaptureSet(kind=kind, pattern=f"patterns/{kind}.png", frame=frame, files=tuple(files),
+                                   led_relative_power=power))
+    nominal = nominal_geometry(setup)
+    dmd = setup.bench.dmd
+    manifest = LabManifest(
+        camera=LabCamera(adc_bits=cfg.adc_bits, alignment="right", exposure_s=exposure_s,
+                         pixel_pitch_um=cfg.pitch_um, model="CMV4000 (simulated)"),
+        dmd=LabDMD(rows=dmd_shape[0], cols=dmd_shape[1], layout=dmd.layout, pitch_um=dmd.pitch_um,
+                   fill_factor=dmd.fill_factor, frame_period_s=period),
+        design=LabDesign(magnification_px=float(nominal.matrix[0][0]),
+                         sweep_px_per_frame=float(nominal.shear_per_frame[1])),
+        dark=("dark/dark.tif",),
+        captures=tuple(captures),
+        shots=(Shot(file="streak.png", mask="patterns/mask.png", mask_sha256=mask_identity(mask), T=T),),
+    )
+    write_manifest(folder, manifest)
+    return manifest
+
+
+def _write_tiff_stack(path: Path, frames: np.ndarray) -> Path:
+    import imageio.v3 as iio
+
+    with io.atomic_path(path) as tmp:
+        iio.imwrite(tmp, frames, extension=".tiff")
+    return path

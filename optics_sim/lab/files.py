@@ -1,0 +1,112 @@
+"""Reading a lab's files: raw camera frames as DN, DMD patterns, and the identity of a mask."""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from physics._validate import ParameterError
+
+from .. import io
+from .manifest import LabCamera
+
+RAW_SUFFIXES = (".png", ".tif", ".tiff", ".npy")
+
+
+def read_raw(path: str | Path, camera: LabCamera, *, name: str = "raw") -> np.ndarray:
+    """One raw file as DN (float64): ``(rows, cols)`` for a frame, ``(N, rows, cols)`` for a stack.
+
+    16-bit PNG, TIFF (multi-page: a stack) or ``.npy`` of integers. ``camera.alignment``
+    says where ``camera.adc_bits`` data sit in the 16 bits; a file that contradicts it
+    (values above the ADC's range when right-aligned, low bits set when left-aligned) is
+    refused rather than read at the wrong scale.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in RAW_SUFFIXES:
+        raise ParameterError(name, str(path), "a 16-bit .png, .tif/.tiff or an integer .npy")
+    if not path.is_file():
+        raise ParameterError(name, str(path), "no such file")
+    try:
+        if suffix == ".npy":
+            data = np.load(path, allow_pickle=False)
+        else:
+            import imageio.v3 as iio
+
+            data = iio.imread(path, index=None, plugin="tifffile") if suffix != ".png" else iio.imread(path)
+    except (OSError, ValueError, SyntaxError) as err:
+        raise ParameterError(name, str(path), f"could not be read ({err})") from None
+    data = np.asarray(data)
+    if data.dtype.kind not in "ui":
+        raise ParameterError(name, str(path), f"integer DN, not dtype {data.dtype}")
+    if data.ndim not in (2, 3):
+        raise ParameterError(name, str(path), f"a frame (rows, cols) or a stack (N, rows, cols), got {data.shape}")
+    bits = camera.adc_bits
+    if camera.alignment == "left":
+        shift = 16 - bits
+        if np.any(data & ((1 << shift) - 1)):
+            raise ParameterError(name, str(path), f"camera.alignment = 'left' for {bits}-bit data, but the low "
+                                 f"{shift} bits are set: the file is right-aligned")
+        data = data >> shift
+    elif data.max(initial=0) > 2**bits - 1:
+        raise ParameterError(name, str(path), f"values up to {int(data.max())} exceed the {bits}-bit range of "
+                             "camera.adc_bits: the data are left-aligned (set camera.alignment = 'left')")
+    return data.astype(np.float64)
+
+
+def mean_frame(paths: Sequence[str | Path], camera: LabCamera, *, name: str) -> np.ndarray:
+    """The mean (rows, cols) DN of every frame of the files ``paths`` (frames and stacks alike)."""
+    total, count, shape = None, 0, None
+    for path in paths:
+        data = read_raw(path, camera, name=name)
+        frames = data[None] if data.ndim == 2 else data
+        if shape is None:
+            shape = frames.shape[1:]
+        elif frames.shape[1:] != shape:
+            raise ParameterError(name, str(path), f"frames of {shape[0]} x {shape[1]} like the other files, got "
+                                 f"{frames.shape[1]} x {frames.shape[2]}")
+        total = frames.sum(axis=0) if total is None else total + frames.sum(axis=0)
+        count += len(frames)
+    if count == 0:
+        raise ParameterError(name, list(paths), "at least one raw frame")
+    return total / count
+
+
+def load_mask(path: str | Path) -> np.ndarray:
+    """Read a coded aperture from ``.npy`` or a PNG (non-zero = open)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ParameterError("mask", str(path), "no such file")
+    raw = io.read_array("mask", path)
+    if raw.dtype.kind not in "biuf":
+        raise ParameterError("mask", str(path), f"expected numbers, got dtype {raw.dtype}")
+    if path.suffix.lower() == ".npy":
+        mask = raw.astype(np.float32)
+    else:
+        mask = (raw[..., 0] if raw.ndim == 3 else raw) > 0
+    if mask.ndim != 2:
+        raise ParameterError("mask", str(path), f"expected a 2-D mask, got shape {mask.shape}")
+    mask = mask.astype(np.float32)
+    if not np.all(np.isfinite(mask)) or mask.min(initial=0.0) < 0:
+        raise ParameterError("mask", str(path), "finite transmissions >= 0")
+    return mask
+
+
+def read_pattern(path: str | Path, shape: tuple[int, int], *, name: str = "pattern") -> np.ndarray:
+    """A DMD pattern (PNG: non-zero = on; NPY: values in [0, 1]) of ``shape``, as float32."""
+    try:
+        pattern = load_mask(path)
+    except ParameterError as err:
+        raise ParameterError(name, str(path), str(err)) from None
+    if pattern.shape != tuple(shape):
+        raise ParameterError(name, str(path), f"the DMD's shape {tuple(shape)}, got {pattern.shape}")
+    return pattern
+
+
+def mask_identity(mask: np.ndarray) -> str:
+    """SHA-256 of a mask's on/off state and shape: the same for its PNG and NPY files."""
+    on = np.ascontiguousarray(np.asarray(mask) > 0)
+    return hashlib.sha256(f"{on.shape}".encode() + np.packbits(on).tobytes()).hexdigest()

@@ -1,0 +1,215 @@
+"""The lab folder's description, ``lab.toml``: the camera, the DMD, the design values and every capture.
+
+A lab folder holds what a COSUP bench produces and nothing of a simulator: raw camera
+frames (dark frames, calibration captures, streak shots), the DMD patterns that were
+shown, and this description of them. Paths inside it are relative to the folder.
+
+A capture is taken as a shot is: the camera exposes its whole exposure with the galvo
+sweeping, and the DMD shows the capture's pattern during one frame window
+(``frame``: from ``frame`` to ``frame + 1`` frame periods after the sweep's frame 0)
+and is dark otherwise, so each capture sees the sweep where that frame of a shot sees it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from physics._validate import ParameterError, check_choice, check_int, check_positive
+
+from ..config import dump_toml, load_toml
+
+FORMAT = "cosup-lab/1"
+
+
+@dataclass(frozen=True)
+class LabCamera:
+    """What the camera's files need to be read as DN.
+
+    Attributes
+    ----------
+    adc_bits : int
+        Bit depth of the camera's data (12 for a CMV4000 in 12-bit mode).
+    alignment : {'right', 'left'}
+        How ``adc_bits`` data sit in 16-bit files: 'right' keeps the DN, 'left' shifts them
+        into the high bits (``DN << (16 - adc_bits)``).
+    exposure_s : float
+        Exposure time of every frame (s); dark frames must share it.
+    pixel_pitch_um : float
+        Sensor pixel pitch (um).
+    model : str
+        The camera, for the record.
+    """
+
+    adc_bits: int
+    alignment: str
+    exposure_s: float
+    pixel_pitch_um: float
+    model: str = ""
+
+    def __post_init__(self):
+        check_int("camera.adc_bits", self.adc_bits, low=8, high=16)
+        check_choice("camera.alignment", self.alignment, ("right", "left"))
+        check_positive("camera.exposure_s", self.exposure_s)
+        check_positive("camera.pixel_pitch_um", self.pixel_pitch_um)
+
+
+@dataclass(frozen=True)
+class LabDMD:
+    """The DMD as its datasheet and the bench's driver state it.
+
+    Attributes
+    ----------
+    rows, cols : int
+        The DMD region that patterns cover (mirrors).
+    layout : {'square', 'diamond'}
+        Mirror lattice (diamond: odd rows shifted by half a pitch).
+    pitch_um : float
+        Mirror pitch (um).
+    fill_factor : float
+        Reflecting area fraction of one mirror cell.
+    frame_period_s : float
+        Time each pattern is shown in a shot (s): 1e-4 at 10 kHz.
+    """
+
+    rows: int
+    cols: int
+    layout: str
+    pitch_um: float
+    fill_factor: float
+    frame_period_s: float
+
+    def __post_init__(self):
+        check_int("dmd.rows", self.rows, low=4)
+        check_int("dmd.cols", self.cols, low=4)
+        check_choice("dmd.layout", self.layout, ("square", "diamond"))
+        check_positive("dmd.pitch_um", self.pitch_um)
+        if not 0 < self.fill_factor <= 1:
+            raise ParameterError("dmd.fill_factor", self.fill_factor, "in (0, 1]")
+        check_positive("dmd.frame_period_s", self.frame_period_s)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.rows, self.cols)
+
+
+@dataclass(frozen=True)
+class LabDesign:
+    """Design values of the bench, only used to find the calibration dots (the fit measures them).
+
+    Attributes
+    ----------
+    magnification_px : float
+        Sensor pixels per DMD pitch (relay magnification x DMD pitch / pixel pitch).
+    sweep_px_per_frame : float
+        Galvo sweep along the sensor columns per frame period (sensor pixels).
+    """
+
+    magnification_px: float
+    sweep_px_per_frame: float
+
+    def __post_init__(self):
+        check_positive("design.magnification_px", self.magnification_px)
+        check_positive("design.sweep_px_per_frame", self.sweep_px_per_frame, allow_zero=True)
+
+
+@dataclass(frozen=True)
+class CaptureSet:
+    """Repeated captures of one DMD pattern shown during one frame window.
+
+    Attributes
+    ----------
+    kind : {'open', 'dots'}
+        'open': every mirror on (the flat field); 'dots': isolated single mirrors.
+    pattern : str
+        The pattern file (PNG or NPY, DMD shape, non-zero = on).
+    frame : int
+        Frame window during which the DMD showed the pattern.
+    led_relative_power : float
+        LED power relative to the shots' (captures may be brighter to fill the well).
+    files : list of str
+        The raw frames (each a frame or a stack), averaged.
+    """
+
+    kind: str
+    pattern: str
+    frame: int
+    files: tuple[str, ...]
+    led_relative_power: float = 1.0
+
+    def __post_init__(self):
+        check_choice("captures.kind", self.kind, ("open", "dots"))
+        check_int("captures.frame", self.frame, low=0)
+        check_positive("captures.led_relative_power", self.led_relative_power)
+        if not self.files:
+            raise ParameterError("captures.files", list(self.files), "at least one raw frame")
+
+
+@dataclass(frozen=True)
+class Shot:
+    """One streak shot.
+
+    Attributes
+    ----------
+    file : str
+        The raw frame.
+    mask : str
+        The coded aperture the DMD showed (PNG or NPY, DMD shape).
+    mask_sha256 : str
+        SHA-256 of the mask's on/off state (:func:`~optics_sim.lab.files.mask_identity`).
+    T : int
+        Frames of the shot.
+    led_relative_power : float
+        LED power relative to the reference (1 for shots).
+    """
+
+    file: str
+    mask: str
+    mask_sha256: str
+    T: int
+    led_relative_power: float = 1.0
+
+    def __post_init__(self):
+        check_int("shots.T", self.T, low=1)
+        check_positive("shots.led_relative_power", self.led_relative_power)
+
+
+@dataclass(frozen=True)
+class LabManifest:
+    """``lab.toml``: the description of a lab folder (see the module docstring)."""
+
+    camera: LabCamera
+    dmd: LabDMD
+    design: LabDesign
+    dark: tuple[str, ...]
+    format: str = FORMAT
+    captures: tuple[CaptureSet, ...] = ()
+    shots: tuple[Shot, ...] = ()
+
+    def __post_init__(self):
+        if self.format != FORMAT:
+            raise ParameterError("format", self.format, f"this version reads {FORMAT!r}")
+        if not self.dark:
+            raise ParameterError("dark", list(self.dark), "at least one dark frame (LED off, the shots' exposure)")
+
+
+def read_manifest(folder: str | Path) -> LabManifest:
+    """Read and check ``folder/lab.toml`` (the files it names must exist)."""
+    folder = Path(folder)
+    path = folder / "lab.toml"
+    if not path.is_file():
+        raise ParameterError("lab folder", str(folder), "a folder with a lab.toml (see docs/lab.md)")
+    manifest = load_toml(LabManifest, path)
+    names = [*manifest.dark, *(f for c in manifest.captures for f in c.files), *(c.pattern for c in manifest.captures),
+             *(s.file for s in manifest.shots), *(s.mask for s in manifest.shots)]
+    for name in names:
+        if not (folder / name).is_file():
+            raise ParameterError("lab.toml", name, f"names a file that is not in {folder}")
+    return manifest
+
+
+def write_manifest(folder: Path, manifest: LabManifest) -> Path:
+    """Write ``folder/lab.toml``."""
+    from .. import io
+
+    return io.write_text(folder / "lab.toml", dump_toml(manifest))

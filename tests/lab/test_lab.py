@@ -1,0 +1,156 @@
+"""The lab path: a bench run exported as a lab's files, calibrated and reconstructed from those files alone."""
+
+import dataclasses
+import shutil
+
+import numpy as np
+import pytest
+
+import reconstruct
+from optics_sim.bench.calibration import load_calibration, save_calibration
+from optics_sim.cli import main
+from optics_sim.config import replace_dotted
+from optics_sim.lab.calibrate import calibrate_lab, check_shot, lab_measurement
+from optics_sim.lab.files import load_mask, mask_identity, mean_frame, read_raw
+from optics_sim.lab.manifest import LabCamera, read_manifest, write_manifest
+from optics_sim.run.commands import calibrate_command, reconstruct_command
+from optics_sim.run.config import ReconConfig, RunConfig
+from optics_sim.run.pipeline import load_scene_video, run
+from physics._validate import ParameterError
+
+CAMERA = LabCamera(adc_bits=12, alignment="right", exposure_s=1e-3, pixel_pitch_um=5.5)
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory):
+    """A 64 x 64, T = 8 bench run with its lab export, the lab calibration and the reconstruction from it."""
+    root = tmp_path_factory.mktemp("lab")
+    config = RunConfig()
+    for key, value in {"scene.rows": 64, "scene.cols": 64, "mask.T": 8}.items():
+        config = replace_dotted(config, key, value)
+    metrics = run(config, root / "run", export_lab=root / "lab", log=lambda *_: None)
+    summary = calibrate_command(root / "lab", root / "cal", log=lambda *_: None)
+    reconstruct_command(root / "lab" / "streak.png", root / "lab" / "patterns" / "mask.png", root / "rec",
+                        calibration=root / "cal" / "calibration.npz", recon=ReconConfig(config.recon.method, {}),
+                        log=lambda *_: None)
+    return {"root": root, "config": config, "metrics": metrics, "summary": summary}
+
+
+def _reconstruction(folder):
+    from optics_sim import io
+
+    channels, _ = io.read_exr(folder / "reconstruction.exr")
+    return np.stack([channels[k] for k in sorted(channels)])
+
+
+def test_lab_files_alone_reproduce_the_runs_reconstruction(lab):
+    root, config = lab["root"], lab["config"]
+    video = load_scene_video(config.scene, config.mask.T)
+    psnr = reconstruct.video_metrics(video, _reconstruction(root / "rec"))["psnr_db"]
+    assert psnr == pytest.approx(lab["metrics"]["psnr_db"], abs=0.1)
+    # The same radiometric scale as the simulator's exactly corrected measurement.
+    cal = load_calibration(root / "cal" / "calibration.npz")
+    y = lab_measurement(root / "lab" / "streak.png", cal)
+    simulated = np.load(root / "run" / "measurement.npy")
+    assert y.mean() == pytest.approx(simulated.mean(), rel=5e-3)
+
+
+def test_lab_calibration_agrees_with_the_simulated_one(lab):
+    measured, simulated = lab["summary"], lab["metrics"]["calibration"]
+    assert measured["magnification_px"] == pytest.approx(simulated["magnification_px"], rel=2e-3)
+    assert measured["shear_px_per_frame"][1] == pytest.approx(simulated["shear_px_per_frame"], rel=5e-3)
+    assert measured["residual_px"] < 0.15
+    assert measured["dots"] == 16
+    assert (lab["root"] / "cal" / "calibration_report.png").stat().st_size > 10_000
+
+
+def test_the_export_holds_only_what_a_bench_produces(lab):
+    folder = lab["root"] / "lab"
+    suffixes = {p.suffix for p in folder.rglob("*") if p.is_file()}
+    assert suffixes == {".png", ".tif", ".toml"}
+    manifest = read_manifest(folder)
+    assert {c.kind for c in manifest.captures} == {"open", "dots"}
+    assert sorted(c.frame for c in manifest.captures if c.kind == "dots") == [0, 7]
+    dark = read_raw(folder / "dark" / "dark.tif", manifest.camera)
+    assert dark.ndim == 3 and dark.shape[0] == 16
+    # Calibration captures fill the well better than the shot: the LED was turned up for them.
+    assert all(c.led_relative_power > 0 for c in manifest.captures)
+
+
+def test_contradicting_files_are_refused_by_name(lab):
+    root = lab["root"]
+    cal = load_calibration(root / "cal" / "calibration.npz")
+    raw = root / "lab" / "streak.png"
+    mask = load_mask(root / "lab" / "patterns" / "mask.png")
+    assert check_shot(raw, mask, cal, None) == (8, 1.0)
+    with pytest.raises(ParameterError, match="mask"):
+        check_shot(raw, 1 - mask, cal, None)
+    with pytest.raises(ParameterError, match="T"):
+        check_shot(raw, mask, cal, 6)
+    with pytest.raises(ParameterError, match="calibrated DMD shape"):
+        check_shot(raw, mask[:, :60], cal, None)
+    simulated = load_calibration(root / "run" / "calibration.npz")
+    with pytest.raises(ParameterError, match="lab calibration"):
+        lab_measurement(raw, simulated)
+
+
+def test_a_lab_folder_without_dots_captures_is_refused(lab, tmp_path):
+    folder = tmp_path / "lab"
+    shutil.copytree(lab["root"] / "lab", folder)
+    manifest = read_manifest(folder)
+    no_dots = tuple(c for c in manifest.captures if c.kind == "open")
+    write_manifest(folder, dataclasses.replace(manifest, captures=no_dots))
+    with pytest.raises(ParameterError, match="'dots' capture at frame 0"):
+        calibrate_lab(folder)
+
+
+def test_calibration_files_round_trip_with_the_lab_fields(lab, tmp_path):
+    cal = load_calibration(lab["root"] / "cal" / "calibration.npz")
+    again = load_calibration(save_calibration(tmp_path / "c.npz", cal))
+    assert again.camera == cal.camera
+    np.testing.assert_array_equal(again.dark_dn, cal.dark_dn)
+    np.testing.assert_array_equal(again.gain, cal.gain)
+
+
+def test_raw_files_are_read_at_their_stated_alignment(tmp_path):
+    import imageio.v3 as iio
+
+    dn = np.arange(12, dtype=np.uint16).reshape(3, 4) * 300 + 7
+    iio.imwrite(tmp_path / "right.png", dn)
+    iio.imwrite(tmp_path / "left.png", dn << 4)
+    np.testing.assert_array_equal(read_raw(tmp_path / "right.png", CAMERA), dn)
+    left = dataclasses.replace(CAMERA, alignment="left")
+    np.testing.assert_array_equal(read_raw(tmp_path / "left.png", left), dn)
+    with pytest.raises(ParameterError, match="left-aligned"):
+        read_raw(tmp_path / "left.png", CAMERA)
+    with pytest.raises(ParameterError, match="right-aligned"):
+        read_raw(tmp_path / "right.png", left)
+    iio.imwrite(tmp_path / "stack.tif", np.stack([dn, dn + 2]), extension=".tiff")
+    mean = mean_frame([tmp_path / "stack.tif", tmp_path / "right.png"], CAMERA, name="dark")
+    np.testing.assert_allclose(mean, dn + 2 / 3)
+    np.save(tmp_path / "float.npy", dn.astype(np.float32))
+    with pytest.raises(ParameterError, match="integer DN"):
+        read_raw(tmp_path / "float.npy", CAMERA)
+
+
+def test_mask_identity_is_the_on_off_state():
+    mask = (np.random.default_rng(0).random((8, 9)) > 0.5).astype(np.float32)
+    assert mask_identity(mask) == mask_identity(mask * 255)
+    assert mask_identity(mask) != mask_identity(1 - mask)
+    assert mask_identity(mask) != mask_identity(mask.reshape(9, 8))
+
+
+def test_cli_lab_path(lab, tmp_path, capsys):
+    root = lab["root"]
+    assert main(["calibrate", str(root / "lab"), "--out", str(tmp_path / "cal")]) == 0
+    assert main(["reconstruct", str(root / "lab" / "streak.png"), "--calibration",
+                 str(tmp_path / "cal" / "calibration.npz"), "--mask", str(root / "lab" / "patterns" / "mask.png"),
+                 "--out", str(tmp_path / "rec")]) == 0
+    np.testing.assert_allclose(_reconstruction(tmp_path / "rec"), _reconstruction(root / "rec"), atol=1e-6)
+    capsys.readouterr()
+    assert main(["run", "--model", "ideal", "--export-lab", str(tmp_path / "x"), "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "export_lab" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists() and not (tmp_path / "r").exists()
+    assert main(["calibrate", str(tmp_path), "--out", str(tmp_path / "c2")]) == 2
+    assert "lab.toml" in capsys.readouterr().err
