@@ -10,6 +10,7 @@ from ..config import config_hash
 from ..io import write_json
 from . import analysis, diffraction, plots
 from .bench import ROLES, BenchConfig
+from .ghosts import relay_ghosts
 from .tracer import RelayTracer
 
 
@@ -35,6 +36,7 @@ def optics_summary(bench: BenchConfig, *, n_pupil: int = 32) -> tuple[dict, dict
     na = analysis.working_na(tracer)
     kernel_wls = (bench.band_nm[0], wl, bench.band_nm[1])
     kernels = {f"{w:.1f} nm": diffraction.psf_kernel(bench, w, na=na) for w in kernel_wls}
+    ghosts = relay_ghosts(tracer)
     wavefront = ({} if tracer.ideal else
                  {n: diffraction.wavefront_psf(tracer, xy, wl, n_pupil=64)
                   for n, xy in fields.items()})
@@ -61,6 +63,9 @@ def optics_summary(bench: BenchConfig, *, n_pupil: int = 32) -> tuple[dict, dict
             **{n: float(_centre(w.kernel)) for n, w in wavefront.items()}},
         "wavefront_rms_waves": {n: w.rms_opd_waves for n, w in wavefront.items()},
         "strehl": {n: w.strehl for n, w in wavefront.items()},
+        # Two reflections among the doublets' surfaces, strongest first (optics/ghosts.py).
+        "relay_ghosts": ghosts,
+        "relay_ghosts_total": float(sum(g["fraction"] for g in ghosts)),
         "distortion_percent_edge": float(dist[-1]),
         "relative_illumination_min": float(ri.min()),
         "focus": {"mode": bench.focus, "defocus_um": bench.defocus_um,

@@ -36,7 +36,7 @@ import drjit as dr
 import numpy as np
 from drjit.llvm.ad import Array2f, Array2f64, Array3f, Array3f64, Bool, Float, Float64
 
-from physics._validate import ParameterError, check_choice
+from physics._validate import ParameterError, check_choice, check_int
 
 from .bench import BenchConfig, Layout, PlacedSurface, build_layout
 from .glass import get_glass
@@ -164,8 +164,8 @@ class RelayTracer:
         return {n: get_glass(n).index(wavelength) for n in names}
 
     @staticmethod
-    def _surface(o, d, valid, surf: PlacedSurface, z_v: float, n1, n2, Array3):
-        """Intersect and refract at one surface whose vertex is at axial position ``z_v``.
+    def _surface(o, d, valid, surf: PlacedSurface, z_v: float, n1, n2, Array3, reflect: bool = False):
+        """Intersect and refract (or, with ``reflect``, reflect) at one surface whose vertex is at ``z_v``.
 
         Returns the hit point, the new direction, the validity and the distance
         travelled (mm) from ``o``.
@@ -193,6 +193,8 @@ class RelayTracer:
             return point, new, valid, t
         normal = Array3(-c * q.x, -c * q.y, 1.0 - c * q.z)
         cos_i = dr.dot(d, normal)
+        if reflect:
+            return point, dr.normalize(d - 2.0 * cos_i / dr.squared_norm(normal) * normal), valid, t
         normal = dr.select(cos_i < 0, -normal, normal)
         cos_i = dr.abs(cos_i)
         eta = n1 / n2
@@ -202,21 +204,26 @@ class RelayTracer:
         # Renormalised because float32 round-off in the normal would otherwise accumulate.
         return point, dr.normalize(new), valid, t
 
-    def _segment(self, o, d, valid, opl, surfaces, s0: float, index, forward: bool, Array3):
+    def _segment(self, o, d, valid, opl, surfaces, s0: float, index, forward: bool, Array3, *, path=None):
         """Trace through ``surfaces`` (forward order) whose frame places ``s`` at ``z = s - s0``.
 
-        ``opl`` (mm) accumulates the optical path length ``n * distance``.
+        ``opl`` (mm) accumulates the optical path length ``n * distance``. ``path``: the
+        ``(surface number, reflect)`` steps to take instead of each surface once (a
+        ghost's, :meth:`trace_ghost`); ``forward`` is the direction of its first step.
         """
-        order = range(len(surfaces)) if forward else range(len(surfaces) - 1, -1, -1)
-        for i in order:
+        if path is None:
+            order = range(len(surfaces)) if forward else range(len(surfaces) - 1, -1, -1)
+            path = [(i, False) for i in order]
+        for i, reflect in path:
             surf = surfaces[i]
             before = surfaces[i - 1].glass_after if i > 0 and surfaces[i - 1].element == surf.element \
                 else None
             n_before = index[before] if before else 1.0
             n_after = index[surf.glass_after] if surf.glass_after else 1.0
             n1, n2 = (n_before, n_after) if forward else (n_after, n_before)
-            o, d, valid, t = self._surface(o, d, valid, surf, surf.s_mm - s0, n1, n2, Array3)
+            o, d, valid, t = self._surface(o, d, valid, surf, surf.s_mm - s0, n1, n2, Array3, reflect)
             opl = opl + n1 * t
+            forward = forward != reflect
         return o, d, valid, opl
 
     def _mirror(self, o, d, valid, angle, Array3):
@@ -429,18 +436,53 @@ class RelayTracer:
             Optical path length from the DMD point (mm).
         """
         check_choice("aim", aim, ("paraxial", "stop"))
+        return self._forward(dmd_xy_mm, pupil_sample, wavelength_nm, galvo_angle_rad, aim, (None, None))
+
+    def _forward(self, dmd_xy_mm, pupil_sample, wavelength_nm, galvo_angle_rad, aim, paths):
+        """DMD -> lens 4's last surface, segment ``k`` along ``paths[k - 1]`` (None: straight through)."""
         Float_, Array2, Array3 = _TYPES[_bits(dmd_xy_mm.x)]
         wl, angle = Float_(wavelength_nm), Float_(galvo_angle_rad)
         index = self._indices(wl)
         d = self._start_directions(dmd_xy_mm, pupil_sample, angle, index, aim, Array2, Array3)
         o = Array3(dmd_xy_mm.x, dmd_xy_mm.y, 0.0)
         o, d, valid, opl = self._segment(o, d, Bool(True), Float_(0.0), self._seg1, 0.0, index,
-                                         True, Array3)
+                                         True, Array3, path=paths[0])
         o, d, valid, t = self._mirror(o, d, valid, angle, Array3)
         opl = opl + t
         o, d = self._to_local(o, Array3, point=True), self._to_local(d, Array3, point=False)
         return self._segment(o, d, valid, opl, self._seg2, self.layout.s_galvo_mm, index, True,
-                             Array3)
+                             Array3, path=paths[1])
+
+    def segment_surfaces(self, segment: int) -> list[PlacedSurface]:
+        """The surfaces of relay segment 1 (DMD to galvo) or 2 (galvo to sensor), in forward order."""
+        return list(self._seg1 if check_int("segment", segment, low=1, high=2) == 1 else self._seg2)
+
+    def trace_ghost(self, dmd_xy_mm, pupil_sample, wavelength_nm, galvo_angle_rad, *, segment: int,
+                    first: int, second: int):
+        """Trace the ghost that reflects at surface ``first`` of ``segment``, then back at ``second``.
+
+        Parameters are those of :meth:`trace_from_dmd` (paraxial aim); ``first`` and
+        ``second`` number :meth:`segment_surfaces` (``second < first``). The ray then goes
+        on forwards through every later surface, the other segment and onto the sensor.
+
+        Returns
+        -------
+        uv : (N, 2) ndarray
+            Landing points on the sensor (mm).
+        valid : (N,) bool ndarray
+            False where an aperture clipped the ghost or it missed the sensor plane.
+        """
+        n = len(self.segment_surfaces(segment))
+        first = check_int("first", first, low=1, high=n - 1)
+        second = check_int("second", second, low=0, high=first - 1)
+        path = ([(k, False) for k in range(first)] + [(first, True)]
+                + [(k, False) for k in range(first - 1, second, -1)] + [(second, True)]
+                + [(k, False) for k in range(second + 1, n)])
+        _, Array2, Array3 = _TYPES[_bits(dmd_xy_mm.x)]
+        o, d, valid, _ = self._forward(dmd_xy_mm, pupil_sample, wavelength_nm, galvo_angle_rad, "paraxial",
+                                       (path, None) if segment == 1 else (None, path))
+        uv, _, valid = self._land(o, d, valid, self.s_sensor_mm, Array2, Array3)
+        return np.stack([np.asarray(uv.x), np.asarray(uv.y)], axis=1), np.asarray(valid)
 
     # ------------------------------------------------------------------------ focus
     def best_focus_shift_mm(self, *, n_pupil: int = 24, n_wavelengths: int = 5) -> float:
