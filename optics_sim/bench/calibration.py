@@ -42,7 +42,7 @@ FILE_VERSION = 2
 """Version of the ``calibration.npz`` layout (its arrays and description)."""
 ARRAYS = ("gain", "footprint_samples", "dark_dn")
 
-METHOD_VERSION = 3
+METHOD_VERSION = 4
 """Version of what :func:`calibrate` computes; part of every calibration's configuration
 hash. Increase it with any change that alters its results, so that calibration files and
 cached calibrations made by the older code are refused and rebuilt, not silently reused."""
@@ -276,6 +276,7 @@ def calibrate(
     distortion: bool = True,
     footprint_samples: np.ndarray | None = None,
     flat_smoothing_px: float = 4.0,
+    refinements: int = 2,
 ) -> Calibration:
     """Estimate the sensor <-> DMD geometry and the flat field from captures.
 
@@ -308,6 +309,9 @@ def calibrate(
         model, within the lit area; 0 keeps it per pixel. The ratio is the relay's
         relative illumination, smooth on this scale, so smoothing removes a capture's
         noise (a noisy per-pixel gain would be a fixed-pattern error of the operator).
+    refinements : int
+        Times the dots are found again in windows centred on the previous fit (0: once,
+        in windows centred on ``nominal``'s prediction).
 
     Returns
     -------
@@ -321,20 +325,31 @@ def calibrate(
     nominal_spacing = float(np.sqrt(abs(np.linalg.det(np.asarray(nominal.matrix))))) * dot_spacing
     radius = max(2.5, 0.35 * nominal_spacing)
 
-    def centroids_at(frame: int, guess: Geometry):
-        image = capture(pattern, t0_s + frame * frame_period_s, t0_s + (frame + 1) * frame_period_s)
-        predicted = np.stack(guess.dmd_to_sensor(dots[:, 0], dots[:, 1], frame + 0.5), axis=1)
-        return spot_centroids(image, predicted, radius)
+    frames = (0, T - 1) if T > 1 else (0,)
+    images = {k: capture(pattern, t0_s + k * frame_period_s, t0_s + (k + 1) * frame_period_s) for k in frames}
 
-    first, variances = centroids_at(0, nominal)
-    matrix, offset_mid, k1, centre, rms = fit_geometry(dots, first, diamond=nominal.diamond, distortion=distortion)
-    last, _ = centroids_at(T - 1, nominal) if T > 1 else (first, None)
-    both = np.all(np.isfinite(first) & np.isfinite(last), axis=1)
-    shear = (
-        np.median((last[both] - first[both]) / max(T - 1, 1), axis=0) if T > 1 else np.asarray(nominal.shear_per_frame)
-    )
-    # A dot's centroid during frame 0 sits half a frame of sweep past the frame's start.
-    offset = offset_mid - 0.5 * shear
+    def centroids_at(frame: int, guess: Geometry):
+        predicted = np.stack(guess.dmd_to_sensor(dots[:, 0], dots[:, 1], frame + 0.5), axis=1)
+        return spot_centroids(images[frame], predicted, radius)
+
+    # The windows are centred on the predicted dots; a window off its dot cuts the spot on
+    # one side and pulls the centroid towards the prediction. Centred again on the fit, the
+    # design values (off by 0.3 % in magnification: 1.6 px at the 714 x 574 edge) no longer
+    # bias the result.
+    guess = nominal
+    for _ in range(1 + refinements):
+        first, variances = centroids_at(0, guess)
+        matrix, offset_mid, k1, centre, rms = fit_geometry(dots, first, diamond=nominal.diamond,
+                                                           distortion=distortion)
+        last, _ = centroids_at(T - 1, guess) if T > 1 else (first, None)
+        both = np.all(np.isfinite(first) & np.isfinite(last), axis=1)
+        shear = (np.median((last[both] - first[both]) / max(T - 1, 1), axis=0) if T > 1
+                 else np.asarray(nominal.shear_per_frame))
+        # A dot's centroid during frame 0 sits half a frame of sweep past the frame's start.
+        offset = offset_mid - 0.5 * shear
+        guess = Geometry(matrix=tuple(map(tuple, matrix.tolist())), offset=tuple(offset.tolist()),
+                         shear_per_frame=tuple(np.asarray(shear, float).tolist()), diamond=nominal.diamond,
+                         distortion_k1=k1, centre=tuple(centre.tolist()))
 
     # Blur: spot variance = footprint box + in-frame sweep box + pixel box + PSF.
     scale = np.abs(matrix).sum(axis=1)
@@ -412,23 +427,30 @@ def calibration_dot_spacing(setup: BenchSetup) -> int:
     return min(setup.camera.dot_spacing, max(4, min(rows, cols) // 4))
 
 
+def capture_budget(camera: BenchCamera, pattern: np.ndarray) -> float | None:
+    """The render budget of a calibration capture of ``pattern``: None (the engine's) or, for
+    the open-DMD flat of a rays-per-mirror engine, a quarter of it.
+
+    The flat lights every mirror, and its ratio to the model is smoothed
+    (``flat_smoothing_px``), so a quarter of the budget keeps it below the noise of a
+    per-pixel flat at the full budget (at 714 x 574 the flat was most of the time).
+    """
+    (budget_name, budget), = camera.engine.sampling.items()
+    flat = budget_name == "rays_per_mirror" and bool(np.all(pattern == 1))
+    return max(1, budget // 4) if flat else None
+
+
 def calibrate_camera(camera: BenchCamera, setup_hash: str) -> Calibration:
     """Simulated lab calibration through the same renderer (noise-free captures)."""
     setup = camera.setup
     step = [0]
 
-    (budget_name, budget), = camera.engine.sampling.items()
-
     def capture(pattern, t0, t1):
         step[0] += 1
-        # The open-DMD flat lights every mirror, and its ratio to the model is smoothed
-        # (flat_smoothing_px), so a quarter of the budget keeps it below the noise of
-        # a per-pixel flat at the full budget (at 714 x 574 it was most of the time).
-        flat = budget_name == "rays_per_mirror" and bool(np.all(pattern == 1))
         # In the LED's configured radiometry, not a shot's signal-level scale: one
         # calibration then serves every shot of this configuration, whatever its scene.
         return camera.exposure_image(pattern, t0, t1, seed=7_000_001 + step[0],
-                                     budget=max(1, budget // 4) if flat else None)
+                                     budget=capture_budget(camera, pattern))
 
     rows, cols = setup.bench.dmd.shape
     return calibrate(

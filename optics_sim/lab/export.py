@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import io
-from ..bench.calibration import calibration_dot_spacing, dot_grid
+from ..bench.calibration import calibration_dot_spacing, capture_budget, dot_grid
 from ..bench.camera import BenchCamera
 from ..bench.setup import nominal_geometry
 from ..bench.shot import BenchShot
@@ -26,7 +26,7 @@ WELL_FILL = 0.5
 """Calibration captures are lit (by the LED's power) to this fraction of the full well at their peak."""
 
 
-def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int = 8, dark_frames: int = 16,
+def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int = 16, dark_frames: int = 16,
                seed: int = 0) -> LabManifest:
     """Write the lab files of ``shot`` (taken through ``mask``) into ``folder``, which must exist.
 
@@ -75,7 +75,8 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
     captures = []
     for kind, frame in (("open", 0), ("dots", 0), ("dots", T - 1)):
         mean_e = camera.exposure_image(patterns[kind], frame * period, (frame + 1) * period,
-                                       seed=8_000_001 + frame + len(captures)) * shot.led_scale
+                                       seed=8_000_001 + frame + len(captures),
+                                       budget=capture_budget(camera, patterns[kind])) * shot.led_scale
         # A lab notes the LED power to two digits.
         power = float(f"{WELL_FILL * cfg.full_well_e / max(float(mean_e.max()), 1e-30):.2g}")
         files = []
