@@ -15,6 +15,7 @@ from physics._validate import ParameterError, parse_size
 
 from .coded_aperture import KINDS, LATTICES, MaskConfig
 from .config import load_toml, replace_dotted
+from .sensor.model import SENSOR_PRESETS, sensor_preset
 
 
 def _parse_options(pairs: list[str]) -> dict:
@@ -85,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ca", choices=KINDS, help="coded aperture (default spca)")
     p.add_argument("--lattice", choices=LATTICES)
     p.add_argument("--model", choices=("bench", "ideal"), help="forward model (default bench)")
+    p.add_argument("--camera", choices=tuple(SENSOR_PRESETS),
+                   help="sensor preset (default cmv4000-mono; cmv4000-colour: the paper's Bayer camera)")
     p.add_argument("--quality", choices=("draft", "default", "high"), help="bench render quality (default default)")
     p.add_argument("--noise-sigma", type=float, help="Gaussian noise std in scene full-scale units")
     p.add_argument("--photons", type=float, help="photons per unit sample for Poisson noise (0: off)")
@@ -173,6 +176,10 @@ def _run_config(args):
     if args.size:
         rows, cols = parse_size("--size", args.size)
         updates.update({"scene.rows": rows, "scene.cols": cols})
+    if getattr(args, "camera", None):
+        import dataclasses
+
+        config = dataclasses.replace(config, sensor=sensor_preset(args.camera))
     for key, value in updates.items():
         if value is not None:
             config = replace_dotted(config, key, value)

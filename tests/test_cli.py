@@ -87,3 +87,12 @@ def test_reconstruct_checks_T(tmp_path, capsys):
     )
     assert code == 2
     assert "T=7" in capsys.readouterr().err
+
+
+def test_camera_preset_sets_the_sensor_and_set_overrides_it():
+    from optics_sim.cli import _run_config, build_parser
+
+    args = build_parser().parse_args(["run", "--camera", "cmv4000-colour", "--set", "sensor.read_noise_e=5"])
+    config = _run_config(args)
+    assert config.sensor.cfa == "GBRG" and config.sensor.read_noise_e == 5
+    assert _run_config(build_parser().parse_args(["run"])).sensor.cfa == "none"

@@ -40,7 +40,7 @@ Capture = Callable[[np.ndarray, float, float], np.ndarray]
 
 FILE_VERSION = 2
 """Version of the ``calibration.npz`` layout (its arrays and description)."""
-ARRAYS = ("gain", "footprint_samples", "dark_dn")
+ARRAYS = ("gain", "footprint_samples", "dark_dn", "colour_response")
 
 METHOD_VERSION = 4
 """Version of what :func:`calibrate` computes; part of every calibration's configuration
@@ -76,6 +76,11 @@ class Calibration:
     camera : dict or None
         A lab calibration's camera description (:class:`~optics_sim.lab.manifest.LabCamera`
         fields), how its raw shots are read; ``throughput`` is then in DN.
+    colour_response : (rows, cols) ndarray or None
+        A Bayer sensor's white balance: each pixel's channel response relative to the
+        most responsive channel (:func:`channel_response`); a measurement is divided by
+        it (and by ``throughput``), and ``gain`` is the flat field within each channel.
+        None for a monochrome sensor.
     """
 
     geometry: Geometry
@@ -89,11 +94,20 @@ class Calibration:
     footprint_samples: np.ndarray | None = None
     dark_dn: np.ndarray | None = None
     camera: dict | None = None
+    colour_response: np.ndarray | None = None
 
     @property
     def magnification_px(self) -> float:
         """Sensor pixels per DMD pixel (geometric mean of the singular values of the matrix)."""
         return float(np.sqrt(abs(np.linalg.det(np.asarray(self.geometry.matrix)))))
+
+    def to_scene_units(self, linear: np.ndarray, *, scale: float = 1.0) -> np.ndarray:
+        """A dark-corrected frame (the throughput's units) in scene units: divided by
+        ``throughput x scale`` and, on a Bayer sensor, white-balanced (float32)."""
+        y = np.asarray(linear, np.float64) / (self.throughput * scale)
+        if self.colour_response is not None:
+            y = y / self.colour_response
+        return y.astype(np.float32)
 
     def operator(self, mask: np.ndarray, **options) -> SensorGridOperator:
         """The sensor-grid forward model of ``mask`` through this calibration."""
@@ -115,8 +129,9 @@ def save_calibration(path: str | Path, calibration: Calibration) -> Path:
     arrays = {"gain": calibration.gain.astype(np.float32)}
     if calibration.footprint_samples is not None:
         arrays["footprint_samples"] = np.asarray(calibration.footprint_samples, np.float64)
-    if calibration.dark_dn is not None:
-        arrays["dark_dn"] = np.asarray(calibration.dark_dn, np.float32)
+    for name in ("dark_dn", "colour_response"):
+        if getattr(calibration, name) is not None:
+            arrays[name] = np.asarray(getattr(calibration, name), np.float32)
     meta = {k: v for k, v in dataclasses.asdict(calibration).items() if k not in ARRAYS}
     meta["file_version"] = FILE_VERSION
     with io.atomic_path(path) as tmp, open(tmp, "wb") as fh:
@@ -277,6 +292,7 @@ def calibrate(
     footprint_samples: np.ndarray | None = None,
     flat_smoothing_px: float = 4.0,
     refinements: int = 2,
+    channels: np.ndarray | None = None,
 ) -> Calibration:
     """Estimate the sensor <-> DMD geometry and the flat field from captures.
 
@@ -312,6 +328,12 @@ def calibrate(
     refinements : int
         Times the dots are found again in windows centred on the previous fit (0: once,
         in windows centred on ``nominal``'s prediction).
+    channels : (rows, cols) int array, optional
+        Colour channel of each sensor pixel (a Bayer sensor's
+        :meth:`~optics_sim.sensor.Sensor.channel_map`). The dot captures are divided by
+        each channel's response (:func:`channel_response`) before their centroids are
+        taken, and the flat field is smoothed within each channel, so the gain keeps the
+        colour filters' response. None: one channel.
 
     Returns
     -------
@@ -327,6 +349,12 @@ def calibrate(
 
     frames = (0, T - 1) if T > 1 else (0,)
     images = {k: capture(pattern, t0_s + k * frame_period_s, t0_s + (k + 1) * frame_period_s) for k in frames}
+    open_image = capture(np.ones(dmd_shape, np.float32), t0_s, t0_s + frame_period_s)
+    channels = np.zeros(sensor_shape, np.int8) if channels is None else np.asarray(channels)
+    response = channel_response(open_image, channels)
+    if len(np.unique(channels)) > 1:
+        # A Bayer mosaic would pull each dot's centroid towards its brighter pixels.
+        images = {k: image / response[channels] for k, image in images.items()}
 
     def centroids_at(frame: int, guess: Geometry):
         predicted = np.stack(guess.dmd_to_sensor(dots[:, 0], dots[:, 1], frame + 0.5), axis=1)
@@ -368,18 +396,27 @@ def calibrate(
         psf_sigma_px=psf_sigma,
     )
 
-    open_image = capture(np.ones(dmd_shape, np.float32), t0_s, t0_s + frame_period_s)
     model = open_response(geometry, dmd_shape, sensor_shape, footprint_samples=footprint_samples)
-    # Pixels the open DMD barely reaches keep gain 1 (their ratio is noise). The median over
-    # the lit area is the overall throughput, which the measurement shares; keep only the
-    # relative response.
+    # Pixels the open DMD barely reaches keep their channel's response (their ratio is noise;
+    # 1 on a monochrome sensor). The median over the lit area (of the most responsive colour
+    # channel) is the overall throughput, which the measurement shares; keep only the
+    # relative response, per pixel (with its colour).
     lit = model > 0.5 * model.max()
-    gain = np.ones(sensor_shape, np.float32)
+    gain = response[channels].astype(np.float32)
     gain[lit] = open_image[lit] / model[lit]
     if flat_smoothing_px > 0:
-        gain[lit] = _masked_gaussian(gain, lit, flat_smoothing_px)[lit]
-    throughput = float(np.median(gain[lit]))
+        for channel in np.unique(channels):
+            where = lit & (channels == channel)
+            gain[where] = _masked_gaussian(gain, where, flat_smoothing_px)[where]
+    throughput = float(np.median(gain[lit & (channels == np.argmax(response))]))
     gain[lit] /= throughput
+    colour = None
+    if len(np.unique(channels)) > 1:
+        # White balance: a Bayer frame divided by its channels' responses is one image, and
+        # the operator keeps only the flat field within each channel. Left in the operator's
+        # gain, the weak red and blue rows cost the least-squares expansion 2.8 dB.
+        colour = response[channels].astype(np.float32)
+        gain /= colour
     return Calibration(
         geometry=geometry,
         gain=gain.astype(np.float32),
@@ -390,7 +427,25 @@ def calibrate(
         throughput=throughput,
         residual_px=rms,
         footprint_samples=footprint_samples,
+        colour_response=colour,
     )
+
+
+def channel_response(open_image: np.ndarray, channels: np.ndarray) -> np.ndarray:
+    """Each colour channel's response to an open DMD relative to the most responsive one, (C,).
+
+    The medians of each channel's pixels where they are lit (above half that channel's
+    maximum): the same area for every channel, where neighbouring pixels see the same
+    irradiance.
+    """
+    levels = np.zeros(int(channels.max()) + 1)
+    for c in range(len(levels)):
+        values = open_image[channels == c]
+        if values.size and values.max() > 0:
+            levels[c] = np.median(values[values > 0.5 * values.max()])
+    if levels.max() <= 0:
+        raise ParameterError("open capture", "no light", "an open DMD that lights the sensor")
+    return np.maximum(levels / levels.max(), 1e-6)
 
 
 def _masked_gaussian(image: np.ndarray, where: np.ndarray, sigma_px: float) -> np.ndarray:
@@ -415,7 +470,8 @@ def calibration_key(setup: BenchSetup) -> str:
         "bench": to_dict(setup.bench),
         "render": to_dict(dataclasses.replace(setup.render, seed=0)),
         "exposure": to_dict(setup.exposure),
-        "qe": [sensor.qe, list(sensor.qe_curve_nm), [list(r) for r in sensor.qe_curve], sensor.cfa],
+        "qe": [sensor.qe, list(sensor.qe_curve_nm), [list(r) for r in sensor.qe_curve], sensor.cfa,
+               list(sensor.cfa_qe)],
         "camera": [setup.camera.shear_dmd_px_per_frame, setup.camera.dot_spacing],
     }
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -465,6 +521,7 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str) -> Calibration:
         config_hash=setup_hash,
         dot_spacing=calibration_dot_spacing(setup),
         footprint_samples=footprint_samples(setup.bench.dmd),
+        channels=camera.channels,
     )
 
 

@@ -33,24 +33,35 @@ class BenchCamera:
     sensor : Sensor
     timeline : Timeline
         The exposure's time steps.
-    electrons_per_j_mm2 : float
-        Expected photoelectrons per pixel per J/mm^2 of radiant exposure.
+    electrons_per_j_mm2 : float or (rows, cols) ndarray
+        Expected photoelectrons per pixel per J/mm^2 of radiant exposure; per pixel for a
+        Bayer sensor (its channel's QE).
+    channels : (rows, cols) int8 ndarray
+        Colour channel of each ROI pixel (0 R, 1 G, 2 B; all 0 for a monochrome sensor).
     """
 
     def __init__(self, setup: BenchSetup):
         self.setup = setup
         self.sensor = Sensor(setup.sensor)
-        if setup.sensor.qe_curve:
+        self.channels = self.sensor.channel_map(setup.bench.roi_shape)
+        # The render samples wavelengths by LED x QE of the channel that dominates the
+        # signal (green on a Bayer sensor under the green LED); each channel's yield then
+        # scales its pixels. The other channels' spectral mix (dispersion) is the green one's.
+        main = 0 if setup.sensor.cfa == "none" else 1
+        yields = []
+        for channel in range(setup.sensor.n_channels):
+            if setup.sensor.qe_curve:
+                def qe(wl, channel=channel):
+                    return self.sensor.quantum_efficiency(wl)[channel]
 
-            def qe(wl):
-                return self.sensor.quantum_efficiency(wl)[0]
-
-            flat_qe = 1.0
-        else:
-            qe, flat_qe = None, float(self.sensor.quantum_efficiency()[0, 0])
-        self.engine = make_engine(setup.bench, setup.render, qe=qe)
-        sampler = wavelength_sampler(setup.render.led, qe)
-        self.electrons_per_j_mm2 = setup.bench.pitch_mm**2 * sampler.electrons_per_joule * flat_qe
+                flat_qe = 1.0
+            else:
+                qe, flat_qe = None, float(self.sensor.quantum_efficiency()[channel, 0])
+            if channel == main:
+                self.engine = make_engine(setup.bench, setup.render, qe=qe)
+            yields.append(setup.bench.pitch_mm**2 * wavelength_sampler(setup.render.led, qe).electrons_per_joule
+                          * flat_qe)
+        self.electrons_per_j_mm2 = yields[0] if len(yields) == 1 else np.asarray(yields)[self.channels]
         shear_px = setup.camera.shear_dmd_px_per_frame * abs(build_layout(setup.bench).magnification_px)
         self.timeline = build_timeline(setup.exposure, shear_px_per_frame=shear_px)
 

@@ -33,7 +33,8 @@ class BenchShot:
     ----------
     measurement : (rows, cols) float32 ndarray
         The raw frame in scene units: dark- and offset-corrected, divided by the
-        calibrated throughput and the shot's LED scale.
+        calibrated throughput and the shot's LED scale (and white-balanced on a Bayer
+        sensor, :meth:`Calibration.to_scene_units`).
     operator : SensorGridOperator
         The calibrated forward model that explains ``measurement``.
     frame : SensorFrame
@@ -115,5 +116,5 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
     tic = time.perf_counter()
     operator = calibration.operator(mask, **setup.camera.operator_density)
     seconds["operator"] = time.perf_counter() - tic
-    measurement = (linear_e / (calibration.throughput * led_scale)).astype(np.float32)
+    measurement = calibration.to_scene_units(linear_e, scale=led_scale)
     return BenchShot(measurement, operator, frame, result, calibration, setup, led_scale, seconds)

@@ -102,6 +102,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         distortion=distortion,
         footprint_samples=footprint_samples(spec),
         flat_smoothing_px=flat_smoothing_px,
+        channels=camera.channels(dark.shape),
     )
     if design.sweep_px_per_frame > 0 and T > 1:
         measured = calibration.geometry.shear_per_frame[1]
@@ -159,7 +160,7 @@ def lab_measurement(raw: str | Path, calibration: Calibration, *, dark: list[Pat
             raise ParameterError(name, str(raw if name == "raw" else dark[0]),
                                  f"frames of the calibration's {calibration.sensor_shape[0]} x "
                                  f"{calibration.sensor_shape[1]} pixels, got {shape[0]} x {shape[1]}")
-    return ((image - dark_dn) / (calibration.throughput * led_relative_power)).astype(np.float32)
+    return calibration.to_scene_units(image - dark_dn, scale=led_relative_power)
 
 
 def check_shot(raw: str | Path, mask: np.ndarray, calibration: Calibration, T: int | None) -> tuple[int, float]:

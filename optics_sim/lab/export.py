@@ -19,6 +19,7 @@ from ..bench.camera import BenchCamera
 from ..bench.setup import nominal_geometry
 from ..bench.shot import BenchShot
 from ..sensor import to_raw16
+from ..sensor.model import CHANNELS
 from .files import mask_identity
 from .manifest import CaptureSet, LabCamera, LabDesign, LabDMD, LabManifest, Shot, write_manifest
 
@@ -90,7 +91,7 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
     dmd = setup.bench.dmd
     manifest = LabManifest(
         camera=LabCamera(adc_bits=cfg.adc_bits, alignment="right", exposure_s=exposure_s,
-                         pixel_pitch_um=cfg.pitch_um, model="CMV4000 (simulated)"),
+                         pixel_pitch_um=cfg.pitch_um, model="CMV4000 (simulated)", cfa=_roi_cfa(camera)),
         dmd=LabDMD(rows=dmd_shape[0], cols=dmd_shape[1], layout=dmd.layout, pitch_um=dmd.pitch_um,
                    fill_factor=dmd.fill_factor, frame_period_s=period),
         design=LabDesign(magnification_px=float(nominal.matrix[0][0]),
@@ -101,6 +102,13 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
     )
     write_manifest(folder, manifest)
     return manifest
+
+
+def _roi_cfa(camera: BenchCamera) -> str:
+    """The Bayer pattern of the ROI's top-left 2 x 2 pixels (the files'), or 'none'."""
+    if camera.setup.sensor.cfa == "none":
+        return "none"
+    return "".join(CHANNELS[c] for c in camera.channels[:2, :2].ravel())
 
 
 def _write_tiff_stack(path: Path, frames: np.ndarray) -> Path:

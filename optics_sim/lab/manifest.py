@@ -18,6 +18,7 @@ from pathlib import Path
 from physics._validate import ParameterError, check_choice, check_int, check_positive
 
 from ..config import dump_toml, load_toml
+from ..sensor.model import CFA_PATTERNS, bayer_channels
 
 FORMAT = "cosup-lab/1"
 
@@ -39,6 +40,9 @@ class LabCamera:
         Sensor pixel pitch (um).
     model : str
         The camera, for the record.
+    cfa : str
+        'none' (monochrome) or the Bayer pattern of the files' top-left 2 x 2 pixels, read
+        row-wise ('GBRG', 'RGGB', 'GRBG', 'BGGR').
     """
 
     adc_bits: int
@@ -46,12 +50,18 @@ class LabCamera:
     exposure_s: float
     pixel_pitch_um: float
     model: str = ""
+    cfa: str = "none"
 
     def __post_init__(self):
         check_int("camera.adc_bits", self.adc_bits, low=8, high=16)
         check_choice("camera.alignment", self.alignment, ("right", "left"))
         check_positive("camera.exposure_s", self.exposure_s)
         check_positive("camera.pixel_pitch_um", self.pixel_pitch_um)
+        check_choice("camera.cfa", self.cfa, CFA_PATTERNS)
+
+    def channels(self, shape: tuple[int, int]):
+        """Colour channel (0 R, 1 G, 2 B) of each pixel of a ``shape`` frame, int8; zeros if monochrome."""
+        return bayer_channels(self.cfa, shape)
 
 
 @dataclass(frozen=True)

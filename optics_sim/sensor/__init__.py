@@ -7,15 +7,17 @@
 - :mod:`~optics_sim.sensor.raw`: raw frames as 16-bit PNG/TIFF and EXR with metadata.
 """
 
-from .model import Sensor, SensorConfig, SensorFrame, as_generator
+from .model import SENSOR_PRESETS, Sensor, SensorConfig, SensorFrame, as_generator, sensor_preset
 from .raw import frame_metadata, to_raw16, write_frame_exr, write_raw16
 
 __all__ = [
+    "SENSOR_PRESETS",
     "Sensor",
     "SensorConfig",
     "SensorFrame",
     "as_generator",
     "frame_metadata",
+    "sensor_preset",
     "to_raw16",
     "write_frame_exr",
     "write_raw16",

@@ -227,6 +227,34 @@ class SensorFrame:
     noise_seed: int | None
 
 
+def bayer_channels(cfa: str, shape: tuple[int, int], origin_px: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """Colour channel of each pixel of a ``shape`` region whose top-left pixel is the array's
+    ``origin_px``, ``(H, W)`` int8: 0 R, 1 G, 2 B; zeros for ``cfa = 'none'``.
+
+    ``cfa`` is the pattern of the array's top-left 2 x 2 cell, read row-wise.
+    """
+    if cfa == "none":
+        return np.zeros(shape, np.int8)
+    cell = np.array([CHANNELS.index(c) for c in cfa], np.int8).reshape(2, 2)
+    rows = (origin_px[0] + np.arange(shape[0])) % 2
+    cols = (origin_px[1] + np.arange(shape[1])) % 2
+    return cell[rows[:, None], cols[None, :]]
+
+
+SENSOR_PRESETS = {
+    "cmv4000-mono": {},
+    "cmv4000-colour": {"cfa": "GBRG"},
+}
+"""Named sensors: the CMV4000 of the monochrome camera (GS3-U3-41C6M, the defaults) and of
+the colour one (GS3-U3-41C6C, the paper's camera: a GBRG Bayer mosaic, ``cfa_qe``)."""
+
+
+def sensor_preset(name: str) -> SensorConfig:
+    """The :class:`SensorConfig` of a named sensor (:data:`SENSOR_PRESETS`)."""
+    check_choice("camera preset", name, tuple(SENSOR_PRESETS))
+    return SensorConfig(**SENSOR_PRESETS[name])
+
+
 class Sensor:
     """The sensor model of a :class:`SensorConfig`.
 
@@ -262,13 +290,7 @@ class Sensor:
 
     def channel_map(self, shape: tuple[int, int], origin_px: tuple[int, int] | None = None) -> np.ndarray:
         """Colour channel of each pixel, ``(H, W)`` int8: 0 R, 1 G, 2 B; zeros if mono."""
-        r0, c0 = self.roi_origin(shape, origin_px)
-        if self.config.cfa == "none":
-            return np.zeros(shape, np.int8)
-        cell = np.array([CHANNELS.index(c) for c in self.config.cfa], np.int8).reshape(2, 2)
-        rows = (r0 + np.arange(shape[0])) % 2
-        cols = (c0 + np.arange(shape[1])) % 2
-        return cell[rows[:, None], cols[None, :]]
+        return bayer_channels(self.config.cfa, shape, self.roi_origin(shape, origin_px))
 
     # -- spectral response ----------------------------------------------------
     def quantum_efficiency(self, wavelengths_nm=None) -> np.ndarray:

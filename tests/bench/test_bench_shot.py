@@ -117,3 +117,27 @@ def test_one_calibration_serves_scenes_of_any_brightness():
         samples = shot.operator.expand(shot.measurement, iterations=100)
         means.append(samples.values[samples.known].mean() / video[samples.known].mean())
     np.testing.assert_allclose(means, 1.0, rtol=0.03)
+
+
+def test_a_bayer_sensor_is_white_balanced_and_costs_little():
+    """The colour CMV4000: its red and blue pixels see the green LED through their filters; the
+    calibration measures that response, divides it out of the measurement, and the expansion
+    recovers nearly what the monochrome sensor gives (2.8 dB were lost with it left in the gain)."""
+    T, shape = 6, (48, 48)
+    video = load_scene("fan", size=shape, frames=T)
+    mask = make_mask(MaskConfig("spca", T), shape).mask
+    errors = {}
+    for cfa in ("none", "GBRG"):
+        setup = BenchSetup(sensor=SensorConfig(cfa=cfa), render=RenderConfig(rays_per_mirror=256))
+        shot = take_shot(setup, video, mask, seed=3, log=lambda *_: None)
+        samples = shot.operator.expand(shot.measurement)
+        errors[cfa] = float(np.sqrt(np.mean((samples.values[samples.known] - video[samples.known]) ** 2)))
+        if cfa == "none":
+            assert shot.calibration.colour_response is None
+        else:
+            response = shot.calibration.colour_response
+            assert sorted(np.unique(np.round(response, 2))) == pytest.approx([0.12, 0.30, 1.0], abs=0.02)
+            lit = shot.operator.gain != 1
+            # Within each channel the gain is the flat field alone: near 1.
+            assert np.median(np.abs(shot.operator.gain[lit] - 1)) < 0.05
+    assert errors["GBRG"] < 1.15 * errors["none"]

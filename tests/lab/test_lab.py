@@ -154,3 +154,25 @@ def test_cli_lab_path(lab, tmp_path, capsys):
     assert not (tmp_path / "x").exists() and not (tmp_path / "r").exists()
     assert main(["calibrate", str(tmp_path), "--out", str(tmp_path / "c2")]) == 2
     assert "lab.toml" in capsys.readouterr().err
+
+
+def test_a_bayer_camera_round_trips_through_the_lab_files(tmp_path):
+    """The paper's colour camera: GBRG raws, white-balanced by the calibration, all pixels used."""
+    config = RunConfig()
+    for key, value in {"scene.rows": 48, "scene.cols": 48, "mask.T": 6, "sensor.cfa": "GBRG"}.items():
+        config = replace_dotted(config, key, value)
+    metrics = run(config, tmp_path / "run", export_lab=tmp_path / "lab", log=lambda *_: None)
+    assert read_manifest(tmp_path / "lab").camera.cfa in ("GBRG", "RGGB", "GRBG", "BGGR")
+    calibrate_command(tmp_path / "lab", tmp_path / "cal", log=lambda *_: None)
+    cal = load_calibration(tmp_path / "cal" / "calibration.npz")
+    camera = read_manifest(tmp_path / "lab").camera
+    channels = camera.channels(cal.sensor_shape)
+    levels = [float(np.median(cal.colour_response[channels == c])) for c in range(3)]
+    # The filters' QE at the green LED (sensor.cfa_qe: 0.06, 0.50, 0.15), relative to green.
+    assert levels == pytest.approx([0.12, 1.0, 0.30], abs=0.02)
+    reconstruct_command(tmp_path / "lab" / "streak.png", tmp_path / "lab" / "patterns" / "mask.png", tmp_path / "rec",
+                        calibration=tmp_path / "cal" / "calibration.npz", recon=ReconConfig(config.recon.method, {}),
+                        log=lambda *_: None)
+    video = load_scene_video(config.scene, config.mask.T)
+    psnr = reconstruct.video_metrics(video, _reconstruction(tmp_path / "rec"))["psnr_db"]
+    assert psnr == pytest.approx(metrics["psnr_db"], abs=0.1)

@@ -221,3 +221,16 @@ def test_a_last_digit_change_of_one_mean_changes_at_most_that_pixel():
     b = sensor.expose_electrons(nudged, exposure_s=1e-3, rng=3).dn
     changed = np.argwhere(a != b)
     assert len(changed) == 0 or (len(changed) == 1 and tuple(changed[0]) == (5, 7))
+
+
+def test_bayer_channels_follow_the_pattern_and_the_roi_origin():
+    from optics_sim.sensor.model import SENSOR_PRESETS, bayer_channels, sensor_preset
+
+    gbrg = bayer_channels("GBRG", (2, 3))
+    np.testing.assert_array_equal(gbrg, [[1, 2, 1], [0, 1, 0]])
+    np.testing.assert_array_equal(bayer_channels("GBRG", (2, 2), (1, 1)), [[1, 0], [2, 1]])
+    assert not bayer_channels("none", (3, 3)).any()
+    assert sensor_preset("cmv4000-colour").cfa == "GBRG" and sensor_preset("cmv4000-mono").cfa == "none"
+    assert set(SENSOR_PRESETS) == {"cmv4000-mono", "cmv4000-colour"}
+    with pytest.raises(ParameterError, match="camera preset"):
+        sensor_preset("cmv4000")
