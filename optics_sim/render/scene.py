@@ -111,6 +111,11 @@ def _tile(dmd: DMDConfig, texels: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return table[centre, 0], table[centre, 1], coverage.astype(np.float32)
 
 
+def raster_coverage(dmd: DMDConfig, texels_per_pitch: int = 8) -> float:
+    """The reflecting share of a pitch^2 cell in the backward render's mirror texture (:func:`mirror_raster`)."""
+    return float(_tile(dmd, check_int("texels_per_pitch", texels_per_pitch, low=2, high=64))[2].mean())
+
+
 def mirror_raster(dmd: DMDConfig, texels_per_pitch: int) -> MirrorRaster:
     """Sample the DMD's mirrors on a texel grid of ``pitch / texels_per_pitch``.
 
@@ -222,6 +227,18 @@ def led_placement(bench: BenchConfig, cfg: RenderConfig) -> tuple[np.ndarray, fl
         raise ParameterError("render.led_distance_mm", cfg.led_distance_mm,
                              f"{allowed} (the LED would reach within {START_Z_MM} mm of the DMD and shadow the relay)")
     return direction * cfg.led_distance_mm, half
+
+
+def led_points(bench: BenchConfig, cfg: RenderConfig, n: int) -> np.ndarray:
+    """``n x n`` points (mm, DMD frame) spread evenly over the LED rectangle of :func:`led_placement`, (n^2, 3)."""
+    centre, half = led_placement(bench, cfg)
+    axis = centre / np.linalg.norm(centre)
+    e1 = np.cross(axis, [0.0, 1.0, 0.0] if abs(axis[1]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    g = (np.arange(n) + 0.5) / n * 2 - 1
+    a, b = (v.ravel() for v in np.meshgrid(g, g))
+    return centre + half * (a[:, None] * e1 + b[:, None] * e2)
 
 
 def build_scene(cfg: RenderConfig, bench: BenchConfig, raster: MirrorRaster | None, relay_key: str,

@@ -65,16 +65,11 @@ def stray_light(bench: BenchConfig, cfg: RenderConfig, tracer, *, points: int = 
     """
     from drjit.llvm.ad import Array2f, Float
 
-    from .scene import led_azimuth_rad, led_placement
+    from .scene import led_azimuth_rad, led_placement, led_points
 
-    centre, half = led_placement(bench, cfg)
+    led = led_points(bench, cfg, led_samples)
+    centre, _ = led_placement(bench, cfg)
     axis = centre / np.linalg.norm(centre)
-    e1 = np.cross(axis, [0.0, 1.0, 0.0] if abs(axis[1]) < 0.9 else [1.0, 0.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(axis, e1)
-    g = (np.arange(led_samples) + 0.5) / led_samples * 2 - 1
-    a, b = (v.ravel() for v in np.meshgrid(g, g))
-    led = centre + half * (a[:, None] * e1 + b[:, None] * e2)
 
     hx, hy = bench.dmd.half_extent_mm
     f = np.linspace(-1, 1, points)

@@ -33,14 +33,30 @@ def _bench_setup(config: RunConfig) -> BenchSetup:
 
 
 def optics_command(config: RunConfig, out_dir: Path, *, overwrite: bool = False) -> dict:
-    """Write the lens report of the bench that ``config`` sets up (its DMD region is the scene's)."""
+    """Write the lens report of the bench that ``config`` sets up (its DMD region is the scene's):
+    ``optics.json`` and its figures, ``dmd.json`` (lattice, coverage, grating share into the
+    relay, :func:`~optics_sim.optics.grating.dmd_report`), ``psf.json``."""
+    import math
+
+    from ..optics.grating import dmd_report
     from ..optics.report import write_optics_report
+    from ..render.scene import led_azimuth_rad, led_points, raster_coverage
 
     setup = _bench_setup(config)
     with io.output_folder(out_dir, overwrite=overwrite) as folder:
         summary = write_optics_report(setup.bench, folder)
         io.write_text(folder / "bench_effective.toml", dump_toml(setup.bench))
-    return summary
+        # The DMD as a grating under the LED (5 x 5 points of its rectangle, towards the DMD centre).
+        led = led_points(setup.bench, config.render, 5)
+        dmd = dmd_report(setup.bench.dmd, setup.bench.design_wavelength_nm,
+                         -led / np.linalg.norm(led, axis=1, keepdims=True), led_azimuth_rad(setup.bench.dmd.layout),
+                         math.tan(math.asin(summary["working_na_object"])))
+        dmd["coverage_rendered"] = raster_coverage(setup.bench.dmd)
+        io.write_json(folder / "dmd.json", dmd)
+        psf = {k: summary[k] for k in ("central_pixel_energy", "airy_zero_um", "strehl", "wavefront_rms_waves",
+                                       "working_na_image")}
+        io.write_json(folder / "psf.json", {"wavelength_nm": setup.bench.design_wavelength_nm, **psf})
+    return {**summary, "dmd": dmd}
 
 
 def render_command(config: RunConfig, out_dir: Path, *, overwrite: bool = False, log=print) -> None:

@@ -1,0 +1,236 @@
+"""The DMD as a 2-D reflective grating (scalar Fraunhofer): its orders, their efficiencies, the relay's share.
+
+The mirror array is periodic on the lattice of :class:`~optics_sim.optics.dmd.DMDConfig`
+(square, or rows shifted by half a pitch). A plane wave from the LED leaves it in
+discrete orders ``(h, k)``, whose direction cosines are the incident ones plus
+``lambda G_hk`` (``G_hk`` the reciprocal lattice vector), and whose efficiency is the
+squared Fourier coefficient of one cell's reflectance: the mirror's area (the
+mirror polygon, clipped as the renderer's footprint is) with the phase of its tilt (thin element,
+``k (gamma_i + gamma_b) tan(tilt) (r . e_tilt)``, ``gamma_b`` the direction cosine of the
+tilted mirror's specular beam), zero in the gaps. The orders sample the blaze envelope of
+one tilted mirror; the efficiencies of all orders sum to the mirrors' coverage of the
+cell (Parseval). The relay accepts the orders whose slopes fall in its
+object-side acceptance disc.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dmd import DMDConfig
+
+
+@dataclass(frozen=True)
+class GratingOrders:
+    """The propagating orders of one incidence.
+
+    Attributes
+    ----------
+    h, k : (N,) int ndarray
+        Order indices along the reciprocal vectors ``b1``, ``b2``.
+    direction : (N, 3) ndarray
+        Unit directions of the orders (DMD frame, +z away from the DMD).
+    efficiency : (N,) ndarray
+        Power of each order over the incident power on the cell.
+    fill_factor : float
+        The sum over every order, propagating or not: the mirrors' coverage of the cell
+        (:func:`coverage`).
+    """
+
+    h: np.ndarray
+    k: np.ndarray
+    direction: np.ndarray
+    efficiency: np.ndarray
+    fill_factor: float
+
+
+def lattice_vectors_mm(dmd: DMDConfig) -> np.ndarray:
+    """The mirror lattice's primitive vectors ``a1, a2`` (rows of a (2, 2) array, mm, x right, y up)."""
+    p = dmd.pitch_mm
+    shift = 0.5 * p if dmd.layout == "diamond" else 0.0
+    return np.array([[p, 0.0], [shift, -p]])
+
+
+def reciprocal_vectors(dmd: DMDConfig) -> np.ndarray:
+    """``b1, b2`` (rows, cycles/mm) with ``a_i . b_j = delta_ij``."""
+    return np.linalg.inv(lattice_vectors_mm(dmd)).T
+
+
+def mirror_polygon_mm(dmd: DMDConfig) -> np.ndarray:
+    """One mirror's reflecting area as a polygon (K, 2) around its centre, mm, counter-clockwise.
+
+    :meth:`DMDConfig.mirror_outline_mm`, clipped where it would reach past the cell to a
+    neighbour's centre (the diamond outlines do; the same clipping as
+    :func:`~optics_sim.optics.dmd.footprint_samples`).
+    """
+    polygon = dmd.mirror_outline_mm()
+    a1, a2 = lattice_vectors_mm(dmd)
+    for i, j in ((1, 0), (0, 1), (1, 1), (1, -1)):
+        for sign in (1, -1):
+            c = sign * (i * a1 + j * a2)
+            polygon = _clip(polygon, c, 0.5 * c @ c)
+    return polygon
+
+
+def _clip(polygon: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
+    """The part of a convex polygon where ``r . normal <= offset`` (Sutherland-Hodgman, one plane)."""
+    out = []
+    for a, b in zip(polygon, np.roll(polygon, -1, axis=0), strict=True):
+        da, db = a @ normal - offset, b @ normal - offset
+        if da <= 0:
+            out.append(a)
+        if da * db < 0:
+            out.append(a + (b - a) * da / (da - db))
+    return np.array(out)
+
+
+def mirror_transform(q: np.ndarray, dmd: DMDConfig) -> np.ndarray:
+    """``integral over one mirror of exp(i q . r) dr`` (mm^2) for spatial frequencies ``q`` (N, 2), rad/mm.
+
+    Exact for the polygon :func:`mirror_polygon_mm`: by the divergence theorem, a sum over
+    its edges of ``(q x e) exp(i q . a) (exp(i q . e) - 1) / (i q . e)`` over ``i |q|^2``.
+    """
+    q = np.atleast_2d(np.asarray(q, float))
+    polygon = mirror_polygon_mm(dmd)
+    a = polygon
+    e = np.roll(polygon, -1, axis=0) - polygon
+    area = 0.5 * float(np.sum(a[:, 0] * e[:, 1] - a[:, 1] * e[:, 0]))
+    qe = q @ e.T
+    edge = np.where(np.abs(qe) > 1e-9, (np.exp(1j * qe) - 1) / (1j * np.where(np.abs(qe) > 1e-9, qe, 1.0)), 1.0)
+    cross = q[:, :1] * e[None, :, 1] - q[:, 1:] * e[None, :, 0]
+    q2 = (q**2).sum(axis=1)
+    total = (cross * np.exp(1j * (q @ a.T)) * edge).sum(axis=1) / (1j * np.where(q2 > 0, q2, 1.0))
+    return np.where(q2 > 1e-12, total, area)
+
+
+def coverage(dmd: DMDConfig) -> float:
+    """The reflecting share of a lattice cell: the mirror polygon's area over the cell's."""
+    polygon = mirror_polygon_mm(dmd)
+    e = np.roll(polygon, -1, axis=0) - polygon
+    area = 0.5 * float(np.sum(polygon[:, 0] * e[:, 1] - polygon[:, 1] * e[:, 0]))
+    return area / abs(np.linalg.det(lattice_vectors_mm(dmd)))
+
+
+def tilt_normal(dmd: DMDConfig, azimuth_rad: float) -> np.ndarray:
+    """Unit normal of an on-state mirror tilted by ``dmd.tilt_deg`` towards ``azimuth_rad``."""
+    t = math.radians(dmd.tilt_deg)
+    return np.array([math.sin(t) * math.cos(azimuth_rad), math.sin(t) * math.sin(azimuth_rad), math.cos(t)])
+
+
+def grating_orders(dmd: DMDConfig, wavelength_nm: float, incident: np.ndarray, azimuth_rad: float, *,
+                   max_order: int = 12) -> GratingOrders:
+    """The propagating orders of a plane wave travelling along ``incident`` (unit, towards -z).
+
+    Parameters
+    ----------
+    dmd : DMDConfig
+        Pitch, lattice, fill factor, tilt.
+    wavelength_nm : float
+    incident : (3,) array
+        Direction of travel of the incident wave (its z component negative).
+    azimuth_rad : float
+        Azimuth of the mirror tilt in the DMD plane.
+    max_order : int
+        Orders ``-max_order..max_order`` along each reciprocal vector are tried.
+    """
+    wl_mm = wavelength_nm * 1e-6
+    incident = np.asarray(incident, float) / np.linalg.norm(incident)
+    normal = tilt_normal(dmd, azimuth_rad)
+    blaze = incident - 2 * (incident @ normal) * normal
+    gamma_i, gamma_b = -incident[2], blaze[2]
+    phase_slope = 2 * np.pi / wl_mm * (gamma_i + gamma_b) * math.tan(math.radians(dmd.tilt_deg))
+    tilt_dir = np.array([math.cos(azimuth_rad), math.sin(azimuth_rad)])
+    hh, kk = (a.ravel() for a in np.meshgrid(np.arange(-max_order, max_order + 1),
+                                              np.arange(-max_order, max_order + 1), indexing="ij"))
+    G = hh[:, None] * reciprocal_vectors(dmd)[0] + kk[:, None] * reciprocal_vectors(dmd)[1]
+    tangential = incident[:2] + wl_mm * G
+    sin2 = (tangential**2).sum(axis=1)
+    keep = sin2 < 1
+    cell_area = abs(np.linalg.det(lattice_vectors_mm(dmd)))
+    # The mirror's height along its tilt, seen as a phase ramp, shifts the envelope to the blaze.
+    q = phase_slope * tilt_dir[None] - 2 * np.pi * G[keep]
+    efficiency = np.abs(mirror_transform(q, dmd) / cell_area) ** 2
+    direction = np.concatenate([tangential[keep], np.sqrt(1 - sin2[keep])[:, None]], axis=1)
+    return GratingOrders(hh[keep], kk[keep], direction, efficiency, coverage(dmd))
+
+
+def pupil_fraction(dmd: DMDConfig, wavelength_nm: float, incidents: np.ndarray, azimuth_rad: float,
+                   acceptance_slope: float) -> dict:
+    """The share of the mirrors' light that the relay accepts, averaged over incident directions.
+
+    Parameters
+    ----------
+    incidents : (M, 3) array
+        Directions of travel of the incident light (e.g. from points of the LED to the DMD
+        centre), equally weighted.
+    acceptance_slope : float
+        Radius of the relay's object-side acceptance disc in slope (``tan`` of its half angle),
+        centred on the DMD normal.
+
+    Returns
+    -------
+    dict
+        ``into_pupil``: accepted power over the mirrors' reflected power (their coverage),
+        averaged; ``into_pupil_per_cell``: accepted power over the power on the cell;
+        ``orders_in_pupil``: mean number of accepted orders; ``geometric``: the share of the
+        incidences whose ray-optics reflection (off a tilted mirror) the relay accepts, the
+        same average without diffraction; ``zero_order_deg``: angle of
+        the zeroth order (the flat-array specular beam) from the normal, for the mean incidence.
+    """
+    accepted, counts, geometric = [], [], []
+    normal = tilt_normal(dmd, azimuth_rad)
+    for incident in np.atleast_2d(incidents):
+        orders = grating_orders(dmd, wavelength_nm, incident, azimuth_rad)
+        slopes = orders.direction[:, :2] / orders.direction[:, 2:]
+        inside = np.hypot(slopes[:, 0], slopes[:, 1]) <= acceptance_slope
+        accepted.append(float(orders.efficiency[inside].sum()))
+        counts.append(int(inside.sum()))
+        specular = incident - 2 * (incident @ normal) * normal
+        geometric.append(float(np.hypot(*(specular[:2] / specular[2])) <= acceptance_slope))
+    mean_incident = np.mean(np.atleast_2d(incidents), axis=0)
+    mean_incident /= np.linalg.norm(mean_incident)
+    return {
+        "into_pupil": float(np.mean(accepted)) / coverage(dmd),
+        "into_pupil_per_cell": float(np.mean(accepted)),
+        "orders_in_pupil": float(np.mean(counts)),
+        "geometric": float(np.mean(geometric)),
+        "zero_order_deg": math.degrees(math.acos(-mean_incident[2])),
+    }
+
+
+def dmd_report(dmd: DMDConfig, wavelength_nm: float, incidents: np.ndarray, azimuth_rad: float,
+               acceptance_slope: float) -> dict:
+    """``dmd.json``: the DMD's lattice, its coverage and its grating share.
+
+    ``incidents``, ``azimuth_rad`` and ``acceptance_slope`` as :func:`pupil_fraction`:
+    ``grating_efficiency_into_pupil`` for a plane wave along their mean (the LED's axis),
+    ``led_into_pupil_grating`` and ``led_into_pupil_geometric`` averaged over them.
+    """
+    a1, a2 = lattice_vectors_mm(dmd)
+    incidents = np.atleast_2d(incidents)
+    axis = incidents.mean(axis=0)
+    design = pupil_fraction(dmd, wavelength_nm, axis / np.linalg.norm(axis), azimuth_rad, acceptance_slope)
+    share = pupil_fraction(dmd, wavelength_nm, incidents, azimuth_rad, acceptance_slope)
+    return {
+        "layout": dmd.layout,
+        "mirror_side_um": dmd.pitch_um * math.sqrt(dmd.fill_factor),
+        "column_spacing_um": float(np.hypot(*a1)) * 1e3,
+        "row_spacing_um": abs(float(a2[1])) * 1e3,
+        "row_shift_um": float(a2[0]) * 1e3,
+        "fill_factor": dmd.fill_factor,
+        "coverage": coverage(dmd),
+        "tilt_deg": dmd.tilt_deg,
+        "wavelength_nm": wavelength_nm,
+        "acceptance_half_angle_deg": math.degrees(math.atan(acceptance_slope)),
+        # A plane wave along the LED's axis (the design beam), then the LED's whole cone.
+        "grating_efficiency_into_pupil": design["into_pupil"],
+        "grating_into_pupil_per_cell": design["into_pupil_per_cell"],
+        "orders_in_pupil": design["orders_in_pupil"],
+        "incidence_deg": design["zero_order_deg"],
+        "led_into_pupil_grating": share["into_pupil"],
+        "led_into_pupil_geometric": share["geometric"],
+        "led_directions": len(incidents),
+    }
