@@ -202,6 +202,8 @@ class BitPlaneDisplay:
     frame_period_s : float
         Duration of a frame; frame ``f`` is shown during ``[f, f + 1] * frame_period_s``.
 
+    Notes
+    -----
     Calling it with ``(frame, t_start_s, t_end_s)`` gives the pattern that a step
     integrates: each plane weighted by the fraction of the step it is shown in. Within
     a step the planes' order is not resolved (a step moves the image by at most
