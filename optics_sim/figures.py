@@ -115,10 +115,13 @@ def calibration_figure(path: str | Path, summary: dict, arrays: dict) -> Path:
         mosaic[i * (side + 1): i * (side + 1) + crop.shape[0], j * (side + 1): j * (side + 1) + crop.shape[1]] = (
             crop / max(float(crop.max()), 1e-30))
     axes[1, 1].imshow(mosaic, cmap="magma", vmin=0, vmax=1)
+    for k, value in enumerate(np.ravel(summary.get("psf_sigma_grid_px", []))):
+        i, j = divmod(k, n)
+        axes[1, 1].text(j * (side + 1) + 1, i * (side + 1) + 2, f"{value:.2f} px", color="w", fontsize=7)
     axes[1, 1].set_xticks([])
     axes[1, 1].set_yticks([])
     axes[1, 1].set_title(f"dot images across the field (frame 0, {n} x {n}, each normalised)\n"
-                         f"fitted PSF sigma {summary['psf_sigma_px']:.2f} px", fontsize=9)
+                         f"blur sigma per region; the operator's {summary['psf_sigma_px']:.2f} px", fontsize=9)
     fig.suptitle(f"calibration: {summary['magnification_px']:.4f} px per DMD pixel, rotation "
                  f"{summary['rotation_deg']:.3f} deg, sweep {summary['shear_px_per_frame'][1]:.4f} px/frame, "
                  f"residual {summary['residual_px']:.3f} px RMS ({summary['dots']} dots)", fontsize=10)

@@ -3,8 +3,9 @@
 Each figure is computed by the same code a user runs: the optics report (spot diagrams,
 wavefront PSFs across the field, relative illumination), the SPCA coverage map, the
 EMVA 1288 photon-transfer curve of the sensor model, a close-up of the DMD's mirrors on
-the sensor grid, and a lab calibration report (a 256 x 256 bench run exported as lab
-files, then ``optics-sim calibrate``). Takes about a minute.
+the sensor grid, its diffraction orders against the relay's acceptance, and a lab
+calibration report (a 256 x 256 bench run exported as lab files, then
+``optics-sim calibrate``). Takes about a minute.
 
 Usage: ``python scripts/docs_figures.py [--out docs/figures]``.
 """
@@ -89,6 +90,43 @@ def dmd_closeup_figure(path: Path, bench) -> None:
     plt.close(fig)
 
 
+def grating_figure(path: Path, bench, render) -> None:
+    """The DMD's diffraction orders for a plane wave on the LED axis, against the relay's acceptance."""
+    import math
+
+    from optics_sim.optics.bench import build_layout
+    from optics_sim.optics.grating import grating_orders
+    from optics_sim.render.scene import led_azimuth_rad, led_placement
+
+    plt = _pyplot()
+    na = 0.115 * abs(build_layout(bench).magnification)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.8))
+    import dataclasses
+
+    for ax, layout in zip(axes, ("diamond", "square"), strict=True):
+        b = dataclasses.replace(bench, dmd=dataclasses.replace(bench.dmd, layout=layout))
+        centre, _ = led_placement(b, render)
+        azimuth = led_azimuth_rad(layout)
+        orders = grating_orders(b.dmd, b.design_wavelength_nm, -centre / np.linalg.norm(centre), azimuth)
+        sx, sy = (orders.direction[:, :2] / orders.direction[:, 2:]).T
+        near = np.hypot(sx, sy) < 0.3
+        ax.scatter(np.degrees(np.arctan(sx[near])), np.degrees(np.arctan(sy[near])),
+                   s=2000 * orders.efficiency[near], c="tab:red", alpha=0.7)
+        ring = np.linspace(0, 2 * np.pi, 200)
+        half = math.degrees(math.asin(na))
+        ax.plot(half * np.cos(ring), half * np.sin(ring), "k-", lw=1)
+        inside = near & (np.hypot(sx, sy) <= math.tan(math.asin(na)))
+        ax.set_aspect("equal")
+        ax.set_xlabel("angle x (deg)")
+        ax.set_ylabel("angle y (deg)")
+        ax.set_title(f"{layout}: orders (area ~ efficiency), relay acceptance {half:.1f} deg\n"
+                     f"{inside.sum()} orders inside carry {orders.efficiency[inside].sum() / orders.fill_factor:.3f} "
+                     "of the reflected light", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("docs/figures"))
@@ -116,6 +154,7 @@ def main() -> None:
     photon_transfer_figure(args.out / "photon_transfer.png")
     setup = effective_setup(config.bench_setup, (config.scene.rows, config.scene.cols), config.mask.T)
     dmd_closeup_figure(args.out / "dmd_closeup.png", setup.bench)
+    grating_figure(args.out / "dmd_grating_orders.png", setup.bench, config.render)
     for path in sorted(args.out.glob("*.png")):
         print(path)
 

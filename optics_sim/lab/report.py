@@ -20,12 +20,14 @@ def calibration_report(folder: str | Path, calibration: Calibration, *, psf_grid
     -------
     summary : dict
         ``magnification_px``, ``rotation_deg``, ``shear_px_per_frame``, ``distortion_k1``,
-        ``psf_sigma_px``, ``residual_px`` (RMS over the dots, frame 0), ``max_residual_px``,
+        ``psf_sigma_px`` (the operator's, one for the field), ``psf_sigma_grid_px`` (the blur
+        across the field: medians of the dots' in ``psf_grid`` x ``psf_grid`` regions),
+        ``residual_px`` (RMS over the dots, frame 0), ``max_residual_px``,
         ``throughput_dn``, ``gain_p1_p99``, ``dark_mean_dn``, ``dark_rms_dn``, ``dots``.
     arrays : dict
         ``dots_sensor`` (N, 2) measured centroids; ``residual`` (N, 2) measured - fitted;
         ``distortion`` (N, 2) the fitted radial term; ``gain`` (rows, cols); ``psf`` a list
-        of ``psf_grid`` x ``psf_grid`` crops (frame 0's dots nearest to a grid of fields)
+        of ``psf_grid`` x ``psf_grid`` crops (frame 0's dots nearest to the regions' centres)
         with ``psf_centres`` (row, col).
     """
     folder = Path(folder)
@@ -40,20 +42,28 @@ def calibration_report(folder: str | Path, calibration: Calibration, *, psf_grid
     affine = np.stack(dataclasses.replace(geometry, distortion_k1=0.0).dmd_to_sensor(dots[:, 0], dots[:, 1], 0.5),
                       axis=1)
     radius = max(2.5, 0.35 * calibration.magnification_px * min_gap(dots))
-    measured, _ = spot_centroids(image, fitted, radius)
+    measured, variances = spot_centroids(image, fitted, radius)
     residual = measured - fitted
     ok = np.all(np.isfinite(residual), axis=1)
     r = int(math.ceil(radius))
     rows, cols = image.shape
-    crops, centres = [], []
-    for fi in np.linspace(0.1, 0.9, psf_grid):
-        for fj in np.linspace(0.1, 0.9, psf_grid):
-            target = np.array([fi * rows, fj * cols])
+    A = np.asarray(geometry.matrix)
+    # Each dot's blur: its second moments less the mirror, in-frame sweep and pixel boxes.
+    fill = geometry.footprint[0]
+    box = (fill * np.abs(A).sum(axis=1)) ** 2 / 12 + np.asarray(geometry.shear_per_frame) ** 2 / 12 + 1 / 12
+    sigma = np.sqrt(np.clip(np.min(variances - box, axis=1), 0, None))
+    crops, centres, sigmas = [], [], []
+    edges_i, edges_j = np.linspace(0, rows, psf_grid + 1), np.linspace(0, cols, psf_grid + 1)
+    for gi in range(psf_grid):
+        for gj in range(psf_grid):
+            target = np.array([0.5 * (edges_i[gi] + edges_i[gi + 1]), 0.5 * (edges_j[gj] + edges_j[gj + 1])])
             idx = int(np.nanargmin(np.where(ok, np.linalg.norm(measured - target, axis=1), np.inf)))
             ci, cj = np.round(measured[idx]).astype(int)
             crops.append(image[max(ci - r, 0): ci + r + 1, max(cj - r, 0): cj + r + 1])
             centres.append((float(measured[idx, 0]), float(measured[idx, 1])))
-    A = np.asarray(geometry.matrix)
+            region = ok & (measured[:, 0] >= edges_i[gi]) & (measured[:, 0] < edges_i[gi + 1]) & (
+                measured[:, 1] >= edges_j[gj]) & (measured[:, 1] < edges_j[gj + 1])
+            sigmas.append(float(np.median(sigma[region])) if region.any() else float("nan"))
     gain = calibration.gain
     lit = gain != 1
     summary = {
@@ -62,6 +72,7 @@ def calibration_report(folder: str | Path, calibration: Calibration, *, psf_grid
         "shear_px_per_frame": list(geometry.shear_per_frame),
         "distortion_k1": geometry.distortion_k1,
         "psf_sigma_px": geometry.psf_sigma_px,
+        "psf_sigma_grid_px": np.reshape(sigmas, (psf_grid, psf_grid)).tolist(),
         "residual_px": float(np.sqrt(np.mean((residual[ok] ** 2).sum(axis=1)))),
         "max_residual_px": float(np.max(np.linalg.norm(residual[ok], axis=1))),
         "fit_residual_px": calibration.residual_px,
