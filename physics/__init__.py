@@ -19,12 +19,35 @@ and ``reconstruct`` build on it, ``optics_sim`` (the physical bench) on top of a
 Videos are ``(T, H, W)`` (frame, row, column); the galvo shears along columns.
 """
 
-from ._validate import ParameterError
-from .noise import NoiseConfig, add_noise, estimate_noise
-from .operator import ForwardOperator
-from .samples import Samples
-from .sensor_grid import Geometry, SensorGridOperator, open_response
-from .streak import StreakOperator
+import importlib
+
+_EXPORTS = {
+    "ParameterError": "._validate",
+    "NoiseConfig": ".noise",
+    "add_noise": ".noise",
+    "estimate_noise": ".noise",
+    "ForwardOperator": ".operator",
+    "Samples": ".samples",
+    "Geometry": ".sensor_grid",
+    "SensorGridOperator": ".sensor_grid",
+    "open_response": ".sensor_grid",
+    "StreakOperator": ".streak",
+}
+"""Where each public name lives; imported on first use, so that a command line that only
+validates its arguments does not load scipy's sparse matrices."""
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted({*globals(), *_EXPORTS})
+
 
 __all__ = [
     "ForwardOperator",

@@ -10,7 +10,6 @@ samples), ``motion`` (motion-compensated interpolation), ``gaptv``, ``inr-paper`
 see ``docs/reconstruction.md``. Each is imported on first use.
 """
 
-from .metrics import psnr_per_frame, ssim_per_frame, video_metrics
 from .registry import (
     METHODS,
     Reconstruction,
@@ -21,6 +20,20 @@ from .registry import (
     reconstruct,
     register_method,
 )
+
+_METRICS = ("psnr_per_frame", "ssim_per_frame", "video_metrics")
+
+
+def __getattr__(name: str):
+    # The metrics load scikit-image and scipy.stats (a second): only when one is used.
+    if name in _METRICS:
+        from . import metrics
+
+        value = getattr(metrics, name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "METHODS",

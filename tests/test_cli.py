@@ -96,3 +96,15 @@ def test_camera_preset_sets_the_sensor_and_set_overrides_it():
     config = _run_config(args)
     assert config.sensor.cfa == "GBRG" and config.sensor.read_noise_e == 5
     assert _run_config(build_parser().parse_args(["run"])).sensor.cfa == "none"
+
+
+def test_the_parser_loads_no_heavy_library():
+    """--help and argument errors answer at once: building the parser imports neither torch,
+    the renderer nor scipy (scipy.stats alone took a second)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from optics_sim.cli import build_parser; build_parser(); "
+            "print(sorted(m for m in ('torch', 'scipy', 'mitsuba', 'drjit', 'skimage') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]"
