@@ -5,7 +5,8 @@ wavefront PSFs across the field, relative illumination), the SPCA coverage map, 
 EMVA 1288 photon-transfer curve of the sensor model, a close-up of the DMD's mirrors on
 the sensor grid, its diffraction orders against the relay's acceptance, and a lab
 calibration report (a 256 x 256 bench run exported as lab files, then
-``optics-sim calibrate``). Takes about a minute.
+``optics-sim calibrate``), and the open DMD's irradiance at the paper's 714 x 574 frame.
+Takes about a minute and a half.
 
 Usage: ``python scripts/docs_figures.py [--out docs/figures]``.
 """
@@ -127,6 +128,43 @@ def grating_figure(path: Path, bench, render) -> None:
     plt.close(fig)
 
 
+def open_dmd_figure(path: Path, config) -> None:
+    """The paper's 714 x 574 frame, every mirror on during frame 0: the rendered irradiance on the sensor."""
+    from optics_sim.bench.calibration import capture_budget
+    from optics_sim.bench.camera import BenchCamera
+    from optics_sim.bench.setup import effective_setup
+
+    setup = effective_setup(config.bench_setup, (574, 714), 31)
+    camera = BenchCamera(setup)
+    pattern = np.ones(setup.bench.dmd.shape, np.float32)
+    period = setup.exposure.frame_period_s
+    image = camera.exposure_image(pattern, 0.0, period, seed=1, budget=capture_budget(camera, pattern))
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1.4, 1]})
+    lit = image > 0.5 * image.max()
+    low, high = np.percentile(image[lit], [1, 99])
+    im = axes[0].imshow(image, cmap="viridis", vmin=0, vmax=high)
+    fig.colorbar(im, ax=axes[0], label="photoelectrons (LED as configured)")
+    axes[0].set_xlabel("sensor column (px)")
+    axes[0].set_ylabel("sensor row (px)")
+    axes[0].set_title("open DMD (714 x 574 mirrors) during frame 0", fontsize=9)
+    rows = np.nonzero(lit.any(axis=1))[0]
+    middle = rows[len(rows) // 2]
+    # The render's Monte-Carlo noise (a quarter of the ray budget, as the calibration's
+    # flat) averaged over 32 rows and 16 columns.
+    band = image[middle - 16: middle + 16].mean(axis=0)
+    smooth = np.convolve(band, np.ones(16) / 16, mode="same")
+    on = band > 0.5 * band.max()
+    on[:8] = on[-8:] = False
+    axes[1].plot(np.nonzero(on)[0], smooth[on] / np.median(smooth[on]), lw=1)
+    axes[1].set_xlabel("sensor column (px)")
+    axes[1].set_ylabel("irradiance / median")
+    axes[1].set_title("32 central rows, 16-px running mean", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("docs/figures"))
@@ -155,6 +193,7 @@ def main() -> None:
     setup = effective_setup(config.bench_setup, (config.scene.rows, config.scene.cols), config.mask.T)
     dmd_closeup_figure(args.out / "dmd_closeup.png", setup.bench)
     grating_figure(args.out / "dmd_grating_orders.png", setup.bench, config.render)
+    open_dmd_figure(args.out / "open_dmd_714x574.png", config)
     for path in sorted(args.out.glob("*.png")):
         print(path)
 
