@@ -116,6 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", help="DMD region as ROWSxCOLS")
     p.add_argument("--ca", choices=KINDS, help="coded aperture")
     p.add_argument("--quality", choices=("draft", "default", "high"))
+    p.add_argument("--camera", choices=tuple(SENSOR_PRESETS), help="sensor preset (default cmv4000-mono)")
     p.add_argument("--set", action="append", metavar="DOTTED=VALUE")
     _add_out(p)
 

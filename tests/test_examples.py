@@ -31,3 +31,10 @@ def test_study(tmp_path):
     summary = _load("study").main(["--out", str(tmp_path / "s"), "--size", "24"])
     assert summary["ok"] == summary["points"] == 8
     assert list((tmp_path / "s" / "plots").glob("*.png"))
+
+
+def test_lab_path(tmp_path):
+    pytest.importorskip("mitsuba")
+    results = _load("lab_path").main(["--size", "32", "--T", "4", "--out", str(tmp_path / "lab")])
+    for from_lab, simulated in results.values():
+        assert from_lab == pytest.approx(simulated, abs=0.2)
