@@ -8,6 +8,7 @@ renderer, so ``--help`` and bad flags answer at once.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -15,6 +16,7 @@ from physics._validate import ParameterError, parse_size
 
 from .coded_aperture import KINDS, LATTICES, MaskConfig
 from .config import load_toml, replace_dotted
+from .optics.dmd import DMD_PRESETS, dmd_preset
 from .sensor.model import SENSOR_PRESETS, sensor_preset
 
 
@@ -88,6 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", choices=("bench", "ideal"), help="forward model (default bench)")
     p.add_argument("--camera", choices=tuple(SENSOR_PRESETS),
                    help="sensor preset (default cmv4000-mono; cmv4000-colour: the paper's Bayer camera)")
+    p.add_argument("--dmd", choices=tuple(DMD_PRESETS),
+                   help="DMD preset (default: a 10.8 um diamond lattice; dlp4500: the native DLP4500 array)")
     p.add_argument("--quality", choices=("draft", "default", "high"), help="bench render quality (default default)")
     p.add_argument("--noise-sigma", type=float, help="Gaussian noise std in scene full-scale units")
     p.add_argument("--photons", type=float, help="photons per unit sample for Poisson noise (0: off)")
@@ -117,6 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ca", choices=KINDS, help="coded aperture")
     p.add_argument("--quality", choices=("draft", "default", "high"))
     p.add_argument("--camera", choices=tuple(SENSOR_PRESETS), help="sensor preset (default cmv4000-mono)")
+    p.add_argument("--dmd", choices=tuple(DMD_PRESETS), help="DMD preset")
     p.add_argument("--set", action="append", metavar="DOTTED=VALUE")
     _add_out(p)
 
@@ -178,9 +183,9 @@ def _run_config(args):
         rows, cols = parse_size("--size", args.size)
         updates.update({"scene.rows": rows, "scene.cols": cols})
     if getattr(args, "camera", None):
-        import dataclasses
-
         config = dataclasses.replace(config, sensor=sensor_preset(args.camera))
+    if getattr(args, "dmd", None):
+        config = dataclasses.replace(config, bench=dataclasses.replace(config.bench, dmd=dmd_preset(args.dmd)))
     for key, value in updates.items():
         if value is not None:
             config = replace_dotted(config, key, value)

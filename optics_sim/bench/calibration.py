@@ -169,11 +169,15 @@ def load_calibration(path: str | Path, *, expected_hash: str | None = None) -> C
     return Calibration(geometry=geometry, **arrays, **meta)
 
 
-def dot_grid(shape: tuple[int, int], spacing: int, *, margin: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """A pattern of single open DMD pixels every ``spacing`` pixels; returns ``(pattern, (m, n) of each dot)``."""
+def dot_grid(shape: tuple[int, int], spacing: int, *, margin: int | None = None,
+             row_spacing: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A pattern of single open DMD pixels every ``spacing`` pixels (every ``row_spacing`` rows, if
+    given); returns ``(pattern, (m, n) of each dot)``."""
     spacing = check_int("spacing", spacing, low=3)
+    row_spacing = spacing if row_spacing is None else check_int("row_spacing", row_spacing, low=3)
     margin = spacing // 2 if margin is None else margin
-    ms = np.arange(margin, shape[0] - margin + 1, spacing)
+    row_margin = row_spacing // 2 if margin is None else margin
+    ms = np.arange(row_margin, shape[0] - row_margin + 1, row_spacing)
     ns = np.arange(margin, shape[1] - margin + 1, spacing)
     mm, nn = np.meshgrid(ms, ns, indexing="ij")
     pattern = np.zeros(shape, np.float32)
@@ -344,7 +348,8 @@ def calibrate(
     else:
         pattern, dots = dot_pattern, dots_of(dot_pattern, dmd_shape)
         dot_spacing = min_gap(dots)
-    nominal_spacing = float(np.sqrt(abs(np.linalg.det(np.asarray(nominal.matrix))))) * dot_spacing
+    # The dots' nearest distance on the sensor (rows and columns may differ in scale).
+    nominal_spacing = min_gap(dots @ np.asarray(nominal.matrix, np.float64).T)
     radius = max(2.5, 0.35 * nominal_spacing)
 
     frames = (0, T - 1) if T > 1 else (0,)
@@ -477,10 +482,15 @@ def calibration_key(setup: BenchSetup) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def calibration_dot_spacing(setup: BenchSetup) -> int:
-    """``camera.dot_spacing``, reduced so that small DMD regions still get a 4 x 4 grid of dots."""
-    rows, cols = setup.bench.dmd.shape
-    return min(setup.camera.dot_spacing, max(4, min(rows, cols) // 4))
+def calibration_dots(setup: BenchSetup) -> np.ndarray:
+    """The dot pattern of a setup's calibration: a :func:`dot_grid` every ``camera.dot_spacing``
+    mirrors (fewer in small regions, which still get a 4 x 4 grid), its rows as far apart on
+    the DMD as its columns (more rows apart where rows are closer than the pitch)."""
+    dmd = setup.bench.dmd
+    rows, cols = dmd.shape
+    spacing = min(setup.camera.dot_spacing, max(4, min(rows, cols) // 4))
+    row_spacing = min(max(spacing, round(spacing * dmd.pitch_mm / dmd.row_pitch_mm)), max(4, rows // 4))
+    return dot_grid((rows, cols), spacing, row_spacing=row_spacing)[0]
 
 
 def capture_budget(camera: BenchCamera, pattern: np.ndarray) -> float | None:
@@ -519,7 +529,7 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str) -> Calibration:
         nominal=nominal_geometry(setup),
         fill_factor=math.sqrt(setup.bench.dmd.fill_factor),
         config_hash=setup_hash,
-        dot_spacing=calibration_dot_spacing(setup),
+        dot_pattern=calibration_dots(setup),
         footprint_samples=footprint_samples(setup.bench.dmd),
         channels=camera.channels,
     )

@@ -144,6 +144,10 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
     """
     H, W = shape
     bench, camera, sensor = setup.bench, setup.camera, setup.sensor
+    if setup.render.engine == "mitsuba" and bench.dmd.row_pitch_mm != bench.dmd.pitch_mm:
+        raise ParameterError("render.engine", setup.render.engine, "the forward engines ('mitsuba_forward', "
+                             "'light_trace') for rows other than a pitch apart (bench.dmd.row_pitch_um): the "
+                             "backward render's mirror texture tiles whole pitches")
     exposure = dataclasses.replace(
         setup.exposure, n_frames=_derived("exposure.n_frames", setup.exposure.n_frames, T, "mask.T")
     )
@@ -181,7 +185,7 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
         span_rad=_derived("bench.galvo.span_rad", bench.galvo.span_rad, speed * exposure.exposure_s, sweep, rel=1e-9),
     )
     diamond = 0.5 if bench.dmd.layout == "diamond" else 0.0
-    rows = math.ceil(H * scale) + 2 * camera.margin_px
+    rows = math.ceil(H * scale * bench.dmd.row_pitch_mm / bench.dmd.pitch_mm) + 2 * camera.margin_px
     streak = (W + diamond) * scale + (
         exposure.exposure_s / exposure.frame_period_s
     ) * camera.shear_dmd_px_per_frame * scale
@@ -247,15 +251,16 @@ def nominal_geometry(setup: BenchSetup) -> Geometry:
     layout = build_layout(bench)
     H, W = bench.dmd.shape
     s = layout.magnification_px
+    s_row = s * bench.dmd.row_pitch_mm / bench.dmd.pitch_mm
     p = bench.pitch_mm
     du, dv = bench.roi_offset_mm
     span_px = layout.image_shift_mm_per_rad * bench.galvo.span_rad / p
     shear = layout.image_shift_mm_per_rad * bench.galvo.speed_rad_per_s * exposure.frame_period_s / p
     t0_frames = exposure.exposure_start_s / exposure.frame_period_s
-    offset_i = (bench.roi_rows - 1) / 2 - s * (H - 1) / 2 + dv / p
+    offset_i = (bench.roi_rows - 1) / 2 - s_row * (H - 1) / 2 + dv / p
     offset_j = (bench.roi_cols - 1) / 2 - s * (W - 1) / 2 - span_px / 2 - shear * t0_frames - du / p
     return Geometry(
-        matrix=((s, 0.0), (0.0, s)),
+        matrix=((s_row, 0.0), (0.0, s)),
         offset=(offset_i, offset_j),
         shear_per_frame=(0.0, shear),
         footprint=(math.sqrt(bench.dmd.fill_factor),) * 2,

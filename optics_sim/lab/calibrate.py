@@ -22,7 +22,7 @@ from physics._validate import ParameterError
 
 from ..bench.calibration import METHOD_VERSION, Calibration, calibrate
 from ..config import to_dict
-from ..optics.dmd import DMDConfig, footprint_samples
+from ..optics.dmd import footprint_samples
 from .files import mask_identity, mean_frame, read_pattern, read_raw
 from .manifest import LabManifest, read_manifest
 
@@ -86,8 +86,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         raise ParameterError("dots pattern", f"frame {T - 1}", "the same dots as at frame 0")
     design = manifest.design
     nominal = _nominal_geometry(captures["open", 0][1], manifest)
-    spec = DMDConfig(pitch_um=dmd.pitch_um, layout=dmd.layout, fill_factor=dmd.fill_factor, rows=dmd.rows,
-                     cols=dmd.cols)
+    spec = dmd.config()
     calibration = calibrate(
         capture,
         dmd_shape=dmd.shape,
@@ -116,6 +115,7 @@ def _nominal_geometry(open_image: np.ndarray, manifest: LabManifest) -> Geometry
     """Design geometry placed where the open capture (frame 0) lights the sensor (its centroid)."""
     dmd, design = manifest.dmd, manifest.design
     s = design.magnification_px
+    s_row = s * dmd.config().row_pitch_mm / dmd.config().pitch_mm
     lit = open_image > 0.5 * np.max(open_image)
     if lit.sum() < 4:
         raise ParameterError("open capture", f"{int(lit.sum())} lit pixels", "an open DMD that lights the sensor")
@@ -123,8 +123,8 @@ def _nominal_geometry(open_image: np.ndarray, manifest: LabManifest) -> Geometry
     weight = open_image[lit]
     ci, cj = float((ii * weight).sum() / weight.sum()), float((jj * weight).sum() / weight.sum())
     return Geometry(
-        matrix=((s, 0.0), (0.0, s)),
-        offset=(ci - s * (dmd.rows - 1) / 2, cj - s * (dmd.cols - 1) / 2 - design.sweep_px_per_frame * 0.5),
+        matrix=((s_row, 0.0), (0.0, s)),
+        offset=(ci - s_row * (dmd.rows - 1) / 2, cj - s * (dmd.cols - 1) / 2 - design.sweep_px_per_frame * 0.5),
         shear_per_frame=(0.0, design.sweep_px_per_frame),
         footprint=(math.sqrt(dmd.fill_factor),) * 2,
         diamond=dmd.layout == "diamond",

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import io
-from ..bench.calibration import calibration_dot_spacing, capture_budget, dot_grid
+from ..bench.calibration import calibration_dots, capture_budget
 from ..bench.camera import BenchCamera
 from ..bench.setup import nominal_geometry
 from ..bench.shot import BenchShot
@@ -69,7 +69,7 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
     zeros = np.zeros(shot.frame.dn.shape)
     _write_tiff_stack(folder / "dark" / "dark.tif", np.stack([raw(zeros) for _ in range(dark_frames)]))
 
-    dots, _ = dot_grid(dmd_shape, calibration_dot_spacing(setup))
+    dots = calibration_dots(setup)
     patterns = {"open": np.ones(dmd_shape, np.float32), "dots": dots}
     for name, pattern in {**patterns, "mask": mask}.items():
         io.write_png(folder / "patterns" / f"{name}.png", (pattern > 0).astype(np.uint8) * 255)
@@ -93,8 +93,8 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
         camera=LabCamera(adc_bits=cfg.adc_bits, alignment="right", exposure_s=exposure_s,
                          pixel_pitch_um=cfg.pitch_um, model="CMV4000 (simulated)", cfa=_roi_cfa(camera)),
         dmd=LabDMD(rows=dmd_shape[0], cols=dmd_shape[1], layout=dmd.layout, pitch_um=dmd.pitch_um,
-                   fill_factor=dmd.fill_factor, frame_period_s=period),
-        design=LabDesign(magnification_px=float(nominal.matrix[0][0]),
+                   fill_factor=dmd.fill_factor, frame_period_s=period, row_pitch_um=dmd.row_pitch_um),
+        design=LabDesign(magnification_px=float(nominal.matrix[1][1]),
                          sweep_px_per_frame=float(nominal.shear_per_frame[1])),
         dark=("dark/dark.tif",),
         captures=tuple(captures),

@@ -80,6 +80,8 @@ class LabDMD:
         Reflecting area fraction of one mirror cell.
     frame_period_s : float
         Time each pattern is shown in a shot (s): 1e-4 at 10 kHz.
+    row_pitch_um : float or None
+        Centre spacing between rows (um); None: the pitch (5.4 for the DLP4500's native array).
     """
 
     rows: int
@@ -88,6 +90,7 @@ class LabDMD:
     pitch_um: float
     fill_factor: float
     frame_period_s: float
+    row_pitch_um: float | None = None
 
     def __post_init__(self):
         check_int("dmd.rows", self.rows, low=4)
@@ -101,6 +104,13 @@ class LabDMD:
     @property
     def shape(self) -> tuple[int, int]:
         return (self.rows, self.cols)
+
+    def config(self):
+        """The :class:`~optics_sim.optics.dmd.DMDConfig` of this DMD's geometry."""
+        from ..optics.dmd import DMDConfig
+
+        return DMDConfig(pitch_um=self.pitch_um, layout=self.layout, fill_factor=self.fill_factor, rows=self.rows,
+                         cols=self.cols, row_pitch_um=self.row_pitch_um)
 
 
 @dataclass(frozen=True)

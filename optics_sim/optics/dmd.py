@@ -1,11 +1,14 @@
-"""The DMD in the object plane: mirror pitch, square or diamond layout, fill factor, tilt.
+"""The DMD in the object plane: mirror pitch, row spacing, square or diamond layout, fill factor, tilt.
 
 The DMD surface is the plane z = 0 of the DMD frame (docs/architecture.md).
 Pixel (m, n) of an M x N pattern has its centre at
-``x = (n - (N - 1) / 2) * pitch``, ``y = ((M - 1) / 2 - m) * pitch``; in the diamond
-layout odd rows are displaced by half a pitch along +x. ``pitch_um`` is the centre
-spacing along a row: 10.8 um for the DLP4500, whose 7.6 um mirrors sit on a
-45-degree grid (7.6 * sqrt 2 = 10.8), the paper's "10.8 um pixel".
+``x = (n - (N - 1) / 2) * pitch``, ``y = ((M - 1) / 2 - m) * row_pitch``; in the
+diamond layout odd rows are displaced by half a pitch along +x. ``pitch_um`` is the
+centre spacing along a row, ``row_pitch_um`` between rows (the pitch unless set). The
+DLP4500 (:data:`DMD_PRESETS`) addresses its 7.6 um mirrors, turned by 45 degrees, on
+rows 5.4 um apart with a 10.8 um pitch along a row (7.6 * sqrt 2 = 10.8): its native
+diamond array. The default region (rows a whole pitch apart, the odd ones shifted by
+half a pitch) is a diamond lattice of 10.8 um cells, not the DLP4500's addressing.
 """
 
 from __future__ import annotations
@@ -35,6 +38,9 @@ class DMDConfig:
         Reflecting fraction of a pixel's area, in (0, 1].
     tilt_deg : float
         Micromirror tilt of the "on" state (degrees).
+    row_pitch_um : float or None
+        Centre spacing between rows (um); None: ``pitch_um``. The DLP4500's native diamond
+        array has 5.4 (half the pitch). Only the diamond layout takes another spacing.
     rows, cols : int or None
         Size of the pattern region in pixels (M, N). None: the scene's size, set by the
         bench setup (:func:`optics_sim.bench.setup.effective_setup`).
@@ -58,9 +64,18 @@ class DMDConfig:
     cols: int | None = None
     window_transmission: float = 0.96
     bit_depth: int = 0
+    row_pitch_um: float | None = None
 
     def __post_init__(self):
         check_positive("dmd.pitch_um", self.pitch_um)
+        if self.row_pitch_um is not None:
+            check_positive("dmd.row_pitch_um", self.row_pitch_um)
+            if self.layout == "square" and self.row_pitch_um != self.pitch_um:
+                raise ParameterError("dmd.row_pitch_um", self.row_pitch_um,
+                                     f"the pitch {self.pitch_um} for the square layout (square mirrors)")
+            if self.layout == "diamond" and not 0.5 * self.pitch_um <= self.row_pitch_um <= self.pitch_um:
+                raise ParameterError("dmd.row_pitch_um", self.row_pitch_um,
+                                     f"between half the pitch and the pitch ({0.5 * self.pitch_um}-{self.pitch_um})")
         check_choice("dmd.layout", self.layout, ("square", "diamond"))
         check_range("dmd.fill_factor", self.fill_factor, 1e-6, 1.0)
         check_range("dmd.tilt_deg", self.tilt_deg, -45.0, 45.0)
@@ -76,6 +91,11 @@ class DMDConfig:
         return self.pitch_um * 1e-3
 
     @property
+    def row_pitch_mm(self) -> float:
+        """Centre spacing between rows (mm)."""
+        return (self.pitch_um if self.row_pitch_um is None else self.row_pitch_um) * 1e-3
+
+    @property
     def shape(self) -> tuple[int, int]:
         """``(rows, cols)`` of the pattern region, which must be set (or derived from the scene)."""
         return (require_derived("dmd.rows", self.rows, "scene.rows"),
@@ -86,7 +106,7 @@ class DMDConfig:
         """Half width and half height (x, y) of the pattern region (mm), pixel edges included."""
         rows, cols = self.shape
         shift = 0.5 if self.layout == "diamond" and rows > 1 else 0.0
-        return (0.5 * (cols + shift) * self.pitch_mm, 0.5 * rows * self.pitch_mm)
+        return (0.5 * (cols + shift) * self.pitch_mm, 0.5 * rows * self.row_pitch_mm)
 
     def pixel_centres_mm(self) -> tuple[np.ndarray, np.ndarray]:
         """Centres of all pattern pixels in the DMD frame.
@@ -101,7 +121,7 @@ class DMDConfig:
         x = (n - (cols - 1) / 2) * self.pitch_mm
         if self.layout == "diamond":
             x = x + 0.5 * self.pitch_mm * (m % 2)
-        y = ((rows - 1) / 2 - m) * self.pitch_mm
+        y = ((rows - 1) / 2 - m) * self.row_pitch_mm
         return x, y
 
     def check_pattern(self, pattern) -> np.ndarray:
@@ -116,19 +136,38 @@ class DMDConfig:
     def mirror_outline_mm(self) -> np.ndarray:
         """Corners of one mirror around its centre, in mm, counter-clockwise.
 
-        The mirror's area is ``fill_factor`` times the pixel cell (pitch^2);
+        The mirror's area is ``fill_factor`` times the pixel cell (pitch x row pitch);
         square layout: axis-aligned square; diamond: the square rotated by 45 degrees.
 
         Returns
         -------
         (4, 2) ndarray
         """
-        half = 0.5 * self.pitch_mm * math.sqrt(self.fill_factor)
+        half = 0.5 * math.sqrt(self.pitch_mm * self.row_pitch_mm * self.fill_factor)
         square = np.array([[half, half], [-half, half], [-half, -half], [half, -half]])
         if self.layout == "square":
             return square
         return np.array([[half * math.sqrt(2), 0.0], [0.0, half * math.sqrt(2)],
                          [-half * math.sqrt(2), 0.0], [0.0, -half * math.sqrt(2)]])
+
+
+DMD_PRESETS = {
+    # TI DLP4500 (the paper's AJD-4500): 912 x 1140 mirrors of 7.6 um pitch on a 45-degree
+    # grid, addressed natively: rows 5.4 um apart, odd rows shifted by 5.4 um. Mirror gap
+    # 0.6 um (assumed: the datasheet gives the pitch only): 7.0 um mirrors, fill 0.840.
+    "dlp4500": {"pitch_um": 10.8, "row_pitch_um": 5.4, "layout": "diamond",
+                "fill_factor": round((7.6 - 0.6) ** 2 / (10.8 * 5.4), 4), "tilt_deg": 12.0},
+    # TI DLP7000: 13.68 um square mirrors, 12 degrees; the same assumed 0.6 um gap.
+    "dlp7000": {"pitch_um": 13.68, "layout": "square", "fill_factor": round((13.68 - 0.6) ** 2 / 13.68**2, 4),
+                "tilt_deg": 12.0},
+}
+"""Named DMDs: the :class:`DMDConfig` fields each sets (the others keep their defaults)."""
+
+
+def dmd_preset(name: str, **fields) -> DMDConfig:
+    """The :class:`DMDConfig` of a named DMD (:data:`DMD_PRESETS`), with ``fields`` set on top."""
+    check_choice("dmd preset", name, tuple(DMD_PRESETS))
+    return DMDConfig(**{**DMD_PRESETS[name], **fields})
 
 
 def footprint_samples(dmd: DMDConfig, per_pitch: int = 6) -> np.ndarray:
@@ -147,19 +186,19 @@ def footprint_samples(dmd: DMDConfig, per_pitch: int = 6) -> np.ndarray:
     per_pitch = int(per_pitch)
     grid = (np.arange(-per_pitch, per_pitch) + 0.5) / per_pitch
     dy, dx = np.meshgrid(-grid, grid, indexing="ij")
-    points = np.stack([dx.ravel(), dy.ravel()], axis=1) * dmd.pitch_mm
+    points = np.stack([dx.ravel() * dmd.pitch_mm, dy.ravel() * dmd.row_pitch_mm], axis=1)
     outline = dmd.mirror_outline_mm()
     inside = np.ones(len(points), bool)
     for a, b in zip(outline, np.roll(outline, -1, axis=0), strict=True):
         edge = b - a
         inside &= edge[0] * (points[:, 1] - a[1]) - edge[1] * (points[:, 0] - a[0]) >= 0
     shift = 0.5 if dmd.layout == "diamond" else 0.0
-    neighbours = np.array([(dn + (shift if dm % 2 else 0.0), -dm) for dm in (-1, 0, 1) for dn in (-1, 0, 1)
-                           if (dm, dn) != (0, 0)]) * dmd.pitch_mm
+    neighbours = np.array([((dn + (shift if dm % 2 else 0.0)) * dmd.pitch_mm, -dm * dmd.row_pitch_mm)
+                           for dm in (-1, 0, 1) for dn in (-1, 0, 1) if (dm, dn) != (0, 0)])
     own = np.linalg.norm(points, axis=1)
     nearest = np.min(np.linalg.norm(points[:, None] - neighbours[None], axis=-1), axis=1)
     keep = inside & (own <= nearest)
-    return np.stack([-points[keep, 1], points[keep, 0]], axis=1) / dmd.pitch_mm
+    return np.stack([-points[keep, 1] / dmd.row_pitch_mm, points[keep, 0] / dmd.pitch_mm], axis=1)
 
 
 def halftone(frames: np.ndarray) -> np.ndarray:

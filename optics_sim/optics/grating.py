@@ -51,7 +51,7 @@ def lattice_vectors_mm(dmd: DMDConfig) -> np.ndarray:
     """The mirror lattice's primitive vectors ``a1, a2`` (rows of a (2, 2) array, mm, x right, y up)."""
     p = dmd.pitch_mm
     shift = 0.5 * p if dmd.layout == "diamond" else 0.0
-    return np.array([[p, 0.0], [shift, -p]])
+    return np.array([[p, 0.0], [shift, -dmd.row_pitch_mm]])
 
 
 def reciprocal_vectors(dmd: DMDConfig) -> np.ndarray:
@@ -216,7 +216,7 @@ def dmd_report(dmd: DMDConfig, wavelength_nm: float, incidents: np.ndarray, azim
     share = pupil_fraction(dmd, wavelength_nm, incidents, azimuth_rad, acceptance_slope)
     return {
         "layout": dmd.layout,
-        "mirror_side_um": dmd.pitch_um * math.sqrt(dmd.fill_factor),
+        "mirror_side_um": float(np.linalg.norm(dmd.mirror_outline_mm()[1] - dmd.mirror_outline_mm()[0])) * 1e3,
         "column_spacing_um": float(np.hypot(*a1)) * 1e3,
         "row_spacing_um": abs(float(a2[1])) * 1e3,
         "row_shift_um": float(a2[0]) * 1e3,

@@ -67,10 +67,10 @@ def kronecker_generators(dimensions: int = _DIMENSIONS) -> list[int]:
 
 def neighbour_offsets_mm(dmd: DMDConfig) -> np.ndarray:
     """Centre offsets (x, y) of the mirrors that can claim part of a mirror's outline."""
-    p = dmd.pitch_mm
+    p, r = dmd.pitch_mm, dmd.row_pitch_mm
     if dmd.layout == "diamond":
-        return np.array([(p, 0.0), (-p, 0.0), (0.5 * p, p), (-0.5 * p, p), (0.5 * p, -p), (-0.5 * p, -p)])
-    return np.array([(dn * p, dm * p) for dm in (-1, 0, 1) for dn in (-1, 0, 1) if (dm, dn) != (0, 0)])
+        return np.array([(p, 0.0), (-p, 0.0), (0.5 * p, r), (-0.5 * p, r), (0.5 * p, -r), (-0.5 * p, -r)])
+    return np.array([(dn * p, dm * r) for dm in (-1, 0, 1) for dn in (-1, 0, 1) if (dm, dn) != (0, 0)])
 
 
 def allocate_rays(pattern: np.ndarray, n_rays: int, offset: float) -> np.ndarray:

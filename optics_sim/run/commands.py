@@ -51,7 +51,9 @@ def optics_command(config: RunConfig, out_dir: Path, *, overwrite: bool = False)
         dmd = dmd_report(setup.bench.dmd, setup.bench.design_wavelength_nm,
                          -led / np.linalg.norm(led, axis=1, keepdims=True), led_azimuth_rad(setup.bench.dmd.layout),
                          math.tan(math.asin(summary["working_na_object"])))
-        dmd["coverage_rendered"] = raster_coverage(setup.bench.dmd)
+        if setup.bench.dmd.row_pitch_mm == setup.bench.dmd.pitch_mm:
+            # The backward render's mirror texture (which tiles whole pitches only).
+            dmd["coverage_rendered"] = raster_coverage(setup.bench.dmd)
         io.write_json(folder / "dmd.json", dmd)
         psf = {k: summary[k] for k in ("central_pixel_energy", "airy_zero_um", "strehl", "wavefront_rms_waves",
                                        "working_na_image")}
