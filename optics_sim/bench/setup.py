@@ -146,7 +146,7 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
     bench, camera, sensor = setup.bench, setup.camera, setup.sensor
     if setup.render.engine == "mitsuba" and bench.dmd.row_pitch_mm != bench.dmd.pitch_mm:
         raise ParameterError("render.engine", setup.render.engine, "the forward engines ('mitsuba_forward', "
-                             "'light_trace') for rows other than a pitch apart (bench.dmd.row_pitch_um): the "
+                             "'light_trace') for rows other than a pitch apart (bench.dmd.row_spacing): the "
                              "backward render's mirror texture tiles whole pitches")
     exposure = dataclasses.replace(
         setup.exposure, n_frames=_derived("exposure.n_frames", setup.exposure.n_frames, T, "mask.T")

@@ -93,7 +93,7 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
         camera=LabCamera(adc_bits=cfg.adc_bits, alignment="right", exposure_s=exposure_s,
                          pixel_pitch_um=cfg.pitch_um, model="CMV4000 (simulated)", cfa=_roi_cfa(camera)),
         dmd=LabDMD(rows=dmd_shape[0], cols=dmd_shape[1], layout=dmd.layout, pitch_um=dmd.pitch_um,
-                   fill_factor=dmd.fill_factor, frame_period_s=period, row_pitch_um=dmd.row_pitch_um),
+                   fill_factor=dmd.fill_factor, frame_period_s=period, row_spacing=dmd.row_spacing),
         design=LabDesign(magnification_px=float(nominal.matrix[1][1]),
                          sweep_px_per_frame=float(nominal.shear_per_frame[1])),
         dark=("dark/dark.tif",),

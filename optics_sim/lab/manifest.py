@@ -80,8 +80,8 @@ class LabDMD:
         Reflecting area fraction of one mirror cell.
     frame_period_s : float
         Time each pattern is shown in a shot (s): 1e-4 at 10 kHz.
-    row_pitch_um : float or None
-        Centre spacing between rows (um); None: the pitch (5.4 for the DLP4500's native array).
+    row_spacing : float
+        Centre spacing between rows, in pitches (0.5 for the DLP4500's native array).
     """
 
     rows: int
@@ -90,7 +90,7 @@ class LabDMD:
     pitch_um: float
     fill_factor: float
     frame_period_s: float
-    row_pitch_um: float | None = None
+    row_spacing: float = 1.0
 
     def __post_init__(self):
         check_int("dmd.rows", self.rows, low=4)
@@ -110,7 +110,7 @@ class LabDMD:
         from ..optics.dmd import DMDConfig
 
         return DMDConfig(pitch_um=self.pitch_um, layout=self.layout, fill_factor=self.fill_factor, rows=self.rows,
-                         cols=self.cols, row_pitch_um=self.row_pitch_um)
+                         cols=self.cols, row_spacing=self.row_spacing)
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ The DMD surface is the plane z = 0 of the DMD frame (docs/architecture.md).
 Pixel (m, n) of an M x N pattern has its centre at
 ``x = (n - (N - 1) / 2) * pitch``, ``y = ((M - 1) / 2 - m) * row_pitch``; in the
 diamond layout odd rows are displaced by half a pitch along +x. ``pitch_um`` is the
-centre spacing along a row, ``row_pitch_um`` between rows (the pitch unless set). The
+centre spacing along a row; rows are ``row_spacing`` pitches apart (1 unless set). The
 DLP4500 (:data:`DMD_PRESETS`) addresses its 7.6 um mirrors, turned by 45 degrees, on
 rows 5.4 um apart with a 10.8 um pitch along a row (7.6 * sqrt 2 = 10.8): its native
 diamond array. The default region (rows a whole pitch apart, the odd ones shifted by
@@ -38,9 +38,10 @@ class DMDConfig:
         Reflecting fraction of a pixel's area, in (0, 1].
     tilt_deg : float
         Micromirror tilt of the "on" state (degrees).
-    row_pitch_um : float or None
-        Centre spacing between rows (um); None: ``pitch_um``. The DLP4500's native diamond
-        array has 5.4 (half the pitch). Only the diamond layout takes another spacing.
+    row_spacing : float
+        Centre spacing between rows, in pitches (1: rows a pitch apart). The DLP4500's native
+        diamond array has 0.5 (rows 5.4 um apart). Only the diamond layout takes another
+        value, from 0.5 to 1; a ratio, so that a sweep of the pitch keeps the lattice.
     rows, cols : int or None
         Size of the pattern region in pixels (M, N). None: the scene's size, set by the
         bench setup (:func:`optics_sim.bench.setup.effective_setup`).
@@ -64,18 +65,13 @@ class DMDConfig:
     cols: int | None = None
     window_transmission: float = 0.96
     bit_depth: int = 0
-    row_pitch_um: float | None = None
+    row_spacing: float = 1.0
 
     def __post_init__(self):
         check_positive("dmd.pitch_um", self.pitch_um)
-        if self.row_pitch_um is not None:
-            check_positive("dmd.row_pitch_um", self.row_pitch_um)
-            if self.layout == "square" and self.row_pitch_um != self.pitch_um:
-                raise ParameterError("dmd.row_pitch_um", self.row_pitch_um,
-                                     f"the pitch {self.pitch_um} for the square layout (square mirrors)")
-            if self.layout == "diamond" and not 0.5 * self.pitch_um <= self.row_pitch_um <= self.pitch_um:
-                raise ParameterError("dmd.row_pitch_um", self.row_pitch_um,
-                                     f"between half the pitch and the pitch ({0.5 * self.pitch_um}-{self.pitch_um})")
+        if self.layout == "square" and self.row_spacing != 1.0:
+            raise ParameterError("dmd.row_spacing", self.row_spacing, "1 for the square layout (square mirrors)")
+        check_range("dmd.row_spacing", self.row_spacing, 0.5, 1.0)
         check_choice("dmd.layout", self.layout, ("square", "diamond"))
         check_range("dmd.fill_factor", self.fill_factor, 1e-6, 1.0)
         check_range("dmd.tilt_deg", self.tilt_deg, -45.0, 45.0)
@@ -93,7 +89,7 @@ class DMDConfig:
     @property
     def row_pitch_mm(self) -> float:
         """Centre spacing between rows (mm)."""
-        return (self.pitch_um if self.row_pitch_um is None else self.row_pitch_um) * 1e-3
+        return self.pitch_um * self.row_spacing * 1e-3
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -155,7 +151,7 @@ DMD_PRESETS = {
     # TI DLP4500 (the paper's AJD-4500): 912 x 1140 mirrors of 7.6 um pitch on a 45-degree
     # grid, addressed natively: rows 5.4 um apart, odd rows shifted by 5.4 um. Mirror gap
     # 0.6 um (assumed: the datasheet gives the pitch only): 7.0 um mirrors, fill 0.840.
-    "dlp4500": {"pitch_um": 10.8, "row_pitch_um": 5.4, "layout": "diamond",
+    "dlp4500": {"pitch_um": 10.8, "row_spacing": 0.5, "layout": "diamond",
                 "fill_factor": round((7.6 - 0.6) ** 2 / (10.8 * 5.4), 4), "tilt_deg": 12.0},
     # TI DLP7000: 13.68 um square mirrors, 12 degrees; the same assumed 0.6 um gap.
     "dlp7000": {"pitch_um": 13.68, "layout": "square", "fill_factor": round((13.68 - 0.6) ** 2 / 13.68**2, 4),

@@ -29,8 +29,8 @@ def test_the_preset_is_the_datasheet_lattice():
     assert coverage(dmd) == pytest.approx(dmd.fill_factor, rel=1e-9)
     assert len(footprint_samples(dmd, per_pitch=64)) / 64**2 == pytest.approx(dmd.fill_factor, abs=0.01)
     np.testing.assert_allclose(lattice_vectors_mm(dmd) * 1e3, [[10.8, 0.0], [5.4, -5.4]])
-    with pytest.raises(ParameterError, match="row_pitch_um"):
-        DMDConfig(layout="square", row_pitch_um=5.4)
+    with pytest.raises(ParameterError, match="row_spacing"):
+        DMDConfig(layout="square", row_spacing=0.5)
 
 
 def test_a_shot_calibrates_rows_at_half_the_column_scale_and_renders_the_mirror_area():
@@ -66,4 +66,4 @@ def test_the_backward_engine_refuses_it_and_the_cli_sets_it():
     with pytest.raises(ParameterError, match="render.engine"):
         effective_setup(setup, (16, 16), 4, validate_only=True)
     config = _run_config(build_parser().parse_args(["run", "--dmd", "dlp4500"]))
-    assert config.bench.dmd.row_pitch_um == 5.4 and math.isclose(config.bench.dmd.fill_factor, 0.8402)
+    assert config.bench.dmd.row_spacing == 0.5 and math.isclose(config.bench.dmd.fill_factor, 0.8402)
