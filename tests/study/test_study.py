@@ -321,12 +321,3 @@ def test_shipped_example_studies_validate(path):
     if "cacti:" in path.read_text() and not cacti_available():
         pytest.skip("the study reads the CACTI videos, which are not at hand")
     assert load_study(path).points()
-
-
-@pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[2] / "docs" / "studies").glob("*.toml")),
-                         ids=lambda p: p.name)
-def test_the_shipped_study_files_validate_every_point(path):
-    from optics_sim.study.spec import load_study
-
-    points = load_study(path).points()
-    assert points and all(p.config is not None for p in points)
