@@ -57,6 +57,13 @@ def _add_out(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder whole")
 
 
+def _add_presets(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--camera", choices=tuple(SENSOR_PRESETS),
+                   help="sensor preset (default cmv4000-mono; cmv4000-colour: the paper's Bayer camera)")
+    p.add_argument("--dmd", choices=tuple(DMD_PRESETS),
+                   help="DMD preset (default: a 10.8 um diamond lattice; dlp4500: the native DLP4500 array)")
+
+
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line, like every other failure of the command line."""
 
@@ -88,10 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ca", choices=KINDS, help="coded aperture (default spca)")
     p.add_argument("--lattice", choices=LATTICES)
     p.add_argument("--model", choices=("bench", "ideal"), help="forward model (default bench)")
-    p.add_argument("--camera", choices=tuple(SENSOR_PRESETS),
-                   help="sensor preset (default cmv4000-mono; cmv4000-colour: the paper's Bayer camera)")
-    p.add_argument("--dmd", choices=tuple(DMD_PRESETS),
-                   help="DMD preset (default: a 10.8 um diamond lattice; dlp4500: the native DLP4500 array)")
+    _add_presets(p)
     p.add_argument("--quality", choices=("draft", "default", "high"), help="bench render quality (default default)")
     p.add_argument("--noise-sigma", type=float, help="Gaussian noise std in scene full-scale units")
     p.add_argument("--photons", type=float, help="photons per unit sample for Poisson noise (0: off)")
@@ -120,8 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", help="DMD region as ROWSxCOLS")
     p.add_argument("--ca", choices=KINDS, help="coded aperture")
     p.add_argument("--quality", choices=("draft", "default", "high"))
-    p.add_argument("--camera", choices=tuple(SENSOR_PRESETS), help="sensor preset (default cmv4000-mono)")
-    p.add_argument("--dmd", choices=tuple(DMD_PRESETS), help="DMD preset")
+    _add_presets(p)
     p.add_argument("--set", action="append", metavar="DOTTED=VALUE")
     _add_out(p)
 

@@ -199,6 +199,19 @@ def dots_of(pattern: np.ndarray, dmd_shape: tuple[int, int]) -> np.ndarray:
     return dots
 
 
+def dot_window_radius(dots: np.ndarray, matrix) -> float:
+    """Radius (sensor pixels) of the window a dot's centroid is taken in: 0.35 of the dots'
+    nearest distance on the sensor under ``matrix`` (rows and columns may differ in scale)."""
+    return max(2.5, 0.35 * min_gap(dots @ np.asarray(matrix, np.float64).T))
+
+
+def box_variance(matrix, fill_factor: float, shear_per_frame) -> np.ndarray:
+    """Variance (row, col; sensor px^2) a dot's spot has without any blur: the mirror's box,
+    the in-frame sweep's box and the pixel's box; the rest of its variance is the PSF's."""
+    scale = np.abs(np.asarray(matrix, np.float64)).sum(axis=1)
+    return (fill_factor * scale) ** 2 / 12 + np.asarray(shear_per_frame, np.float64) ** 2 / 12 + 1.0 / 12
+
+
 def min_gap(points: np.ndarray) -> float:
     """The smallest distance between two of ``points`` (N, 2)."""
     from scipy.spatial import cKDTree
@@ -347,17 +360,15 @@ def calibrate(
         pattern, dots = dot_grid(dmd_shape, dot_spacing)
     else:
         pattern, dots = dot_pattern, dots_of(dot_pattern, dmd_shape)
-        dot_spacing = min_gap(dots)
-    # The dots' nearest distance on the sensor (rows and columns may differ in scale).
-    nominal_spacing = min_gap(dots @ np.asarray(nominal.matrix, np.float64).T)
-    radius = max(2.5, 0.35 * nominal_spacing)
+    radius = dot_window_radius(dots, nominal.matrix)
 
     frames = (0, T - 1) if T > 1 else (0,)
     images = {k: capture(pattern, t0_s + k * frame_period_s, t0_s + (k + 1) * frame_period_s) for k in frames}
     open_image = capture(np.ones(dmd_shape, np.float32), t0_s, t0_s + frame_period_s)
     channels = np.zeros(sensor_shape, np.int8) if channels is None else np.asarray(channels)
     response = channel_response(open_image, channels)
-    if len(np.unique(channels)) > 1:
+    colour = len(np.unique(channels)) > 1
+    if colour:
         # A Bayer mosaic would pull each dot's centroid towards its brighter pixels.
         images = {k: image / response[channels] for k, image in images.items()}
 
@@ -385,10 +396,8 @@ def calibrate(
                          distortion_k1=k1, centre=tuple(centre.tolist()))
 
     # Blur: spot variance = footprint box + in-frame sweep box + pixel box + PSF.
-    scale = np.abs(matrix).sum(axis=1)
-    box = (fill_factor * scale) ** 2 / 12 + shear**2 / 12 + 1.0 / 12
     var = np.nanmedian(variances, axis=0)
-    psf_sigma = float(np.sqrt(max(np.min(var - box), 0.0)))
+    psf_sigma = float(np.sqrt(max(np.min(var - box_variance(matrix, fill_factor, shear)), 0.0)))
 
     geometry = Geometry(
         matrix=tuple(map(tuple, matrix.tolist())),
@@ -415,13 +424,13 @@ def calibrate(
             gain[where] = _masked_gaussian(gain, where, flat_smoothing_px)[where]
     throughput = float(np.median(gain[lit & (channels == np.argmax(response))]))
     gain[lit] /= throughput
-    colour = None
-    if len(np.unique(channels)) > 1:
+    white_balance = None
+    if colour:
         # White balance: a Bayer frame divided by its channels' responses is one image, and
         # the operator keeps only the flat field within each channel. Left in the operator's
         # gain, the weak red and blue rows cost the least-squares expansion 2.8 dB.
-        colour = response[channels].astype(np.float32)
-        gain /= colour
+        white_balance = response[channels].astype(np.float32)
+        gain /= white_balance
     return Calibration(
         geometry=geometry,
         gain=gain.astype(np.float32),
@@ -432,7 +441,7 @@ def calibrate(
         throughput=throughput,
         residual_px=rms,
         footprint_samples=footprint_samples,
-        colour_response=colour,
+        colour_response=white_balance,
     )
 
 
@@ -489,7 +498,7 @@ def calibration_dots(setup: BenchSetup) -> np.ndarray:
     dmd = setup.bench.dmd
     rows, cols = dmd.shape
     spacing = min(setup.camera.dot_spacing, max(4, min(rows, cols) // 4))
-    row_spacing = min(max(spacing, round(spacing * dmd.pitch_mm / dmd.row_pitch_mm)), max(4, rows // 4))
+    row_spacing = min(max(spacing, round(spacing / dmd.row_spacing)), max(4, rows // 4))
     return dot_grid((rows, cols), spacing, row_spacing=row_spacing)[0]
 
 

@@ -144,7 +144,7 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
     """
     H, W = shape
     bench, camera, sensor = setup.bench, setup.camera, setup.sensor
-    if setup.render.engine == "mitsuba" and bench.dmd.row_pitch_mm != bench.dmd.pitch_mm:
+    if setup.render.engine == "mitsuba" and bench.dmd.row_spacing != 1.0:
         raise ParameterError("render.engine", setup.render.engine, "the forward engines ('mitsuba_forward', "
                              "'light_trace') for rows other than a pitch apart (bench.dmd.row_spacing): the "
                              "backward render's mirror texture tiles whole pitches")
@@ -185,7 +185,7 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
         span_rad=_derived("bench.galvo.span_rad", bench.galvo.span_rad, speed * exposure.exposure_s, sweep, rel=1e-9),
     )
     diamond = 0.5 if bench.dmd.layout == "diamond" else 0.0
-    rows = math.ceil(H * scale * bench.dmd.row_pitch_mm / bench.dmd.pitch_mm) + 2 * camera.margin_px
+    rows = math.ceil(H * scale * bench.dmd.row_spacing) + 2 * camera.margin_px
     streak = (W + diamond) * scale + (
         exposure.exposure_s / exposure.frame_period_s
     ) * camera.shear_dmd_px_per_frame * scale
@@ -251,7 +251,7 @@ def nominal_geometry(setup: BenchSetup) -> Geometry:
     layout = build_layout(bench)
     H, W = bench.dmd.shape
     s = layout.magnification_px
-    s_row = s * bench.dmd.row_pitch_mm / bench.dmd.pitch_mm
+    s_row = s * bench.dmd.row_spacing
     p = bench.pitch_mm
     du, dv = bench.roi_offset_mm
     span_px = layout.image_shift_mm_per_rad * bench.galvo.span_rad / p

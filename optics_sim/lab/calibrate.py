@@ -23,8 +23,8 @@ from physics._validate import ParameterError
 from ..bench.calibration import METHOD_VERSION, Calibration, calibrate
 from ..config import to_dict
 from ..optics.dmd import footprint_samples
-from .files import mask_identity, mean_frame, read_pattern, read_raw
-from .manifest import LabManifest, read_manifest
+from .files import mask_identity, mean_frame, read_pattern
+from .manifest import LabCamera, LabManifest, read_manifest
 
 
 def lab_config_hash(manifest: LabManifest) -> str:
@@ -115,7 +115,7 @@ def _nominal_geometry(open_image: np.ndarray, manifest: LabManifest) -> Geometry
     """Design geometry placed where the open capture (frame 0) lights the sensor (its centroid)."""
     dmd, design = manifest.dmd, manifest.design
     s = design.magnification_px
-    s_row = s * dmd.config().row_pitch_mm / dmd.config().pitch_mm
+    s_row = s * dmd.row_spacing
     lit = open_image > 0.5 * np.max(open_image)
     if lit.sum() < 4:
         raise ParameterError("open capture", f"{int(lit.sum())} lit pixels", "an open DMD that lights the sensor")
@@ -146,14 +146,11 @@ def lab_measurement(raw: str | Path, calibration: Calibration, *, dark: list[Pat
     led_relative_power : float
         The shot's LED power relative to the calibration's reference.
     """
-    from .manifest import LabCamera
-
     if calibration.camera is None or calibration.dark_dn is None:
         raise ParameterError("calibration", "a simulated calibration",
                              "a lab calibration (optics-sim calibrate) for a raw frame")
     camera = LabCamera(**calibration.camera)
-    frames = read_raw(raw, camera, name="raw")
-    image = frames if frames.ndim == 2 else frames.mean(axis=0)
+    image = mean_frame([raw], camera, name="raw")
     dark_dn = mean_frame(dark, camera, name="dark") if dark else calibration.dark_dn
     for name, shape in (("raw", image.shape), ("dark", dark_dn.shape)):
         if shape != tuple(calibration.sensor_shape):

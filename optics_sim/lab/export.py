@@ -18,7 +18,7 @@ from ..bench.calibration import calibration_dots, capture_budget
 from ..bench.camera import BenchCamera
 from ..bench.setup import nominal_geometry
 from ..bench.shot import BenchShot
-from ..sensor import to_raw16
+from ..sensor import to_raw16, write_raw16
 from ..sensor.model import CHANNELS
 from .files import mask_identity
 from .manifest import CaptureSet, LabCamera, LabDesign, LabDMD, LabManifest, Shot, write_manifest
@@ -65,7 +65,7 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
 
     for sub in ("dark", "captures", "patterns"):
         (folder / sub).mkdir()
-    io.write_png(folder / "streak.png", to_raw16(shot.frame.dn, cfg.adc_bits))
+    write_raw16(folder / "streak.png", shot.frame, cfg)
     zeros = np.zeros(shot.frame.dn.shape)
     _write_tiff_stack(folder / "dark" / "dark.tif", np.stack([raw(zeros) for _ in range(dark_frames)]))
 

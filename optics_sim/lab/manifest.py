@@ -95,11 +95,8 @@ class LabDMD:
     def __post_init__(self):
         check_int("dmd.rows", self.rows, low=4)
         check_int("dmd.cols", self.cols, low=4)
-        check_choice("dmd.layout", self.layout, ("square", "diamond"))
-        check_positive("dmd.pitch_um", self.pitch_um)
-        if not 0 < self.fill_factor <= 1:
-            raise ParameterError("dmd.fill_factor", self.fill_factor, "in (0, 1]")
         check_positive("dmd.frame_period_s", self.frame_period_s)
+        self.config()  # the geometry's own checks (layout, pitch, fill factor, row spacing)
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bench.calibration import Calibration, dots_of, min_gap, spot_centroids
+from ..bench.calibration import Calibration, box_variance, dot_window_radius, dots_of, spot_centroids
 from .files import mean_frame, read_pattern
 from .manifest import LabCamera, read_manifest
 
@@ -41,7 +41,7 @@ def calibration_report(folder: str | Path, calibration: Calibration, *, psf_grid
     fitted = np.stack(geometry.dmd_to_sensor(dots[:, 0], dots[:, 1], 0.5), axis=1)
     affine = np.stack(dataclasses.replace(geometry, distortion_k1=0.0).dmd_to_sensor(dots[:, 0], dots[:, 1], 0.5),
                       axis=1)
-    radius = max(2.5, 0.35 * calibration.magnification_px * min_gap(dots))
+    radius = dot_window_radius(dots, geometry.matrix)
     measured, variances = spot_centroids(image, fitted, radius)
     residual = measured - fitted
     ok = np.all(np.isfinite(residual), axis=1)
@@ -49,8 +49,7 @@ def calibration_report(folder: str | Path, calibration: Calibration, *, psf_grid
     rows, cols = image.shape
     A = np.asarray(geometry.matrix)
     # Each dot's blur: its second moments less the mirror, in-frame sweep and pixel boxes.
-    fill = geometry.footprint[0]
-    box = (fill * np.abs(A).sum(axis=1)) ** 2 / 12 + np.asarray(geometry.shear_per_frame) ** 2 / 12 + 1 / 12
+    box = box_variance(A, geometry.footprint[0], geometry.shear_per_frame)
     sigma = np.sqrt(np.clip(np.min(variances - box, axis=1), 0, None))
     crops, centres, sigmas = [], [], []
     edges_i, edges_j = np.linspace(0, rows, psf_grid + 1), np.linspace(0, cols, psf_grid + 1)

@@ -51,7 +51,7 @@ def _pupil_grid(n_pupil: int):
     return px.ravel(), py.ravel()
 
 
-def _pupil_lattice(n: int):
+def pupil_lattice(n: int):
     """The first ``n`` points of the R2 sequence (Roberts 2018), centred: low discrepancy, no grid lines."""
     plastic = 1.32471795724474602596  # the root of x^3 = x + 1
     k = np.arange(n)
@@ -221,7 +221,7 @@ def relative_illumination(tracer: RelayTracer, *, n_field: int = 9, pupil_sample
         extent_mm = abs(tracer.layout.magnification) * max(tracer.bench.dmd.half_extent_mm)
     g = np.linspace(-extent_mm, extent_mm, n_field)
     uu, vv = np.meshgrid(g, g[::-1])
-    px, py = _pupil_lattice(check_int("pupil_samples", pupil_samples, low=1))
+    px, py = pupil_lattice(check_int("pupil_samples", pupil_samples, low=1))
     k = px.size
     uv = Array2f(np.repeat(uu.ravel(), k), np.repeat(vv.ravel(), k))
     _, _, w = tracer.trace_from_sensor(uv, Array2f(np.tile(px, uu.size), np.tile(py, uu.size)),

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .analysis import pupil_lattice
 from .glass import get_glass
 
 AR_REFLECTANCE = 0.005
@@ -65,9 +66,7 @@ def relay_ghosts(tracer, *, field_points: int = 3, pupil_samples: int = 4096) ->
     hx, hy = bench.dmd.half_extent_mm
     f = np.linspace(0.0, 1.0, field_points)
     n = int(pupil_samples)
-    g = 1.32471795724474602596
-    k = np.arange(n) + 0.5
-    pupil = np.stack([(k / g) % 1.0, (k / g**2) % 1.0], axis=1)
+    pupil = np.stack(pupil_lattice(n), axis=1)
     xy = np.repeat(np.stack([f * hx, f * hy], axis=1), n, axis=0)
     pupil = np.tile(pupil, (field_points, 1))
     field = np.repeat(np.arange(field_points), n)
@@ -78,6 +77,7 @@ def relay_ghosts(tracer, *, field_points: int = 3, pupil_samples: int = 4096) ->
     signal_ok = np.asarray(valid)
     pitch = bench.pitch_mm
     half_roi = 0.5 * np.array([bench.roi_cols, bench.roi_rows]) * pitch
+    reference = signal_uv[signal_ok & (field == field_points - 1)]
     out = []
     for segment, surfaces in ((1, tracer.segment_surfaces(1)), (2, tracer.segment_surfaces(2))):
         for j in range(len(surfaces)):
@@ -88,7 +88,6 @@ def relay_ghosts(tracer, *, field_points: int = 3, pupil_samples: int = 4096) ->
                 shares = [ok[field == p].sum() / max(signal_ok[field == p].sum(), 1) for p in range(field_points)]
                 corner = ok & (field == field_points - 1)
                 spot = ghost_uv[corner]
-                reference = signal_uv[signal_ok & (field == field_points - 1)]
                 out.append({
                     "segment": segment,
                     "surfaces": [_name(surfaces, i), _name(surfaces, j)],

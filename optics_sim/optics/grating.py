@@ -94,24 +94,25 @@ def mirror_transform(q: np.ndarray, dmd: DMDConfig) -> np.ndarray:
     its edges of ``(q x e) exp(i q . a) (exp(i q . e) - 1) / (i q . e)`` over ``i |q|^2``.
     """
     q = np.atleast_2d(np.asarray(q, float))
-    polygon = mirror_polygon_mm(dmd)
-    a = polygon
-    e = np.roll(polygon, -1, axis=0) - polygon
-    area = 0.5 * float(np.sum(a[:, 0] * e[:, 1] - a[:, 1] * e[:, 0]))
+    a = mirror_polygon_mm(dmd)
+    e = np.roll(a, -1, axis=0) - a
     qe = q @ e.T
     edge = np.where(np.abs(qe) > 1e-9, (np.exp(1j * qe) - 1) / (1j * np.where(np.abs(qe) > 1e-9, qe, 1.0)), 1.0)
     cross = q[:, :1] * e[None, :, 1] - q[:, 1:] * e[None, :, 0]
     q2 = (q**2).sum(axis=1)
     total = (cross * np.exp(1j * (q @ a.T)) * edge).sum(axis=1) / (1j * np.where(q2 > 0, q2, 1.0))
-    return np.where(q2 > 1e-12, total, area)
+    return np.where(q2 > 1e-12, total, _area(a))
 
 
 def coverage(dmd: DMDConfig) -> float:
     """The reflecting share of a lattice cell: the mirror polygon's area over the cell's."""
-    polygon = mirror_polygon_mm(dmd)
+    return _area(mirror_polygon_mm(dmd)) / abs(np.linalg.det(lattice_vectors_mm(dmd)))
+
+
+def _area(polygon: np.ndarray) -> float:
+    """Area of a counter-clockwise polygon (K, 2) (the shoelace formula)."""
     e = np.roll(polygon, -1, axis=0) - polygon
-    area = 0.5 * float(np.sum(polygon[:, 0] * e[:, 1] - polygon[:, 1] * e[:, 0]))
-    return area / abs(np.linalg.det(lattice_vectors_mm(dmd)))
+    return 0.5 * float(np.sum(polygon[:, 0] * e[:, 1] - polygon[:, 1] * e[:, 0]))
 
 
 def tilt_normal(dmd: DMDConfig, azimuth_rad: float) -> np.ndarray:

@@ -12,8 +12,8 @@ The LED is sampled over its rectangle (:func:`optics_sim.render.scene.led_placem
 irradiance weights ``cos(theta_dmd) cos(theta_led) / r^2``) from points over the pattern
 region; a reflected direction counts when its slopes fall in the relay's accepted slope
 disc at that point (``RelayTracer.source_slopes``, the paraxial disc with the tracer's
-pupil margin, so slightly generous). Not here: relay ghosts (two reflections among the
-doublets' surfaces) and scattering.
+pupil margin, so slightly generous). Relay ghosts (two reflections among the doublets'
+surfaces) are in :mod:`optics_sim.optics.ghosts`; scattering is not modelled.
 """
 
 from __future__ import annotations

@@ -51,7 +51,7 @@ def optics_command(config: RunConfig, out_dir: Path, *, overwrite: bool = False)
         dmd = dmd_report(setup.bench.dmd, setup.bench.design_wavelength_nm,
                          -led / np.linalg.norm(led, axis=1, keepdims=True), led_azimuth_rad(setup.bench.dmd.layout),
                          math.tan(math.asin(summary["working_na_object"])))
-        if setup.bench.dmd.row_pitch_mm == setup.bench.dmd.pitch_mm:
+        if setup.bench.dmd.row_spacing == 1.0:
             # The backward render's mirror texture (which tiles whole pitches only).
             dmd["coverage_rendered"] = raster_coverage(setup.bench.dmd)
         io.write_json(folder / "dmd.json", dmd)
@@ -138,6 +138,7 @@ def reconstruct_command(
     if not Path(measurement).is_file():
         raise ParameterError("measurement", str(measurement), "no such file")
     mask = load_mask(mask_path)
+    H, W = mask.shape
     if calibration is not None:
         from ..bench.calibration import load_calibration
         from ..bench.setup import CameraConfig
@@ -147,12 +148,10 @@ def reconstruct_command(
         T, power = check_shot(measurement, mask, cal, T)
         y = lab_measurement(measurement, cal, dark=dark, led_relative_power=power)
         operator = cal.operator(mask, **CameraConfig().operator_density)
-        H, W = mask.shape
     else:
         if dark:
             raise ParameterError("dark", [str(d) for d in dark], "only with a calibration (--calibration)")
         y = load_measurement(measurement)
-        H, W = mask.shape
         if y.shape[0] != H or y.shape[1] < W:
             raise ParameterError("mask", str(mask_path), f"shape {mask.shape} does not match the measurement "
                                  f"{y.shape}")
@@ -196,6 +195,7 @@ def reconstruct_command(
 
 def calibrate_command(lab_dir: Path, out_dir: Path, *, overwrite: bool = False, log=print) -> dict:
     """Calibrate from a lab folder: ``calibration.npz``, ``calibration.json`` and ``calibration_report.png``."""
+    from ..bench.calibration import save_calibration
     from ..figures import calibration_figure
     from ..lab.calibrate import calibrate_lab
     from ..lab.report import calibration_report
@@ -204,8 +204,6 @@ def calibrate_command(lab_dir: Path, out_dir: Path, *, overwrite: bool = False, 
     calibration = calibrate_lab(lab_dir)
     summary, arrays = calibration_report(lab_dir, calibration)
     with io.output_folder(out_dir, overwrite=overwrite) as folder:
-        from ..bench.calibration import save_calibration
-
         save_calibration(folder / "calibration.npz", calibration)
         io.write_json(folder / "calibration.json", {**summary, "source": str(lab_dir)})
         calibration_figure(folder / "calibration_report.png", summary, arrays)
