@@ -160,6 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calibration", type=Path,
                    help="a lab calibration.npz (optics-sim calibrate): the measurement is then a raw camera frame")
     p.add_argument("--dark", type=Path, nargs="+", help="dark frames to subtract instead of the calibration's")
+    p.add_argument("--field-psf", action="store_true",
+                   help="with --calibration: blur with the calibrated blur across the field, not its median")
     _add_recon_args(p, "nni")
     _add_out(p)
     return parser
@@ -277,6 +279,7 @@ def _reconstruct(args) -> None:
         truth=args.truth,
         calibration=args.calibration,
         dark=args.dark,
+        field_psf=args.field_psf,
         recon=ReconConfig(args.method, _parse_options(args.option)),
         overwrite=args.overwrite,
     )

@@ -90,7 +90,7 @@ def calibration_figure(path: str | Path, summary: dict, arrays: dict) -> Path:
     rows, cols = arrays["gain"].shape
     dots, residual, distortion = arrays["dots_sensor"], arrays["residual"], arrays["distortion"]
     for ax, vectors, what in ((axes[0, 0], residual, "dot residual (measured - model)"),
-                              (axes[0, 1], distortion, "fitted radial distortion")):
+                              (axes[0, 1], distortion, f"fitted distortion ({summary['distortion_model']})")):
         longest = float(np.max(np.linalg.norm(vectors, axis=1), initial=0.0))
         scale = 0.08 * max(rows, cols) / longest if longest > 0 else 1.0
         ax.quiver(dots[:, 1], dots[:, 0], vectors[:, 1] * scale, vectors[:, 0] * scale, angles="xy",
@@ -115,13 +115,14 @@ def calibration_figure(path: str | Path, summary: dict, arrays: dict) -> Path:
         mosaic[i * (side + 1): i * (side + 1) + crop.shape[0], j * (side + 1): j * (side + 1) + crop.shape[1]] = (
             crop / max(float(crop.max()), 1e-30))
     axes[1, 1].imshow(mosaic, cmap="magma", vmin=0, vmax=1)
-    for k, value in enumerate(np.ravel(summary.get("psf_sigma_grid_px", []))):
+    for k, value in enumerate(np.ravel(summary["psf_sigma_field_px"])):
         i, j = divmod(k, n)
         axes[1, 1].text(j * (side + 1) + 1, i * (side + 1) + 2, f"{value:.2f} px", color="w", fontsize=7)
     axes[1, 1].set_xticks([])
     axes[1, 1].set_yticks([])
     axes[1, 1].set_title(f"dot images across the field (frame 0, {n} x {n}, each normalised)\n"
-                         f"blur sigma per region; the operator's {summary['psf_sigma_px']:.2f} px", fontsize=9)
+                         f"the operator's blur sigma per region (median {summary['psf_sigma_px']:.2f} px)",
+                         fontsize=9)
     fig.suptitle(f"calibration: {summary['magnification_px']:.4f} px per DMD pixel, rotation "
                  f"{summary['rotation_deg']:.3f} deg, sweep {summary['shear_px_per_frame'][1]:.4f} px/frame, "
                  f"residual {summary['residual_px']:.3f} px RMS ({summary['dots']} dots)", fontsize=10)

@@ -5,9 +5,10 @@ A real COSUP frame lives on the 5.5 um sensor grid: one DMD pixel images to abou
 frame (continuously, so each frame is smeared along the sweep), and the optics blur.
 :class:`SensorGridOperator` builds that map from a calibrated :class:`Geometry` (see
 ``optics_sim.bench.calibration``) as a sparse sampling matrix ``P`` (sensor pixels x
-voxels ``(T, H, W)``) with the mask folded in, followed by a separable blur and a
-per-pixel gain, so that forward and adjoint are exact and the same operator serves
-numpy and (differentiable) torch.
+voxels ``(T, H, W)``) with the mask folded in, followed by the optics' Gaussian blur
+(one sigma, or a sigma that varies across the field) and a per-pixel gain, so that
+forward and adjoint are exact and the same operator serves numpy and (differentiable)
+torch.
 """
 
 from __future__ import annotations
@@ -42,15 +43,123 @@ def _as_torch_csr(matrix: sp.csr_matrix):
 
 
 
-def _gaussian_blur_1d(n: int, sigma_px: float) -> np.ndarray:
-    """(n, n) Gaussian blur along one sensor axis; taps that fall off the sensor are dropped (light is lost)."""
+def _gaussian_taps(sigma_px: float) -> np.ndarray:
+    """Normalised 1-D Gaussian taps out to 3 sigma (a single tap of 1 for sigma 0)."""
+    if sigma_px <= 0:
+        return np.ones(1, np.float32)
     radius = max(1, int(np.ceil(3 * sigma_px)))
-    taps = np.arange(-radius, radius + 1)
-    g = np.exp(-0.5 * (taps / sigma_px) ** 2)
-    g /= g.sum()
-    i = np.arange(n)
-    offset = i[None, :] - i[:, None]
-    return np.where(np.abs(offset) <= radius, g[np.clip(offset + radius, 0, 2 * radius)], 0.0).astype(np.float32)
+    g = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma_px) ** 2)
+    return (g / g.sum()).astype(np.float32)
+
+
+#: Largest step (sensor px) between the blur levels a field-dependent PSF is blended from.
+BLUR_LEVEL_STEP_PX = 1.0
+
+
+def sigma_map(geometry: Geometry, shape) -> np.ndarray:
+    """The PSF's Gaussian sigma (sensor px) at every sensor pixel, (rows, cols).
+
+    ``geometry.psf_sigma_field_px`` interpolated bilinearly between the centres of its
+    regions (constant beyond the outer centres); ``geometry.psf_sigma_px`` everywhere when
+    the field is empty.
+    """
+    rows, cols = shape
+    field = np.asarray(geometry.psf_sigma_field_px, np.float64)
+    if field.size == 0:
+        return np.full((rows, cols), max(geometry.psf_sigma_px, 0.0))
+    centres_i = (np.arange(field.shape[0]) + 0.5) * rows / field.shape[0] - 0.5
+    centres_j = (np.arange(field.shape[1]) + 0.5) * cols / field.shape[1] - 0.5
+    along_rows = np.stack([np.interp(np.arange(rows), centres_i, column) for column in field.T], axis=1)
+    return np.stack([np.interp(np.arange(cols), centres_j, line) for line in along_rows])
+
+
+class _Blur:
+    """The optics' blur on the sensor: a Gaussian whose sigma may vary across the field.
+
+    A field-dependent blur is a per-pixel blend of Gaussian blurs at a few levels of sigma
+    (at most :data:`BLUR_LEVEL_STEP_PX` apart): the two levels around a pixel's sigma,
+    weighted so that the blend's variance is the pixel's ``sigma^2``. Each level is the one
+    below it blurred again by the Gaussian of the difference of their variances, so the
+    levels cost short kernels: ``B = sum_k W_k C_k ... C_1 C_0`` with each ``C`` separable,
+    zero-padded (light beyond the sensor is lost) and so its own adjoint, which makes the
+    adjoint ``C_0 (W_0 + C_1 (W_1 + ...))`` exact.
+    """
+
+    def __init__(self, geometry: Geometry, shape):
+        sigma = sigma_map(geometry, shape)
+        low, high = float(sigma.min()), float(sigma.max())
+        count = 1 if high - low < 1e-3 else int(np.ceil((high - low) / BLUR_LEVEL_STEP_PX)) + 1
+        levels = np.linspace(low, high, count)
+        self.taps = [_gaussian_taps(levels[0])] + [_gaussian_taps(float(np.sqrt(b * b - a * a)))
+                                                   for a, b in zip(levels[:-1], levels[1:], strict=True)]
+        self.weights = None
+        if count > 1:
+            upper = np.clip(np.searchsorted(levels, sigma, side="right"), 1, count - 1)
+            v_low, v_high = levels[upper - 1] ** 2, levels[upper] ** 2
+            w_high = np.clip((sigma**2 - v_low) / (v_high - v_low), 0.0, 1.0)
+            weights = np.zeros((count, *sigma.shape), np.float32)
+            i, j = np.indices(sigma.shape)
+            weights[upper - 1, i, j] = 1.0 - w_high
+            weights[upper, i, j] = w_high
+            self.weights = weights
+
+    def __call__(self, image, transpose: bool = False):
+        """The blur of a (rows, cols) image (numpy or torch), or its adjoint."""
+        if not is_numpy(image) and image.device.type == "cpu":
+            # scipy's 1-D filters are 2-3 times faster than torch's convolutions on the CPU.
+            return _numpy_on_cpu()(image, self, transpose)
+        return self._apply(image, transpose)
+
+    def _apply(self, image, transpose: bool):
+        if self.weights is None:
+            return _separable(image, self.taps[0])
+        weights = like(self.weights, image)
+        if transpose:
+            z = weights[-1] * image
+            for k in range(len(self.taps) - 1, 0, -1):
+                z = _separable(z, self.taps[k]) + weights[k - 1] * image
+            return _separable(z, self.taps[0])
+        level = _separable(image, self.taps[0])
+        out = weights[0] * level
+        for k in range(1, len(self.taps)):
+            level = _separable(level, self.taps[k])
+            out = out + weights[k] * level
+        return out
+
+
+@functools.cache
+def _numpy_on_cpu():
+    """``blur(x)`` of a CPU tensor computed in numpy, differentiable in ``x`` (the gradient is the adjoint's)."""
+    import torch
+
+    class NumpyBlur(torch.autograd.Function):
+        @staticmethod
+        def forward(ctx, x, blur, transpose):
+            ctx.blur, ctx.transpose = blur, transpose
+            return torch.from_numpy(np.ascontiguousarray(blur._apply(x.detach().numpy(), transpose)))
+
+        @staticmethod
+        def backward(ctx, grad):
+            return torch.from_numpy(np.ascontiguousarray(ctx.blur._apply(grad.numpy(), not ctx.transpose))), None, None
+
+    return NumpyBlur.apply
+
+
+def _separable(image, taps: np.ndarray):
+    """``image`` (rows, cols) filtered along both axes by symmetric ``taps``, zero beyond its edges."""
+    if len(taps) == 1:
+        return image
+    if is_numpy(image):
+        from scipy.ndimage import convolve1d
+
+        image = convolve1d(image, taps, axis=0, mode="constant")
+        return convolve1d(image, taps, axis=1, mode="constant")
+    import torch.nn.functional as F
+
+    kernel = like(taps, image)
+    radius = len(taps) // 2
+    out = F.conv2d(image[None, None], kernel.reshape(1, 1, -1, 1), padding=(radius, 0))
+    return F.conv2d(out, kernel.reshape(1, 1, 1, -1), padding=(0, radius))[0, 0]
 
 
 @functools.cache
@@ -96,8 +205,21 @@ class Geometry:
         Radial distortion about ``centre``: ``p' = c + (p - c) (1 + k1 |p - c|^2)`` (1 / px^2).
     centre : (float, float)
         Distortion centre on the sensor (row, col).
+    distortion_poly : tuple of (float, float)
+        Polynomial distortion (field-dependent spot centroids that no radial term
+        describes): a sensor (row, col) displacement (px) of ``sum_t c_t u^i v^j`` over the
+        terms of orders 2 to N in the order of :func:`distortion_terms`, with
+        ``(u, v) = (p - centre) / distortion_scale_px`` and ``p`` the affine position; added
+        after the radial term. Empty: none.
+    distortion_scale_px : float
+        The normalising radius of ``distortion_poly`` (sensor px).
     psf_sigma_px : float
-        Gaussian blur of the optics on the sensor (0: none).
+        Gaussian blur sigma of the optics on the sensor (sensor px; 0: none), used
+        everywhere when ``psf_sigma_field_px`` is empty.
+    psf_sigma_field_px : tuple of tuples of float
+        The blur sigma (sensor px) across the field: a (G_rows, G_cols) grid of values at the
+        centres of equal regions tiling the sensor, interpolated between them
+        (:func:`sigma_map`); empty: ``psf_sigma_px`` everywhere.
     """
 
     matrix: tuple[tuple[float, float], tuple[float, float]]
@@ -107,7 +229,10 @@ class Geometry:
     diamond: bool = False
     distortion_k1: float = 0.0
     centre: tuple[float, float] = (0.0, 0.0)
+    distortion_poly: tuple[tuple[float, float], ...] = ()
+    distortion_scale_px: float = 1.0
     psf_sigma_px: float = 0.0
+    psf_sigma_field_px: tuple[tuple[float, ...], ...] = ()
 
     def dmd_to_sensor(self, m, n, frame_position):
         """Sensor (row, col) of the centre of DMD pixel (m, n) at ``frame_position`` (frames).
@@ -122,11 +247,38 @@ class Geometry:
         A = np.asarray(self.matrix, np.float64)
         p0 = self.offset[0] + A[0, 0] * m + A[0, 1] * n + self.shear_per_frame[0] * frame_position
         p1 = self.offset[1] + A[1, 0] * m + A[1, 1] * n + self.shear_per_frame[1] * frame_position
+        d0, d1 = p0 - self.centre[0], p1 - self.centre[1]
         if self.distortion_k1:
-            d0, d1 = p0 - self.centre[0], p1 - self.centre[1]
             scale = 1.0 + self.distortion_k1 * (d0 * d0 + d1 * d1)
             p0, p1 = self.centre[0] + d0 * scale, self.centre[1] + d1 * scale
+        if self.distortion_poly:
+            coef = np.asarray(self.distortion_poly, np.float64)
+            terms = distortion_design(d0 / self.distortion_scale_px, d1 / self.distortion_scale_px,
+                                      distortion_order(len(coef)))
+            p0, p1 = p0 + terms @ coef[:, 0], p1 + terms @ coef[:, 1]
         return p0, p1
+
+
+def distortion_terms(order: int) -> list[tuple[int, int]]:
+    """The exponents ``(i, j)`` of ``u^i v^j`` of a polynomial distortion up to ``order``:
+    orders 2 to ``order``, each from ``u^k`` to ``v^k`` (orders 0 and 1 are the affine part)."""
+    return [(k - j, j) for k in range(2, order + 1) for j in range(k + 1)]
+
+
+def distortion_order(n_terms: int) -> int:
+    """The order of a polynomial distortion of ``n_terms`` coefficients (:func:`distortion_terms`)."""
+    order = 1
+    while len(distortion_terms(order)) < n_terms:
+        order += 1
+    if len(distortion_terms(order)) != n_terms:
+        raise ParameterError("distortion_poly", f"{n_terms} terms", "the terms of orders 2 to N (3, 7, 12, 18, ...)")
+    return order
+
+
+def distortion_design(u, v, order: int) -> np.ndarray:
+    """The polynomial distortion's terms at normalised positions ``(u, v)``: (..., n_terms)."""
+    u, v = np.asarray(u, np.float64), np.asarray(v, np.float64)
+    return np.stack([u**i * v**j for i, j in distortion_terms(order)], axis=-1)
 
 
 class SensorGridOperator(ForwardOperator):
@@ -180,11 +332,11 @@ class SensorGridOperator(ForwardOperator):
         ss = check_int("supersample", supersample, low=1)
         nt = check_int("time_samples", time_samples, low=1)
         footprint_samples = _footprint(geometry, ss, footprint_samples)
-        # A = diag(gain) (B_rows x B_cols) P: the blur stays a separable factor, because
+        # A = diag(gain) B P: the blur stays a factor (of separable filters), because
         # multiplied into P it multiplies the entries by the kernel's area (15 GB for a
         # 128 x 128 scene at a pixel ratio of 3).
         self.sampling = self._sampling_matrix(footprint_samples, nt).astype(np.float32)
-        self.blur = _blur_pair(geometry, self.measurement_shape)
+        self.blur = _Blur(geometry, self.measurement_shape)
         self.gain = None
         if gain is not None:
             gain = check_array("gain", gain, ndim=2)
@@ -203,12 +355,9 @@ class SensorGridOperator(ForwardOperator):
     def _optics(self, image, transpose: bool = False):
         """Blur then gain on a (rows, cols) image (numpy or torch), or their adjoint."""
         gain = None if self.gain is None else like(self.gain, image)
-        blur = None if self.blur is None else tuple(like(b, image) for b in self.blur)
         if transpose and gain is not None:
             image = image * gain
-        if blur is not None:
-            b_rows, b_cols = blur
-            image = b_rows.T @ image @ b_cols if transpose else b_rows @ image @ b_cols.T
+        image = self.blur(image, transpose)
         if not transpose and gain is not None:
             image = image * gain
         return image
@@ -274,9 +423,7 @@ def open_response(geometry: Geometry, dmd_shape, sensor_shape, *, supersample: i
     for pixels, _, values in _samples(mask, 1, geometry, (rows, cols), footprint,
                                       check_int("time_samples", time_samples, low=1)):
         image += np.bincount(pixels, weights=values, minlength=rows * cols)
-    image = image.reshape(rows, cols).astype(np.float32)
-    blur = _blur_pair(geometry, (rows, cols))
-    return image if blur is None else blur[0] @ image @ blur[1].T
+    return _Blur(geometry, (rows, cols))(image.reshape(rows, cols).astype(np.float32))
 
 
 def _footprint(geometry: Geometry, supersample: int, footprint_samples) -> np.ndarray:
@@ -291,18 +438,14 @@ def _footprint(geometry: Geometry, supersample: int, footprint_samples) -> np.nd
     return footprint_samples
 
 
-def _blur_pair(geometry: Geometry, shape):
-    """The separable Gaussian blur (rows, cols matrices) of ``geometry.psf_sigma_px``, or None."""
-    if geometry.psf_sigma_px <= 0:
-        return None
-    return _gaussian_blur_1d(shape[0], geometry.psf_sigma_px), _gaussian_blur_1d(shape[1], geometry.psf_sigma_px)
-
-
 def _samples(mask, T, geometry: Geometry, shape, footprint: np.ndarray, nt: int, block: int = 32768):
     """Per block of mirrors and frame: (sensor pixel index, voxel index, weight), an entry per pixel a voxel reaches.
 
     The footprint and time samples of a voxel fall on a few pixels; summing them here
-    (sorted per voxel) keeps the entries some 25 times fewer than the samples.
+    (sorted per voxel) keeps the entries some 25 times fewer than the samples. The
+    polynomial distortion is evaluated once per mirror and frame, at the mirror's centre
+    (across a footprint and a frame's sweep it changes by some 0.003 px; per sample it made
+    a 714 x 574 operator 25 times slower to build).
     """
     H, W = mask.shape
     m_all, n_all = np.nonzero(mask > 0)
@@ -310,17 +453,25 @@ def _samples(mask, T, geometry: Geometry, shape, footprint: np.ndarray, nt: int,
     rows, cols = shape
     per_sample = 1.0 / (len(footprint) * nt)
     diamond = geometry.diamond
-    geometry = dataclasses.replace(geometry, diamond=False)
+    distorted = dataclasses.replace(geometry, diamond=False)
+    geometry = dataclasses.replace(distorted, distortion_poly=())
     for first in range(0, len(m_all), block):
         m, n = m_all[first : first + block], n_all[first : first + block]
         weight = mask[m, n] * per_sample
         # The diamond shift belongs to the mirror's row, not to where a sample point falls.
+        centre_n = n + 0.5 * (m % 2) if diamond else n
         dm = m[:, None] + footprint[:, 0]
-        dn = (n + 0.5 * (m % 2) if diamond else n)[:, None] + footprint[:, 1]
+        dn = centre_n[:, None] + footprint[:, 1]
         for k in range(T):
+            shift = (0.0, 0.0)
+            if distorted.distortion_poly:
+                shift = tuple((a - b)[:, None] for a, b in zip(distorted.dmd_to_sensor(m, centre_n, k + 0.5),
+                                                               geometry.dmd_to_sensor(m, centre_n, k + 0.5),
+                                                               strict=True))
             pixels = np.empty((len(m), nt * len(footprint)), np.int64)
             for t, tau in enumerate(taus):
                 p0, p1 = geometry.dmd_to_sensor(dm, dn, k + tau)
+                p0, p1 = p0 + shift[0], p1 + shift[1]
                 i = np.floor(p0 + 0.5).astype(np.int64)
                 j = np.floor(p1 + 0.5).astype(np.int64)
                 outside = (i < 0) | (i >= rows) | (j < 0) | (j >= cols)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -18,6 +19,9 @@ MISMATCH = Geometry(
     diamond=True,
     psf_sigma_px=0.5,
 )
+
+#: MISMATCH with a blur that grows from 0.4 px at the top-left to 1.6 px at the bottom-right.
+FIELD_BLUR = dataclasses.replace(MISMATCH, psf_sigma_field_px=((0.4, 0.7, 0.9), (0.6, 1.0, 1.3), (0.8, 1.2, 1.6)))
 
 
 class BlurredStreak(ForwardOperator):
@@ -81,6 +85,7 @@ CASES = [
          {}),
     Case("sensor-grid-mismatch-blur-gain", lambda: _sensor_grid(_spca(4, (12, 12)), 4, MISMATCH, (24, 30)), True,
          1e-5),
+    Case("sensor-grid-field-blur", lambda: _sensor_grid(_spca(4, (12, 12)), 4, FIELD_BLUR, (24, 30)), True, 1e-4),
     Case(
         "sensor-grid-integer",
         lambda: SensorGridOperator(_spca(4, (8, 9)), 4, Geometry(((1, 0), (0, 1)), (0, -0.5), (0, 1)), (8, 12),

@@ -1,13 +1,23 @@
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
-from operator_cases import MISMATCH
+from operator_cases import FIELD_BLUR, MISMATCH
 
-from optics_sim.bench.calibration import calibrate, load_calibration, save_calibration
+from optics_sim.bench.calibration import (
+    DISTORTION_MODELS,
+    DotsTooClose,
+    calibrate,
+    choose_distortion,
+    distortion_model,
+    load_calibration,
+    save_calibration,
+)
 from optics_sim.coded_aperture import MaskConfig, make_mask
 from physics import StreakOperator
 from physics._validate import ParameterError
-from physics.sensor_grid import Geometry, SensorGridOperator, open_response
+from physics.sensor_grid import Geometry, SensorGridOperator, distortion_terms, open_response, sigma_map
 
 
 def test_integer_geometry_is_equation_one():
@@ -35,6 +45,15 @@ def test_adjoint_and_torch_agree():
     np.testing.assert_allclose(xt.grad.numpy(), A.adjoint(y), rtol=1e-4, atol=1e-5)
 
 
+def _gaussian_matrix(n: int, sigma: float) -> np.ndarray:
+    """(n, n) 1-D Gaussian blur to 3 sigma, taps off the ends dropped: the blur written out."""
+    radius = int(np.ceil(3 * sigma))
+    taps = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    taps /= taps.sum()
+    offset = np.arange(n)[None, :] - np.arange(n)[:, None]
+    return np.where(np.abs(offset) <= radius, taps[np.clip(offset + radius, 0, 2 * radius)], 0.0)
+
+
 def test_factored_blur_equals_the_explicit_matrix():
     """The blur and gain stay factors of the operator; they must equal the multiplied-out matrix."""
     import scipy.sparse as sp
@@ -44,12 +63,35 @@ def test_factored_blur_equals_the_explicit_matrix():
     shape = (20, 26)
     gain = np.random.default_rng(4).uniform(0.8, 1.2, shape).astype(np.float32)
     A = SensorGridOperator(mask, T, MISMATCH, shape, gain=gain)
-    b_rows, b_cols = A.blur
-    explicit = sp.diags(gain.ravel()) @ sp.kron(b_rows, b_cols) @ A.sampling
+    blur = sp.kron(_gaussian_matrix(shape[0], MISMATCH.psf_sigma_px), _gaussian_matrix(shape[1], MISMATCH.psf_sigma_px))
+    explicit = sp.diags(gain.ravel()) @ blur @ A.sampling
     x = np.random.default_rng(5).random(A.video_shape).astype(np.float32)
     np.testing.assert_allclose(A.forward(x).ravel(), explicit @ x.ravel(), rtol=1e-5, atol=1e-6)
-    # Each row of the 1-D blur sums to 1 away from the edges (light is only lost off the sensor).
-    np.testing.assert_allclose(b_rows[5:-5].sum(1), 1.0, rtol=1e-5)
+
+
+def test_field_dependent_blur_has_each_pixels_sigma():
+    """A point's image has, at every pixel away from the edges, the variance of that pixel's
+    interpolated sigma; corner regions keep their grid value, and the blur conserves light."""
+    geometry = dataclasses.replace(FIELD_BLUR, psf_sigma_field_px=((0.6, 2.0), (1.2, 3.0)))
+    shape = (60, 80)
+    sigma = sigma_map(geometry, shape)
+    assert sigma[0, 0] == pytest.approx(0.6) and sigma[-1, -1] == pytest.approx(3.0)
+    assert sigma[30, 40] == pytest.approx(np.mean([0.6, 2.0, 1.2, 3.0]), rel=0.05)
+    A = SensorGridOperator(np.ones((4, 4), np.float32), 1, geometry, shape)
+    offsets = np.indices(shape)
+    for i, j in ((12, 14), (30, 40), (45, 20), (48, 66)):
+        # Row (i, j) of the blur, the weights pixel (i, j) gathers: B^T applied to a delta there.
+        delta = np.zeros(shape, np.float32)
+        delta[i, j] = 1.0
+        weights = A.blur(delta, transpose=True)
+        assert weights.sum() == pytest.approx(1.0, rel=1e-4)
+        for axis, centre in enumerate((i, j)):
+            variance = (weights * (offsets[axis] - centre) ** 2).sum()
+            assert variance == pytest.approx(sigma[i, j] ** 2, rel=0.03), (i, j, axis)
+    image = np.random.default_rng(0).random(shape).astype(np.float32)
+    other = np.random.default_rng(1).random(shape).astype(np.float32)
+    assert np.vdot(A.blur(image), other) == pytest.approx(np.vdot(image, A.blur(other, True)), rel=1e-5)
+    assert A.blur(np.ones(shape, np.float32))[20:40, 20:60] == pytest.approx(1.0, rel=1e-5)
 
 
 def test_expand_inverts_pixel_mismatch_and_blur():
@@ -85,7 +127,7 @@ def test_smoothed_flat_field_removes_capture_noise():
     errors = {}
     for sigma in (0.0, 4.0):
         cal = calibrate(capture, dmd_shape=shape, T=T, sensor_shape=sensor_shape, frame_period_s=1.0, t0_s=0.0,
-                        nominal=MISMATCH, fill_factor=0.96, config_hash="abc", distortion=False,
+                        nominal=MISMATCH, fill_factor=0.96, config_hash="abc", distortion="none",
                         flat_smoothing_px=sigma)
         model = open_response(cal.geometry, shape, sensor_shape)
         inner = model > 0.9 * model.max()
@@ -94,18 +136,13 @@ def test_smoothed_flat_field_removes_capture_noise():
     assert errors[4.0] < 0.01 < errors[0.0]
 
 
-def _synthetic_capture(truth: Geometry, shape, sensor_shape):
+def _synthetic_capture(truth: Geometry, shape, sensor_shape, samples: int = 4):
     def capture(pattern, t0, t1):
         frame = int(round(t0))
-        moved = Geometry(
-            truth.matrix,
-            tuple(np.add(truth.offset, np.multiply(truth.shear_per_frame, frame))),
-            truth.shear_per_frame,
-            truth.footprint,
-            truth.diamond,
-            psf_sigma_px=truth.psf_sigma_px,
-        )
-        return 250.0 * SensorGridOperator(pattern, 1, moved, sensor_shape).forward(np.ones((1, *shape), np.float32))
+        moved = dataclasses.replace(truth, offset=tuple(np.add(truth.offset, np.multiply(truth.shear_per_frame,
+                                                                                        frame))))
+        operator = SensorGridOperator(pattern, 1, moved, sensor_shape, supersample=samples, time_samples=samples)
+        return 250.0 * operator.forward(np.ones((1, *shape), np.float32))
 
     return capture
 
@@ -123,7 +160,7 @@ def test_calibration_recovers_geometry_and_round_trips(tmp_path):
         nominal=nominal,
         fill_factor=0.96,
         config_hash="abc",
-        distortion=False,
+        distortion="none",
     )
     true_mag = np.sqrt(abs(np.linalg.det(np.asarray(MISMATCH.matrix))))
     assert cal.magnification_px == pytest.approx(true_mag, rel=5e-3)
@@ -134,3 +171,62 @@ def test_calibration_recovers_geometry_and_round_trips(tmp_path):
     assert again.geometry == cal.geometry and again.T == T
     with pytest.raises(ParameterError, match="calibration"):
         load_calibration(path, expected_hash="another")
+
+
+def _calibrate_synthetic(truth: Geometry, shape, sensor_shape, *, T=8, samples=4, **options):
+    nominal = Geometry(((1.3, 0), (0, 1.3)), truth.offset, (0, 1.3), (0.96, 0.96), diamond=True)
+    return calibrate(_synthetic_capture(truth, shape, sensor_shape, samples), dmd_shape=shape, T=T,
+                     sensor_shape=sensor_shape, frame_period_s=1.0, t0_s=0.0, nominal=nominal, fill_factor=0.96,
+                     config_hash="abc", **options)
+
+
+def test_calibration_finds_a_polynomial_distortion_and_the_blur_across_the_field():
+    """A fifth-order distortion no radial term describes (1.4 px at the outer dots) and a blur
+    from 0.6 to 1.8 px: ``auto`` chooses a polynomial by held-out dots and places the mirrors
+    within 0.06 px RMS (the synthetic captures' own sampling leaves about that), where the
+    radial model is 0.25 px off; the blur field follows the truth's."""
+    shape, sensor_shape = (128, 128), (180, 200)
+    coef = np.zeros((len(distortion_terms(5)), 2))
+    coef[distortion_terms(5).index((5, 0)), 0] = 6.0  # row displacement ~ u^5
+    coef[distortion_terms(5).index((1, 4)), 1] = -5.0  # column displacement ~ u v^4
+    truth = dataclasses.replace(MISMATCH, centre=(90.0, 100.0), distortion_poly=tuple(map(tuple, coef)),
+                                distortion_scale_px=110.0, psf_sigma_px=1.0,
+                                psf_sigma_field_px=((0.6, 1.0, 1.4), (0.8, 1.2, 1.6), (1.0, 1.4, 1.8)))
+    cal = _calibrate_synthetic(truth, shape, sensor_shape, samples=8, dot_spacing=12)
+    assert distortion_model(cal.geometry) == "poly5"
+    m, n = np.meshgrid(np.arange(8, 121, 8.0), np.arange(8, 121, 8.0), indexing="ij")
+    moved = np.subtract(truth.dmd_to_sensor(m, n, 3.5), dataclasses.replace(truth, distortion_poly=()).dmd_to_sensor(
+        m, n, 3.5))
+    assert np.hypot(*moved).max() > 1.2
+    radial = _calibrate_synthetic(truth, shape, sensor_shape, samples=8, dot_spacing=12, distortion="radial")
+    errors = [np.sqrt(np.mean(np.sum(np.square(np.subtract(c.geometry.dmd_to_sensor(m, n, 3.5),
+                                                            truth.dmd_to_sensor(m, n, 3.5))), axis=0)))
+              for c in (cal, radial)]
+    assert errors[0] < 0.06 and errors[1] > 3 * errors[0]
+    fitted, true = (sigma_map(g, sensor_shape)[20:-20, 20:-20] for g in (cal.geometry, truth))
+    assert np.abs(fitted - true).max() < 0.25
+    assert np.corrcoef(fitted.ravel(), true.ravel())[0, 1] > 0.95
+    # The operator blurs with the field only when asked (CameraConfig.field_psf).
+    mask = np.ones(shape, np.float32)
+    assert cal.operator(mask, field_psf=True).blur.weights is not None and cal.operator(mask).blur.weights is None
+
+
+def test_no_distortion_is_chosen_where_there_is_none():
+    model, scores = choose_distortion(*_dot_pairs(MISMATCH), diamond=True)
+    assert model == "none" and set(scores) == set(DISTORTION_MODELS)
+
+
+def _dot_pairs(geometry: Geometry):
+    m, n = np.meshgrid(np.arange(4, 100, 8.0), np.arange(4, 100, 8.0), indexing="ij")
+    dots = np.stack([m.ravel(), n.ravel()], axis=1)
+    sensor = np.stack(geometry.dmd_to_sensor(dots[:, 0], dots[:, 1], 0.0), axis=1)
+    return dots, sensor + np.random.default_rng(0).normal(0, 0.02, sensor.shape)
+
+
+def test_dots_that_blur_into_each_other_are_refused():
+    """Spots of sigma 4 px, 10 px apart, fill their windows: the dots must be further apart."""
+    blurred = dataclasses.replace(MISMATCH, psf_sigma_px=4.0)
+    with pytest.raises(DotsTooClose, match="dot pattern.*windows' edges"):
+        _calibrate_synthetic(blurred, (96, 96), (140, 160), dot_spacing=8)
+    assert _calibrate_synthetic(blurred, (96, 96), (140, 160), dot_spacing=24).geometry.psf_sigma_px == (
+        pytest.approx(4.0, rel=0.1))

@@ -2,8 +2,8 @@
 
 From calibration captures taken through the same bench (a dot grid shown during the
 first and the last frame window, and a fully open DMD), estimate the geometry of
-:class:`~physics.Geometry` (magnification, rotation, offset, radial distortion, shear
-per frame, blur) and a flat field; save them in one file tied to the configuration
+:class:`~physics.Geometry` (magnification, rotation, offset, distortion, shear per
+frame, the blur across the field) and a flat field; save them in one file tied to the configuration
 hash of the bench, and build the sensor-grid operator from them.
 
 Captures come through a callable ``capture(pattern, t_start_s, t_end_s) -> image``
@@ -26,8 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
-from physics._validate import ParameterError, check_int
-from physics.sensor_grid import Geometry, SensorGridOperator, open_response
+from physics._validate import ParameterError, check_choice, check_int
+from physics.sensor_grid import (
+    Geometry,
+    SensorGridOperator,
+    distortion_design,
+    distortion_order,
+    distortion_terms,
+    open_response,
+)
 
 from .. import io
 from ..cache import artifact_cache
@@ -42,7 +49,7 @@ FILE_VERSION = 2
 """Version of the ``calibration.npz`` layout (its arrays and description)."""
 ARRAYS = ("gain", "footprint_samples", "dark_dn", "colour_response")
 
-METHOD_VERSION = 4
+METHOD_VERSION = 5
 """Version of what :func:`calibrate` computes; part of every calibration's configuration
 hash. Increase it with any change that alters its results, so that calibration files and
 cached calibrations made by the older code are refused and rebuilt, not silently reused."""
@@ -81,6 +88,9 @@ class Calibration:
         most responsive channel (:func:`channel_response`); a measurement is divided by
         it (and by ``throughput``), and ``gain`` is the flat field within each channel.
         None for a monochrome sensor.
+    dot_spacing : int or None
+        A simulated calibration's mirrors between dots (of :func:`calibration_dots`: the
+        configured spacing, or a multiple of it where the blur needed); None for a lab's.
     """
 
     geometry: Geometry
@@ -95,6 +105,7 @@ class Calibration:
     dark_dn: np.ndarray | None = None
     camera: dict | None = None
     colour_response: np.ndarray | None = None
+    dot_spacing: int | None = None
 
     @property
     def magnification_px(self) -> float:
@@ -109,14 +120,18 @@ class Calibration:
             y = y / self.colour_response
         return y.astype(np.float32)
 
-    def operator(self, mask: np.ndarray, **options) -> SensorGridOperator:
-        """The sensor-grid forward model of ``mask`` through this calibration."""
+    def operator(self, mask: np.ndarray, *, field_psf: bool = False, **options) -> SensorGridOperator:
+        """The sensor-grid forward model of ``mask`` through this calibration.
+
+        ``field_psf``: blur with the calibrated blur across the field instead of its median
+        (see ``CameraConfig.field_psf``); ``options`` go to :class:`~physics.SensorGridOperator`.
+        """
         if tuple(mask.shape) != tuple(self.dmd_shape):
             raise ParameterError("mask", mask, f"expected the calibrated DMD shape {self.dmd_shape}")
         return SensorGridOperator(
             mask,
             self.T,
-            self.geometry,
+            self.geometry if field_psf else dataclasses.replace(self.geometry, psf_sigma_field_px=()),
             self.sensor_shape,
             gain=self.gain,
             footprint_samples=self.footprint_samples,
@@ -159,14 +174,14 @@ def load_calibration(path: str | Path, *, expected_hash: str | None = None) -> C
             str(path),
             f"was made for configuration {meta['config_hash']}, not this one ({expected_hash}); recalibrate",
         )
-    geometry = Geometry(
-        **{
-            k: tuple(map(tuple, v)) if k == "matrix" else (tuple(v) if isinstance(v, list) else v)
-            for k, v in meta.pop("geometry").items()
-        }
-    )
+    geometry = Geometry(**{k: _tuples(v) for k, v in meta.pop("geometry").items()})
     meta["dmd_shape"], meta["sensor_shape"] = tuple(meta["dmd_shape"]), tuple(meta["sensor_shape"])
     return Calibration(geometry=geometry, **arrays, **meta)
+
+
+def _tuples(value):
+    """JSON lists (nested) as tuples, the form of :class:`~physics.Geometry`'s fields."""
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
 
 
 def dot_grid(shape: tuple[int, int], spacing: int, *, margin: int | None = None,
@@ -220,15 +235,19 @@ def min_gap(points: np.ndarray) -> float:
     return float(distances[:, 1].min())
 
 
-def spot_centroids(image: np.ndarray, predicted: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def spot_centroids(image: np.ndarray, predicted: np.ndarray, radius: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Intensity centroids (row, col) of spots near ``predicted`` positions (N, 2), within ``radius`` pixels.
 
-    Returns the centroids and, per spot, the intensity-weighted variance (row, col).
+    Returns the centroids; per spot, the intensity-weighted variance (row, col); and the
+    fraction of each window's light in its outermost ring of pixels (near 0 for a spot that
+    the window holds whole; a spot larger than its window, or a neighbour's light, raises it).
     """
     rows, cols = image.shape
     r = int(np.ceil(radius))
     centroids = np.full(predicted.shape, np.nan)
     variances = np.full(predicted.shape, np.nan)
+    edges = np.full(len(predicted), np.nan)
     background = float(np.median(image))
     for idx, (pi, pj) in enumerate(predicted):
         i0, j0 = int(round(pi)), int(round(pj))
@@ -243,7 +262,31 @@ def spot_centroids(image: np.ndarray, predicted: np.ndarray, radius: float) -> t
         ci, cj = (win * ii).sum() / total, (win * jj).sum() / total
         centroids[idx] = ci, cj
         variances[idx] = (win * (ii - ci) ** 2).sum() / total, (win * (jj - cj) ** 2).sum() / total
-    return centroids, variances
+        edges[idx] = 1.0 - win[1:-1, 1:-1].sum() / total
+    return centroids, variances, edges
+
+
+#: Largest 90th percentile of the dots' light in their windows' outer ring (of
+#: :func:`spot_centroids`) for which the spots count as held whole. Measured on the bench's
+#: captures: 0.015-0.03 with dots well apart; 0.10 in a 64 x 64 region whose dots 11 px
+#: apart cut their 2 px spots symmetrically (residual 0.05 px); 0.33 where 5 px blurs lay
+#: 21 px apart at 714 x 574 (residual 0.8 px, against 0.5 px with the dots twice as far).
+MAX_EDGE_FRACTION = 0.15
+
+DISTORTION_MODELS = ("none", "radial", "poly3", "poly4", "poly5")
+"""Distortion models of :func:`fit_geometry`: affine only; one radial term (``k1``); a
+polynomial of orders 2 to 3, 4 or 5 (``Geometry.distortion_poly``)."""
+
+
+def distortion_model(geometry: Geometry) -> str:
+    """The :data:`DISTORTION_MODELS` name of a geometry's distortion."""
+    if geometry.distortion_poly:
+        return f"poly{distortion_order(len(geometry.distortion_poly))}"
+    return "radial" if geometry.distortion_k1 else "none"
+
+
+class DotsTooClose(ParameterError):
+    """The calibration dots' spots do not fit their windows: the dots must be further apart."""
 
 
 def fit_geometry(
@@ -252,26 +295,33 @@ def fit_geometry(
     *,
     diamond: bool = False,
     centre: tuple[float, float] | None = None,
-    distortion: bool = True,
-):
-    """Least-squares fit of ``sensor = offset + A (m, n') [+ k1 radial]`` to matched points.
+    distortion: str = "radial",
+) -> tuple[dict, float]:
+    """Least-squares fit of ``sensor = offset + A (m, n') + distortion`` to matched points.
 
-    ``n'`` is the column with the diamond half-pixel shift applied. Returns
-    ``(matrix, offset, k1, centre, rms_residual_px)``.
+    ``n'`` is the column with the diamond half-pixel shift applied; ``distortion`` one of
+    :data:`DISTORTION_MODELS`, linearised about the affine positions and solved jointly
+    with the affine part.
+
+    Returns
+    -------
+    fields : dict
+        :class:`~physics.Geometry` arguments: ``matrix``, ``offset`` (at the points' own
+        time), ``distortion_k1``, ``centre``, ``distortion_poly``, ``distortion_scale_px``.
+    rms : float
+        RMS residual (sensor px) of the points.
     """
+    check_choice("distortion", distortion, DISTORTION_MODELS)
     ok = np.all(np.isfinite(sensor_points), axis=1)
     if ok.sum() < 6:
         raise ParameterError("calibration captures", int(ok.sum()), "too few dots were found (need >= 6)")
-    m, n = dmd_points[ok, 0], dmd_points[ok, 1]
-    if diamond:
-        n = n + 0.5 * (m % 2)
+    m, n = dmd_points[ok, 0], dmd_points[ok, 1] + (0.5 * (dmd_points[ok, 0] % 2) if diamond else 0.0)
     p = sensor_points[ok]
     c = np.asarray(centre if centre is not None else p.mean(axis=0), np.float64)
-    design = [np.ones_like(m), m, n]
-    k1 = 0.0
-    affine = np.stack(design, axis=1)
+    affine = np.stack([np.ones_like(m), m, n], axis=1)
     coef, *_ = np.linalg.lstsq(affine, p, rcond=None)
-    if distortion:
+    k1, poly, scale = 0.0, np.zeros((0, 2)), 1.0
+    if distortion == "radial":
         # Linearised radial term about c: (p_affine - c) |p_affine - c|^2 times k1, solved jointly.
         for _ in range(3):
             q = affine @ coef - c
@@ -282,14 +332,91 @@ def fit_geometry(
             sol, *_ = np.linalg.lstsq(X, p.reshape(-1), rcond=None)
             coef = np.stack([sol[0:3], sol[3:6]], axis=1)
             k1 = float(sol[6])
-    fitted = affine @ coef
-    if distortion:
-        q = fitted - c
-        fitted = c + q * (1 + k1 * (q**2).sum(axis=1, keepdims=True))
-    rms = float(np.sqrt(np.mean(((fitted - p) ** 2).sum(axis=1))))
-    offset = coef[0]
-    matrix = np.stack([coef[1], coef[2]], axis=1)  # columns: d/dm, d/dn
-    return matrix, offset, k1, c, rms
+    elif distortion.startswith("poly"):
+        order = int(distortion[4:])
+        scale = float(np.max(np.linalg.norm(p - c, axis=1)))
+        for _ in range(3):
+            q = (affine @ coef - c) / scale
+            X = np.concatenate([affine, distortion_design(q[:, 0], q[:, 1], order)], axis=1)
+            sol, *_ = np.linalg.lstsq(X, p, rcond=None)
+            coef, poly = sol[:3], sol[3:]
+    fields = {"matrix": tuple(map(tuple, np.stack([coef[1], coef[2]], axis=1).tolist())),  # columns: d/dm, d/dn
+              "offset": tuple(coef[0].tolist()), "distortion_k1": k1, "centre": tuple(c.tolist()),
+              "distortion_poly": tuple(map(tuple, poly.tolist())), "distortion_scale_px": scale}
+    fitted = np.stack(Geometry(shear_per_frame=(0.0, 0.0), diamond=diamond, **fields).dmd_to_sensor(
+        dmd_points[ok, 0], dmd_points[ok, 1], 0.0), axis=1)
+    return fields, float(np.sqrt(np.mean(((fitted - p) ** 2).sum(axis=1))))
+
+
+def choose_distortion(dmd_points: np.ndarray, sensor_points: np.ndarray, *, diamond: bool = False,
+                      folds: int = 5, seed: int = 0) -> tuple[str, dict[str, float]]:
+    """The distortion model (of :data:`DISTORTION_MODELS`) that best predicts held-out dots.
+
+    Each model is fitted ``folds`` times, each time without one of ``folds`` seeded random
+    parts of the dots, and scored by the RMS error (sensor px) on the part left out; a
+    model needs at least twice as many dots per fit as its unknowns per axis. The
+    simplest model within 2 % of the best score wins (the next order must earn its terms).
+
+    Returns
+    -------
+    model : str
+    scores : dict
+        Held-out RMS error per model tried.
+    """
+    ok = np.all(np.isfinite(sensor_points), axis=1)
+    dmd_points, sensor_points = dmd_points[ok], sensor_points[ok]
+    part = np.random.default_rng(seed).permutation(len(dmd_points)) % folds
+    centre = tuple(sensor_points.mean(axis=0)) if len(sensor_points) else None
+    unknowns = {"none": 3, "radial": 4, **{f"poly{k}": 3 + len(distortion_terms(k)) for k in (3, 4, 5)}}
+    scores = {}
+    for model in DISTORTION_MODELS:
+        if (folds - 1) / folds * len(dmd_points) < 2 * unknowns[model]:
+            break
+        errors = []
+        for k in range(folds):
+            fields, _ = fit_geometry(dmd_points[part != k], sensor_points[part != k], diamond=diamond, centre=centre,
+                                     distortion=model)
+            held = part == k
+            predicted = np.stack(Geometry(shear_per_frame=(0.0, 0.0), diamond=diamond, **fields).dmd_to_sensor(
+                dmd_points[held, 0], dmd_points[held, 1], 0.0), axis=1)
+            errors.append(((predicted - sensor_points[held]) ** 2).sum(axis=1))
+        scores[model] = float(np.sqrt(np.mean(np.concatenate(errors))))
+    if not scores:
+        return "none", scores
+    best = min(scores.values())
+    return next(model for model, score in scores.items() if score <= 1.02 * best), scores
+
+
+def psf_field(points: np.ndarray, sigma: np.ndarray, sensor_shape: tuple[int, int], *, grid: int = 5,
+              min_dots: int = 3) -> tuple[tuple[float, ...], ...]:
+    """The blur across the field, as ``Geometry.psf_sigma_field_px``: the median of the dots'
+    sigma (sensor px) in each of ``grid`` x ``grid`` equal regions of the sensor.
+
+    Fewer regions where there are fewer than ``min_dots`` dots per region on average; a
+    region with fewer than ``min_dots`` (beyond the lit area, say) takes the value of the
+    nearest region that has them.
+    """
+    ok = np.all(np.isfinite(points), axis=1) & np.isfinite(sigma)
+    points, sigma = points[ok], sigma[ok]
+    if len(sigma) == 0:
+        return ((0.0,),)
+    grid = max(1, min(grid, int(np.sqrt(len(points) / min_dots))))
+    rows, cols = sensor_shape
+    gi = np.clip((points[:, 0] * grid / rows).astype(int), 0, grid - 1)
+    gj = np.clip((points[:, 1] * grid / cols).astype(int), 0, grid - 1)
+    field = np.full((grid, grid), np.nan)
+    for i in range(grid):
+        for j in range(grid):
+            region = sigma[(gi == i) & (gj == j)]
+            if len(region) >= min_dots:
+                field[i, j] = np.median(region)
+    filled = np.argwhere(np.isfinite(field))
+    if len(filled) == 0:
+        return ((float(np.median(sigma)),),)
+    for i, j in np.argwhere(~np.isfinite(field)):
+        nearest = filled[np.argmin(((filled - (i, j)) ** 2).sum(axis=1))]
+        field[i, j] = field[tuple(nearest)]
+    return tuple(map(tuple, field.tolist()))
 
 
 def calibrate(
@@ -305,11 +432,12 @@ def calibrate(
     config_hash: str,
     dot_spacing: int = 16,
     dot_pattern: np.ndarray | None = None,
-    distortion: bool = True,
+    distortion: str = "auto",
     footprint_samples: np.ndarray | None = None,
     flat_smoothing_px: float = 4.0,
     refinements: int = 2,
     channels: np.ndarray | None = None,
+    max_edge_fraction: float | None = MAX_EDGE_FRACTION,
 ) -> Calibration:
     """Estimate the sensor <-> DMD geometry and the flat field from captures.
 
@@ -333,8 +461,9 @@ def calibrate(
     dot_pattern : (H, W) array, optional
         The dot pattern to show instead of the :func:`dot_grid` (a lab's own): its open
         pixels are the dots, isolated single mirrors.
-    distortion : bool
-        Fit a radial distortion term.
+    distortion : str
+        The distortion model, one of :data:`DISTORTION_MODELS`, or ``"auto"``: the one that
+        predicts held-out dots best (:func:`choose_distortion`).
     footprint_samples : (K, 2) array, optional
         One mirror's reflecting area, from the DMD specification (kept in the result).
     flat_smoothing_px : float
@@ -351,6 +480,9 @@ def calibrate(
         each channel's response (:func:`channel_response`) before their centroids are
         taken, and the flat field is smoothed within each channel, so the gain keeps the
         colour filters' response. None: one channel.
+    max_edge_fraction : float or None
+        :class:`DotsTooClose` is raised when the 90th percentile of the dots' light in
+        their windows' outer ring exceeds it (:data:`MAX_EDGE_FRACTION`); None: not checked.
 
     Returns
     -------
@@ -380,35 +512,34 @@ def calibrate(
     # one side and pulls the centroid towards the prediction. Centred again on the fit, the
     # design values (off by 0.3 % in magnification: 1.6 px at the 714 x 574 edge) no longer
     # bias the result.
-    guess = nominal
+    guess, model = nominal, distortion
     for _ in range(1 + refinements):
-        first, variances = centroids_at(0, guess)
-        matrix, offset_mid, k1, centre, rms = fit_geometry(dots, first, diamond=nominal.diamond,
-                                                           distortion=distortion)
-        last, _ = centroids_at(T - 1, guess) if T > 1 else (first, None)
+        first, variances, edges = centroids_at(0, guess)
+        if distortion == "auto":
+            model, _ = choose_distortion(dots, first, diamond=nominal.diamond)
+        fields, rms = fit_geometry(dots, first, diamond=nominal.diamond, distortion=model)
+        last = centroids_at(T - 1, guess)[0] if T > 1 else first
         both = np.all(np.isfinite(first) & np.isfinite(last), axis=1)
         shear = (np.median((last[both] - first[both]) / max(T - 1, 1), axis=0) if T > 1
                  else np.asarray(nominal.shear_per_frame))
         # A dot's centroid during frame 0 sits half a frame of sweep past the frame's start.
-        offset = offset_mid - 0.5 * shear
-        guess = Geometry(matrix=tuple(map(tuple, matrix.tolist())), offset=tuple(offset.tolist()),
-                         shear_per_frame=tuple(np.asarray(shear, float).tolist()), diamond=nominal.diamond,
-                         distortion_k1=k1, centre=tuple(centre.tolist()))
+        fields["offset"] = tuple((np.asarray(fields["offset"]) - 0.5 * shear).tolist())
+        guess = Geometry(shear_per_frame=tuple(np.asarray(shear, float).tolist()), diamond=nominal.diamond, **fields)
+    edge = float(np.nanpercentile(edges, 90))
+    if max_edge_fraction is not None and edge > max_edge_fraction:
+        # A spot cut by its window (or with a neighbour's light in it) has its centroid and
+        # blur wrong; with 5 px blurs 21 px apart the residual was 0.8 px instead of 0.5.
+        raise DotsTooClose("dot pattern", f"dots {min_gap(dots @ np.asarray(fields['matrix']).T):.0f} sensor px "
+                           f"apart with {edge:.0%} of their windows' light at the windows' edges",
+                           f"at most {MAX_EDGE_FRACTION:.0%}: dots further apart for this blur")
 
-    # Blur: spot variance = footprint box + in-frame sweep box + pixel box + PSF.
-    var = np.nanmedian(variances, axis=0)
-    psf_sigma = float(np.sqrt(max(np.min(var - box_variance(matrix, fill_factor, shear)), 0.0)))
-
-    geometry = Geometry(
-        matrix=tuple(map(tuple, matrix.tolist())),
-        offset=tuple(offset.tolist()),
-        shear_per_frame=tuple(np.asarray(shear, float).tolist()),
-        footprint=(fill_factor, fill_factor),
-        diamond=nominal.diamond,
-        distortion_k1=k1,
-        centre=tuple(centre.tolist()),
-        psf_sigma_px=psf_sigma,
-    )
+    # Blur: spot variance = footprint box + in-frame sweep box + pixel box + PSF, per dot.
+    matrix = np.asarray(fields["matrix"])
+    blur = variances - box_variance(matrix, fill_factor, shear)
+    psf_sigma = float(np.sqrt(max(np.min(np.nanmedian(blur, axis=0)), 0.0)))
+    dot_sigma = np.sqrt(np.clip(np.min(blur, axis=1), 0.0, None))
+    geometry = dataclasses.replace(guess, footprint=(fill_factor, fill_factor), psf_sigma_px=psf_sigma,
+                                   psf_sigma_field_px=psf_field(first, dot_sigma, sensor_shape))
 
     model = open_response(geometry, dmd_shape, sensor_shape, footprint_samples=footprint_samples)
     # Pixels the open DMD barely reaches keep their channel's response (their ratio is noise;
@@ -491,13 +622,14 @@ def calibration_key(setup: BenchSetup) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def calibration_dots(setup: BenchSetup) -> np.ndarray:
-    """The dot pattern of a setup's calibration: a :func:`dot_grid` every ``camera.dot_spacing``
-    mirrors (fewer in small regions, which still get a 4 x 4 grid), its rows as far apart on
-    the DMD as its columns (more rows apart where rows are closer than the pitch)."""
+def calibration_dots(setup: BenchSetup, spacing: int | None = None) -> np.ndarray:
+    """The dot pattern of a setup's calibration: a :func:`dot_grid` every ``spacing`` mirrors
+    (default ``camera.dot_spacing``; fewer in small regions, which still get a 4 x 4 grid), its
+    rows as far apart on the DMD as its columns (more rows apart where rows are closer than
+    the pitch)."""
     dmd = setup.bench.dmd
     rows, cols = dmd.shape
-    spacing = min(setup.camera.dot_spacing, max(4, min(rows, cols) // 4))
+    spacing = min(setup.camera.dot_spacing if spacing is None else spacing, max(4, min(rows, cols) // 4))
     row_spacing = min(max(spacing, round(spacing / dmd.row_spacing)), max(4, rows // 4))
     return dot_grid((rows, cols), spacing, row_spacing=row_spacing)[0]
 
@@ -515,33 +647,53 @@ def capture_budget(camera: BenchCamera, pattern: np.ndarray) -> float | None:
     return max(1, budget // 4) if flat else None
 
 
-def calibrate_camera(camera: BenchCamera, setup_hash: str) -> Calibration:
-    """Simulated lab calibration through the same renderer (noise-free captures)."""
+def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Calibration:
+    """Simulated lab calibration through the same renderer (noise-free captures).
+
+    Starts from ``camera.dot_spacing`` and, like a lab whose dots blur into each other,
+    shows dots twice as far apart while their spots do not fit their windows
+    (:class:`DotsTooClose`) and the region has room for them (a small region keeps its
+    4 x 4 dots, windows cut or not); each capture is rendered once.
+    """
     setup = camera.setup
-    step = [0]
+    rendered = {}
 
     def capture(pattern, t0, t1):
-        step[0] += 1
-        # In the LED's configured radiometry, not a shot's signal-level scale: one
-        # calibration then serves every shot of this configuration, whatever its scene.
-        return camera.exposure_image(pattern, t0, t1, seed=7_000_001 + step[0],
-                                     budget=capture_budget(camera, pattern))
+        key = (hashlib.sha256(pattern.tobytes()).hexdigest(), t0, t1)
+        if key not in rendered:
+            # In the LED's configured radiometry, not a shot's signal-level scale: one
+            # calibration then serves every shot of this configuration, whatever its scene.
+            rendered[key] = camera.exposure_image(pattern, t0, t1, seed=7_000_001 + len(rendered),
+                                                  budget=capture_budget(camera, pattern))
+        return rendered[key]
 
     rows, cols = setup.bench.dmd.shape
-    return calibrate(
-        capture,
-        dmd_shape=(rows, cols),
-        T=setup.exposure.n_frames,
-        sensor_shape=setup.bench.roi_shape,
-        frame_period_s=setup.exposure.frame_period_s,
-        t0_s=0.0,
-        nominal=nominal_geometry(setup),
-        fill_factor=math.sqrt(setup.bench.dmd.fill_factor),
-        config_hash=setup_hash,
-        dot_pattern=calibration_dots(setup),
-        footprint_samples=footprint_samples(setup.bench.dmd),
-        channels=camera.channels,
-    )
+    spacing, check = setup.camera.dot_spacing, MAX_EDGE_FRACTION
+    while True:
+        try:
+            calibration = calibrate(
+                capture,
+                dmd_shape=(rows, cols),
+                T=setup.exposure.n_frames,
+                sensor_shape=setup.bench.roi_shape,
+                frame_period_s=setup.exposure.frame_period_s,
+                t0_s=0.0,
+                nominal=nominal_geometry(setup),
+                fill_factor=math.sqrt(setup.bench.dmd.fill_factor),
+                config_hash=setup_hash,
+                dot_pattern=calibration_dots(setup, spacing),
+                footprint_samples=footprint_samples(setup.bench.dmd),
+                channels=camera.channels,
+                max_edge_fraction=check,
+            )
+            return dataclasses.replace(calibration, dot_spacing=spacing)
+        except DotsTooClose as err:
+            if calibration_dots(setup, 2 * spacing).sum() == calibration_dots(setup, spacing).sum():
+                log(f"calibration: {err}; no room for dots further apart in this region: kept")
+                check = None
+            else:
+                log(f"calibration: {err}; dots {2 * spacing} mirrors apart instead of {spacing}")
+                spacing *= 2
 
 
 def calibration_for(camera: BenchCamera, *, log=print) -> Calibration:
@@ -558,7 +710,7 @@ def calibration_for(camera: BenchCamera, *, log=print) -> Calibration:
             return calibration
         except ParameterError as err:
             log(f"calibration file not reused: {err}")
-    calibration = artifact_cache(key, lambda: calibrate_camera(camera, key), name="calibration")
+    calibration = artifact_cache(key, lambda: calibrate_camera(camera, key, log=log), name="calibration")
     if path is not None:
         save_calibration(path, calibration)
     return calibration

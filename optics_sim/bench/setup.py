@@ -70,7 +70,14 @@ class CameraConfig:
         Reuse this calibration when its configuration hash matches; otherwise
         calibrate and write it there. Empty: calibrate every run.
     dot_spacing : int
-        DMD pixels between calibration dots.
+        DMD pixels between calibration dots (doubled while the spots do not fit their
+        windows, :class:`~optics_sim.bench.calibration.DotsTooClose`).
+    field_psf : bool
+        The operator blurs with the calibrated blur across the field
+        (``Geometry.psf_sigma_field_px``) instead of its median (``psf_sigma_px``). Off by
+        default: at 714 x 574, where the blur runs from 3.5 px to 6.7 px, it cost NNI 0.33 dB
+        and GAP-TV 0.10 dB and doubled their time (noise, not the blur's model, dominates
+        the measurement's misfit; docs/benchmarks.md).
     """
 
     quality: Literal["draft", "default", "high"] = "default"
@@ -79,6 +86,7 @@ class CameraConfig:
     margin_px: int = 6
     calibration_file: str = ""
     dot_spacing: int = 16
+    field_psf: bool = False
 
     def __post_init__(self):
         check_choice("camera.quality", self.quality, tuple(QUALITIES))
@@ -88,10 +96,11 @@ class CameraConfig:
         check_int("camera.dot_spacing", self.dot_spacing, low=4)
 
     @property
-    def operator_density(self) -> dict:
-        """``supersample`` and ``time_samples`` of the sensor-grid operator at this quality."""
+    def operator_options(self) -> dict:
+        """Options of :meth:`~optics_sim.bench.calibration.Calibration.operator`: ``supersample``
+        and ``time_samples`` at this quality, ``field_psf``."""
         q = QUALITIES[self.quality]
-        return {"supersample": q["supersample"], "time_samples": q["time_samples"]}
+        return {"supersample": q["supersample"], "time_samples": q["time_samples"], "field_psf": self.field_psf}
 
 
 @dataclass(frozen=True)

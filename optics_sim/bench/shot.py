@@ -114,7 +114,7 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
     )
 
     tic = time.perf_counter()
-    operator = calibration.operator(mask, **setup.camera.operator_density)
+    operator = calibration.operator(mask, **setup.camera.operator_options)
     seconds["operator"] = time.perf_counter() - tic
     measurement = calibration.to_scene_units(linear_e, scale=led_scale)
     return BenchShot(measurement, operator, frame, result, calibration, setup, led_scale, seconds)

@@ -35,7 +35,7 @@ def lab_config_hash(manifest: LabManifest) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distortion: bool = True) -> Calibration:
+def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distortion: str = "auto") -> Calibration:
     """Calibrate a bench from the files of a lab folder.
 
     Parameters

@@ -69,7 +69,7 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
     zeros = np.zeros(shot.frame.dn.shape)
     _write_tiff_stack(folder / "dark" / "dark.tif", np.stack([raw(zeros) for _ in range(dark_frames)]))
 
-    dots = calibration_dots(setup)
+    dots = calibration_dots(setup, shot.calibration.dot_spacing)
     patterns = {"open": np.ones(dmd_shape, np.float32), "dots": dots}
     for name, pattern in {**patterns, "mask": mask}.items():
         io.write_png(folder / "patterns" / f"{name}.png", (pattern > 0).astype(np.uint8) * 255)

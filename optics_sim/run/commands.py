@@ -121,6 +121,7 @@ def reconstruct_command(
     truth: Path | None = None,
     calibration: Path | None = None,
     dark: list[Path] | None = None,
+    field_psf: bool = False,
     overwrite: bool = False,
     log=print,
 ) -> dict:
@@ -130,7 +131,8 @@ def reconstruct_command(
     (``optics-sim calibrate``): ``measurement`` is the raw camera frame, dark-corrected
     (the calibration's dark frames, or ``dark``), scaled by the calibrated throughput and
     explained by the calibrated sensor-grid operator; T, the mask and the LED power
-    recorded for it in its folder's ``lab.toml`` are used, and contradictions refused.
+    recorded for it in its folder's ``lab.toml`` are used, and contradictions refused;
+    ``field_psf`` blurs with the calibrated blur across the field (``CameraConfig.field_psf``).
     """
     import reconstruct
 
@@ -147,10 +149,12 @@ def reconstruct_command(
         cal = load_calibration(calibration)
         T, power = check_shot(measurement, mask, cal, T)
         y = lab_measurement(measurement, cal, dark=dark, led_relative_power=power)
-        operator = cal.operator(mask, **CameraConfig().operator_density)
+        operator = cal.operator(mask, **{**CameraConfig().operator_options, "field_psf": field_psf})
     else:
         if dark:
             raise ParameterError("dark", [str(d) for d in dark], "only with a calibration (--calibration)")
+        if field_psf:
+            raise ParameterError("field_psf", True, "only with a calibration (--calibration)")
         y = load_measurement(measurement)
         if y.shape[0] != H or y.shape[1] < W:
             raise ParameterError("mask", str(mask_path), f"shape {mask.shape} does not match the measurement "
