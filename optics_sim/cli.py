@@ -61,7 +61,8 @@ def _add_presets(p: argparse.ArgumentParser) -> None:
     p.add_argument("--camera", choices=tuple(SENSOR_PRESETS),
                    help="sensor preset (default cmv4000-mono; cmv4000-colour: the paper's Bayer camera)")
     p.add_argument("--dmd", choices=tuple(DMD_PRESETS),
-                   help="DMD preset (default: a 10.8 um diamond lattice; dlp4500: the native DLP4500 array)")
+                   help="DMD preset (default: a 10.8 um diamond lattice; dlp4500: the native DLP4500 array; "
+                        "dlp4500-square: its square-pixel mode, mirror pairs as 10.8 um pixels)")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -150,6 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("calibrate", help="calibrate a bench from a lab folder's files (see docs/lab.md)")
     p.add_argument("lab", type=Path, help="lab folder with a lab.toml (e.g. written by run --export-lab)")
+    p.add_argument("--distortion", default="auto",
+                   help="distortion model: none, radial, poly3, poly4, poly5 or auto (default: the one that "
+                        "predicts held-out dots best)")
     _add_out(p)
 
     p = sub.add_parser("reconstruct", help="reconstruct a saved measurement or, with --calibration, a raw frame")
@@ -288,7 +292,7 @@ def _reconstruct(args) -> None:
 def _calibrate(args) -> None:
     from .run.commands import calibrate_command
 
-    calibrate_command(args.lab, args.out, overwrite=args.overwrite)
+    calibrate_command(args.lab, args.out, distortion=args.distortion, overwrite=args.overwrite)
 
 
 def _data(args) -> None:

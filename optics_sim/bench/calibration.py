@@ -488,6 +488,7 @@ def calibrate(
     -------
     Calibration
     """
+    check_choice("distortion", distortion, ("auto", *DISTORTION_MODELS))
     if dot_pattern is None:
         pattern, dots = dot_grid(dmd_shape, dot_spacing)
     else:

@@ -153,7 +153,7 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
     """
     H, W = shape
     bench, camera, sensor = setup.bench, setup.camera, setup.sensor
-    if setup.render.engine == "mitsuba" and bench.dmd.row_spacing != 1.0:
+    if setup.render.engine == "mitsuba" and bench.dmd.native().row_spacing != 1.0:
         raise ParameterError("render.engine", setup.render.engine, "the forward engines ('mitsuba_forward', "
                              "'light_trace') for rows other than a pitch apart (bench.dmd.row_spacing): the "
                              "backward render's mirror texture tiles whole pitches")
@@ -193,7 +193,7 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
                             "the exposure (exposure.exposure_start_s, exposure_end_s, mask.T)", rel=1e-9),
         span_rad=_derived("bench.galvo.span_rad", bench.galvo.span_rad, speed * exposure.exposure_s, sweep, rel=1e-9),
     )
-    diamond = 0.5 if bench.dmd.layout == "diamond" else 0.0
+    diamond = 0.5 if bench.dmd.native().layout == "diamond" else 0.0
     rows = math.ceil(H * scale * bench.dmd.row_spacing) + 2 * camera.margin_px
     streak = (W + diamond) * scale + (
         exposure.exposure_s / exposure.frame_period_s

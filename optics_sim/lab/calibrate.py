@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from physics import Geometry
-from physics._validate import ParameterError
+from physics._validate import ParameterError, check_choice
 
-from ..bench.calibration import METHOD_VERSION, Calibration, calibrate
+from ..bench.calibration import DISTORTION_MODELS, METHOD_VERSION, Calibration, calibrate
 from ..config import to_dict
 from ..optics.dmd import footprint_samples
 from .files import mask_identity, mean_frame, read_pattern
@@ -52,6 +52,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         With ``dark_dn`` (the mean dark frame) and ``camera``; ``T`` is the last dots
         capture's frame + 1; ``throughput`` is in DN per unit scene value.
     """
+    check_choice("distortion", distortion, ("auto", *DISTORTION_MODELS))
     folder = Path(folder)
     manifest = read_manifest(folder)
     camera, dmd = manifest.camera, manifest.dmd

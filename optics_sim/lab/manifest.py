@@ -71,9 +71,10 @@ class LabDMD:
     Attributes
     ----------
     rows, cols : int
-        The DMD region that patterns cover (mirrors).
-    layout : {'square', 'diamond'}
-        Mirror lattice (diamond: odd rows shifted by half a pitch).
+        The DMD region that patterns cover (pixels: mirrors, or mirror pairs when paired).
+    layout : {'square', 'diamond', 'paired'}
+        Pixel lattice (diamond: odd rows shifted by half a pitch; paired: the DLP4500's
+        square-pixel mode, see :class:`~optics_sim.optics.dmd.DMDConfig`).
     pitch_um : float
         Mirror pitch (um).
     fill_factor : float

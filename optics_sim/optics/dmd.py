@@ -7,12 +7,18 @@ diamond layout odd rows are displaced by half a pitch along +x. ``pitch_um`` is 
 centre spacing along a row; rows are ``row_spacing`` pitches apart (1 unless set). The
 DLP4500 (:data:`DMD_PRESETS`) addresses its 7.6 um mirrors, turned by 45 degrees, on
 rows 5.4 um apart with a 10.8 um pitch along a row (7.6 * sqrt 2 = 10.8): its native
-diamond array. The default region (rows a whole pitch apart, the odd ones shifted by
-half a pitch) is a diamond lattice of 10.8 um cells, not the DLP4500's addressing.
+diamond array. Its square-pixel mode (``dlp4500-square``, layout ``paired``) addresses a
+square grid of 10.8 um pixels, each the two mirrors of two neighbouring native rows:
+pattern pixel ``(m, n)`` drives native mirrors ``(2m, n)`` and ``(2m + 1, n)``
+(:meth:`DMDConfig.native`, :meth:`DMDConfig.to_native`); the pixel's centre is its two
+mirrors' centroid, a quarter pitch right of the even mirror. The default region (rows a
+whole pitch apart, the odd ones shifted by half a pitch) is a diamond lattice of 10.8 um
+cells, not the DLP4500's addressing.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -32,10 +38,13 @@ class DMDConfig:
     ----------
     pitch_um : float
         Pixel centre spacing along a row (um).
-    layout : {'square', 'diamond'}
-        Square grid, or the DLP4500's diamond grid (odd rows shifted by half a pitch).
+    layout : {'square', 'diamond', 'paired'}
+        Square grid, the DLP4500's diamond grid (odd rows shifted by half a pitch), or
+        a square grid of pixels that are each two mirrors of a native diamond array with
+        rows half a pitch apart (the DLP4500's square-pixel mode; :meth:`native`).
     fill_factor : float
-        Reflecting fraction of a pixel's area, in (0, 1].
+        Reflecting fraction of a pixel's area, in (0, 1] (of a paired pixel: its two
+        mirrors' area over pitch^2, the native array's fill).
     tilt_deg : float
         Micromirror tilt of the "on" state (degrees).
     row_spacing : float
@@ -58,7 +67,7 @@ class DMDConfig:
     """
 
     pitch_um: float = 10.8
-    layout: Literal["square", "diamond"] = "diamond"
+    layout: Literal["square", "diamond", "paired"] = "diamond"
     fill_factor: float = 0.92
     tilt_deg: float = 12.0
     rows: int | None = None
@@ -69,10 +78,10 @@ class DMDConfig:
 
     def __post_init__(self):
         check_positive("dmd.pitch_um", self.pitch_um)
-        if self.layout == "square" and self.row_spacing != 1.0:
-            raise ParameterError("dmd.row_spacing", self.row_spacing, "1 for the square layout (square mirrors)")
+        check_choice("dmd.layout", self.layout, ("square", "diamond", "paired"))
+        if self.layout != "diamond" and self.row_spacing != 1.0:
+            raise ParameterError("dmd.row_spacing", self.row_spacing, f"1 for the {self.layout} layout (square pixels)")
         check_range("dmd.row_spacing", self.row_spacing, 0.5, 1.0)
-        check_choice("dmd.layout", self.layout, ("square", "diamond"))
         check_range("dmd.fill_factor", self.fill_factor, 1e-6, 1.0)
         check_range("dmd.tilt_deg", self.tilt_deg, -45.0, 45.0)
         for name in ("rows", "cols"):
@@ -100,9 +109,24 @@ class DMDConfig:
     @property
     def half_extent_mm(self) -> tuple[float, float]:
         """Half width and half height (x, y) of the pattern region (mm), pixel edges included."""
+        if self.layout == "paired":
+            return self.native().half_extent_mm
         rows, cols = self.shape
         shift = 0.5 if self.layout == "diamond" and rows > 1 else 0.0
         return (0.5 * (cols + shift) * self.pitch_mm, 0.5 * rows * self.row_pitch_mm)
+
+    def native(self) -> DMDConfig:
+        """The mirror array itself: this DMD, or for the paired layout the diamond array of
+        twice the rows, half a pitch apart, whose mirror pairs are its pixels."""
+        if self.layout != "paired":
+            return self
+        rows = None if self.rows is None else 2 * self.rows
+        return dataclasses.replace(self, layout="diamond", row_spacing=0.5, rows=rows)
+
+    def to_native(self, pattern: np.ndarray) -> np.ndarray:
+        """A pattern (..., rows, cols) as the native mirrors show it (:meth:`native`): each
+        row twice for the paired layout, else itself."""
+        return np.repeat(pattern, 2, axis=-2) if self.layout == "paired" else pattern
 
     def pixel_centres_mm(self) -> tuple[np.ndarray, np.ndarray]:
         """Centres of all pattern pixels in the DMD frame.
@@ -117,6 +141,8 @@ class DMDConfig:
         x = (n - (cols - 1) / 2) * self.pitch_mm
         if self.layout == "diamond":
             x = x + 0.5 * self.pitch_mm * (m % 2)
+        elif self.layout == "paired":
+            x = x + 0.25 * self.pitch_mm
         y = ((rows - 1) / 2 - m) * self.row_pitch_mm
         return x, y
 
@@ -139,6 +165,8 @@ class DMDConfig:
         -------
         (4, 2) ndarray
         """
+        if self.layout == "paired":
+            raise ParameterError("dmd.layout", self.layout, "a mirror array: use DMDConfig.native() for its mirrors")
         half = 0.5 * math.sqrt(self.pitch_mm * self.row_pitch_mm * self.fill_factor)
         square = np.array([[half, half], [-half, half], [-half, -half], [half, -half]])
         if self.layout == "square":
@@ -153,6 +181,9 @@ DMD_PRESETS = {
     # 0.6 um (assumed: the datasheet gives the pitch only): 7.0 um mirrors, fill 0.840.
     "dlp4500": {"pitch_um": 10.8, "row_spacing": 0.5, "layout": "diamond",
                 "fill_factor": round((7.6 - 0.6) ** 2 / (10.8 * 5.4), 4), "tilt_deg": 12.0},
+    # Its square-pixel mode: 10.8 um pixels of two mirrors each (570 x 912 on the whole array).
+    "dlp4500-square": {"pitch_um": 10.8, "layout": "paired", "fill_factor": round((7.6 - 0.6) ** 2 / (10.8 * 5.4), 4),
+                       "tilt_deg": 12.0},
     # TI DLP7000: 13.68 um square mirrors, 12 degrees; the same assumed 0.6 um gap.
     "dlp7000": {"pitch_um": 13.68, "layout": "square", "fill_factor": round((13.68 - 0.6) ** 2 / 13.68**2, 4),
                 "tilt_deg": 12.0},
@@ -174,11 +205,19 @@ def footprint_samples(dmd: DMDConfig, per_pitch: int = 6) -> np.ndarray:
     neighbour's (the diamond outlines reach past their cell). Each point stands for an
     equal share of the mirror's light; used by the sensor-grid forward model.
 
+    A paired pixel's points are its two native mirrors' (half as many rows of each per
+    pitch), about their centroid.
+
     Returns
     -------
     (K, 2) ndarray
         Offsets (row, col); rows grow downwards (-y), columns along +x.
     """
+    if dmd.layout == "paired":
+        # Native row units are half a pixel; the even mirror sits a quarter pixel up and left
+        # of the pair's centroid, the odd one a quarter down and right.
+        mirror = footprint_samples(dmd.native(), per_pitch) * (0.5, 1.0)
+        return np.concatenate([mirror - 0.25, mirror + 0.25])
     per_pitch = int(per_pitch)
     grid = (np.arange(-per_pitch, per_pitch) + 0.5) / per_pitch
     dy, dx = np.meshgrid(-grid, grid, indexing="ij")

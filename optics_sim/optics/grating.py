@@ -48,7 +48,9 @@ class GratingOrders:
 
 
 def lattice_vectors_mm(dmd: DMDConfig) -> np.ndarray:
-    """The mirror lattice's primitive vectors ``a1, a2`` (rows of a (2, 2) array, mm, x right, y up)."""
+    """The mirror lattice's primitive vectors ``a1, a2`` (rows of a (2, 2) array, mm, x right, y up);
+    of the native array for paired pixels (the grating is the mirrors', however they are addressed)."""
+    dmd = dmd.native()
     p = dmd.pitch_mm
     shift = 0.5 * p if dmd.layout == "diamond" else 0.0
     return np.array([[p, 0.0], [shift, -dmd.row_pitch_mm]])
@@ -64,8 +66,9 @@ def mirror_polygon_mm(dmd: DMDConfig) -> np.ndarray:
 
     :meth:`DMDConfig.mirror_outline_mm`, clipped where it would reach past the cell to a
     neighbour's centre (the diamond outlines do; the same clipping as
-    :func:`~optics_sim.optics.dmd.footprint_samples`).
+    :func:`~optics_sim.optics.dmd.footprint_samples`); of the native array for paired pixels.
     """
+    dmd = dmd.native()
     polygon = dmd.mirror_outline_mm()
     a1, a2 = lattice_vectors_mm(dmd)
     for i, j in ((1, 0), (0, 1), (1, 1), (1, -1)):
@@ -217,7 +220,7 @@ def dmd_report(dmd: DMDConfig, wavelength_nm: float, incidents: np.ndarray, azim
     share = pupil_fraction(dmd, wavelength_nm, incidents, azimuth_rad, acceptance_slope)
     return {
         "layout": dmd.layout,
-        "mirror_side_um": float(np.linalg.norm(dmd.mirror_outline_mm()[1] - dmd.mirror_outline_mm()[0])) * 1e3,
+        "mirror_side_um": float(np.linalg.norm(np.diff(dmd.native().mirror_outline_mm()[:2], axis=0))) * 1e3,
         "column_spacing_um": float(np.hypot(*a1)) * 1e3,
         "row_spacing_um": abs(float(a2[1])) * 1e3,
         "row_shift_um": float(a2[0]) * 1e3,

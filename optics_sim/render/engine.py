@@ -23,6 +23,7 @@ Time base: step times are passed unchanged to the galvo drive
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -126,10 +127,35 @@ class EngineBase:
 
 def make_engine(bench: BenchConfig, cfg: RenderConfig, *, tracer=None, angle_at: Callable | None = None,
                 qe=None) -> RenderEngine:
-    """The engine ``cfg.engine`` names, loaded for ``bench`` (arguments as :class:`EngineBase`)."""
+    """The engine ``cfg.engine`` names, loaded for ``bench`` (arguments as :class:`EngineBase`).
+
+    A DMD of paired pixels (the DLP4500's square-pixel mode) is rendered as its native
+    mirror array (:meth:`~optics_sim.optics.dmd.DMDConfig.native`), behind
+    :class:`PairedPixels`.
+    """
     module, _, name = ENGINES[cfg.engine].partition(":")
     engine = getattr(importlib.import_module(module), name)
-    return engine(bench, cfg, tracer=tracer, angle_at=angle_at, qe=qe)
+    native = dataclasses.replace(bench, dmd=bench.dmd.native())
+    loaded = engine(native, cfg, tracer=tracer, angle_at=angle_at, qe=qe)
+    return loaded if native == bench else PairedPixels(loaded, bench)
+
+
+class PairedPixels:
+    """An engine for a DMD of paired pixels: patterns of its pixels, rendered by ``engine`` on
+    the native mirror array (each pattern row shown by two mirror rows)."""
+
+    def __init__(self, engine: RenderEngine, bench: BenchConfig):
+        self.engine, self.bench = engine, bench
+
+    def __getattr__(self, name):
+        return getattr(self.engine, name)
+
+    def render(self, pattern: np.ndarray, t_start_s: float, t_end_s: float, *, seed: int = 0,
+               budget: float | None = None) -> np.ndarray:
+        """:meth:`RenderEngine.render` of a pattern of the paired pixels."""
+        dmd = self.bench.dmd
+        return self.engine.render(dmd.to_native(dmd.check_pattern(pattern)), t_start_s, t_end_s, seed=seed,
+                                  budget=budget)
 
 
 @dataclass(frozen=True)

@@ -209,7 +209,7 @@ def led_placement(bench: BenchConfig, cfg: RenderConfig) -> tuple[np.ndarray, fl
     pattern region, lands on it.
     """
     incidence = math.radians(cfg.led.incidence_deg)
-    azimuth = led_azimuth_rad(bench.dmd.layout)
+    azimuth = led_azimuth_rad(bench.dmd.native().layout)
     direction = np.array(
         [math.sin(incidence) * math.cos(azimuth), math.sin(incidence) * math.sin(azimuth), math.cos(incidence)]
     )

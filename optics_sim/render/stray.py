@@ -79,7 +79,7 @@ def stray_light(bench: BenchConfig, cfg: RenderConfig, tracer, *, points: int = 
     disc_centre = np.stack([np.asarray(ax), np.asarray(ay)], axis=1)
     radius = math.sqrt(float(area) / math.pi)
 
-    tilt, azimuth = math.radians(bench.dmd.tilt_deg), led_azimuth_rad(bench.dmd.layout)
+    tilt, azimuth = math.radians(bench.dmd.tilt_deg), led_azimuth_rad(bench.dmd.native().layout)
     tilt_dir = np.array([math.cos(azimuth), math.sin(azimuth), 0.0])
     normals = {"on": math.cos(tilt) * np.array([0, 0, 1.0]) + math.sin(tilt) * tilt_dir,
                "off": math.cos(tilt) * np.array([0, 0, 1.0]) - math.sin(tilt) * tilt_dir,

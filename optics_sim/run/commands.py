@@ -48,12 +48,13 @@ def optics_command(config: RunConfig, out_dir: Path, *, overwrite: bool = False)
         io.write_text(folder / "bench_effective.toml", dump_toml(setup.bench))
         # The DMD as a grating under the LED (5 x 5 points of its rectangle, towards the DMD centre).
         led = led_points(setup.bench, config.render, 5)
+        mirrors = setup.bench.dmd.native()
         dmd = dmd_report(setup.bench.dmd, setup.bench.design_wavelength_nm,
-                         -led / np.linalg.norm(led, axis=1, keepdims=True), led_azimuth_rad(setup.bench.dmd.layout),
+                         -led / np.linalg.norm(led, axis=1, keepdims=True), led_azimuth_rad(mirrors.layout),
                          math.tan(math.asin(summary["working_na_object"])))
-        if setup.bench.dmd.row_spacing == 1.0:
+        if mirrors.row_spacing == 1.0:
             # The backward render's mirror texture (which tiles whole pitches only).
-            dmd["coverage_rendered"] = raster_coverage(setup.bench.dmd)
+            dmd["coverage_rendered"] = raster_coverage(mirrors)
         io.write_json(folder / "dmd.json", dmd)
         psf = {k: summary[k] for k in ("central_pixel_energy", "airy_zero_um", "strehl", "wavefront_rms_waves",
                                        "working_na_image")}
@@ -197,15 +198,17 @@ def reconstruct_command(
     return summary
 
 
-def calibrate_command(lab_dir: Path, out_dir: Path, *, overwrite: bool = False, log=print) -> dict:
-    """Calibrate from a lab folder: ``calibration.npz``, ``calibration.json`` and ``calibration_report.png``."""
+def calibrate_command(lab_dir: Path, out_dir: Path, *, distortion: str = "auto", overwrite: bool = False,
+                      log=print) -> dict:
+    """Calibrate from a lab folder: ``calibration.npz``, ``calibration.json`` and ``calibration_report.png``
+    (``distortion`` as :func:`~optics_sim.bench.calibration.calibrate`'s)."""
     from ..bench.calibration import save_calibration
     from ..figures import calibration_figure
     from ..lab.calibrate import calibrate_lab
     from ..lab.report import calibration_report
 
     io.check_output_folder(out_dir, overwrite=overwrite)
-    calibration = calibrate_lab(lab_dir)
+    calibration = calibrate_lab(lab_dir, distortion=distortion)
     summary, arrays = calibration_report(lab_dir, calibration)
     with io.output_folder(out_dir, overwrite=overwrite) as folder:
         save_calibration(folder / "calibration.npz", calibration)
