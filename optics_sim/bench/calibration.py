@@ -635,17 +635,29 @@ def calibration_dots(setup: BenchSetup, spacing: int | None = None) -> np.ndarra
     return dot_grid((rows, cols), spacing, row_spacing=row_spacing)[0]
 
 
+#: Rays per mirror of a dot capture, in multiples of the engine's budget (rays-per-mirror
+#: engines): the dots are few mirrors, so their renders cost little at any budget, and a
+#: dot's centroid carries the render's Monte-Carlo noise (0.11 px per dot at 714 x 574 at
+#: the plain budget, where the 5-7 px blurs spread a dot's rays over 200 pixels).
+DOT_BUDGET_FACTOR = 16
+
+
 def capture_budget(camera: BenchCamera, pattern: np.ndarray) -> float | None:
     """The render budget of a calibration capture of ``pattern``: None (the engine's) or, for
-    the open-DMD flat of a rays-per-mirror engine, a quarter of it.
+    a rays-per-mirror engine, a quarter of it for the open-DMD flat and
+    :data:`DOT_BUDGET_FACTOR` times it for a dot pattern (at most 1 % of the mirrors lit).
 
     The flat lights every mirror, and its ratio to the model is smoothed
     (``flat_smoothing_px``), so a quarter of the budget keeps it below the noise of a
     per-pixel flat at the full budget (at 714 x 574 the flat was most of the time).
     """
     (budget_name, budget), = camera.engine.sampling.items()
-    flat = budget_name == "rays_per_mirror" and bool(np.all(pattern == 1))
-    return max(1, budget // 4) if flat else None
+    if budget_name != "rays_per_mirror":
+        return None
+    lit = float(np.mean(pattern > 0))
+    if lit == 1.0:
+        return max(1, budget // 4)
+    return budget * DOT_BUDGET_FACTOR if lit <= 0.01 else None
 
 
 def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Calibration:
