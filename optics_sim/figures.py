@@ -121,7 +121,7 @@ def calibration_figure(path: str | Path, summary: dict, arrays: dict) -> Path:
     axes[1, 1].set_xticks([])
     axes[1, 1].set_yticks([])
     axes[1, 1].set_title(f"dot images across the field (frame 0, {n} x {n}, each normalised)\n"
-                         f"the operator's blur sigma per region (median {summary['psf_sigma_px']:.2f} px)",
+                         f"calibrated blur sigma per region (median {summary['psf_sigma_px']:.2f} px)",
                          fontsize=9)
     fig.suptitle(f"calibration: {summary['magnification_px']:.4f} px per DMD pixel, rotation "
                  f"{summary['rotation_deg']:.3f} deg, sweep {summary['shear_px_per_frame'][1]:.4f} px/frame, "

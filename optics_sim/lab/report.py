@@ -21,7 +21,7 @@ def calibration_report(folder: str | Path, calibration: Calibration) -> tuple[di
     summary : dict
         ``magnification_px``, ``rotation_deg``, ``shear_px_per_frame``, ``distortion_model``
         (``radial``, ``polyN`` or ``none``), ``distortion_k1``, ``psf_sigma_px`` (the median
-        blur), ``psf_sigma_field_px`` (the operator's blur across the field, per region),
+        blur), ``psf_sigma_field_px`` (the calibrated blur across the field, per region),
         ``residual_px`` (RMS over the dots, frame 0), ``max_residual_px``,
         ``throughput_dn``, ``gain_p1_p99``, ``dark_mean_dn``, ``dark_rms_dn``, ``dots``.
     arrays : dict
