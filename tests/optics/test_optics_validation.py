@@ -106,3 +106,35 @@ def test_best_focus_beats_paraxial_focus():
     assert sum(v * v for v in b.values()) < sum(v * v for v in p.values())
     shifted = RelayTracer(dataclasses.replace(standalone_bench(), defocus_um=100.0))
     assert shifted.s_sensor_mm - best.s_sensor_mm == pytest.approx(0.1, abs=1e-9)
+
+
+def _encircled_energy(image: np.ndarray, spacing_um: float, radii_um) -> np.ndarray:
+    """Share of ``image``'s light within each radius of its centroid (samples ``spacing_um`` apart)."""
+    coords = np.arange(image.shape[0]) * spacing_um
+    x, y = np.meshgrid(coords, coords)
+    w = image / image.sum()
+    r = np.hypot(x - (w * x).sum(), y - (w * y).sum())
+    return np.array([w[r <= radius].sum() for radius in radii_um])
+
+
+def test_wavefront_psf_matches_optilands_fft_psf():
+    """The PSF from the traced optical path differences (sampled on a 0.5 um grid) against Optiland's FFT PSF
+    of the same relay at the centre, half and edge of the field, 525 nm: encircled energy about the centroid
+    from 5.5 um (one sensor pixel) to 22 um within 5 % (measured: within 2.4 %, at the centre's 8.25 um)."""
+    from optiland.psf import FFTPSF
+
+    from optics_sim.optics.diffraction import wavefront_psf
+
+    fine = RelayTracer(dataclasses.replace(standalone_bench(), sensor_pitch_um=0.5))
+    fields = analysis.field_points_mm(fine.bench)
+    heights = [xy[0] for xy in fields.values()]
+    radii = np.array([5.5, 8.25, 11.0, 16.5, 22.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        o = optiland_models.relay_optic(fine.layout, fine.s_sensor_mm, 525.0, fine.stop_s_mm, heights)
+        for name, xy in fields.items():
+            ours = _encircled_energy(wavefront_psf(fine, xy, 525.0, n_pupil=96, oversample=1).kernel, 0.5, radii)
+            psf = FFTPSF(o, (0.0, xy[0] / max(heights)), 0.525, num_rays=128, grid_size=1024)
+            spacing = 0.525 * psf._get_working_FNO() / (psf.grid_size / (psf.num_rays - 1))
+            theirs = _encircled_energy(np.asarray(psf.psf, float), float(spacing), radii)
+            np.testing.assert_allclose(ours, theirs, rtol=0.05, err_msg=name)
