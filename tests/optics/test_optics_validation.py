@@ -117,24 +117,68 @@ def _encircled_energy(image: np.ndarray, spacing_um: float, radii_um) -> np.ndar
     return np.array([w[r <= radius].sum() for radius in radii_um])
 
 
-def test_wavefront_psf_matches_optilands_fft_psf():
+RADII_UM = np.array([5.5, 8.25, 11.0, 16.5, 22.0])
+
+
+@pytest.fixture(scope="module")
+def wave_optics():
+    """A tracer sampling the sensor at 0.5 um, and the encircled energy (at ``RADII_UM``) of its wavefront PSF
+    at the centre, half and edge of the field, 525 nm."""
+    from optics_sim.optics.diffraction import wavefront_psf
+
+    fine = RelayTracer(dataclasses.replace(standalone_bench(), sensor_pitch_um=0.5))
+    fields = analysis.field_points_mm(fine.bench)
+    energy = {name: _encircled_energy(wavefront_psf(fine, xy, 525.0, n_pupil=96, oversample=1).kernel, 0.5,
+                                      RADII_UM) for name, xy in fields.items()}
+    return fine, fields, energy
+
+
+def test_wavefront_psf_matches_optilands_fft_psf(wave_optics):
     """The PSF from the traced optical path differences (sampled on a 0.5 um grid) against Optiland's FFT PSF
     of the same relay at the centre, half and edge of the field, 525 nm: encircled energy about the centroid
     from 5.5 um (one sensor pixel) to 22 um within 5 % (measured: within 2.4 %, at the centre's 8.25 um)."""
     from optiland.psf import FFTPSF
 
-    from optics_sim.optics.diffraction import wavefront_psf
-
-    fine = RelayTracer(dataclasses.replace(standalone_bench(), sensor_pitch_um=0.5))
-    fields = analysis.field_points_mm(fine.bench)
+    fine, fields, energy = wave_optics
     heights = [xy[0] for xy in fields.values()]
-    radii = np.array([5.5, 8.25, 11.0, 16.5, 22.0])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         o = optiland_models.relay_optic(fine.layout, fine.s_sensor_mm, 525.0, fine.stop_s_mm, heights)
         for name, xy in fields.items():
-            ours = _encircled_energy(wavefront_psf(fine, xy, 525.0, n_pupil=96, oversample=1).kernel, 0.5, radii)
             psf = FFTPSF(o, (0.0, xy[0] / max(heights)), 0.525, num_rays=128, grid_size=1024)
             spacing = 0.525 * psf._get_working_FNO() / (psf.grid_size / (psf.num_rays - 1))
-            theirs = _encircled_energy(np.asarray(psf.psf, float), float(spacing), radii)
-            np.testing.assert_allclose(ours, theirs, rtol=0.05, err_msg=name)
+            theirs = _encircled_energy(np.asarray(psf.psf, float), float(spacing), RADII_UM)
+            np.testing.assert_allclose(energy[name], theirs, rtol=0.05, err_msg=name)
+
+
+def test_the_renders_rays_with_airy_offsets_approach_the_wave_optics_psf(wave_optics):
+    """The render's diffraction model, each traced ray displaced by a sample of the Airy pattern, against the
+    wavefront PSF: encircled energy within 15 % at every field and radius (measured: worst 13 %, at the
+    centre's one pixel), and over the three fields closer than the geometric spot alone (mean errors
+    measured 5.8 / 3.6 / 4.9 % against 11.8 / 5.9 / 3.3 %: the edge's coma dominates its blur)."""
+    from optics_sim.optics.diffraction import airy_radius_mm
+
+    fine, fields, energy = wave_optics
+    na = analysis.working_na(fine)
+    rng = np.random.default_rng(0)
+    mean_errors = []
+    for name, xy in fields.items():
+        spot = analysis.spot(fine, xy, n_pupil=96)
+        u, v = spot.u_mm * 1e3, spot.v_mm * 1e3
+        # The Airy offsets average to zero; their rare huge tail samples would move a sample centroid.
+        centre = (u.mean(), v.mean())
+        repeats = 20
+        r = airy_radius_mm(rng.random(u.size * repeats), 525.0, na) * 1e3
+        angle = rng.random(r.size) * 2 * np.pi
+        blurred = (np.repeat(u, repeats) + r * np.cos(angle), np.repeat(v, repeats) + r * np.sin(angle))
+        errors = [np.abs(_point_energy(*points, centre) / energy[name] - 1) for points in ((u, v), blurred)]
+        assert errors[1].max() < 0.15, (name, errors[1])
+        mean_errors.append([e.mean() for e in errors])
+    geometric, with_airy = np.mean(mean_errors, axis=0)
+    assert with_airy < 0.75 * geometric
+
+
+def _point_energy(u, v, centre) -> np.ndarray:
+    """Share of the points within each of ``RADII_UM`` of ``centre``."""
+    r = np.hypot(u - centre[0], v - centre[1])
+    return np.array([np.mean(r <= radius) for radius in RADII_UM])
