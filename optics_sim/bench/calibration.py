@@ -343,9 +343,14 @@ def fit_geometry(
     fields = {"matrix": tuple(map(tuple, np.stack([coef[1], coef[2]], axis=1).tolist())),  # columns: d/dm, d/dn
               "offset": tuple(coef[0].tolist()), "distortion_k1": k1, "centre": tuple(c.tolist()),
               "distortion_poly": tuple(map(tuple, poly.tolist())), "distortion_scale_px": scale}
-    fitted = np.stack(Geometry(shear_per_frame=(0.0, 0.0), diamond=diamond, **fields).dmd_to_sensor(
-        dmd_points[ok, 0], dmd_points[ok, 1], 0.0), axis=1)
+    fitted = _fitted_points(fields, diamond, dmd_points[ok])
     return fields, float(np.sqrt(np.mean(((fitted - p) ** 2).sum(axis=1))))
+
+
+def _fitted_points(fields: dict, diamond: bool, dmd_points: np.ndarray) -> np.ndarray:
+    """Sensor positions (N, 2) of ``dmd_points`` under :func:`fit_geometry`'s ``fields`` (no sweep)."""
+    geometry = Geometry(shear_per_frame=(0.0, 0.0), diamond=diamond, **fields)
+    return np.stack(geometry.dmd_to_sensor(dmd_points[:, 0], dmd_points[:, 1], 0.0), axis=1)
 
 
 def choose_distortion(dmd_points: np.ndarray, sensor_points: np.ndarray, *, diamond: bool = False,
@@ -377,9 +382,7 @@ def choose_distortion(dmd_points: np.ndarray, sensor_points: np.ndarray, *, diam
             fields, _ = fit_geometry(dmd_points[part != k], sensor_points[part != k], diamond=diamond, centre=centre,
                                      distortion=model)
             held = part == k
-            predicted = np.stack(Geometry(shear_per_frame=(0.0, 0.0), diamond=diamond, **fields).dmd_to_sensor(
-                dmd_points[held, 0], dmd_points[held, 1], 0.0), axis=1)
-            errors.append(((predicted - sensor_points[held]) ** 2).sum(axis=1))
+            errors.append(((_fitted_points(fields, diamond, dmd_points[held]) - sensor_points[held]) ** 2).sum(axis=1))
         scores[model] = float(np.sqrt(np.mean(np.concatenate(errors))))
     if not scores:
         return "none", scores
@@ -532,7 +535,7 @@ def calibrate(
         # blur wrong; with 5 px blurs 21 px apart the residual was 0.8 px instead of 0.5.
         raise DotsTooClose("dot pattern", f"dots {min_gap(dots @ np.asarray(fields['matrix']).T):.0f} sensor px "
                            f"apart with {edge:.0%} of their windows' light at the windows' edges",
-                           f"at most {MAX_EDGE_FRACTION:.0%}: dots further apart for this blur")
+                           f"at most {max_edge_fraction:.0%}: dots further apart for this blur")
 
     # Blur: spot variance = footprint box + in-frame sweep box + pixel box + PSF, per dot.
     matrix = np.asarray(fields["matrix"])

@@ -175,15 +175,15 @@ class DMDConfig:
                          [-half * math.sqrt(2), 0.0], [0.0, -half * math.sqrt(2)]])
 
 
+# TI DLP4500 (the paper's AJD-4500): 912 x 1140 mirrors of 7.6 um pitch on a 45-degree grid.
+# Mirror gap 0.6 um (assumed: the datasheet gives the pitch only): 7.0 um mirrors, fill 0.840.
+_DLP4500 = {"pitch_um": 10.8, "fill_factor": round((7.6 - 0.6) ** 2 / (10.8 * 5.4), 4), "tilt_deg": 12.0}
+
 DMD_PRESETS = {
-    # TI DLP4500 (the paper's AJD-4500): 912 x 1140 mirrors of 7.6 um pitch on a 45-degree
-    # grid, addressed natively: rows 5.4 um apart, odd rows shifted by 5.4 um. Mirror gap
-    # 0.6 um (assumed: the datasheet gives the pitch only): 7.0 um mirrors, fill 0.840.
-    "dlp4500": {"pitch_um": 10.8, "row_spacing": 0.5, "layout": "diamond",
-                "fill_factor": round((7.6 - 0.6) ** 2 / (10.8 * 5.4), 4), "tilt_deg": 12.0},
+    # Addressed natively: rows 5.4 um apart, odd rows shifted by 5.4 um.
+    "dlp4500": {**_DLP4500, "row_spacing": 0.5, "layout": "diamond"},
     # Its square-pixel mode: 10.8 um pixels of two mirrors each (570 x 912 on the whole array).
-    "dlp4500-square": {"pitch_um": 10.8, "layout": "paired", "fill_factor": round((7.6 - 0.6) ** 2 / (10.8 * 5.4), 4),
-                       "tilt_deg": 12.0},
+    "dlp4500-square": {**_DLP4500, "layout": "paired"},
     # TI DLP7000: 13.68 um square mirrors, 12 degrees; the same assumed 0.6 um gap.
     "dlp7000": {"pitch_um": 13.68, "layout": "square", "fill_factor": round((13.68 - 0.6) ** 2 / 13.68**2, 4),
                 "tilt_deg": 12.0},
