@@ -33,7 +33,8 @@ METHODS = ["nni", "cubic", "motion", "gaptv", "gaptv-motion", "inr", "inr-physic
 VARIANTS = {"gaptv-motion": ("gaptv", {"anchor": "motion"})}
 # auto's candidates by their column here (its default CANDIDATES)
 CANDIDATE_COLUMNS = {("cubic", "{}"): "cubic", ("motion", "{}"): "motion", ("gaptv", "{}"): "gaptv",
-                     ("gaptv", '{"anchor": "motion"}'): "gaptv-motion", ("inr", "{}"): "inr"}
+                     ("gaptv", '{"anchor": "motion"}'): "gaptv-motion", ("inr", "{}"): "inr",
+                     ("inr-physics", "{}"): "inr-physics"}
 # name -> (scene, options): distinct motions, textures and intensities
 SUITE = {
     "drop40": ("cacti:drop40", {}),

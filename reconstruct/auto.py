@@ -9,8 +9,8 @@ it lowers the held-out error by :data:`BLEND_GAIN` or more. The winner (one cand
 or the blend's two) then reconstructs from every pixel. The cost is the candidates'
 costs on the split plus the winner's once more (twice for a blend); the default
 candidates (cubic and motion-compensated interpolation, GAP-TV anchored on either, the
-space-time INR) take about 15 s plus the INR's 40 s on the split at 256 x 256 x 31 on a
-2-core CPU, and the refit.
+space-time INR and the physics-aware INR) take about 15 s plus the INRs' 40 and 46 s on
+the split at 256 x 256 x 31 on a 2-core CPU, and the refit.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ CANDIDATES = (
     {"method": "gaptv"},
     {"method": "gaptv", "options": {"anchor": "motion"}},
     {"method": "inr"},
+    {"method": "inr-physics"},
 )
 
 
