@@ -11,7 +11,7 @@ the same one:
   the relay's acceptance from an extended rectangle
   (:func:`~optics_sim.optics.grating.extended_source_share`, at the bench's design
   wavelength, for the DMD centre; 24 samples across the acceptance give it to 1e-4);
-- the relay's surfaces and its galvo mirror (:func:`~optics_sim.optics.coatings.relay_transmission`).
+- the relay's surfaces, its glass and its galvo mirror (:func:`~optics_sim.optics.coatings.relay_transmission`).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ class Throughput:
         Diffraction over ray optics: the share of the light that ray optics sends into the
         relay that its diffraction orders still send there.
     lenses : float
-        Product of ``1 - R`` over the relay's surfaces.
+        Product of ``1 - R`` over the relay's surfaces, times its glass's internal transmittance.
     galvo : float
         The galvo mirror's reflectance.
     """
