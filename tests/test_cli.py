@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from optics_sim.cli import main
 from optics_sim.io import read_exr
@@ -108,3 +109,15 @@ def test_the_parser_loads_no_heavy_library():
             "print(sorted(m for m in ('torch', 'scipy', 'mitsuba', 'drjit', 'skimage') if m in sys.modules))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "[]"
+
+
+def test_the_calibrate_help_names_every_distortion_model(capsys):
+    """The parser cannot import the calibration (it loads the renderer), so its help lists the models by hand."""
+    from optics_sim.bench.calibration import DISTORTION_MODELS
+    from optics_sim.cli import build_parser
+
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["calibrate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    listed = text.split("distortion model: ")[1].split(" (default")[0]
+    assert listed.replace(" or ", ", ").split(", ") == [*DISTORTION_MODELS, "auto"]
