@@ -26,31 +26,22 @@ import argparse
 import dataclasses
 import json
 import os
-import time
 from pathlib import Path
 
 import numpy as np
 from _common import VIDEOS, load_cacti, machine_line
+from bench_vs_ideal import score
 
 from optics_sim.bench import BenchSetup, CameraConfig, take_shot
 from optics_sim.coded_aperture import MaskConfig, make_mask
+from optics_sim.radiometry import signal_scale
 from physics import StreakOperator
-from reconstruct import reconstruct, video_metrics
-
-
-def score(video, y, operator, method: str) -> dict:
-    """Reconstruct ``y`` with ``method`` and score it against ``video``."""
-    tic = time.perf_counter()
-    out = reconstruct(y, operator, method)
-    m = video_metrics(video, out.video)
-    return {"psnr_db": m["psnr_db"], "ssim": m["ssim"], "seconds": time.perf_counter() - tic}
 
 
 def simulated(video, operator, signal_e: float, read_noise_e: float, seed: int) -> np.ndarray:
     """``operator.forward(video)`` with Poisson noise at ``signal_e`` electrons in its brightest 1 % and read noise."""
     clean = np.asarray(operator.forward(video), np.float64)
-    top = float(np.mean(np.sort(clean.ravel())[-max(1, clean.size // 100):]))
-    scale = signal_e / top
+    scale = signal_scale(clean, signal_e)
     rng = np.random.default_rng(seed)
     electrons = rng.poisson(np.clip(clean, 0, None) * scale) + read_noise_e * rng.standard_normal(clean.shape)
     return (electrons / scale).astype(np.float32)
@@ -60,7 +51,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--T", type=int, default=31)
     parser.add_argument("--videos", nargs="+", default=list(VIDEOS))
-    parser.add_argument("--sigmas", default="0,0.5,1,1.5,2")
+    parser.add_argument("--sigmas", default="0,1,2")
     parser.add_argument("--methods", default="nni,gaptv")
     parser.add_argument("--slow-methods", default="inr-physics")
     parser.add_argument("--slow-sigmas", default="0,2")
@@ -92,7 +83,7 @@ def main() -> None:
         for label, operator, y, with_slow in cases:
             row = {"video": name, "T": T, "case": label}
             for method in methods + (slow if with_slow else []):
-                row[method] = score(video, y, operator, method)
+                row[method] = score(video, y, operator, method, None)
             rows.append(row)
             print(json.dumps(row), flush=True)
 
