@@ -20,6 +20,7 @@ from physics._validate import check_choice, check_int, check_positive
 
 from ..progress import Iterations, check_budget, torch_threads
 from ..registry import Reconstruction
+from .residual import add_residual
 from .siren import network_input, space_time_network
 
 LOSSES = ("l1", "l2")
@@ -201,6 +202,7 @@ def reconstruct_from_samples(
     desc: str = "inr",
     coordinates: Callable[[Samples], torch.Tensor] | None = None,
     frame_gain: bool = False,
+    residual: bool = False,
 ) -> Reconstruction:
     """Fit a SIREN to the expanded samples (eq. 6) of ``y`` and evaluate it on every voxel.
 
@@ -228,6 +230,9 @@ def reconstruct_from_samples(
         (:func:`reconstruct.inr.siren.grid_coordinates`).
     frame_gain : bool
         Multiply the SIREN by a learned gain per frame (:class:`reconstruct.inr.siren.FrameGain`).
+    residual : bool
+        Add the network's residual at the samples back, interpolated and weighted
+        (:func:`reconstruct.inr.residual.add_residual`, seeded by ``seed``).
 
     Returns
     -------
@@ -236,8 +241,9 @@ def reconstruct_from_samples(
         all samples after training), ``iterations``, ``stopped_by``, ``train_seconds``,
         ``coordinate_seconds`` (computing ``coordinates``), ``motion_coordinates`` (whether
         they gave the network's input, or it fell back to the voxel grid),
-        ``inference_seconds``, ``seconds``, ``parameters``, ``samples``, and with
-        ``frame_gain`` the learned ``frame_gains`` (T floats).
+        ``inference_seconds``, ``seconds``, ``parameters``, ``samples``, with
+        ``frame_gain`` the learned ``frame_gains`` (T floats), and with ``residual``
+        ``residual_weight`` (the weight given to the residual) and ``residual_seconds``.
     """
     start = time.perf_counter()
     y = operator.check_measurement(y)
@@ -271,6 +277,10 @@ def reconstruct_from_samples(
         net.eval()
         video, inference_seconds = predict_video(net, inputs, shape)
         sample_loss = float(loss_fn(loss)(torch.from_numpy(video.ravel()[flat]), values.cpu()))
+    if residual:
+        tic = time.perf_counter()
+        video, weight = add_residual(video, samples, motion_input=voxels is not None, seed=seed)
+        residual_info = {"residual_weight": weight, "residual_seconds": time.perf_counter() - tic}
     info = {
         "final_loss": loop.loss,
         "sample_loss": sample_loss,
@@ -286,4 +296,6 @@ def reconstruct_from_samples(
     }
     if frame_gain:
         info["frame_gains"] = net.gains().detach().tolist()
+    if residual:
+        info.update(residual_info)
     return Reconstruction(video, info)

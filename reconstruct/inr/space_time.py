@@ -33,6 +33,7 @@ def inr(
     time_scale: float = 0.1,
     motion_passes: int = 2,
     frame_gain: bool = False,
+    residual: bool = True,
     batch_size: int = 2048,
     lr: float = 5e-4,
     lr_final: float = 5e-5,
@@ -69,6 +70,11 @@ def inr(
         whole frame and reports them (``info['frame_gains']``). Off by default: on the
         scene suite it changed the mean by -0.03 dB (-0.17 to +0.15 per scene), on two
         flashing photographs outside it +0.2 and +0.4 dB (``docs/reconstruction.md``).
+    residual : bool
+        Add the network's residual at the samples back, linearly interpolated, with
+        weight 1 on the voxel grid and a held-out least-squares weight with motion
+        coordinates (:mod:`reconstruct.inr.residual`; ``info['residual_weight']``).
+        False: the network's output alone.
     batch_size : int
         Samples per step.
     lr, lr_final : float
@@ -104,4 +110,5 @@ def inr(
         desc="inr",
         coordinates=motion_input(motion, time_scale, motion_passes),
         frame_gain=frame_gain,
+        residual=residual,
     )
