@@ -35,7 +35,7 @@ from physics.sensor_grid import Geometry
 from ..exposure import ExposureConfig
 from ..optics.bench import BenchConfig, build_layout
 from ..optics.galvo import GalvoConfig
-from ..render.config import RenderConfig
+from ..render.config import RenderConfig, texel_rows_per_period
 from ..sensor import SensorConfig
 
 QUALITIES = {
@@ -153,10 +153,8 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
     """
     H, W = shape
     bench, camera, sensor = setup.bench, setup.camera, setup.sensor
-    if setup.render.engine == "mitsuba" and bench.dmd.native().row_spacing != 1.0:
-        raise ParameterError("render.engine", setup.render.engine, "the forward engines ('mitsuba_forward', "
-                             "'light_trace') for rows other than a pitch apart (bench.dmd.row_spacing): the "
-                             "backward render's mirror texture tiles whole pitches")
+    if setup.render.engine == "mitsuba":
+        texel_rows_per_period(bench.dmd.native(), setup.render.texels_per_pitch)
     exposure = dataclasses.replace(
         setup.exposure, n_frames=_derived("exposure.n_frames", setup.exposure.n_frames, T, "mask.T")
     )

@@ -124,3 +124,23 @@ class RenderConfig:
 def dmd_reflectance(cfg: RenderConfig, dmd: DMDConfig) -> float:
     """Fraction of the light an on-mirror sends on: mirror reflectance x window twice."""
     return cfg.mirror_reflectance * dmd.window_transmission**2
+
+
+def texel_rows_per_period(dmd: DMDConfig, texels_per_pitch: int, name: str = "render.texels_per_pitch") -> int:
+    """Texel rows of one period of the mirror lattice in the backward render's texture.
+
+    The period is one row of mirrors (two, an even and an odd one, for the diamond
+    layout); texels are squares of ``pitch / texels_per_pitch``, so the period must be
+    a whole number of them tall (any count for rows a pitch or half a pitch apart).
+
+    Raises
+    ------
+    ParameterError
+        Naming ``name`` when the period is not a whole number of texels.
+    """
+    periods = 1 if dmd.layout == "square" else 2
+    tall = periods * dmd.row_spacing * texels_per_pitch
+    if abs(tall - round(tall)) > 1e-9:
+        raise ParameterError(name, texels_per_pitch, f"a count that makes {periods} rows of "
+                             f"{dmd.row_spacing:g} pitch (dmd.row_spacing) a whole number of texels")
+    return round(tall)

@@ -33,7 +33,7 @@ from physics._validate import ParameterError, check_int
 
 from ..optics.bench import BenchConfig
 from ..optics.dmd import DMDConfig
-from .config import RenderConfig
+from .config import RenderConfig, texel_rows_per_period
 from .plugins import FORWARD_PLUGIN, SENSOR_PLUGIN, START_Z_MM, hold_dmd
 
 _SUBSAMPLES_PER_PITCH = 128  # coverage subsamples per mirror pitch and axis (jittered)
@@ -84,27 +84,29 @@ def _inside_convex(points: np.ndarray, outline: np.ndarray) -> np.ndarray:
 def _tile(dmd: DMDConfig, texels: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Nearest-mirror offsets ``(d_row, d_col)`` and coverage on one lattice period.
 
-    The period is ``p x p`` for the square layout and ``p x 2p`` (an even and an odd
-    row) for the diamond layout; its top-left corner sits half a pitch left of and
-    above the centre of its base mirror.
+    The period is one row for the square layout and two (an even and an odd one) for the
+    diamond layout, a pitch wide; its top-left corner sits half a pitch left of and half
+    a row pitch above the centre of its base mirror. Texels are squares of
+    ``pitch / texels``, so the period must be a whole number of them tall.
     """
-    pitch = dmd.pitch_mm
+    pitch, row_pitch = dmd.pitch_mm, dmd.row_pitch_mm
     periods = 1 if dmd.layout == "square" else 2
+    tall = texel_rows_per_period(dmd, texels, "texels_per_pitch")
     sub = max(2, _SUBSAMPLES_PER_PITCH // texels)
     n_sub = texels * sub
     # Jittered subsamples: a regular grid aligned with the mirror edges biases the area.
-    jitter = np.random.default_rng(0).random((2, periods * n_sub, n_sub))
+    jitter = np.random.default_rng(0).random((2, tall * sub, n_sub))
     sx = ((np.arange(n_sub)[None, :] + jitter[0]) / n_sub - 0.5) * pitch
-    sy = (0.5 - (np.arange(periods * n_sub)[:, None] + jitter[1]) / n_sub) * pitch
+    sy = 0.5 * row_pitch - (np.arange(tall * sub)[:, None] + jitter[1]) / n_sub * pitch
     points = np.stack(np.broadcast_arrays(sx, sy), axis=-1)
     offsets = [(dm, dn) for dm in range(-1, periods + 1) for dn in (-1, 0, 1)]
-    centres = np.array([(dn * pitch + (0.5 * pitch if dmd.layout == "diamond" and dm % 2 else 0.0), -dm * pitch)
+    centres = np.array([(dn * pitch + (0.5 * pitch if dmd.layout == "diamond" and dm % 2 else 0.0), -dm * row_pitch)
                         for dm, dn in offsets])
     dist = np.linalg.norm(points[None] - centres[:, None, None], axis=-1)
     nearest = np.argmin(dist, axis=0)
     local = points - centres[nearest]
     covered = _inside_convex(local, dmd.mirror_outline_mm())
-    shape = (periods * texels, sub, texels, sub)
+    shape = (tall, sub, texels, sub)
     coverage = covered.reshape(shape).mean(axis=(1, 3))
     centre = nearest.reshape(shape)[:, sub // 2, :, sub // 2]
     table = np.array(offsets, dtype=np.int64)
@@ -112,7 +114,8 @@ def _tile(dmd: DMDConfig, texels: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 def raster_coverage(dmd: DMDConfig, texels_per_pitch: int = 8) -> float:
-    """The reflecting share of a pitch^2 cell in the backward render's mirror texture (:func:`mirror_raster`)."""
+    """The reflecting share of a mirror's cell (pitch x row pitch) in the backward render's mirror texture
+    (:func:`mirror_raster`)."""
     return float(_tile(dmd, check_int("texels_per_pitch", texels_per_pitch, low=2, high=64))[2].mean())
 
 
@@ -130,7 +133,8 @@ def mirror_raster(dmd: DMDConfig, texels_per_pitch: int) -> MirrorRaster:
     dmd : DMDConfig
         Pattern region (rows, columns, pitch, layout, fill factor).
     texels_per_pitch : int
-        Texels per mirror pitch (2 to 64).
+        Texels per mirror pitch (2 to 64); the lattice period (one row of mirrors, two
+        for the diamond layout) must be a whole number of texels tall.
 
     Returns
     -------
@@ -151,7 +155,7 @@ def mirror_raster(dmd: DMDConfig, texels_per_pitch: int) -> MirrorRaster:
     index = np.where(valid, m * cols + n, -1).reshape(shape).astype(np.int32)
     coverage = np.where(valid, tile_cov[None, :, None, :], 0.0).reshape(shape).astype(np.float32)
     x0 = (base_cols[0] - (cols - 1) / 2 - 0.5) * pitch
-    y0 = ((rows - 1) / 2 - base_rows[0] + 0.5) * pitch
+    y0 = ((rows - 1) / 2 - base_rows[0] + 0.5) * dmd.row_pitch_mm
     x1 = x0 + shape[1] * pitch / texels
     y1 = y0 - shape[0] * pitch / texels
     return MirrorRaster(index=index, coverage=coverage, extent_mm=(x0, x1, y1, y0))

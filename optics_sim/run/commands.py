@@ -58,9 +58,7 @@ def optics_command(config: RunConfig, out_dir: Path, *, overwrite: bool = False)
                          math.tan(math.asin(summary["working_na_object"])))
         passed = throughput(setup.bench, config.render, cached_tracer(setup.bench))
         dmd["throughput"] = {**dataclasses.asdict(passed), "total": passed.total}
-        if mirrors.row_spacing == 1.0:
-            # The backward render's mirror texture (which tiles whole pitches only).
-            dmd["coverage_rendered"] = raster_coverage(mirrors)
+        dmd["coverage_rendered"] = raster_coverage(mirrors)
         io.write_json(folder / "dmd.json", dmd)
         psf = {k: summary[k] for k in ("central_pixel_energy", "airy_zero_um", "strehl", "wavefront_rms_waves",
                                        "working_na_image")}

@@ -61,9 +61,23 @@ def test_a_shot_calibrates_rows_at_half_the_column_scale_and_renders_the_mirror_
     assert power["dlp4500"] / power["lattice"] == pytest.approx(expected, rel=0.02)
 
 
-def test_the_backward_engine_refuses_it_and_the_cli_sets_it():
-    setup = BenchSetup(bench=BenchConfig(dmd=dmd_preset("dlp4500")), render=RenderConfig(engine="mitsuba"))
-    with pytest.raises(ParameterError, match="render.engine"):
-        effective_setup(setup, (16, 16), 4, validate_only=True)
+def test_the_backward_engine_renders_it_as_the_forward_one_and_the_cli_sets_it():
+    shape, T = (16, 12), 4
+    grid = np.zeros(shape, np.float32)
+    grid[::4], grid[:, ::3] = 1.0, 1.0
+    image = {}
+    for engine in ("mitsuba", "light_trace"):
+        setup = BenchSetup(bench=BenchConfig(dmd=dmd_preset("dlp4500")),
+                           render=RenderConfig(engine=engine, spp=64, rays_per_mirror=1024))
+        camera = BenchCamera(effective_setup(setup, shape, T))
+        image[engine] = camera.exposure_image(grid, 0.0, 1e-4, seed=1)
+    backward, forward = image["mitsuba"], image["light_trace"]
+    assert backward.sum() == pytest.approx(forward.sum(), rel=0.02)
+    # Monte-Carlo noise of the two leaves 0.18; mirrors in the wrong rows (the texture of
+    # whole-pitch rows) left 0.60.
+    assert np.linalg.norm(backward - forward) / np.linalg.norm(forward) < 0.3
+    skewed = BenchSetup(bench=BenchConfig(dmd=DMDConfig(row_spacing=0.7)), render=RenderConfig(engine="mitsuba"))
+    with pytest.raises(ParameterError, match="render.texels_per_pitch"):
+        effective_setup(skewed, shape, T, validate_only=True)
     config = _run_config(build_parser().parse_args(["run", "--dmd", "dlp4500"]))
     assert config.bench.dmd.row_spacing == 0.5 and math.isclose(config.bench.dmd.fill_factor, 0.8402)

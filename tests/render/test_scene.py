@@ -7,7 +7,7 @@ import pytest
 from conftest import render_cfg, small_bench
 
 from optics_sim.config import from_dict, to_dict
-from optics_sim.optics.dmd import DMDConfig
+from optics_sim.optics.dmd import DMDConfig, dmd_preset
 from optics_sim.render.config import RenderConfig
 from optics_sim.render.scene import DMD_ID, LED_ID, SENSOR_ID, build_scene, led_placement, mirror_raster
 from optics_sim.render.throughput import Throughput
@@ -32,8 +32,30 @@ def test_raster_coverage_per_mirror_is_the_fill_factor(layout, fill):
         np.testing.assert_allclose(inner, expected, rtol=2e-3)
 
 
-def test_raster_index_follows_the_dmd_pixel_centres():
-    dmd = DMDConfig(rows=4, cols=6, layout="diamond", fill_factor=0.5)
+@pytest.mark.parametrize(("texels", "rtol"), [(16, 3e-3), (8, 0.025)])
+def test_the_dlp4500_raster_gives_each_mirror_its_own_square(texels, rtol):
+    """Rows 5.4 um apart: the 7.6 um mirrors tile without overlap, each mirror its fill factor of its cell.
+
+    At 8 texels per pitch the borders between rows cut texels in half, each of which goes
+    whole to one mirror: one row gains what the next loses, the mean holds.
+    """
+    dmd = dmd_preset("dlp4500", rows=8, cols=5)
+    raster = mirror_raster(dmd, texels)
+    texel_area = (dmd.pitch_mm / texels) ** 2
+    area = np.bincount(raster.index[raster.index >= 0], raster.coverage[raster.index >= 0], minlength=40)
+    inner = area.reshape(8, 5)[2:-2, 1:-1] * texel_area / (dmd.pitch_mm * dmd.row_pitch_mm)
+    np.testing.assert_allclose(inner, dmd.fill_factor, rtol=rtol)
+    assert inner.mean() == pytest.approx(dmd.fill_factor, rel=3e-3)
+
+
+def test_a_lattice_period_that_is_not_whole_texels_is_refused():
+    with pytest.raises(ParameterError, match="texels_per_pitch"):
+        mirror_raster(DMDConfig(rows=4, cols=4, layout="diamond", row_spacing=0.7), 8)
+
+
+@pytest.mark.parametrize("dmd", [DMDConfig(rows=4, cols=6, layout="diamond", fill_factor=0.5),
+                                 dmd_preset("dlp4500", rows=4, cols=6)], ids=["lattice", "dlp4500"])
+def test_raster_index_follows_the_dmd_pixel_centres(dmd):
     raster = mirror_raster(dmd, 8)
     x0, x1, y0, y1 = raster.extent_mm
     rows, cols = raster.index.shape
