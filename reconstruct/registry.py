@@ -85,7 +85,8 @@ def method_options(name: str) -> dict[str, object]:
 
 
 def check_options(name: str, options: dict, *, prefix: str = "options") -> dict:
-    """Return ``options`` if method ``name`` takes every one of them, else a ParameterError naming the first other.
+    """Return ``options`` if method ``name`` takes every one of them, with a bool for each switch, else a
+    ParameterError naming the first other.
 
     Parameters
     ----------
@@ -101,6 +102,9 @@ def check_options(name: str, options: dict, *, prefix: str = "options") -> dict:
         if key not in allowed:
             takes = ", ".join(sorted(allowed)) or "no options"
             raise ParameterError(f"{prefix}.{key}", value, f"not an option of method {name!r}, which takes {takes}")
+        # A switch given as text ('false', 'maybe') would be read as true.
+        if isinstance(allowed[key], bool) and not isinstance(value, (bool, np.bool_)):
+            raise ParameterError(f"{prefix}.{key}", value, "true or false")
     return options
 
 

@@ -73,3 +73,11 @@ def test_inr_options():
 def test_motion_coordinate_options(method, option, value):
     _, operator, y = setup(T=4, size=16)
     fails_naming(option, lambda: reconstruct(y, operator, method, **{option: value}))
+
+
+@pytest.mark.parametrize(("method", "option"), [("inr", "residual"), ("inr", "motion"), ("gaptv", "space_time"),
+                                                ("auto", "blend")])
+@pytest.mark.parametrize("value", ["false", "maybe", 1])
+def test_a_switch_takes_a_bool_only(method, option, value):
+    _, operator, y = setup(T=4, size=16)
+    fails_naming(f"options.{option}", lambda: reconstruct(y, operator, method, **{option: value}))
