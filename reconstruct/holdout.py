@@ -23,6 +23,7 @@ import time
 
 import numpy as np
 
+from physics import Samples
 from physics._validate import ParameterError, check_int, check_range
 
 from .registry import reconstruct
@@ -31,6 +32,21 @@ SCORED_SHARE = 0.3
 """A measurement pixel is scored when at least this share of its light comes from held-out scene pixels."""
 TRACE_SHARE = 0.2
 """A measurement pixel is withheld from the method when more than this share of its light comes from them."""
+
+
+def held_out_pixels(shape: tuple[int, int], fraction: float, seed: int, salt: int) -> np.ndarray:
+    """A seeded share ``fraction`` of the (rows, cols) pixels, a bool array of ``shape``.
+
+    ``salt`` keeps apart the draws of different uses with one ``seed`` (this module's
+    measurement split, the motion check, the INR's residual weight).
+    """
+    return np.random.default_rng([seed, salt]).random(shape) < fraction
+
+
+def without_pixels(samples: Samples, pixels: np.ndarray) -> Samples:
+    """``samples`` less every frame's sample at ``pixels`` ((rows, cols) bool)."""
+    known = samples.known & ~pixels
+    return Samples(np.where(known, samples.values, 0.0).astype(np.float32), known)
 
 
 def split(operator, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -44,7 +60,7 @@ def split(operator, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]
     seed = check_int("seed", seed, low=0)
     T, H, W = operator.video_shape
     reach = operator.known().astype(np.float32)
-    held_out = np.random.default_rng([seed, 7_919]).random((H, W)) < fraction
+    held_out = held_out_pixels((H, W), fraction, seed, 7_919)
     total = np.asarray(operator.forward(reach))
     share = np.asarray(operator.forward(reach * held_out)) / np.where(total > 0, total, 1.0)
     scored = (total > 0) & (share >= SCORED_SHARE)

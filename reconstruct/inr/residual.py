@@ -28,6 +28,7 @@ import numpy as np
 
 from physics import Samples
 
+from ..holdout import held_out_pixels, without_pixels
 from ..interpolation import scattered_interpolation
 
 HELD_OUT = 0.1
@@ -51,14 +52,12 @@ def residual_weight(residual: Samples, *, seed: int = 0) -> float:
         interpolation of the others' at them, clipped to [0, 1]; 0 when there is nothing
         to hold out.
     """
-    sampled = residual.known.any(axis=0)
-    held = sampled & (np.random.default_rng([seed, 15_485_863]).random(sampled.shape) < HELD_OUT)
-    known = residual.known & ~held
-    if not held.any() or not known.any():
+    pixels = held_out_pixels(residual.known.shape[1:], HELD_OUT, seed, 15_485_863)
+    training = without_pixels(residual, pixels)
+    scored = residual.known & pixels
+    if not scored.any() or not training.known.any():
         return 0.0
-    scored = residual.known & held
-    predicted = scattered_interpolation(Samples(np.where(known, residual.values, 0).astype(np.float32), known),
-                                        "linear")[scored]
+    predicted = scattered_interpolation(training, "linear")[scored]
     power = float(np.dot(predicted, predicted))
     if power == 0.0:
         return 0.0

@@ -6,9 +6,9 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from physics import Samples
 from physics._validate import check_int, check_positive
 
+from ..holdout import held_out_pixels, without_pixels
 from ..interpolation import scattered_interpolation
 from .matching import block_grid, block_index, estimate_motion, frame_samples
 
@@ -205,9 +205,9 @@ def held_out_errors(samples, velocity: np.ndarray, *, block: int = 16, reach: in
     dict
         ``cubic`` and ``motion``: RMS errors at the held-out samples; ``held_out``: how many.
     """
-    known = samples.known
-    held = known & (np.random.default_rng([seed, 104_729]).random(known.shape[1:]) < fraction)
-    training = Samples(np.where(held, 0.0, samples.values).astype(np.float32), known & ~held)
+    pixels = held_out_pixels(samples.known.shape[1:], fraction, seed, 104_729)
+    held = samples.known & pixels
+    training = without_pixels(samples, pixels)
     cubic = scattered_interpolation(training, "cubic")
     moved = compensated_frames(training, velocity, cubic, block=block, reach=reach)
     truth = samples.values[held]
