@@ -127,9 +127,15 @@ def fit_samples(
     return loop
 
 
+INFERENCE_CHUNK = {"cpu": 8192, "cuda": 65536}
+"""Voxels per evaluation by device type. On the CPU a chunk of 8192 keeps the 256-wide
+activations in cache: 2.7-3.3 s for a 256 x 256 x 31 video against 7.6-7.7 s with
+65536 (a fresh process, 2 cores; the output is bit-identical)."""
+
+
 @torch.no_grad()
 def predict_video(
-    model: nn.Module, inputs: torch.Tensor, shape: tuple[int, int, int], *, chunk: int = 65536
+    model: nn.Module, inputs: torch.Tensor, shape: tuple[int, int, int], *, chunk: int | None = None
 ) -> tuple[np.ndarray, float]:
     """Evaluate ``model`` on every voxel of ``shape`` (T, H, W).
 
@@ -140,8 +146,8 @@ def predict_video(
         The network's input for every voxel, C order
         (:func:`reconstruct.inr.siren.network_input`).
     shape : (T, H, W)
-    chunk : int
-        Voxels per evaluation.
+    chunk : int or None
+        Voxels per evaluation; None: :data:`INFERENCE_CHUNK` of the model's device.
 
     Returns
     -------
@@ -151,6 +157,7 @@ def predict_video(
     """
     start = time.perf_counter()
     device = next(model.parameters()).device
+    chunk = INFERENCE_CHUNK.get(device.type, INFERENCE_CHUNK["cuda"]) if chunk is None else chunk
     parts = [model(inputs[i : i + chunk].to(device)).squeeze(-1).cpu() for i in range(0, inputs.shape[0], chunk)]
     return torch.cat(parts).reshape(shape).numpy().astype(np.float32), time.perf_counter() - start
 

@@ -101,3 +101,20 @@ def test_frame_gains_follow_a_flashing_scene(method):
     np.testing.assert_allclose(gains / gains.mean(), brightness / brightness.mean(), rtol=0.03)
     plain = reconstruct(y, operator, method, threads=1, progress=False, **options)
     assert "frame_gains" not in plain.info
+
+
+def test_inference_does_not_depend_on_its_chunk():
+    import torch
+
+    from reconstruct.inr.fitting import predict_video
+    from reconstruct.inr.siren import SPACE_TIME_MODEL, Siren, grid_coordinates
+
+    torch.manual_seed(0)
+    net = Siren(**SPACE_TIME_MODEL, bf16=True)
+    shape = (3, 20, 30)
+    inputs = grid_coordinates(shape)
+    default, _ = predict_video(net, inputs, shape)
+    odd, _ = predict_video(net, inputs, shape, chunk=7)
+    assert default.shape == shape and default.dtype == np.float32
+    np.testing.assert_allclose(odd, default, rtol=0, atol=1e-6)
+    assert np.ptp(default) > 0.01  # a constant field would pass in any order
