@@ -101,6 +101,12 @@ class DMDConfig:
         return self.pitch_um * self.row_spacing * 1e-3
 
     @property
+    def rows_per_period(self) -> int:
+        """Rows in one period of the lattice down the columns: 1, or 2 (an even and an odd
+        row) where odd rows are shifted (diamond; paired, whose native mirrors are)."""
+        return 1 if self.layout == "square" else 2
+
+    @property
     def shape(self) -> tuple[int, int]:
         """``(rows, cols)`` of the pattern region, which must be set (or derived from the scene)."""
         return (require_derived("dmd.rows", self.rows, "scene.rows"),

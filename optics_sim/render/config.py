@@ -138,7 +138,7 @@ def texel_rows_per_period(dmd: DMDConfig, texels_per_pitch: int, name: str = "re
     ParameterError
         Naming ``name`` when the period is not a whole number of texels.
     """
-    periods = 1 if dmd.layout == "square" else 2
+    periods = dmd.rows_per_period
     tall = periods * dmd.row_spacing * texels_per_pitch
     if abs(tall - round(tall)) > 1e-9:
         raise ParameterError(name, texels_per_pitch, f"a count that makes {periods} rows of "

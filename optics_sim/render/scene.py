@@ -90,7 +90,6 @@ def _tile(dmd: DMDConfig, texels: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     ``pitch / texels``, so the period must be a whole number of them tall.
     """
     pitch, row_pitch = dmd.pitch_mm, dmd.row_pitch_mm
-    periods = 1 if dmd.layout == "square" else 2
     tall = texel_rows_per_period(dmd, texels, "texels_per_pitch")
     sub = max(2, _SUBSAMPLES_PER_PITCH // texels)
     n_sub = texels * sub
@@ -99,7 +98,7 @@ def _tile(dmd: DMDConfig, texels: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     sx = ((np.arange(n_sub)[None, :] + jitter[0]) / n_sub - 0.5) * pitch
     sy = 0.5 * row_pitch - (np.arange(tall * sub)[:, None] + jitter[1]) / n_sub * pitch
     points = np.stack(np.broadcast_arrays(sx, sy), axis=-1)
-    offsets = [(dm, dn) for dm in range(-1, periods + 1) for dn in (-1, 0, 1)]
+    offsets = [(dm, dn) for dm in range(-1, dmd.rows_per_period + 1) for dn in (-1, 0, 1)]
     centres = np.array([(dn * pitch + (0.5 * pitch if dmd.layout == "diamond" and dm % 2 else 0.0), -dm * row_pitch)
                         for dm, dn in offsets])
     dist = np.linalg.norm(points[None] - centres[:, None, None], axis=-1)

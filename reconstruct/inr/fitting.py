@@ -134,6 +134,16 @@ activations in cache: 2.7-3.3 s for a 256 x 256 x 31 video against 7.6-7.7 s wit
 
 
 @torch.no_grad()
+def evaluate(model: nn.Module, inputs: torch.Tensor, *, chunk: int | None = None) -> torch.Tensor:
+    """``model`` on the rows of ``inputs`` (N, k), in chunks, without gradients: (N,) on the model's device.
+
+    ``chunk``: rows per evaluation; None: :data:`INFERENCE_CHUNK` of the model's device.
+    """
+    device = next(model.parameters()).device
+    chunk = INFERENCE_CHUNK.get(device.type, INFERENCE_CHUNK["cuda"]) if chunk is None else chunk
+    return torch.cat([model(inputs[i : i + chunk].to(device)).squeeze(-1) for i in range(0, inputs.shape[0], chunk)])
+
+
 def predict_video(
     model: nn.Module, inputs: torch.Tensor, shape: tuple[int, int, int], *, chunk: int | None = None
 ) -> tuple[np.ndarray, float]:
@@ -147,7 +157,7 @@ def predict_video(
         (:func:`reconstruct.inr.siren.network_input`).
     shape : (T, H, W)
     chunk : int or None
-        Voxels per evaluation; None: :data:`INFERENCE_CHUNK` of the model's device.
+        Voxels per evaluation (:func:`evaluate`).
 
     Returns
     -------
@@ -156,10 +166,8 @@ def predict_video(
         Wall time of the evaluation (the paper's inference time).
     """
     start = time.perf_counter()
-    device = next(model.parameters()).device
-    chunk = INFERENCE_CHUNK.get(device.type, INFERENCE_CHUNK["cuda"]) if chunk is None else chunk
-    parts = [model(inputs[i : i + chunk].to(device)).squeeze(-1).cpu() for i in range(0, inputs.shape[0], chunk)]
-    return torch.cat(parts).reshape(shape).numpy().astype(np.float32), time.perf_counter() - start
+    video = evaluate(model, inputs, chunk=chunk).cpu().reshape(shape).numpy().astype(np.float32)
+    return video, time.perf_counter() - start
 
 
 def timed_coordinates(
@@ -284,6 +292,7 @@ def reconstruct_from_samples(
         net.eval()
         video, inference_seconds = predict_video(net, inputs, shape)
         sample_loss = float(loss_fn(loss)(torch.from_numpy(video.ravel()[flat]), values.cpu()))
+    residual_info = {}
     if residual:
         tic = time.perf_counter()
         video, weight = add_residual(video, samples, motion_input=voxels is not None, seed=seed)
@@ -300,9 +309,8 @@ def reconstruct_from_samples(
         "seconds": time.perf_counter() - start,
         "parameters": sum(p.numel() for p in net.parameters()),
         "samples": int(flat.size),
+        **residual_info,
     }
     if frame_gain:
         info["frame_gains"] = net.gains().detach().tolist()
-    if residual:
-        info.update(residual_info)
     return Reconstruction(video, info)

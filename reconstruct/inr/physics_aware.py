@@ -36,6 +36,7 @@ from .coordinates import motion_input
 from .fitting import (
     Minibatches,
     decay_lr,
+    evaluate,
     fit_samples,
     predict_video,
     resolve_device,
@@ -167,8 +168,7 @@ def inr_physics(
             lr = physics_lr
             iterations = max(1, iterations - warm.count)
             time_budget_s = None if time_budget_s is None else (1.0 - warm_start) * time_budget_s
-        with torch.no_grad():
-            cache = torch.cat([net(coords[i : i + 65536]).squeeze(-1) for i in range(0, n, 65536)])
+        cache = evaluate(net, coords)
         inverse = 1.0 / operator.row_sums_AAt(target).clamp_min(1e-12)
 
         def project(values):
