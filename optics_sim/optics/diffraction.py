@@ -10,7 +10,10 @@ each landing point moves by a sample of the Airy pattern at the ray's own wavele
 lands in is found, so the blur is integrated over the pixel and none of its tails is
 cut. :func:`psf_kernel` is the same pattern integrated over each pixel's area
 (``oversample^2`` sub-samples per pixel): the blur a point image suffers *as recorded*
-by the pixels.
+by the pixels. :func:`wavefront_psf` is the whole PSF of a point, aberrations and
+diffraction together, from the traced optical path; :func:`wavefront_psf_grid` tabulates it
+over the field and the band for the render's ``'wavefront'`` model
+(:mod:`optics_sim.render.psf_offsets`).
 """
 
 from __future__ import annotations
@@ -168,6 +171,9 @@ class WavefrontPSF:
     kernel : (size, size) ndarray
         Pixel-integrated PSF summing to 1, centred on the chief ray's landing
         pixel; rows run towards -v.
+    fine : (size * oversample, size * oversample) ndarray
+        The same PSF on its sub-pixel grid (cells of ``pitch / oversample``), summing
+        to 1: :attr:`kernel` is its sum over each pixel's cells.
     pupil_xy : (2, K) ndarray
         Transverse ray coordinates on the reference sphere (mm, from its centre).
     opd_waves : (K,) ndarray
@@ -183,6 +189,7 @@ class WavefrontPSF:
     """
 
     kernel: np.ndarray
+    fine: np.ndarray
     pupil_xy: np.ndarray
     opd_waves: np.ndarray
     rms_opd_waves: float
@@ -222,8 +229,7 @@ def wavefront_psf(tracer, field_mm, wavelength_nm: float, *, n_pupil: int = 96,
     oversample : int
         Sub-samples per pixel along each axis.
     size : int, optional
-        Odd kernel size in pixels; default covers three times the geometric RMS
-        spot radius plus four Airy rings.
+        Odd kernel size in pixels; default :func:`default_psf_size`.
 
     Returns
     -------
@@ -231,7 +237,6 @@ def wavefront_psf(tracer, field_mm, wavelength_nm: float, *, n_pupil: int = 96,
     """
     from physics._validate import ParameterError
 
-    from .analysis import spot, working_na
     from .tracer import Array2f64, Float64
 
     if tracer.ideal:
@@ -271,11 +276,7 @@ def wavefront_psf(tracer, field_mm, wavelength_nm: float, *, n_pupil: int = 96,
     basis = np.stack([np.ones(w.size), xi[0], xi[1]], axis=1)
     coef, *_ = np.linalg.lstsq(basis, w, rcond=None)
     w_flat = w - basis @ coef
-    if size is None:
-        geo = spot(tracer, field_mm, wavelengths_nm=[wavelength_nm], n_pupil=24).rms_radius_um
-        reach = 3.0 * geo * 1e-3 + 4 * 1.1 * airy_zero_um(wavelength_nm, working_na(tracer)) * 1e-3
-        size = max(3, 2 * int(np.ceil(reach / pitch)) + 1)
-    size = check_int("size", size, low=1)
+    size = default_psf_size(tracer, field_mm, wavelength_nm) if size is None else check_int("size", size, low=1)
     if size % 2 == 0:
         size += 1
     sub = ((np.arange(size * oversample) + 0.5) / oversample - size / 2.0) * pitch
@@ -285,7 +286,94 @@ def wavefront_psf(tracer, field_mm, wavelength_nm: float, *, n_pupil: int = 96,
     ey = np.exp(-1j * (k / radius) * np.outer(sub[::-1], xi[1]))  # rows from +v to -v
     intensity = np.abs((ey * np.exp(2j * np.pi * w)) @ ex.T) ** 2
     peak0 = float(np.max(np.abs(ey @ ex.T) ** 2))
-    kernel = intensity.reshape(size, oversample, size, oversample).sum(axis=(1, 3))
-    return WavefrontPSF(kernel=kernel / kernel.sum(), pupil_xy=xi, opd_waves=w_flat,
+    fine = intensity / intensity.sum()
+    kernel = fine.reshape(size, oversample, size, oversample).sum(axis=(1, 3))
+    return WavefrontPSF(kernel=kernel, fine=fine, pupil_xy=xi, opd_waves=w_flat,
                         rms_opd_waves=float(np.sqrt(np.mean(w_flat ** 2))),
                         strehl=float(intensity.max() / peak0), radius_mm=float(radius))
+
+
+def default_psf_size(tracer, field_mm, wavelength_nm: float) -> int:
+    """Odd size in pixels of a kernel that holds a field point's PSF: three times its
+    geometric RMS spot radius plus four Airy rings, on each side."""
+    from .analysis import spot, working_na
+
+    geo = spot(tracer, field_mm, wavelengths_nm=[wavelength_nm], n_pupil=24).rms_radius_um
+    reach = 3.0 * geo * 1e-3 + 4 * 1.1 * airy_zero_um(wavelength_nm, working_na(tracer)) * 1e-3
+    return max(3, 2 * int(np.ceil(reach / tracer.bench.pitch_mm)) + 1)
+
+
+@dataclass(frozen=True)
+class WavefrontPSFGrid:
+    """Wavefront PSFs (:func:`wavefront_psf`) at field heights along +x and at wavelengths, on one sub-pixel grid.
+
+    The relay is coaxial, so the PSF of a DMD point at height ``h`` and azimuth ``phi``
+    is that of ``(h, 0)`` turned by ``phi`` about its chief ray's landing point.
+
+    Attributes
+    ----------
+    psf : (L, H, n, n) ndarray
+        ``fine`` of the PSF of the DMD point ``(heights_mm[k], 0)`` at wavelength ``l``
+        as ``psf[l, k]``, each summing to 1; rows run towards -v, and the grid's centre
+        is the chief ray's landing point (its cells are ``cell_mm`` wide).
+    heights_mm : (H,) ndarray
+        Field heights on the DMD (mm), evenly spaced from 0 to the pattern region's
+        half diagonal.
+    wavelengths_nm : (L,) ndarray
+        Wavelengths (nm), evenly spaced.
+    cell_mm : float
+        Side of a cell of the sub-pixel grid (sensor pitch / oversample).
+    """
+
+    psf: np.ndarray
+    heights_mm: np.ndarray
+    wavelengths_nm: np.ndarray
+    cell_mm: float
+
+
+@functools.lru_cache(maxsize=8)
+def wavefront_psf_grid(tracer, *, heights: int = 9, wavelengths: int = 3, oversample: int = 4) -> WavefrontPSFGrid:
+    """The wavefront PSF at ``heights`` field heights and ``wavelengths`` wavelengths, for the render.
+
+    The heights run from the axis to the corner of the DMD pattern region
+    (``bench.dmd.half_extent_mm``); the wavelengths span ``bench.band_nm``. Every PSF is
+    sampled on one grid, as large as the largest :func:`default_psf_size` among them,
+    with enough pupil rays that the phase changes by under a third of a wave between
+    neighbours at its edge. Cached per tracer (the render's tracers are cached per bench).
+
+    Parameters
+    ----------
+    tracer : RelayTracer
+        A real-lens tracer of a coaxial relay (no sensor tilt).
+    heights : int
+        Field heights (>= 2).
+    wavelengths : int
+        Wavelengths (>= 1; one: the middle of the band).
+    oversample : int
+        Cells per sensor pixel along each axis.
+
+    Returns
+    -------
+    WavefrontPSFGrid
+    """
+    from physics._validate import ParameterError
+
+    from .analysis import working_na
+
+    check_int("heights", heights, low=2, high=64)
+    check_int("wavelengths", wavelengths, low=1, high=16)
+    bench = tracer.bench
+    if any(bench.sensor_tilt_deg):
+        raise ParameterError("bench.sensor_tilt_deg", bench.sensor_tilt_deg,
+                             "(0, 0) for wavefront PSFs (they assume a coaxial relay)")
+    hs = np.linspace(0.0, float(np.hypot(*bench.dmd.half_extent_mm)), heights)
+    lo, hi = bench.band_nm
+    wls = np.linspace(lo, hi, wavelengths) if wavelengths > 1 else np.array([0.5 * (lo + hi)])
+    size = max(default_psf_size(tracer, (h, 0.0), wl) for wl in wls for h in hs)
+    # n pupil rays across a diameter of 2 NA: neighbours differ in phase by 2 NA r / (n lambda)
+    # waves at a distance r from the centre (and the sum repeats every n lambda / (2 NA)).
+    reach_mm = 0.5 * size * bench.pitch_mm
+    n_pupil = int(min(512, max(64, np.ceil(3 * 2 * working_na(tracer) * reach_mm / (wls.min() * 1e-6)))))
+    psf = np.stack([np.stack([wavefront_psf(tracer, (h, 0.0), wl, n_pupil=n_pupil, oversample=oversample,
+                                            size=size).fine for h in hs]) for wl in wls])
+    return WavefrontPSFGrid(psf=psf, heights_mm=hs, wavelengths_nm=wls, cell_mm=bench.pitch_mm / oversample)

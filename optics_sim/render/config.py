@@ -46,9 +46,17 @@ class RenderConfig:
     wavelength_table_size : int
         Entries of the inverse-CDF wavelength table handed to the sensor.
     diffraction : bool
-        Diffraction by the relay's working NA: every traced ray's landing point (or,
-        backward, every film sample) moves by a sample of the Airy PSF at its own
-        wavelength (``optics_sim.optics.diffraction``); False renders the geometric image.
+        Diffraction by the relay, as ``diffraction_psf`` says; False renders the
+        geometric image.
+    diffraction_psf : {'airy', 'wavefront'}
+        ``'airy'`` (default): every traced ray's landing point (or, backward, every film
+        sample) moves by a sample of the Airy PSF of the working NA at its own
+        wavelength: the geometric image convolved with diffraction. ``'wavefront'``
+        (forward engines): every ray lands at its chief ray's landing point moved by a
+        sample of the wavefront PSF of its field and wavelength, interpolated over a
+        5 x 5 grid of fields and 3 wavelengths (aberrations and diffraction together;
+        the grid takes some 16 s at 256 x 256 and is cached per relay). See
+        :mod:`optics_sim.render.psf_offsets`.
     mirror_reflectance : float
         Reflectance of the aluminium micromirrors (the window transmission of the
         DMD, passed twice, comes from ``DMDConfig``). The default 0.91 is bulk
@@ -87,6 +95,7 @@ class RenderConfig:
     texels_per_pitch: int = 8
     wavelength_table_size: int = 256
     diffraction: bool = True
+    diffraction_psf: Literal["airy", "wavefront"] = "airy"
     mirror_reflectance: float = 0.91
     led_distance_mm: float = 40.0
     led_cover_half_angle_deg: float = 10.0
@@ -110,6 +119,11 @@ class RenderConfig:
         check_positive("render.led_distance_mm", self.led_distance_mm)
         check_range("render.led_cover_half_angle_deg", self.led_cover_half_angle_deg, 0.1, 45.0)
         check_choice("render.engine", self.engine, tuple(ENGINES))
+        check_choice("render.diffraction_psf", self.diffraction_psf, ("airy", "wavefront"))
+        if self.diffraction and self.diffraction_psf == "wavefront" and self.engine == "mitsuba":
+            raise ParameterError("render.diffraction_psf", self.diffraction_psf,
+                                 "'airy' with render.engine='mitsuba' (a backward render moves film samples, "
+                                 "which only a symmetric PSF allows; the forward engines take 'wavefront')")
         if self.emissive_dmd and self.engine != "mitsuba":
             raise ParameterError("render.emissive_dmd", self.emissive_dmd,
                                  f"False with render.engine={self.engine!r} (an emissive DMD is a mode of 'mitsuba')")

@@ -25,7 +25,8 @@ from ..optics.bench import BenchConfig
 from ..radiometry import led_radiance_w_per_mm2_sr
 from .config import RenderConfig
 from .engine import EngineBase
-from .mirror_sampling import AiryOffsets, MirrorSampler, interp_table, relay_rays, splat
+from .mirror_sampling import MirrorSampler, interp_table, relay_rays, splat
+from .psf_offsets import diffraction_offsets
 
 
 class LightTraceEngine(EngineBase):
@@ -46,7 +47,7 @@ class LightTraceEngine(EngineBase):
         wavelengths = mi.Float(self.wavelength_quantiles_nm.astype(np.float32))
         self._wavelength_at = lambda u: interp_table(wavelengths, u)
         self.mirrors = MirrorSampler(bench.dmd)
-        self.airy = AiryOffsets(self.tracer.working_na) if cfg.diffraction else None
+        self.diffraction = diffraction_offsets(cfg.diffraction_psf if cfg.diffraction else None, self.tracer)
 
     @property
     def sampling(self) -> dict:
@@ -84,7 +85,7 @@ class LightTraceEngine(EngineBase):
         if table is None:
             return np.zeros(self.shape, np.float32)
         starts = self.mirrors.starts(table, t_start_s, t_end_s - t_start_s, self._wavelength_at)
-        uv, _, throughput, valid = relay_rays(self.tracer, self.angle_at, starts, self.airy)
+        uv, _, throughput, valid = relay_rays(self.tracer, self.angle_at, starts, self.diffraction)
         scale = self.radiance_w_per_mm2_sr * table.area_per_ray_mm2 / self.bench.pitch_mm**2
         image = splat(uv, dr.opaque(Float, scale) * throughput, valid, self.shape, float(self.bench.pitch_mm),
                       self.bench.roi_offset_mm)

@@ -23,9 +23,11 @@ most backward rays end on dark mirrors. The forward engines (the Mitsuba integra
 3. **Relay** (:func:`relay_rays`): the pupil sample is spread over the tracer's
    paraxial slope disc seen from the DMD point (``RelayTracer.trace_from_dmd(...,
    aim='paraxial')``), the galvo angle follows the ray's time.
-4. **Diffraction** (:class:`AiryOffsets`): the landing point moves by a sample of the
-   Airy pattern of the working NA at the ray's wavelength (two uniforms hashed from the
-   ray's index), so the image is the geometric one convolved with it, tails included.
+4. **Diffraction** (:mod:`optics_sim.render.psf_offsets`): the landing point moves by a
+   sample of the Airy pattern of the working NA at the ray's wavelength, so the image is
+   the geometric one convolved with it, tails included; or the ray lands at its chief
+   ray's landing point moved by a sample of the wavefront PSF of its field and
+   wavelength (uniforms hashed from the ray's index).
 5. **Splat** (:func:`splat`): the landing point ``(u, v)`` is put into a Mitsuba
    :class:`ImageBlock` at the sensor pitch (box filter: the pixel that contains it;
    parallel atomic adds, so a rerun with the same seed agrees to float rounding).
@@ -51,6 +53,7 @@ from physics._validate import ParameterError
 from ..optics.dmd import DMDConfig
 
 _DIMENSIONS = 6  # point (2), pupil (2), time, wavelength
+_DIFFRACTION_SALTS = (0x5BD1E995, 0x27D4EB2F, 0x165667B1, 0x9E3779B9, 0x85EBCA77)
 _TWO_POW_M24 = 1.0 / (1 << 24)
 
 
@@ -130,7 +133,8 @@ class RayStarts:
     inside: object
     """False where the point belongs to a neighbour's outline (Bool)."""
     diffraction: object
-    """Two uniforms in [0, 1) hashed from the ray's index, for :class:`AiryOffsets` (Array2f)."""
+    """Five uniforms in [0, 1) hashed from the ray's index, for the diffraction samplers of
+    :mod:`optics_sim.render.psf_offsets` (a list of Float; the Airy offsets use two)."""
 
 
 def interp_table(table, u):
@@ -145,38 +149,6 @@ def interp_table(table, u):
     lo = dr.gather(Float, table, i)
     hi = dr.gather(Float, table, dr.minimum(i + 1, last))
     return dr.fma(hi - lo, frac, lo)
-
-
-class AiryOffsets:
-    """Displacements of landing points by samples of the incoherent Airy PSF (Dr.Jit).
-
-    Parameters
-    ----------
-    na : float
-        Image-side working NA of the relay.
-
-    Calling it with two uniforms ``(u_r, u_phi)`` and the rays' wavelengths (nm) returns
-    the offsets ``(du, dv)`` in mm: the radius from the inverse encircled energy
-    (:func:`optics_sim.optics.diffraction.airy_radius_mm`), the angle ``2 pi u_phi``.
-    """
-
-    def __init__(self, na: float):
-        from drjit.llvm.ad import Float
-
-        from ..optics.diffraction import airy_radius_table
-
-        self.na = float(na)
-        values, self.u_max = airy_radius_table()
-        self._table = Float(values.astype(np.float32))
-
-    def __call__(self, u, wavelength_nm):
-        import drjit as dr
-
-        inner = interp_table(self._table, u.x * (1.0 / self.u_max))
-        x = dr.select(u.x <= self.u_max, inner, 2.0 / (math.pi * dr.maximum(1.0 - u.x, 1e-7)))
-        r = x * wavelength_nm * (1e-6 / (2.0 * math.pi * self.na))
-        s, c = dr.sincos(2.0 * math.pi * u.y)
-        return r * c, r * s
 
 
 class MirrorSampler:
@@ -265,8 +237,8 @@ class MirrorSampler:
         # hashed with the step's seed (PCG32 streams seeded by consecutive indices are
         # correlated with each other and, through j, with the lattice).
         seed = dr.opaque(UInt32, table.seed32)
-        diffraction = Array2f(mi.sample_tea_float32(k, seed ^ 0x5BD1E995, 8),
-                              mi.sample_tea_float32(k, seed ^ 0x27D4EB2F, 8))
+        # Kernels evaluate only what they use: the Airy offsets' two hashes are those of old.
+        diffraction = [mi.sample_tea_float32(k, seed ^ salt, 8) for salt in _DIFFRACTION_SALTS]
         return RayStarts(xy_mm=xy, pupil=Array2f(u[2], u[3]), t_s=t_s,
                          wavelength_nm=Float(wavelength_at(u[5])), inside=inside, diffraction=diffraction)
 
@@ -278,7 +250,7 @@ def _opaque(value):
     return dr.opaque(Float, float(value)) if isinstance(value, int | float) else value
 
 
-def relay_rays(tracer, angle_at, starts: RayStarts, airy: AiryOffsets | None = None):
+def relay_rays(tracer, angle_at, starts: RayStarts, diffraction=None):
     """Trace the rays of ``starts`` through the relay to the sensor.
 
     Parameters
@@ -289,8 +261,9 @@ def relay_rays(tracer, angle_at, starts: RayStarts, airy: AiryOffsets | None = N
     angle_at : callable
         Galvo drive, time (s) -> angle (rad), on Dr.Jit arrays.
     starts : RayStarts
-    airy : AiryOffsets, optional
-        Diffraction: each landing point moves by an Airy sample; None: geometric.
+    diffraction : AiryOffsets or WavefrontOffsets, optional
+        Where each ray lands with diffraction (:mod:`optics_sim.render.psf_offsets`);
+        None: the geometric landing point.
 
     Returns
     -------
@@ -308,9 +281,8 @@ def relay_rays(tracer, angle_at, starts: RayStarts, airy: AiryOffsets | None = N
 
     angle = Float(angle_at(starts.t_s))
     uv, _, valid = tracer.trace_from_dmd(starts.xy_mm, starts.pupil, starts.wavelength_nm, angle, aim="paraxial")
-    if airy is not None:
-        du, dv = airy(starts.diffraction, starts.wavelength_nm)
-        uv = type(uv)(uv.x + du, uv.y + dv)
+    if diffraction is not None:
+        uv = diffraction.land(tracer, starts, angle, uv)
     # Same call as inside trace_from_dmd, so the kernel computes the slopes once.
     ax, ay, disc_area = tracer.source_slopes(starts.xy_mm, starts.pupil, angle)
     cos2 = 1.0 / (1.0 + ax * ax + ay * ay)

@@ -121,7 +121,8 @@ def register_plugins() -> None:
 
 
 def _relay_sensor_class():
-    from .mirror_sampling import AiryOffsets, interp_table
+    from .mirror_sampling import interp_table
+    from .psf_offsets import diffraction_offsets
 
     class RelaySensor(mi.Sensor):
         """Sensor region of interest behind the COSUP relay.
@@ -137,9 +138,11 @@ def _relay_sensor_class():
         wavelength_nm : float
             Initial wavelength (a one-entry quantile table); the renderer replaces the
             table with the band's quantiles through ``traverse``.
-        diffraction : bool
-            Move every film sample (backward) or landing point (the forward integrator)
-            by a sample of the Airy PSF of the tracer's working NA.
+        diffraction : str
+            ``'none'``, ``'airy'`` (move every film sample, backward, or landing point,
+            forward, by a sample of the Airy PSF of the tracer's working NA) or
+            ``'wavefront'`` (the forward integrator only: land at the chief ray moved by a
+            sample of the wavefront PSF; :mod:`optics_sim.render.psf_offsets`).
         film : hdrfilm
             ``cols x rows`` pixels, box filter.
 
@@ -169,7 +172,10 @@ def _relay_sensor_class():
             self.t_start_s = dr.opaque(mi.Float, 0.0)
             self.t_span_s = dr.opaque(mi.Float, 1.0)
             self.wavelength_quantiles_nm = dr.full(mi.Float, wavelength, 2)
-            self.airy = AiryOffsets(self.tracer.working_na) if props.get("diffraction", False) else None
+            kind = props.get("diffraction", "none")
+            if kind not in ("none", "airy", "wavefront"):
+                raise ValueError(f"diffraction={kind!r}: expected 'none', 'airy' or 'wavefront'")
+            self.diffraction = diffraction_offsets(None if kind == "none" else kind, self.tracer)
 
         def traverse(self, callback):
             flags = mi.ParamFlags.NonDifferentiable
@@ -193,11 +199,12 @@ def _relay_sensor_class():
                 4,
             )
             wavelength = interp_table(self.wavelength_quantiles_nm, u_lambda)
-            if self.airy is not None:
+            if self.diffraction is not None:
                 # The Airy PSF is symmetric: moving the film point backward by a sample of
-                # it blurs the image as moving the landing points forward does.
+                # it blurs the image as moving the landing points forward does (a
+                # wavefront PSF is not: RenderConfig keeps it to the forward engines).
                 bits = [dr.reinterpret_array(mi.UInt32, a) for a in (sample2.x, sample2.y, sample3.x, time)]
-                du, dv = self.airy(mi.Point2f(mi.sample_tea_float32(bits[1] ^ bits[3], bits[2] + bits[0], 4),
+                du, dv = self.diffraction(mi.Point2f(mi.sample_tea_float32(bits[1] ^ bits[3], bits[2] + bits[0], 4),
                                               mi.sample_tea_float32(bits[0] + bits[2], bits[3] ^ bits[1], 6)),
                                    wavelength)
                 u, v = u + du, v + dv
@@ -278,7 +285,7 @@ def _forward_integrator_class():
                 return mi.TensorXf(dr.zeros(mi.Float, shape[0] * shape[1]), (*shape, 1))
             starts = self.mirrors.starts(table, sensor.t_start_s, sensor.t_span_s,
                                          lambda u: interp_table(sensor.wavelength_quantiles_nm, u))
-            uv, direction, throughput, valid = relay_rays(sensor.tracer, sensor.angle_at, starts, sensor.airy)
+            uv, direction, throughput, valid = relay_rays(sensor.tracer, sensor.angle_at, starts, sensor.diffraction)
             radiance = self._illumination(scene, starts.xy_mm, direction, valid, table.seed32)
             scale = dr.opaque(mi.Float, table.area_per_ray_mm2 / sensor.pitch_mm**2)
             image = splat(uv, scale * throughput * radiance, valid, shape, sensor.pitch_mm, sensor.offset_mm)

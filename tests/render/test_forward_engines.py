@@ -143,7 +143,7 @@ def test_airy_offsets_follow_the_encircled_energy():
     from drjit.llvm.ad import Array2f, Float
 
     from optics_sim.optics.diffraction import airy_encircled_energy
-    from optics_sim.render.mirror_sampling import AiryOffsets
+    from optics_sim.render.psf_offsets import AiryOffsets
 
     na, wavelength, n = 0.115, 525.0, 1_000_000
     u = np.random.default_rng(0).random((2, n)).astype(np.float32)
