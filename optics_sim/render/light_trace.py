@@ -89,4 +89,4 @@ class LightTraceEngine(EngineBase):
         scale = self.radiance_w_per_mm2_sr * table.area_per_ray_mm2 / self.bench.pitch_mm**2
         image = splat(uv, dr.opaque(Float, scale) * throughput, valid, self.shape, float(self.bench.pitch_mm),
                       self.bench.roi_offset_mm)
-        return np.asarray(image, dtype=np.float32).reshape(self.shape)
+        return image.reshape(self.shape)

@@ -28,9 +28,9 @@ most backward rays end on dark mirrors. The forward engines (the Mitsuba integra
    the geometric one convolved with it, tails included; or the ray lands at its chief
    ray's landing point moved by a sample of the wavefront PSF of its field and
    wavelength (uniforms hashed from the ray's index).
-5. **Splat** (:func:`splat`): the landing point ``(u, v)`` is put into a Mitsuba
-   :class:`ImageBlock` at the sensor pitch (box filter: the pixel that contains it;
-   parallel atomic adds, so a rerun with the same seed agrees to float rounding).
+5. **Splat** (:func:`splat`): the landing point ``(u, v)`` adds its value to the pixel
+   that contains it, summed in float64 in a fixed order, so a rerun with the same seed
+   repeats bit for bit.
 
 Radiometry: a point of an on-mirror that sends radiance ``L`` towards the relay, with
 slopes ``a = (a_x, a_y)`` uniform over a disc of area ``A_s``, ``d omega = cos^3(theta)
@@ -290,32 +290,32 @@ def relay_rays(tracer, angle_at, starts: RayStarts, diffraction=None):
     return uv, direction, float(disc_area) * cos2 * cos2, valid & starts.inside
 
 
-def splat(uv, value, active, shape: tuple[int, int], pitch_mm: float, offset_mm: tuple[float, float]):
-    """Add ``value`` at sensor points ``uv`` (mm) into a ``rows x cols`` Mitsuba image block.
+def splat(uv, value, active, shape: tuple[int, int], pitch_mm: float, offset_mm: tuple[float, float]) -> np.ndarray:
+    """Add ``value`` at sensor points ``uv`` (mm) into a ``rows x cols`` image.
 
-    The block's pixel ``(row, col)`` covers ``u`` in ``offset_u + (col - cols/2 + [0, 1]) *
-    pitch`` and ``v`` in ``offset_v + (rows/2 - row - [1, 0]) * pitch`` (the sensor-frame
-    grid of docs/architecture.md). Returns the image as a flat Dr.Jit Float, row-major.
+    Pixel ``(row, col)`` covers ``u`` in ``offset_u + (col - cols/2 + [0, 1]) * pitch`` and
+    ``v`` in ``offset_v + (rows/2 - row - [1, 0]) * pitch`` (the sensor-frame grid of
+    docs/architecture.md): the pixel that contains the point (a box filter). The sums run
+    in float64 in the rays' order (``np.bincount``), so a rerun with the same seed gives
+    the same image bit for bit, which parallel atomic adds in float32 do not (they
+    differed by 3e-8 of 0.5 between runs, and an INR fit carried that to 3 % of its
+    held-out error).
+
+    Returns
+    -------
+    (rows * cols,) float32 ndarray
+        The image, row-major.
     """
     import drjit as dr
-    import mitsuba as mi
+    from drjit.llvm.ad import UInt32
 
     rows, cols = shape
     du, dv = (float(o) for o in offset_mm)
-    pos = mi.Point2f((uv.x - du) * (1.0 / pitch_mm) + 0.5 * cols, 0.5 * rows - (uv.y - dv) * (1.0 / pitch_mm))
-    hit = active & (pos.x >= 0) & (pos.x < cols) & (pos.y >= 0) & (pos.y < rows)
-    block = mi.ImageBlock([cols, rows], [0, 0], 1, _box_filter(), border=False)
-    block.put(pos, [dr.select(hit, value, 0.0)], hit)
-    return block.tensor().array
-
-
-_BOX = {}
-
-
-def _box_filter():
-    import mitsuba as mi
-
-    variant = mi.variant()
-    if variant not in _BOX:
-        _BOX[variant] = mi.load_dict({"type": "box"})
-    return _BOX[variant]
+    x = (uv.x - du) * (1.0 / pitch_mm) + 0.5 * cols
+    y = 0.5 * rows - (uv.y - dv) * (1.0 / pitch_mm)
+    hit = active & (x >= 0) & (x < cols) & (y >= 0) & (y < rows)
+    index = dr.select(hit, UInt32(y) * cols + UInt32(x), rows * cols)
+    weight = dr.select(hit, value, 0.0)
+    dr.eval(index, weight)
+    image = np.bincount(np.asarray(index), weights=np.asarray(weight, dtype=np.float64), minlength=rows * cols + 1)
+    return image[: rows * cols].astype(np.float32)

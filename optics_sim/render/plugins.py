@@ -289,7 +289,7 @@ def _forward_integrator_class():
             radiance = self._illumination(scene, starts.xy_mm, direction, valid, table.seed32)
             scale = dr.opaque(mi.Float, table.area_per_ray_mm2 / sensor.pitch_mm**2)
             image = splat(uv, scale * throughput * radiance, valid, shape, sensor.pitch_mm, sensor.offset_mm)
-            return mi.TensorXf(image, (*shape, 1))
+            return mi.TensorXf(mi.Float(image), (*shape, 1))
 
         @staticmethod
         def _illumination(scene, xy_mm, direction, active, seed32):

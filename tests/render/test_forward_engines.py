@@ -88,8 +88,8 @@ def test_seeded_and_reproducible(bench_and_tracer, engine):
     renderer = make_engine(bench, render_cfg(engine=engine, rays_per_mirror=64), tracer=tracer)
     pattern = _pattern(bench)
     a = renderer.render(pattern, 0.0, 1e-6, seed=5)
-    # Parallel atomic adds may sum a pixel's rays in any order: equal to rounding.
-    np.testing.assert_allclose(renderer.render(pattern, 0.0, 1e-6, seed=5), a, rtol=1e-5, atol=1e-6 * a.max())
+    # The splat sums in a fixed order: a rerun repeats bit for bit.
+    np.testing.assert_array_equal(renderer.render(pattern, 0.0, 1e-6, seed=5), a)
     assert np.abs(renderer.render(pattern, 0.0, 1e-6, seed=6) - a).max() > 1e-3 * a.max()
     assert not renderer.render(np.zeros_like(pattern), 0.0, 1e-6).any()
 
