@@ -53,9 +53,9 @@ class RenderConfig:
         sample) moves by a sample of the Airy PSF of the working NA at its own
         wavelength: the geometric image convolved with diffraction. ``'wavefront'``
         (forward engines): every ray lands at its chief ray's landing point moved by a
-        sample of the wavefront PSF of its field and wavelength, interpolated over a
-        5 x 5 grid of fields and 3 wavelengths (aberrations and diffraction together;
-        the grid takes some 16 s at 256 x 256 and is cached per relay). See
+        sample of the wavefront PSF of its field and wavelength, interpolated over 9
+        field heights and 3 wavelengths (aberrations and diffraction together; the
+        grid takes about 8 s at 256 x 256 and is cached per relay). See
         :mod:`optics_sim.render.psf_offsets`.
     mirror_reflectance : float
         Reflectance of the aluminium micromirrors (the window transmission of the
