@@ -19,6 +19,8 @@ ENGINES = {
     "light_trace": "optics_sim.render.light_trace:LightTraceEngine",
 }
 """Engine name -> the class implementing :class:`optics_sim.render.engine.RenderEngine`."""
+DIFFRACTION_PSFS = ("airy", "wavefront")
+"""The diffraction models (:mod:`optics_sim.render.psf_offsets`)."""
 
 
 @dataclass(frozen=True)
@@ -119,7 +121,7 @@ class RenderConfig:
         check_positive("render.led_distance_mm", self.led_distance_mm)
         check_range("render.led_cover_half_angle_deg", self.led_cover_half_angle_deg, 0.1, 45.0)
         check_choice("render.engine", self.engine, tuple(ENGINES))
-        check_choice("render.diffraction_psf", self.diffraction_psf, ("airy", "wavefront"))
+        check_choice("render.diffraction_psf", self.diffraction_psf, DIFFRACTION_PSFS)
         if self.diffraction and self.diffraction_psf == "wavefront" and self.engine == "mitsuba":
             raise ParameterError("render.diffraction_psf", self.diffraction_psf,
                                  "'airy' with render.engine='mitsuba' (a backward render moves film samples, "
@@ -129,6 +131,11 @@ class RenderConfig:
                                  f"False with render.engine={self.engine!r} (an emissive DMD is a mode of 'mitsuba')")
         if self.rays_per_mirror is not None:
             check_int("render.rays_per_mirror", self.rays_per_mirror, low=1, high=1 << 24)
+
+    @property
+    def diffraction_model(self) -> str | None:
+        """The diffraction model rendered: ``diffraction_psf``, or None without diffraction."""
+        return self.diffraction_psf if self.diffraction else None
 
     def budget(self, name: str) -> int:
         """``spp`` or ``rays_per_mirror``, which a standalone render configuration must set itself."""

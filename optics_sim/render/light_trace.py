@@ -47,7 +47,7 @@ class LightTraceEngine(EngineBase):
         wavelengths = mi.Float(self.wavelength_quantiles_nm.astype(np.float32))
         self._wavelength_at = lambda u: interp_table(wavelengths, u)
         self.mirrors = MirrorSampler(bench.dmd)
-        self.diffraction = diffraction_offsets(cfg.diffraction_psf if cfg.diffraction else None, self.tracer)
+        self.diffraction = diffraction_offsets(cfg.diffraction_model, self.tracer)
 
     @property
     def sampling(self) -> dict:

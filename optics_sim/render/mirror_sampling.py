@@ -237,7 +237,7 @@ class MirrorSampler:
         # hashed with the step's seed (PCG32 streams seeded by consecutive indices are
         # correlated with each other and, through j, with the lattice).
         seed = dr.opaque(UInt32, table.seed32)
-        # Kernels evaluate only what they use: the Airy offsets' two hashes are those of old.
+        # Kernels evaluate only the uniforms their model uses (the Airy offsets: the first two).
         diffraction = [mi.sample_tea_float32(k, seed ^ salt, 8) for salt in _DIFFRACTION_SALTS]
         return RayStarts(xy_mm=xy, pupil=Array2f(u[2], u[3]), t_s=t_s,
                          wavelength_nm=Float(wavelength_at(u[5])), inside=inside, diffraction=diffraction)

@@ -121,6 +121,7 @@ def register_plugins() -> None:
 
 
 def _relay_sensor_class():
+    from .config import DIFFRACTION_PSFS
     from .mirror_sampling import interp_table
     from .psf_offsets import diffraction_offsets
 
@@ -173,8 +174,8 @@ def _relay_sensor_class():
             self.t_span_s = dr.opaque(mi.Float, 1.0)
             self.wavelength_quantiles_nm = dr.full(mi.Float, wavelength, 2)
             kind = props.get("diffraction", "none")
-            if kind not in ("none", "airy", "wavefront"):
-                raise ValueError(f"diffraction={kind!r}: expected 'none', 'airy' or 'wavefront'")
+            if kind not in ("none", *DIFFRACTION_PSFS):
+                raise ValueError(f"diffraction={kind!r}: expected 'none' or one of {DIFFRACTION_PSFS}")
             self.diffraction = diffraction_offsets(None if kind == "none" else kind, self.tracer)
 
         def traverse(self, callback):

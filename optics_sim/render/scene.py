@@ -357,7 +357,7 @@ def build_scene(cfg: RenderConfig, bench: BenchConfig, raster: MirrorRaster | No
         "offset_u_mm": float(bench.roi_offset_mm[0]),
         "offset_v_mm": float(bench.roi_offset_mm[1]),
         "wavelength_nm": float(wavelength_nm),
-        "diffraction": cfg.diffraction_psf if cfg.diffraction else "none",
+        "diffraction": cfg.diffraction_model or "none",
         "shutter_open": 0.0,
         "shutter_close": 1.0,
         "film": {
