@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from physics._validate import ParameterError, check_choice, check_int
+from physics._validate import ParameterError, check_array, check_choice, check_int
 from physics.sensor_grid import (
     Geometry,
     SensorGridOperator,
@@ -49,7 +49,7 @@ FILE_VERSION = 2
 """Version of the ``calibration.npz`` layout (its arrays and description)."""
 ARRAYS = ("gain", "footprint_samples", "dark_dn", "colour_response")
 
-METHOD_VERSION = 5
+METHOD_VERSION = 6
 """Version of what :func:`calibrate` computes; part of every calibration's configuration
 hash. Increase it with any change that alters its results, so that calibration files and
 cached calibrations made by the older code are refused and rebuilt, not silently reused."""
@@ -440,6 +440,7 @@ def calibrate(
     flat_smoothing_px: float = 4.0,
     refinements: int = 2,
     channels: np.ndarray | None = None,
+    pixel_response: np.ndarray | None = None,
     max_edge_fraction: float | None = MAX_EDGE_FRACTION,
 ) -> Calibration:
     """Estimate the sensor <-> DMD geometry and the flat field from captures.
@@ -483,6 +484,13 @@ def calibrate(
         each channel's response (:func:`channel_response`) before their centroids are
         taken, and the flat field is smoothed within each channel, so the gain keeps the
         colour filters' response. None: one channel.
+    pixel_response : (rows, cols) array, optional
+        The sensor's own per-pixel response (PRNU, mean about 1), measured apart from the
+        optics (a flat of the bare sensor under uniform light). The captures are divided
+        by it before they are analysed and the gain is multiplied by it, so the flat
+        field's smoothing removes the captures' noise and keeps each pixel's response.
+        None: the smoothing averages the pixels' response away (a 1 % rms PRNU is then
+        a 1 % per-pixel error of the operator).
     max_edge_fraction : float or None
         :class:`DotsTooClose` is raised when the 90th percentile of the dots' light in
         their windows' outer ring exceeds it (:data:`MAX_EDGE_FRACTION`); None: not checked.
@@ -492,6 +500,11 @@ def calibrate(
     Calibration
     """
     check_choice("distortion", distortion, ("auto", *DISTORTION_MODELS))
+    if pixel_response is not None:
+        pixel_response = check_array("pixel_response", pixel_response, ndim=2)
+        if pixel_response.shape != tuple(sensor_shape) or not np.all(pixel_response > 0):
+            raise ParameterError("pixel_response", f"shape {pixel_response.shape}",
+                                 f"positive values of the sensor shape {tuple(sensor_shape)}")
     if dot_pattern is None:
         pattern, dots = dot_grid(dmd_shape, dot_spacing)
     else:
@@ -501,6 +514,9 @@ def calibrate(
     frames = (0, T - 1) if T > 1 else (0,)
     images = {k: capture(pattern, t0_s + k * frame_period_s, t0_s + (k + 1) * frame_period_s) for k in frames}
     open_image = capture(np.ones(dmd_shape, np.float32), t0_s, t0_s + frame_period_s)
+    if pixel_response is not None:
+        images = {k: image / pixel_response for k, image in images.items()}
+        open_image = open_image / pixel_response
     channels = np.zeros(sensor_shape, np.int8) if channels is None else np.asarray(channels)
     response = channel_response(open_image, channels)
     colour = len(np.unique(channels)) > 1
@@ -566,6 +582,8 @@ def calibrate(
         # gain, the weak red and blue rows cost the least-squares expansion 2.8 dB.
         white_balance = response[channels].astype(np.float32)
         gain /= white_balance
+    if pixel_response is not None:
+        gain *= pixel_response
     return Calibration(
         geometry=geometry,
         gain=gain.astype(np.float32),
@@ -609,9 +627,10 @@ def _masked_gaussian(image: np.ndarray, where: np.ndarray, sigma_px: float) -> n
 def calibration_key(setup: BenchSetup) -> str:
     """Hash of what a calibration depends on: the optics, rendering and timing, not noise seeds or the scene.
 
-    The sensor enters only through its QE (the wavelength sampling); its noise and its
-    fixed-pattern seed do not change the noise-free calibration captures. The version of
-    the calibration method enters too (:data:`METHOD_VERSION`).
+    The sensor enters through its QE (the wavelength sampling) and its photo-response
+    pattern (PRNU: its rms, its seed and the ROI's place on the array), which every
+    capture carries; its temporal noise does not enter the noise-free calibration
+    captures. The version of the calibration method enters too (:data:`METHOD_VERSION`).
     """
     sensor = setup.sensor
     key = {
@@ -621,6 +640,7 @@ def calibration_key(setup: BenchSetup) -> str:
         "exposure": to_dict(setup.exposure),
         "qe": [sensor.qe, list(sensor.qe_curve_nm), [list(r) for r in sensor.qe_curve], sensor.cfa,
                list(sensor.cfa_qe)],
+        "prnu": [sensor.prnu_rms, sensor.seed, sensor.array_rows_px, sensor.array_cols_px],
         "camera": [setup.camera.shear_dmd_px_per_frame, setup.camera.dot_spacing],
     }
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -664,7 +684,12 @@ def capture_budget(camera: BenchCamera, pattern: np.ndarray) -> float | None:
 
 
 def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Calibration:
-    """Simulated lab calibration through the same renderer (noise-free captures).
+    """Simulated lab calibration through the same renderer and sensor pixels.
+
+    The captures are noise-free (a lab averages many frames) but keep the sensor's
+    photo-response non-uniformity: a lab's flat field is taken through the same pixels
+    as its shots, so the calibrated gain holds their PRNU (1 % rms by default, which
+    left out is a 1 % per-pixel error of the operator).
 
     Starts from ``camera.dot_spacing`` and, like a lab whose dots blur into each other,
     shows dots twice as far apart while their spots do not fit their windows
@@ -673,14 +698,15 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Cali
     """
     setup = camera.setup
     rendered = {}
+    prnu = camera.sensor.prnu_gain(setup.bench.roi_shape)
 
     def capture(pattern, t0, t1):
         key = (hashlib.sha256(pattern.tobytes()).hexdigest(), t0, t1)
         if key not in rendered:
             # In the LED's configured radiometry, not a shot's signal-level scale: one
             # calibration then serves every shot of this configuration, whatever its scene.
-            rendered[key] = camera.exposure_image(pattern, t0, t1, seed=7_000_001 + len(rendered),
-                                                  budget=capture_budget(camera, pattern))
+            rendered[key] = prnu * camera.exposure_image(pattern, t0, t1, seed=7_000_001 + len(rendered),
+                                                         budget=capture_budget(camera, pattern))
         return rendered[key]
 
     rows, cols = setup.bench.dmd.shape
@@ -700,6 +726,7 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Cali
                 dot_pattern=calibration_dots(setup, spacing),
                 footprint_samples=footprint_samples(setup.bench.dmd),
                 channels=camera.channels,
+                pixel_response=prnu,
                 max_edge_fraction=check,
             )
             return dataclasses.replace(calibration, dot_spacing=spacing)

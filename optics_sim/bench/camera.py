@@ -75,11 +75,13 @@ class BenchCamera:
         image = self.engine.render(pattern, t_start_s, t_end_s, seed=seed, budget=budget)
         return image * (t_end_s - t_start_s) * self.electrons_per_j_mm2 * scale
 
-    def render_shot(self, video: np.ndarray, mask: np.ndarray, *, progress=None):
+    def render_shot(self, video: np.ndarray, mask: np.ndarray, *, progress=None, passes: int = 1,
+                    first_pass: int = 0):
         """Render the per-step images of one shot of ``video`` (T, H, W) through ``mask`` (H, W).
 
         The DMD shows the frames as ``bench.dmd.bit_depth`` says
         (:func:`~optics_sim.optics.dmd.display_frames`: analogue, halftoned or bit-planes).
+        ``passes`` and ``first_pass`` are :func:`~optics_sim.render.engine.render_steps`'.
 
         Returns
         -------
@@ -88,6 +90,23 @@ class BenchCamera:
             Expected photoelectrons in the LED's configured radiometry.
         """
         patterns, shown = display_frames(video, mask, self.setup.bench.dmd, self.setup.exposure.frame_period_s)
-        result = render_steps(self.engine, patterns, self.timeline, progress=progress, shown=shown)
+        result = render_steps(self.engine, patterns, self.timeline, progress=progress, shown=shown, passes=passes,
+                              first_pass=first_pass)
+        return result, self.electrons(result)
+
+    def electrons(self, result) -> np.ndarray:
+        """Expected photoelectrons (rows, cols) of a render, in the LED's configured radiometry."""
         # Light is never negative (a guard for any engine's rounding).
-        return result, np.clip(result.exposure_j_per_mm2, 0.0, None) * self.electrons_per_j_mm2
+        return np.clip(result.exposure_j_per_mm2, 0.0, None) * self.electrons_per_j_mm2
+
+    @property
+    def reports_variance(self) -> bool:
+        """Whether the engine reports its Monte-Carlo variance (the forward engines do)."""
+        return self.setup.render.engine != "mitsuba"
+
+    def electrons_variance(self, result) -> np.ndarray | None:
+        """The Monte-Carlo variance (electrons^2, rows x cols) of :meth:`electrons`, None where
+        the engine does not estimate it."""
+        if result.exposure_variance is None:
+            return None
+        return result.exposure_variance * np.square(self.electrons_per_j_mm2)

@@ -13,7 +13,8 @@ they cannot disagree:
 - ``bench.sensor_pitch_um``, ``bench.sensor_rows``, ``bench.sensor_cols`` from
   ``sensor.pitch_um``, ``sensor.array_rows_px``, ``sensor.array_cols_px``;
 - ``bench.roi_rows``, ``bench.roi_cols`` from the streak on the sensor plus ``camera.margin_px``;
-- ``render.spp``, ``render.rays_per_mirror`` from ``camera.quality`` (unless set).
+- ``render.spp``, ``render.rays_per_mirror``, ``camera.max_render_passes`` from
+  ``camera.quality`` (unless set).
 
 A derived setting left unset (None) is filled in; one that is set must agree with what
 it derives from (a :class:`~physics.ParameterError` names both), except the render
@@ -41,10 +42,11 @@ from ..sensor import SensorConfig
 QUALITIES = {
     # spp per time step (Mitsuba engine) or light-tracing rays per lit mirror; footprint
     # sub-samples per DMD pixel side and per frame in the operator (square spp counts:
-    # the multijitter sampler rounds others up)
-    "draft": {"spp": 9, "rays_per_mirror": 256, "supersample": 3, "time_samples": 3},
-    "default": {"spp": 36, "rays_per_mirror": 1024, "supersample": 4, "time_samples": 4},
-    "high": {"spp": 144, "rays_per_mirror": 4096, "supersample": 5, "time_samples": 6},
+    # the multijitter sampler rounds others up); the most render passes a shot may take to
+    # bring the render's Monte-Carlo noise under the shot noise (camera.render_noise)
+    "draft": {"spp": 9, "rays_per_mirror": 256, "supersample": 3, "time_samples": 3, "max_render_passes": 1},
+    "default": {"spp": 36, "rays_per_mirror": 1024, "supersample": 4, "time_samples": 4, "max_render_passes": 32},
+    "high": {"spp": 144, "rays_per_mirror": 4096, "supersample": 5, "time_samples": 6, "max_render_passes": 128},
 }
 
 
@@ -56,8 +58,8 @@ class CameraConfig:
     ----------
     quality : {'draft', 'default', 'high'}
         Render samples per pixel (or light-tracing rays per mirror), unless
-        ``render.spp`` (``render.rays_per_mirror``) is set, and the operator's
-        integration density (see ``QUALITIES``).
+        ``render.spp`` (``render.rays_per_mirror``) is set, the most render passes
+        (``max_render_passes``) and the operator's integration density (see ``QUALITIES``).
     shear_dmd_px_per_frame : float
         Galvo sweep per DMD frame, in DMD pixel images (1: the non-multiplexed design).
     signal_e : float
@@ -72,6 +74,23 @@ class CameraConfig:
     dot_spacing : int
         DMD pixels between calibration dots (doubled while the spots do not fit their
         windows, :class:`~optics_sim.bench.calibration.DotsTooClose`).
+    render_noise : {'match', 'add'}
+        How the render's Monte-Carlo noise and the sensor's shot noise combine. A forward
+        render of ``n`` rays per mirror is itself noisy, with a variance per pixel of
+        about ``E / n_e`` electrons^2 for ``E`` expected electrons and ``n_e`` rays per
+        electron (the rays' sum of squares, which the forward engines report).
+        ``'match'``: the shot takes more render passes (up to ``max_render_passes``)
+        until that variance is at most half the shot noise's
+        (:data:`~optics_sim.bench.shot.RENDER_VARIANCE_TARGET`), and the sensor then
+        draws only the shot noise the render has not already put in, so the frame's
+        noise is the physical one (to its variance); where the passes do not reach it,
+        the render's noise stands alone (above the physical). ``'add'`` (the default,
+        one pass): the full shot noise on top, which at the default signal level
+        (6000 e-) and budget makes the photon noise 3.6 times the physical; every shot
+        reports its factor (``BenchShot.render_noise``, docs/sensor.md). The backward
+        render reports no variance and always adds.
+    max_render_passes : int or None
+        Most render passes of ``'match'`` (None: set by ``quality``).
     field_psf : bool
         The operator blurs with the calibrated blur across the field
         (``Geometry.psf_sigma_field_px``) instead of its median (``psf_sigma_px``). Off by
@@ -86,6 +105,8 @@ class CameraConfig:
     margin_px: int = 6
     calibration_file: str = ""
     dot_spacing: int = 16
+    render_noise: Literal["match", "add"] = "add"
+    max_render_passes: int | None = None
     field_psf: bool = False
 
     def __post_init__(self):
@@ -93,6 +114,9 @@ class CameraConfig:
         check_positive("camera.shear_dmd_px_per_frame", self.shear_dmd_px_per_frame)
         check_range("camera.signal_e", self.signal_e, 0.0, 1e9)
         check_int("camera.margin_px", self.margin_px, low=0)
+        check_choice("camera.render_noise", self.render_noise, ("match", "add"))
+        if self.max_render_passes is not None:
+            check_int("camera.max_render_passes", self.max_render_passes, low=1, high=4096)
         check_int("camera.dot_spacing", self.dot_spacing, low=4)
 
     @property
@@ -216,7 +240,9 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
         from ..render.scene import led_placement
 
         led_placement(bench, render)  # the LED's clearance, before anything is rendered
-    return dataclasses.replace(setup, bench=bench, exposure=exposure, render=render)
+    camera = dataclasses.replace(camera, max_render_passes=q["max_render_passes"] if camera.max_render_passes is None
+                                 else camera.max_render_passes)
+    return dataclasses.replace(setup, bench=bench, exposure=exposure, render=render, camera=camera)
 
 
 def _traced_sweep(bench: BenchConfig) -> tuple[float, float]:

@@ -10,6 +10,7 @@ so that every reconstruction method sees ``(y, operator)`` as with the ideal mod
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -18,7 +19,7 @@ import numpy as np
 from physics.sensor_grid import SensorGridOperator
 
 from ..radiometry import signal_scale
-from ..render.engine import RenderResult
+from ..render.engine import RenderResult, merge_passes
 from ..sensor import SensorFrame
 from .calibration import Calibration, calibration_for
 from .camera import BenchCamera
@@ -49,6 +50,8 @@ class BenchShot:
     seconds : dict
         Wall time of each stage (``bench_load``, ``render``, ``sensor``, ``calibration``,
         ``operator``).
+    render_noise : dict
+        How the render's Monte-Carlo noise entered the frame (:func:`render_noise_report`).
     """
 
     measurement: np.ndarray
@@ -59,6 +62,7 @@ class BenchShot:
     setup: BenchSetup
     led_scale: float
     seconds: dict
+    render_noise: dict
 
 
 def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: int, log=print) -> BenchShot:
@@ -82,7 +86,6 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
     -------
     BenchShot
     """
-    from tqdm import tqdm
 
     setup = effective_setup(setup, video.shape[1:], video.shape[0])
     seconds = {}
@@ -91,15 +94,19 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
     seconds["bench_load"] = time.perf_counter() - tic
 
     tic = time.perf_counter()
-    with tqdm(total=len(camera.timeline), desc="render", unit="step", disable=None, leave=False) as bar:
-        result, mean_e = camera.render_shot(video, mask, progress=lambda done, total: bar.update(1))
+    result, mean_e, variance_e, led_scale = _render(camera, video, mask)
     seconds["render"] = time.perf_counter() - tic
-    led_scale = signal_scale(mean_e, setup.camera.signal_e) if setup.camera.signal_e > 0 else 1.0
-    mean_e = mean_e * led_scale
+    match = variance_e is not None and setup.camera.render_noise == "match"
+    noise = render_noise_report(mean_e, variance_e, "match" if match else "add", result.passes)
+    if noise["noise_factor"] is not None:
+        hint = "" if match else " (camera.render_noise = 'match' makes it physical)"
+        log(f"render noise: {result.passes} pass(es), its variance {noise['render_variance_ratio']:.2f} of the "
+            f"shot noise's; the frame's photon noise {noise['noise_factor']:.2f} x the physical{hint}")
 
     tic = time.perf_counter()
     exposure_s = setup.exposure.exposure_s
-    frame = camera.sensor.expose_electrons(mean_e, exposure_s=exposure_s, rng=np.random.default_rng(seed))
+    frame = camera.sensor.expose_electrons(mean_e, exposure_s=exposure_s, rng=np.random.default_rng(seed),
+                                           render_variance_e=variance_e if match else None)
     cfg = setup.sensor
     dark = camera.sensor.dark_rate_e_per_s(mean_e.shape, frame.origin_px) * exposure_s
     linear_e = (frame.dn.astype(np.float64) - cfg.offset_dn) / cfg.system_gain_dn_per_e - dark
@@ -117,4 +124,90 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
     operator = calibration.operator(mask, **setup.camera.operator_options)
     seconds["operator"] = time.perf_counter() - tic
     measurement = calibration.to_scene_units(linear_e, scale=led_scale)
-    return BenchShot(measurement, operator, frame, result, calibration, setup, led_scale, seconds)
+    return BenchShot(measurement, operator, frame, result, calibration, setup, led_scale, seconds, noise)
+
+
+def _render(camera: BenchCamera, video: np.ndarray, mask: np.ndarray):
+    """The shot's render at its signal level, with the passes ``camera.render_noise`` asks for.
+
+    Returns the render, its expected electrons and their Monte-Carlo variance (None where
+    the engine reports none) at the shot's signal level, and that level's factor on the
+    LED's configured radiometry.
+    """
+    from tqdm import tqdm
+
+    cfg = camera.setup.camera
+
+    def level(mean_e):
+        return signal_scale(mean_e, cfg.signal_e) if cfg.signal_e > 0 else 1.0
+
+    # 'match' first renders two passes: their scatter scales the rays' variance estimate,
+    # which the stratified rays can make far too high (10 times for ideal optics).
+    match = cfg.render_noise == "match" and camera.reports_variance
+    first = min(2, cfg.max_render_passes) if match else 1
+    with tqdm(total=len(camera.timeline), desc="render", unit="step", disable=None, leave=False) as bar:
+        result, mean_e = camera.render_shot(video, mask, progress=lambda done, total: bar.update(1), passes=first)
+        scale = level(mean_e)
+        if match:
+            passes = render_passes(mean_e * scale, camera.electrons_variance(result) * scale**2 * first,
+                                   cfg.max_render_passes)
+            if passes > first:
+                bar.reset(total=len(camera.timeline))
+                more, _ = camera.render_shot(video, mask, progress=lambda done, total: bar.update(1),
+                                             passes=passes - first, first_pass=first)
+                result = merge_passes(result, more)
+                mean_e = camera.electrons(result)
+                scale = level(mean_e)
+    variance_e = camera.electrons_variance(result)
+    return result, mean_e * scale, None if variance_e is None else variance_e * scale**2, scale
+
+
+#: Pixels whose expected signal is at least this fraction of the 99th percentile's are the
+#: lit ones over which the render's noise is judged.
+_LIT_FRACTION = 0.1
+
+
+def _lit(mean_e: np.ndarray) -> np.ndarray:
+    return mean_e >= _LIT_FRACTION * max(float(np.percentile(mean_e, 99)), 1e-30)
+
+
+#: The render's Monte-Carlo variance that ``camera.render_noise = 'match'`` renders down to,
+#: as a fraction of the shot noise's. The variance comes from the rays' sum of squares,
+#: scaled to the passes' scatter over the lit pixels, so it is right on average but not
+#: pixel by pixel (the rays' stratification helps some pixels more). The photon transfer of
+#: two shots was 0.93 at a target of 1 (the render's noise overestimated by 8 % where it
+#: is brightest) and 1.006 at 0.5 (tests/bench/test_bench_shot.py).
+RENDER_VARIANCE_TARGET = 0.5
+
+
+def render_passes(mean_e: np.ndarray, variance_e: np.ndarray, max_passes: int) -> int:
+    """Render passes (at most ``max_passes``) that bring the Monte-Carlo variance of one pass
+    to at most :data:`RENDER_VARIANCE_TARGET` of the shot noise's on 90 % of the lit pixels.
+
+    Parameters
+    ----------
+    mean_e, variance_e : (rows, cols) ndarray
+        Expected electrons and the Monte-Carlo variance (electrons^2) of one pass, at the
+        shot's signal level.
+    max_passes : int
+    """
+    lit = _lit(mean_e)
+    ratio = float(np.percentile(variance_e[lit] / mean_e[lit], 90)) / RENDER_VARIANCE_TARGET
+    return int(min(max(math.ceil(ratio - 1e-9), 1), max_passes))
+
+
+def render_noise_report(mean_e: np.ndarray, variance_e: np.ndarray | None, mode: str, passes: int) -> dict:
+    """How the render's noise enters the shot (``BenchShot.render_noise``; median over the lit pixels).
+
+    ``render_variance_ratio`` is the render's Monte-Carlo variance over the shot noise's
+    (None where the engine reports none; with one pass, the rays' own estimate, an upper
+    bound); ``noise_factor`` the frame's photon-noise standard deviation over the physical
+    one: ``sqrt(max(1, ratio))`` when the sensor draws only the missing shot noise
+    (``mode`` ``'match'``), ``sqrt(1 + ratio)`` when it adds it all.
+    """
+    if variance_e is None:
+        return {"mode": mode, "passes": int(passes), "render_variance_ratio": None, "noise_factor": None}
+    lit = _lit(mean_e)
+    ratio = float(np.median(variance_e[lit] / mean_e[lit]))
+    factor = math.sqrt(max(1.0, ratio)) if mode == "match" else math.sqrt(1.0 + ratio)
+    return {"mode": mode, "passes": int(passes), "render_variance_ratio": ratio, "noise_factor": factor}

@@ -32,7 +32,7 @@ from typing import Protocol
 
 import numpy as np
 
-from physics._validate import ParameterError, check_array
+from physics._validate import ParameterError, check_array, check_int
 
 from ..config import config_hash
 from ..optics.bench import BenchConfig
@@ -72,9 +72,11 @@ class RenderEngine(Protocol):
     def sampling(self) -> dict: ...
 
     def render(self, pattern: np.ndarray, t_start_s: float, t_end_s: float, *, seed: int = 0,
-               budget: float | None = None) -> np.ndarray:
+               budget: float | None = None, variance: bool = False):
         """One step's sensor irradiance (rows, cols) in W/mm^2; ``budget`` overrides the
-        sample budget of :attr:`sampling` (in its unit) for this step."""
+        sample budget of :attr:`sampling` (in its unit) for this step. With ``variance``,
+        a pair ``(image, variance)``: the image's Monte-Carlo variance per pixel in
+        (W/mm^2)^2, or None where the engine cannot estimate it."""
 
 
 class EngineBase:
@@ -153,11 +155,11 @@ class PairedPixels:
         return getattr(self.engine, name)
 
     def render(self, pattern: np.ndarray, t_start_s: float, t_end_s: float, *, seed: int = 0,
-               budget: float | None = None) -> np.ndarray:
+               budget: float | None = None, variance: bool = False):
         """:meth:`RenderEngine.render` of a pattern of the paired pixels."""
         dmd = self.bench.dmd
         return self.engine.render(dmd.to_native(dmd.check_pattern(pattern)), t_start_s, t_end_s, seed=seed,
-                                  budget=budget)
+                                  budget=budget, variance=variance)
 
 
 @dataclass(frozen=True)
@@ -193,7 +195,17 @@ class RenderResult:
     config_hash : str
         Hash of the bench and render configuration.
     seconds_per_step : (S,) float64 ndarray
-        Wall-clock render time of each step (0 for dark steps, which are not rendered).
+        Wall-clock render time of each step, all passes (0 for dark steps, which are not
+        rendered).
+    passes : int
+        Renders of each step (each of the engine's budget, their own seeds) that the
+        images average.
+    pass_exposures : (passes, rows, cols) float32 ndarray
+        Each pass's radiant exposure (J/mm^2); their mean is :attr:`exposure_j_per_mm2`.
+    ray_variance : (rows, cols) float64 ndarray or None
+        The rays' estimate of the Monte-Carlo variance of :attr:`exposure_j_per_mm2` in
+        (J/mm^2)^2 (their sum of squares, for independent rays), where the engine
+        reports it (the forward engines); None otherwise.
     """
 
     images: np.ndarray
@@ -207,6 +219,24 @@ class RenderResult:
     wavelength_mean_nm: float
     config_hash: str
     seconds_per_step: np.ndarray
+    passes: int = 1
+    pass_exposures: np.ndarray | None = None
+    ray_variance: np.ndarray | None = None
+
+    @property
+    def exposure_variance(self) -> np.ndarray | None:
+        """Monte-Carlo variance of :attr:`exposure_j_per_mm2` in (J/mm^2)^2 (rows, cols), or None.
+
+        :attr:`ray_variance`, scaled with two or more passes to the scatter between them
+        over the pixels that receive light: the rays are stratified, which lowers the
+        noise below the independent-ray estimate (by about 20 % for the Mitsuba forward
+        integrator).
+        """
+        if self.ray_variance is None or self.passes < 2:
+            return self.ray_variance
+        lit = self.ray_variance > 0.1 * self.ray_variance.max()
+        scatter = self.pass_exposures[:, lit].astype(np.float64).var(axis=0, ddof=1).sum() / self.passes
+        return self.ray_variance * (scatter / max(self.ray_variance[lit].sum(), 1e-300))
 
     @property
     def exposure_j_per_mm2(self) -> np.ndarray:
@@ -229,9 +259,15 @@ def _steps(timeline: Iterable[Sequence]) -> list[tuple[float, float, int]]:
     return steps
 
 
+#: Seed stride between the passes of one step (odd, so the passes' seeds never repeat
+#: within the 32 bits a Mitsuba seed has).
+_PASS_SEED_STRIDE = 0x9E3779B1
+
+
 def render_steps(engine: RenderEngine, patterns: np.ndarray, timeline: Iterable[Sequence], *,
                  progress: Callable[[int, int], None] | None = None,
-                 shown: Callable[[int, float, float], np.ndarray] | None = None) -> RenderResult:
+                 shown: Callable[[int, float, float], np.ndarray] | None = None,
+                 passes: int = 1, first_pass: int = 0) -> RenderResult:
     """Render the per-time-step images of one exposure.
 
     Parameters
@@ -250,6 +286,12 @@ def render_steps(engine: RenderEngine, patterns: np.ndarray, timeline: Iterable[
         ``shown(frame, t_start_s, t_end_s) -> (M, N)`` pattern of a step when a frame's
         pattern changes within its period (the DMD's bit-planes,
         :class:`optics_sim.optics.dmd.BitPlaneDisplay`); default ``patterns[frame]``.
+    passes : int
+        Renders of each step at the engine's budget, averaged (their Monte-Carlo noise
+        falls as ``1 / sqrt(passes)``; :func:`merge_passes` adds more later).
+    first_pass : int
+        Index of the first of these passes (each pass has its own seeds: pass 0's are
+        those of a single-pass render).
 
     Returns
     -------
@@ -257,17 +299,31 @@ def render_steps(engine: RenderEngine, patterns: np.ndarray, timeline: Iterable[
     """
     cfg = engine.cfg
     patterns = check_array("patterns", patterns, ndim=3).astype(np.float32)
+    passes = check_int("passes", passes, low=1)
+    first_pass = check_int("first_pass", first_pass, low=0)
     steps = _steps(timeline)
-    rows, cols = engine.shape
-    images = np.zeros((len(steps), rows, cols), np.float32)
-    seconds = np.zeros(len(steps))
-    for s, (t0, t1, frame) in enumerate(steps):
+    for _, _, frame in steps:
         if frame >= patterns.shape[0] or frame < -1:
             raise ParameterError("timeline", frame, f"frame indices in [-1, {patterns.shape[0] - 1}]")
+    rows, cols = engine.shape
+    images = np.zeros((len(steps), rows, cols), np.float32)
+    exposures = np.zeros((passes, rows, cols))
+    variance = np.zeros((rows, cols))
+    known = True
+    seconds = np.zeros(len(steps))
+    for s, (t0, t1, frame) in enumerate(steps):
         if frame >= 0:
             start = time.perf_counter()
             pattern = patterns[frame] if shown is None else shown(frame, t0, t1)
-            images[s] = engine.render(pattern, t0, t1, seed=cfg.seed * 1_000_003 + s)
+            for p in range(passes):
+                seed = (cfg.seed * 1_000_003 + s + (first_pass + p) * _PASS_SEED_STRIDE) % (1 << 32)
+                image, step_variance = engine.render(pattern, t0, t1, seed=seed, variance=True)
+                images[s] += image / passes
+                exposures[p] += image * (t1 - t0)
+                if step_variance is None:
+                    known = False
+                else:
+                    variance += step_variance * ((t1 - t0) / passes) ** 2
             seconds[s] = time.perf_counter() - start
         if progress is not None:
             progress(s + 1, len(steps))
@@ -280,4 +336,23 @@ def render_steps(engine: RenderEngine, patterns: np.ndarray, timeline: Iterable[
         galvo_angle_rad=angles, sampling=dict(engine.sampling), pixel_pitch_um=engine.bench.sensor_pitch_um,
         wavelength_band_nm=engine.wavelength_band_nm, wavelength_mean_nm=engine.wavelength_mean_nm,
         config_hash=config_hash(RenderRun(engine.bench, cfg)), seconds_per_step=seconds,
+        passes=passes, pass_exposures=exposures.astype(np.float32), ray_variance=variance if known else None,
     )
+
+
+def merge_passes(a: RenderResult, b: RenderResult) -> RenderResult:
+    """One result of the passes of ``a`` and ``b``: two renders of the same exposure with
+    different passes (``render_steps(..., first_pass=a.passes)`` for ``b``), averaged by
+    their passes, the variance that of the average."""
+    if a.config_hash != b.config_hash or not np.array_equal(a.t_start_s, b.t_start_s):
+        raise ParameterError("b", b.config_hash,
+                             f"a render of the same configuration and timeline as a ({a.config_hash})")
+    passes = a.passes + b.passes
+    wa, wb = a.passes / passes, b.passes / passes
+    variance = None
+    if a.ray_variance is not None and b.ray_variance is not None:
+        variance = wa * wa * a.ray_variance + wb * wb * b.ray_variance
+    return dataclasses.replace(a, images=(wa * a.images.astype(np.float64) + wb * b.images).astype(np.float32),
+                               seconds_per_step=a.seconds_per_step + b.seconds_per_step, passes=passes,
+                               pass_exposures=np.concatenate([a.pass_exposures, b.pass_exposures]),
+                               ray_variance=variance)

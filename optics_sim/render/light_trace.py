@@ -55,7 +55,7 @@ class LightTraceEngine(EngineBase):
         return {"rays_per_mirror": int(self.rays_per_mirror)}
 
     def render(self, pattern: np.ndarray, t_start_s: float, t_end_s: float, *, seed: int = 0,
-               budget: float | None = None) -> np.ndarray:
+               budget: float | None = None, variance: bool = False):
         """Render one time step by forward light tracing.
 
         Parameters
@@ -69,11 +69,15 @@ class LightTraceEngine(EngineBase):
         budget : float, optional
             Rays per mirror of value 1 (a mirror of value ``p`` gets about ``p`` times
             as many); default ``cfg.rays_per_mirror``.
+        variance : bool
+            Also return the image's Monte-Carlo variance.
 
         Returns
         -------
         (rows, cols) float32 ndarray
-            Sensor irradiance in W/mm^2 averaged over the pixel and the window.
+            Sensor irradiance in W/mm^2 averaged over the pixel and the window; with
+            ``variance``, a pair ``(image, variance)``, the variance (rows, cols) float64
+            in (W/mm^2)^2 (:func:`~optics_sim.render.mirror_sampling.splat`).
         """
         import drjit as dr
         from drjit.llvm.ad import Float
@@ -83,10 +87,11 @@ class LightTraceEngine(EngineBase):
         seed = check_int("seed", seed, low=0)
         table = self.mirrors.allocate(pattern, self.rays_per_mirror if budget is None else budget, seed)
         if table is None:
-            return np.zeros(self.shape, np.float32)
+            image = np.zeros(self.shape, np.float32)
+            return (image, np.zeros(self.shape)) if variance else image
         starts = self.mirrors.starts(table, t_start_s, t_end_s - t_start_s, self._wavelength_at)
         uv, _, throughput, valid = relay_rays(self.tracer, self.angle_at, starts, self.diffraction)
         scale = self.radiance_w_per_mm2_sr * table.area_per_ray_mm2 / self.bench.pitch_mm**2
-        image = splat(uv, dr.opaque(Float, scale) * throughput, valid, self.shape, float(self.bench.pitch_mm),
-                      self.bench.roi_offset_mm)
-        return image.reshape(self.shape)
+        out = splat(uv, dr.opaque(Float, scale) * throughput, valid, self.shape, float(self.bench.pitch_mm),
+                    self.bench.roi_offset_mm, second_moment=variance)
+        return tuple(part.reshape(self.shape) for part in out) if variance else out.reshape(self.shape)

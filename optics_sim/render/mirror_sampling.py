@@ -30,7 +30,8 @@ most backward rays end on dark mirrors. The forward engines (the Mitsuba integra
    wavelength (uniforms hashed from the ray's index).
 5. **Splat** (:func:`splat`): the landing point ``(u, v)`` adds its value to the pixel
    that contains it, summed in float64 in a fixed order, so a rerun with the same seed
-   repeats bit for bit.
+   repeats bit for bit; the sum of the squared values is the image's Monte-Carlo
+   variance (the engines' ``render(..., variance=True)``).
 
 Radiometry: a point of an on-mirror that sends radiance ``L`` towards the relay, with
 slopes ``a = (a_x, a_y)`` uniform over a disc of area ``A_s``, ``d omega = cos^3(theta)
@@ -290,7 +291,8 @@ def relay_rays(tracer, angle_at, starts: RayStarts, diffraction=None):
     return uv, direction, float(disc_area) * cos2 * cos2, valid & starts.inside
 
 
-def splat(uv, value, active, shape: tuple[int, int], pitch_mm: float, offset_mm: tuple[float, float]) -> np.ndarray:
+def splat(uv, value, active, shape: tuple[int, int], pitch_mm: float, offset_mm: tuple[float, float], *,
+          second_moment: bool = False):
     """Add ``value`` at sensor points ``uv`` (mm) into a ``rows x cols`` image.
 
     Pixel ``(row, col)`` covers ``u`` in ``offset_u + (col - cols/2 + [0, 1]) * pitch`` and
@@ -301,10 +303,14 @@ def splat(uv, value, active, shape: tuple[int, int], pitch_mm: float, offset_mm:
     differed by 3e-8 of 0.5 between runs, and an INR fit carried that to 3 % of its
     held-out error).
 
+    With ``second_moment``, also each pixel's sum of ``value**2``: the Monte-Carlo
+    variance of the pixel's sum for independent rays (the rays' stratification lowers it
+    little: the noise falls as ``1 / sqrt(rays)``, docs/benchmarks.md).
+
     Returns
     -------
     (rows * cols,) float32 ndarray
-        The image, row-major.
+        The image, row-major; with ``second_moment`` a pair ``(image, sum of squares)``.
     """
     import drjit as dr
     from drjit.llvm.ad import UInt32
@@ -317,5 +323,8 @@ def splat(uv, value, active, shape: tuple[int, int], pitch_mm: float, offset_mm:
     index = dr.select(hit, UInt32(y) * cols + UInt32(x), rows * cols)
     weight = dr.select(hit, value, 0.0)
     dr.eval(index, weight)
-    image = np.bincount(np.asarray(index), weights=np.asarray(weight, dtype=np.float64), minlength=rows * cols + 1)
-    return image[: rows * cols].astype(np.float32)
+    index, weight = np.asarray(index), np.asarray(weight, dtype=np.float64)
+    image = np.bincount(index, weights=weight, minlength=rows * cols + 1)[: rows * cols].astype(np.float32)
+    if not second_moment:
+        return image
+    return image, np.bincount(index, weights=weight * weight, minlength=rows * cols + 1)[: rows * cols]

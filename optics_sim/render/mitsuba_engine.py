@@ -91,7 +91,7 @@ class MitsubaEngine(EngineBase):
         self.params[self._pattern_key] = self._mi.TensorXf(texture[..., None])
 
     def render(self, pattern: np.ndarray, t_start_s: float, t_end_s: float, *, seed: int = 0,
-               budget: float | None = None) -> np.ndarray:
+               budget: float | None = None, variance: bool = False):
         """Render one time step.
 
         Parameters
@@ -105,11 +105,16 @@ class MitsubaEngine(EngineBase):
         budget : int, optional
             Override the budget: rays per mirror of value 1 (forward) or samples per
             pixel (backward).
+        variance : bool
+            Also return the image's Monte-Carlo variance.
 
         Returns
         -------
         (rows, cols) float32 ndarray
-            Irradiance in W/mm^2 averaged over the window (before diffraction).
+            Irradiance in W/mm^2 averaged over the window; with ``variance``, a pair
+            ``(image, variance)``, the variance (rows, cols) in (W/mm^2)^2 from the
+            forward integrator's rays, None from the backward render (its film does not
+            keep it).
         """
         dr, mi = self._dr, self._mi
         self._check_window(t_start_s, t_end_s)
@@ -121,5 +126,7 @@ class MitsubaEngine(EngineBase):
         self.params[self._t_start_key] = dr.opaque(mi.Float, float(t_start_s))
         self.params[self._t_span_key] = dr.opaque(mi.Float, float(t_end_s - t_start_s))
         self.params.update()
-        image = mi.render(self.scene, seed=seed, spp=int(math.ceil(budget)))
-        return np.array(image, dtype=np.float32)[..., 0]
+        image = np.array(mi.render(self.scene, seed=seed, spp=int(math.ceil(budget))), dtype=np.float32)
+        if not variance:
+            return image[..., 0]
+        return image[..., 0], (image[..., 1].astype(np.float64) if self.forward else None)

@@ -255,9 +255,10 @@ def _forward_integrator_class():
             The ``M x N`` displayed pattern in [0, 1], row-major (``M * N`` entries).
 
         ``render(scene, sensor, seed, spp)`` needs a ``cosup_relay_sensor`` (its tracer,
-        galvo drive, time window, wavelength table and pixel grid) and returns the
-        ``(rows, cols, 1)`` sensor irradiance in W/mm^2, averaged over each pixel and
-        the step window; ``spp`` is the rays for a mirror of value 1.
+        galvo drive, time window, wavelength table and pixel grid) and returns
+        ``(rows, cols, 2)``: the sensor irradiance in W/mm^2, averaged over each pixel and
+        the step window, and its Monte-Carlo variance in (W/mm^2)^2 (the rays' sum of
+        squares); ``spp`` is the rays for a mirror of value 1.
         """
 
         def __init__(self, props):
@@ -283,14 +284,15 @@ def _forward_integrator_class():
             pattern = np.asarray(self.pattern, dtype=np.float64).reshape(self.dmd.rows, self.dmd.cols)
             table = self.mirrors.allocate(pattern, spp, int(seed))
             if table is None:
-                return mi.TensorXf(dr.zeros(mi.Float, shape[0] * shape[1]), (*shape, 1))
+                return mi.TensorXf(dr.zeros(mi.Float, shape[0] * shape[1] * 2), (*shape, 2))
             starts = self.mirrors.starts(table, sensor.t_start_s, sensor.t_span_s,
                                          lambda u: interp_table(sensor.wavelength_quantiles_nm, u))
             uv, direction, throughput, valid = relay_rays(sensor.tracer, sensor.angle_at, starts, sensor.diffraction)
             radiance = self._illumination(scene, starts.xy_mm, direction, valid, table.seed32)
             scale = dr.opaque(mi.Float, table.area_per_ray_mm2 / sensor.pitch_mm**2)
-            image = splat(uv, scale * throughput * radiance, valid, shape, sensor.pitch_mm, sensor.offset_mm)
-            return mi.TensorXf(mi.Float(image), (*shape, 1))
+            image, square = splat(uv, scale * throughput * radiance, valid, shape, sensor.pitch_mm, sensor.offset_mm,
+                                  second_moment=True)
+            return mi.TensorXf(mi.Float(np.stack([image, square.astype(np.float32)], axis=-1).ravel()), (*shape, 2))
 
         @staticmethod
         def _illumination(scene, xy_mm, direction, active, seed32):

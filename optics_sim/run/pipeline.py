@@ -159,6 +159,7 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
             "residual_px": float(cal.residual_px),
             "psf_sigma_px": float(cal.geometry.psf_sigma_px),
         }
+        metrics["render_noise"] = dict(sim.shot.render_noise)
         setup = sim.shot.setup
         if setup.render.engine != "light_trace" and not setup.render.emissive_dmd:
             from ..optics.tracer import cached_tracer

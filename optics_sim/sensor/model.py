@@ -420,7 +420,7 @@ class Sensor:
         return self.expose_electrons(signal, exposure_s=exposure_s, rng=rng, origin_px=origin_px)
 
     def expose_electrons(
-        self, mean_e, *, exposure_s: float, rng, origin_px: tuple[int, int] | None = None
+        self, mean_e, *, exposure_s: float, rng, origin_px: tuple[int, int] | None = None, render_variance_e=None
     ) -> SensorFrame:
         """Simulate one exposure from expected photoelectrons (QE already applied).
 
@@ -438,6 +438,13 @@ class Sensor:
             Generator (or seed) of the temporal noise.
         origin_px : (int, int), optional
             ROI position on the array; default centred.
+        render_variance_e : (H, W) array_like, optional
+            Variance (electrons^2) that ``mean_e`` already carries: the Monte-Carlo noise
+            of a render, which estimates the expected electrons from rays. The shot noise
+            then draws only what the render has not put in, a Poisson count of mean
+            ``max(signal - variance, 0)`` plus the rest of the signal, so the electrons
+            keep the signal's mean and the shot noise's variance wherever the render's
+            variance is below the signal. None: ``mean_e`` is exact.
 
         Returns
         -------
@@ -447,17 +454,24 @@ class Sensor:
         mean_e = check_array("mean_e", mean_e, ndim=2).astype(float)
         if np.any(mean_e < 0):
             raise ParameterError("mean_e", mean_e, "expected photoelectrons must be >= 0")
+        if render_variance_e is not None:
+            render_variance_e = check_array("render_variance_e", render_variance_e, ndim=2)
+            if render_variance_e.shape != mean_e.shape or np.any(render_variance_e < 0):
+                raise ParameterError("render_variance_e", f"shape {render_variance_e.shape}",
+                                     f"values >= 0 of the shape of mean_e {mean_e.shape}")
         exposure_s = check_positive("exposure_s", exposure_s, allow_zero=True)
         generator, noise_seed = as_generator(rng)
         origin = self.roi_origin(mean_e.shape, origin_px)
-        signal = mean_e * self.prnu_gain(mean_e.shape, origin)
+        prnu = self.prnu_gain(mean_e.shape, origin)
+        signal = mean_e * prnu
+        drawn = signal if render_variance_e is None else np.maximum(signal - render_variance_e * prnu**2, 0.0)
         dark = self.dark_rate_e_per_s(mean_e.shape, origin) * exposure_s
         # Inverse-CDF draws from a fixed stream of uniforms: each pixel's count depends on
         # its own mean only. numpy's Poisson sampler consumes a data-dependent number of
         # uniforms, so a last-digit change of one mean (parallel sums in the render are not
         # bit-reproducible) reshuffled the noise of every later pixel.
-        electrons = poisson_quantile(generator.random(signal.shape), signal) + poisson_quantile(
-            generator.random(dark.shape), dark)
+        electrons = (poisson_quantile(generator.random(signal.shape), drawn) + (signal - drawn)
+                     + poisson_quantile(generator.random(dark.shape), dark))
         electrons = np.minimum(electrons, cfg.full_well_e)
         dn = self.electrons_to_dn(electrons, rng=generator)
         return SensorFrame(

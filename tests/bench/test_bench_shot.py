@@ -13,6 +13,7 @@ from optics_sim.optics.dmd import DMDConfig
 from optics_sim.optics.tracer import cached_tracer
 from optics_sim.render.config import RenderConfig
 from optics_sim.sensor import SensorConfig
+from physics._validate import ParameterError
 from scenes import load_scene
 
 QUIET = SensorConfig(read_noise_e=0.0, prnu_rms=0.0, dsnu_rms_e_per_s=0.0, dark_current_e_per_s=0.0)
@@ -141,3 +142,57 @@ def test_a_bayer_sensor_is_white_balanced_and_costs_little():
             # Within each channel the gain is the flat field alone: near 1.
             assert np.median(np.abs(shot.operator.gain[lit] - 1)) < 0.05
     assert errors["GBRG"] < 1.15 * errors["none"]
+
+
+@pytest.mark.parametrize("mode", ["match", "add"])
+def test_the_frames_photon_noise_is_the_physical_one_when_the_render_noise_is_matched(mode):
+    """Photon transfer of two shots with their own render and sensor seeds: the electrons'
+    variance over their mean is 1 (Poisson) with 'match', 1 plus the render's share with 'add'."""
+    T, shape = 4, (48, 48)
+    setup = _setup(ideal=False, rays=256, dmd=DMDConfig(layout="diamond"))
+    video, mask = load_scene("moving_disc", size=shape, frames=T), make_mask(MaskConfig("spca", T), shape).mask
+    frames = []
+    for seed in (0, 1):
+        shot_setup = dataclasses.replace(
+            setup, render=dataclasses.replace(setup.render, seed=seed),
+            camera=dataclasses.replace(setup.camera, signal_e=2000.0, render_noise=mode, max_render_passes=64))
+        shot = take_shot(shot_setup, video, mask, seed=seed, log=lambda *_: None)
+        frames.append(shot.frame.electrons.astype(np.float64))
+    mean = 0.5 * (frames[0] + frames[1])
+    lit = mean > 0.3 * mean.max()
+    transfer = np.var((frames[0] - frames[1])[lit]) / 2 / mean[lit].mean()
+    noise = shot.render_noise
+    if mode == "match":
+        assert noise["passes"] > 2 and noise["render_variance_ratio"] <= 0.55
+        assert transfer == pytest.approx(1.0, rel=0.06)
+    else:
+        # One pass: the rays' own estimate, which their stratification makes a little high.
+        ratio = noise["render_variance_ratio"]
+        assert noise["passes"] == 1 and ratio > 4
+        assert 1.0 + 0.7 * ratio < transfer < 1.0 + 1.05 * ratio
+
+
+def test_the_calibrated_gain_keeps_the_sensors_prnu():
+    """The captures go through the sensor's pixels: the gain holds their PRNU pixel by pixel,
+    which the flat field's smoothing alone would average away."""
+    from scipy import ndimage
+
+    from optics_sim.bench.calibration import calibrate
+    from optics_sim.bench.camera import BenchCamera
+
+    T, shape = 4, (48, 48)
+    setup = BenchSetup(render=RenderConfig(rays_per_mirror=256), sensor=SensorConfig(prnu_rms=0.02))
+    video, mask = load_scene("fan", size=shape, frames=T), make_mask(MaskConfig("spca", T), shape).mask
+    shot = take_shot(setup, video, mask, seed=0, log=lambda *_: None)
+    gain = shot.calibration.gain.astype(np.float64)
+    prnu = BenchCamera(shot.setup).sensor.prnu_gain(gain.shape)
+    lit = ndimage.binary_erosion(gain > 0.5, iterations=6)
+    fine = gain / ndimage.uniform_filter(gain, 9)
+    assert np.corrcoef(fine[lit], prnu[lit])[0, 1] > 0.8
+
+    def capture(*_):
+        raise AssertionError("no capture before the arguments are checked")
+
+    with pytest.raises(ParameterError, match="pixel_response"):
+        calibrate(capture, dmd_shape=shape, T=T, sensor_shape=gain.shape, frame_period_s=1.0, t0_s=0.0,
+                  nominal=shot.calibration.geometry, config_hash="x", pixel_response=np.ones((3, 3)))

@@ -204,3 +204,34 @@ def test_diffraction_is_the_pixel_integrated_airy_pattern():
         image = 0.5 * (a + b)
         assert np.sqrt(np.mean((image - expected) ** 2)) < 1.5 * noise, engine
         assert np.sqrt(np.mean((image - geometric) ** 2)) > 10 * noise, engine
+
+
+@pytest.mark.parametrize("engine", FORWARD)
+def test_the_reported_variance_is_the_renders_noise(bench_and_tracer, engine):
+    """The rays' sum of squares bounds the scatter between seeds (stratified rays scatter a
+    little less); with passes, the variance is scaled to their own scatter; passes merge."""
+    from optics_sim.render.engine import merge_passes, render_steps
+
+    bench, tracer = bench_and_tracer
+    renderer = make_engine(bench, render_cfg(engine=engine, rays_per_mirror=256), tracer=tracer)
+    pattern = _pattern(bench)
+    t = 0.5 * bench.galvo.duration_s
+    renders = [renderer.render(pattern, t, t + 1e-6, seed=seed, variance=True) for seed in range(1, 9)]
+    images = np.stack([image for image, _ in renders])
+    reported = np.mean([variance for _, variance in renders], axis=0)
+    lit = images.mean(0) > 0.2 * images.mean(0).max()
+    ratio = images.var(axis=0, ddof=1)[lit].mean() / reported[lit].mean()
+    assert 0.6 < ratio < 1.1
+
+    timeline = [(t, t + 1e-6, 0)]
+    eight = render_steps(renderer, pattern[None], timeline, passes=8)
+    assert eight.exposure_variance.sum() / eight.ray_variance.sum() == pytest.approx(ratio, rel=0.25)
+    one = render_steps(renderer, pattern[None], timeline)
+    np.testing.assert_array_equal(one.exposure_variance, one.ray_variance)
+    two = render_steps(renderer, pattern[None], timeline, passes=2, first_pass=1)
+    merged = merge_passes(one, two)
+    assert merged.passes == 3 and merged.pass_exposures.shape[0] == 3
+    np.testing.assert_allclose(merged.ray_variance.sum(), one.ray_variance.sum() / 3, rtol=0.05)
+    np.testing.assert_allclose(merged.images[0], (one.images[0] + 2 * two.images[0]) / 3, rtol=1e-5, atol=1e-12)
+    assert not np.array_equal(one.images, two.images)  # the passes have their own seeds
+    np.testing.assert_array_equal(one.pass_exposures[0], eight.pass_exposures[0])  # pass 0: the same seeds

@@ -103,6 +103,22 @@ def test_temporal_noise_comes_from_the_given_generator():
         sensor.expose(photons, exposure_s=1e-3, rng=None)
 
 
+@pytest.mark.parametrize(("render_variance", "expected"), [(0.0, 1000.0), (400.0, 1000.0), (1000.0, 1000.0),
+                                                        (2500.0, 2500.0)])
+def test_a_renders_variance_is_counted_as_shot_noise(render_variance, expected):
+    """A noisy estimate of the signal gets only the missing shot noise: the electrons keep the
+    mean, and their variance is the signal's (Poisson) unless the render's alone is larger."""
+    sensor = Sensor(SensorConfig(prnu_rms=0.0, dsnu_rms_e_per_s=0.0, dark_current_e_per_s=0.0))
+    rng = np.random.default_rng(3)
+    rendered = 1000.0 + np.sqrt(render_variance) * rng.standard_normal((256, 256))
+    frame = sensor.expose_electrons(rendered, exposure_s=1e-4, rng=4,
+                                    render_variance_e=np.full(rendered.shape, render_variance))
+    assert frame.electrons.mean() == pytest.approx(1000.0, rel=2e-3)
+    assert frame.electrons.var() == pytest.approx(expected, rel=0.03)
+    with pytest.raises(ParameterError, match="render_variance_e"):
+        sensor.expose_electrons(rendered, exposure_s=1e-4, rng=4, render_variance_e=np.ones((3, 3)))
+
+
 def test_full_well_clips_before_the_12_bit_adc():
     cfg = SensorConfig()
     from scipy.stats import norm

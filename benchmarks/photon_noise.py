@@ -1,0 +1,75 @@
+"""The render's Monte-Carlo noise against the sensor's shot noise on bench shots.
+
+A forward render estimates the expected electrons from rays, so it is noisy itself. With
+``camera.render_noise = 'add'`` (one pass, the full shot noise on top) the frame's photon
+noise is ``sqrt(1 + ratio)`` times the physical, ``ratio`` being the render's variance
+over the shot noise's; with ``'match'`` the shot renders passes until the render's
+variance is at most half the shot noise's and the sensor draws only the rest. For each
+shared video (SPCA, default bench and quality) this prints both modes: render passes and
+seconds, the noise factor, the measurement's misfit to the calibrated operator
+``|A x - y| / |y|`` (x the true video) and NNI / GAP-TV PSNR with the expansion's damping
+as chosen from the measured noise (``damp='auto'``) and at 2 and 4 times it.
+
+Usage: ``python benchmarks/photon_noise.py [--T 16] [--videos drop40 ...]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+
+import numpy as np
+from _common import VIDEOS, load_cacti, machine_line
+
+from optics_sim.bench import BenchSetup, CameraConfig, take_shot
+from optics_sim.coded_aperture import MaskConfig, make_mask
+from physics.noise import estimate_noise
+from reconstruct import reconstruct, video_metrics
+
+DAMP_FACTORS = (1, 2, 4)
+METHODS = ("nni", "gaptv")
+
+
+def psnr_at(video, y, operator, method: str, factor: float) -> float:
+    """PSNR of ``method`` with the expansion damped ``factor`` times the automatic choice."""
+    damped = functools.partial(operator.expand, damp=factor * estimate_noise(y) / 0.25)
+    operator.expand = lambda measurement, **_: damped(measurement)
+    try:
+        options = {} if method == "nni" else {"progress": False}
+        return video_metrics(video, reconstruct(y, operator, method, **options).video)["psnr_db"]
+    finally:
+        del operator.expand
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--T", type=int, default=16)
+    parser.add_argument("--videos", nargs="+", default=list(VIDEOS))
+    args = parser.parse_args()
+    rows = []
+    for name in args.videos:
+        video = load_cacti(name, args.T)
+        mask = make_mask(MaskConfig("spca", args.T), video.shape[1:]).mask
+        for mode in ("add", "match"):
+            shot = take_shot(BenchSetup(camera=CameraConfig(render_noise=mode)), video, mask, seed=0,
+                             log=lambda _: None)
+            y, operator = shot.measurement, shot.operator
+            misfit = float(np.linalg.norm(operator.forward(video) - y) / np.linalg.norm(y))
+            row = {"video": name, "mode": mode, **shot.render_noise, "render_s": shot.seconds["render"],
+                   "misfit": misfit}
+            for method in METHODS:
+                row[method] = [round(psnr_at(video, y, operator, method, f), 2) for f in DAMP_FACTORS]
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    print(f"\nT = {args.T}, SPCA, default bench; {machine_line()}")
+    print("| video | render_noise | passes | render (s) | photon noise / physical | misfit |A x - y| / |y| | "
+          + " | ".join(f"{m} at damp x{f}" for m in METHODS for f in DAMP_FACTORS) + " |")
+    print("|---|---|---|---|---|---|" + "---|" * (len(METHODS) * len(DAMP_FACTORS)))
+    for r in rows:
+        print(f"| {r['video']} | {r['mode']} | {r['passes']} | {r['render_s']:.1f} | {r['noise_factor']:.2f} "
+              f"| {r['misfit']:.4f} | " + " | ".join(f"{v:.2f}" for m in METHODS for v in r[m]) + " |")
+
+
+if __name__ == "__main__":
+    main()
