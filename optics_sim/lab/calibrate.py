@@ -31,7 +31,7 @@ def lab_config_hash(manifest: LabManifest) -> str:
     """Hash of what a lab calibration depends on: camera, DMD, design values, the calibration captures."""
     key = {"method_version": METHOD_VERSION, "camera": to_dict(manifest.camera), "dmd": to_dict(manifest.dmd),
            "design": to_dict(manifest.design), "dark": list(manifest.dark),
-           "captures": [to_dict(c) for c in manifest.captures]}
+           "captures": [to_dict(c) for c in manifest.captures], "pixel_flat": list(manifest.pixel_flat)}
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -42,7 +42,8 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
     ----------
     folder : path
         A lab folder (``lab.toml``, dark frames, an ``open`` capture and ``dots`` captures
-        at frame 0 and at the shots' last frame ``T - 1``).
+        at frame 0 and at the shots' last frame ``T - 1``; optionally ``pixel_flat``
+        frames of the bare sensor, whose per-pixel response the gain then keeps).
     flat_smoothing_px, distortion
         As :func:`~optics_sim.bench.calibration.calibrate`.
 
@@ -67,6 +68,19 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
             raise ParameterError(f"{capture.kind} capture", capture.files[0],
                                  f"frames of the dark frames' {dark.shape[0]} x {dark.shape[1]} pixels")
         captures[capture.kind, capture.frame] = (pattern, (image - dark) / capture.led_relative_power)
+    pixel_response = None
+    if manifest.pixel_flat:
+        flat = mean_frame([folder / f for f in manifest.pixel_flat], camera, name="pixel flat")
+        if flat.shape != dark.shape:
+            raise ParameterError("pixel flat", manifest.pixel_flat[0],
+                                 f"frames of the dark frames' {dark.shape[0]} x {dark.shape[1]} pixels")
+        flat = flat - dark
+        if np.any(flat <= 0):
+            raise ParameterError("pixel flat", manifest.pixel_flat[0], "frames lit above the dark level everywhere")
+        # Within each colour channel: the light's spectrum on the bare sensor is not the LED's.
+        channels = camera.channels(dark.shape)
+        pixel_response = flat / np.array([flat[channels == c].mean() if np.any(channels == c) else 1.0
+                                          for c in range(int(channels.max()) + 1)])[channels]
     dot_frames = sorted(frame for kind, frame in captures if kind == "dots")
     if ("open", 0) not in captures or 0 not in dot_frames:
         raise ParameterError("lab.toml captures", [f"{k}@{f}" for k, f in captures],
@@ -103,6 +117,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         footprint_samples=footprint_samples(spec),
         flat_smoothing_px=flat_smoothing_px,
         channels=camera.channels(dark.shape),
+        pixel_response=pixel_response,
     )
     if design.sweep_px_per_frame > 0 and T > 1:
         measured = calibration.geometry.shear_per_frame[1]

@@ -1,7 +1,8 @@
 """A simulated bench shot written as a lab would have it: raw frames, DMD patterns, ``lab.toml``.
 
 What is written is what a real bench produces and nothing of the simulator: the raw
-streak frame, a stack of dark frames, repeated raw captures of a fully open DMD and of
+streak frame, a stack of dark frames, a stack of frames of the bare sensor under uniform
+light (its pixels' response), repeated raw captures of a fully open DMD and of
 a dot grid (shown during frame 0 and during the last frame), the patterns the DMD
 showed, and the camera's, DMD's and design values a lab knows. ``calibrate`` and
 ``reconstruct`` from these files alone reproduce the run's reconstruction.
@@ -63,11 +64,14 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
         frame = camera.sensor.expose_electrons(mean_e, exposure_s=exposure_s, rng=rng, origin_px=origin)
         return to_raw16(frame.dn, cfg.adc_bits)
 
-    for sub in ("dark", "captures", "patterns"):
+    for sub in ("dark", "flat", "captures", "patterns"):
         (folder / sub).mkdir()
     write_raw16(folder / "streak.png", shot.frame, cfg)
     zeros = np.zeros(shot.frame.dn.shape)
     _write_tiff_stack(folder / "dark" / "dark.tif", np.stack([raw(zeros) for _ in range(dark_frames)]))
+    # The bare sensor under uniform light (the relay removed): its pixels' own response.
+    uniform = np.full(zeros.shape, WELL_FILL * cfg.full_well_e)
+    _write_tiff_stack(folder / "flat" / "pixel_flat.tif", np.stack([raw(uniform) for _ in range(repeats)]))
 
     dots = calibration_dots(setup, shot.calibration.dot_spacing)
     patterns = {"open": np.ones(dmd_shape, np.float32), "dots": dots}
@@ -97,6 +101,7 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
         design=LabDesign(magnification_px=float(nominal.matrix[1][1]),
                          sweep_px_per_frame=float(nominal.shear_per_frame[1])),
         dark=("dark/dark.tif",),
+        pixel_flat=("flat/pixel_flat.tif",),
         captures=tuple(captures),
         shots=(Shot(file="streak.png", mask="patterns/mask.png", mask_sha256=mask_identity(mask), T=T),),
     )

@@ -203,6 +203,11 @@ class LabManifest:
     format: str = FORMAT
     captures: tuple[CaptureSet, ...] = ()
     shots: tuple[Shot, ...] = ()
+    pixel_flat: tuple[str, ...] = ()
+    """Optional raw frames of the bare sensor under uniform light (no optics: EMVA 1288's
+    flat field), at the shots' exposure: their mean less the dark frame, over its mean in
+    each colour channel, is each pixel's response (PRNU), which the calibration keeps in
+    the gain."""
 
     def __post_init__(self):
         if self.format != FORMAT:
@@ -219,7 +224,7 @@ def read_manifest(folder: str | Path) -> LabManifest:
         raise ParameterError("lab folder", str(folder), "a folder with a lab.toml (see docs/lab.md)")
     manifest = load_toml(LabManifest, path)
     names = [*manifest.dark, *(f for c in manifest.captures for f in c.files), *(c.pattern for c in manifest.captures),
-             *(s.file for s in manifest.shots), *(s.mask for s in manifest.shots)]
+             *(s.file for s in manifest.shots), *(s.mask for s in manifest.shots), *manifest.pixel_flat]
     for name in names:
         if not (folder / name).is_file():
             raise ParameterError("lab.toml", name, f"names a file that is not in {folder}")

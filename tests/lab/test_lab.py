@@ -77,6 +77,28 @@ def test_the_export_holds_only_what_a_bench_produces(lab):
     assert all(c.led_relative_power > 0 for c in manifest.captures)
 
 
+def test_the_pixel_flat_keeps_the_sensors_prnu_in_the_gain(lab, tmp_path):
+    """The bare-sensor flat gives each pixel's response; without it the flat field's smoothing
+    averages the PRNU away."""
+    from scipy import ndimage
+
+    folder = lab["root"] / "lab"
+    with_flat = load_calibration(lab["root"] / "cal" / "calibration.npz").gain.astype(np.float64)
+    shutil.copytree(folder, tmp_path / "lab")
+    manifest = read_manifest(tmp_path / "lab")
+    write_manifest(tmp_path / "lab", dataclasses.replace(manifest, pixel_flat=()))
+    without = calibrate_lab(tmp_path / "lab").gain.astype(np.float64)
+    flat = mean_frame([folder / f for f in manifest.pixel_flat], manifest.camera, name="pixel flat")
+    response = flat / flat.mean()
+    lit = ndimage.binary_erosion(with_flat > 0.5, iterations=6)
+
+    def fine(image):
+        return (image / ndimage.uniform_filter(image, 9))[lit]
+
+    assert np.corrcoef(fine(with_flat), fine(response))[0, 1] > 0.9
+    assert abs(np.corrcoef(fine(without), fine(response))[0, 1]) < 0.3
+
+
 def test_contradicting_files_are_refused_by_name(lab):
     root = lab["root"]
     cal = load_calibration(root / "cal" / "calibration.npz")
