@@ -10,7 +10,11 @@ seconds, the noise factor, the measurement's misfit to the calibrated operator
 ``|A x - y| / |y|`` (x the true video) and NNI / GAP-TV PSNR with the expansion's damping
 as chosen from the measured noise (``damp='auto'``) and at 2 and 4 times it.
 
-Usage: ``python benchmarks/photon_noise.py [--T 16] [--videos drop40 ...]``.
+``--signal-e`` repeats it at other signal levels (``camera.signal_e``, electrons in the
+brightest 1 % of pixels): the sensitivity to noise that a study of the signal level
+measures.
+
+Usage: ``python benchmarks/photon_noise.py [--T 16] [--videos drop40 ...] [--signal-e 6000 ...]``.
 """
 
 from __future__ import annotations
@@ -46,29 +50,32 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--T", type=int, default=16)
     parser.add_argument("--videos", nargs="+", default=list(VIDEOS))
+    parser.add_argument("--signal-e", type=float, nargs="+", default=[CameraConfig().signal_e])
     args = parser.parse_args()
     rows = []
     for name in args.videos:
         video = load_cacti(name, args.T)
         mask = make_mask(MaskConfig("spca", args.T), video.shape[1:]).mask
-        for mode in ("add", "match"):
-            shot = take_shot(BenchSetup(camera=CameraConfig(render_noise=mode)), video, mask, seed=0,
-                             log=lambda _: None)
-            y, operator = shot.measurement, shot.operator
-            misfit = float(np.linalg.norm(operator.forward(video) - y) / np.linalg.norm(y))
-            row = {"video": name, "mode": mode, **shot.render_noise, "render_s": shot.seconds["render"],
-                   "misfit": misfit}
-            for method in METHODS:
-                row[method] = [round(psnr_at(video, y, operator, method, f), 2) for f in DAMP_FACTORS]
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+        for signal_e in args.signal_e:
+            for mode in ("add", "match"):
+                camera = CameraConfig(render_noise=mode, signal_e=signal_e)
+                shot = take_shot(BenchSetup(camera=camera), video, mask, seed=0, log=lambda _: None)
+                y, operator = shot.measurement, shot.operator
+                misfit = float(np.linalg.norm(operator.forward(video) - y) / np.linalg.norm(y))
+                row = {"video": name, "signal_e": signal_e, "mode": mode, **shot.render_noise,
+                       "render_s": shot.seconds["render"], "misfit": misfit}
+                for method in METHODS:
+                    row[method] = [round(psnr_at(video, y, operator, method, f), 2) for f in DAMP_FACTORS]
+                rows.append(row)
+                print(json.dumps(row), flush=True)
     print(f"\nT = {args.T}, SPCA, default bench; {machine_line()}")
-    print("| video | render_noise | passes | render (s) | photon noise / physical | misfit |A x - y| / |y| | "
-          + " | ".join(f"{m} at damp x{f}" for m in METHODS for f in DAMP_FACTORS) + " |")
-    print("|---|---|---|---|---|---|" + "---|" * (len(METHODS) * len(DAMP_FACTORS)))
+    print("| video | signal (e-) | render_noise | passes | render (s) | photon noise / physical "
+          "| misfit |A x - y| / |y| | " + " | ".join(f"{m} at damp x{f}" for m in METHODS for f in DAMP_FACTORS) + " |")
+    print("|---|---|---|---|---|---|---|" + "---|" * (len(METHODS) * len(DAMP_FACTORS)))
     for r in rows:
-        print(f"| {r['video']} | {r['mode']} | {r['passes']} | {r['render_s']:.1f} | {r['noise_factor']:.2f} "
-              f"| {r['misfit']:.4f} | " + " | ".join(f"{v:.2f}" for m in METHODS for v in r[m]) + " |")
+        print(f"| {r['video']} | {r['signal_e']:.0f} | {r['mode']} | {r['passes']} | {r['render_s']:.1f} "
+              f"| {r['noise_factor']:.2f} | {r['misfit']:.4f} | "
+              + " | ".join(f"{v:.2f}" for m in METHODS for v in r[m]) + " |")
 
 
 if __name__ == "__main__":

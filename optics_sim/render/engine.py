@@ -229,8 +229,8 @@ class RenderResult:
 
         :attr:`ray_variance`, scaled with two or more passes to the scatter between them
         over the pixels that receive light: the rays are stratified, which lowers the
-        noise below the independent-ray estimate (by about 20 % for the Mitsuba forward
-        integrator).
+        noise below the independent-ray estimate (its variance by 10-20 % on the real
+        bench, by 90 % for ideal optics, whose mirrors image onto whole pixels).
         """
         if self.ray_variance is None or self.passes < 2:
             return self.ray_variance
