@@ -7,8 +7,9 @@ over the shot noise's; with ``'match'`` the shot renders passes until the render
 variance is at most half the shot noise's and the sensor draws only the rest. For each
 shared video (SPCA, default bench and quality) this prints both modes: render passes and
 seconds, the noise factor, the measurement's misfit to the calibrated operator
-``|A x - y| / |y|`` (x the true video) and NNI / GAP-TV PSNR with the expansion's damping
-as chosen from the measured noise (``damp='auto'``) and at 2 and 4 times it.
+``|A x - y| / |y|`` (x the true video), the operator's own error measured on a mask
+frame (``'match'`` only) and NNI / GAP-TV PSNR with the expansion's automatic damping
+(``damp='auto'``: the measured noise and that error) and at 2 and 4 times it.
 
 ``--signal-e`` repeats it at other signal levels (``camera.signal_e``, electrons in the
 brightest 1 % of pixels): the sensitivity to noise that a study of the signal level
@@ -28,7 +29,7 @@ from _common import VIDEOS, load_cacti, machine_line
 
 from optics_sim.bench import BenchSetup, CameraConfig, take_shot
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from physics.noise import estimate_noise
+from physics.noise import misfit_level
 from reconstruct import reconstruct, video_metrics
 
 DAMP_FACTORS = (1, 2, 4)
@@ -36,8 +37,9 @@ METHODS = ("nni", "gaptv")
 
 
 def psnr_at(video, y, operator, method: str, factor: float) -> float:
-    """PSNR of ``method`` with the expansion damped ``factor`` times the automatic choice."""
-    damped = functools.partial(operator.expand, damp=factor * estimate_noise(y) / 0.25)
+    """PSNR of ``method`` with the expansion damped ``factor`` times the automatic choice
+    (which counts the operator's own error, measured with ``'match'``, as noise)."""
+    damped = functools.partial(operator.expand, damp=factor * misfit_level(y, operator.model_error) / 0.25)
     operator.expand = lambda measurement, **_: damped(measurement)
     try:
         options = {} if method == "nni" else {"progress": False}
@@ -63,18 +65,20 @@ def main() -> None:
                 y, operator = shot.measurement, shot.operator
                 misfit = float(np.linalg.norm(operator.forward(video) - y) / np.linalg.norm(y))
                 row = {"video": name, "signal_e": signal_e, "mode": mode, **shot.render_noise,
-                       "render_s": shot.seconds["render"], "misfit": misfit}
+                       "render_s": shot.seconds["render"], "misfit": misfit,
+                       "model_error": operator.model_error}
                 for method in METHODS:
                     row[method] = [round(psnr_at(video, y, operator, method, f), 2) for f in DAMP_FACTORS]
                 rows.append(row)
                 print(json.dumps(row), flush=True)
     print(f"\nT = {args.T}, SPCA, default bench; {machine_line()}")
     print("| video | signal (e-) | render_noise | passes | render (s) | photon noise / physical "
-          "| misfit |A x - y| / |y| | " + " | ".join(f"{m} at damp x{f}" for m in METHODS for f in DAMP_FACTORS) + " |")
-    print("|---|---|---|---|---|---|---|" + "---|" * (len(METHODS) * len(DAMP_FACTORS)))
+          "| misfit |A x - y| / |y| | model error | "
+          + " | ".join(f"{m} at damp x{f}" for m in METHODS for f in DAMP_FACTORS) + " |")
+    print("|---|---|---|---|---|---|---|---|" + "---|" * (len(METHODS) * len(DAMP_FACTORS)))
     for r in rows:
         print(f"| {r['video']} | {r['signal_e']:.0f} | {r['mode']} | {r['passes']} | {r['render_s']:.1f} "
-              f"| {r['noise_factor']:.2f} | {r['misfit']:.4f} | "
+              f"| {r['noise_factor']:.2f} | {r['misfit']:.4f} | {r['model_error']:.4f} | "
               + " | ".join(f"{v:.2f}" for m in METHODS for v in r[m]) + " |")
 
 

@@ -13,7 +13,8 @@ and ``reconstruct`` build on it, ``optics_sim`` (the physical bench) on top of a
   (``(B, C, T, H, W)``; imported on its own, so that ``import physics`` needs no torch);
 - :class:`Samples`: the known samples of the data cube;
 - :class:`NoiseConfig` / :func:`add_noise`: the ideal model's measurement noise;
-  :func:`estimate_noise`: the noise level of a measurement;
+  :func:`estimate_noise`: the noise level of a measurement; :func:`misfit_level`: that and
+  a model's own error together (the automatic damping of ``expand``);
 - :class:`ParameterError`: every bad input, naming the parameter, its value and what is allowed.
 
 Videos are ``(T, H, W)`` (frame, row, column); the galvo shears along columns.
@@ -26,6 +27,7 @@ _EXPORTS = {
     "NoiseConfig": ".noise",
     "add_noise": ".noise",
     "estimate_noise": ".noise",
+    "misfit_level": ".noise",
     "ForwardOperator": ".operator",
     "Samples": ".samples",
     "Geometry": ".sensor_grid",
@@ -59,5 +61,6 @@ __all__ = [
     "StreakOperator",
     "add_noise",
     "estimate_noise",
+    "misfit_level",
     "open_response",
 ]

@@ -59,3 +59,26 @@ def estimate_noise(y: np.ndarray) -> float:
     y = np.asarray(y, np.float64)
     lap = 4 * y[1:-1, 1:-1] - y[:-2, 1:-1] - y[2:, 1:-1] - y[1:-1, :-2] - y[1:-1, 2:]
     return float(1.4826 * np.median(np.abs(lap - np.median(lap))) / np.sqrt(20.0))
+
+
+#: Pixels at least this fraction of the measurement's 99th percentile are the lit ones
+#: whose level scales a model's relative error (:func:`misfit_level`).
+LIT_FRACTION = 0.1
+
+
+def misfit_level(y: np.ndarray, model_error: float = 0.0) -> float:
+    """The expected misfit (standard deviation per pixel) of a measurement to its model.
+
+    White noise from :func:`estimate_noise` and the model's own error, ``model_error`` (a
+    fraction of the signal) times the root mean square of the lit pixels (at least
+    :data:`LIT_FRACTION` of the 99th percentile), added in quadrature. The noise estimate
+    sees only the finest scale, where a calibrated model's error (its PSF shape, its
+    quadrature of the mirrors and the sweep) hardly shows.
+    """
+    y = np.asarray(y, np.float64)
+    noise = estimate_noise(y)
+    if not model_error:
+        return noise
+    lit = y >= LIT_FRACTION * max(float(np.percentile(y, 99)), 1e-30)
+    level = float(np.sqrt(np.mean(y[lit] ** 2))) if lit.any() else 0.0
+    return float(np.hypot(noise, model_error * level))

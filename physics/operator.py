@@ -43,6 +43,10 @@ class ForwardOperator:
     T: int
     video_shape: tuple[int, int, int]
     measurement_shape: tuple[int, int]
+    model_error: float = 0.0
+    """The model's own relative error (root mean square, a fraction of the signal), beyond
+    the measurement's noise: 0 for an exact model; a calibrated model measures it
+    (``optics_sim.bench.shot``). :meth:`expand`'s automatic damping counts it as noise."""
 
     def _forward(self, x):
         raise NotImplementedError
@@ -65,21 +69,22 @@ class ForwardOperator:
         y : (rows, cols) array
             Measurement in scene units.
         damp : float or 'auto'
-            Tikhonov weight. ``'auto'``: the Wiener choice ``sigma_noise / sigma_scene``,
-            with the noise estimated from the measurement's finest scale
-            (:func:`physics.noise.estimate_noise`) and a scene contrast of 0.25; near 0
-            for a clean measurement.
+            Tikhonov weight. ``'auto'``: the Wiener choice ``sigma_misfit / sigma_scene``,
+            with the misfit the noise estimated from the measurement's finest scale and
+            the model's own error (:attr:`model_error`) together
+            (:func:`physics.noise.misfit_level`), and a scene contrast of 0.25; near 0
+            for a clean measurement of an exact model.
         iterations : int
             LSQR iteration limit.
         """
         from scipy.sparse.linalg import LinearOperator, lsqr
 
-        from .noise import estimate_noise
+        from .noise import misfit_level
 
         y = check_array("y", y, ndim=2)
         self._check_shape("y", y, self.measurement_shape)
         if damp == "auto":
-            damp = estimate_noise(y) / 0.25
+            damp = misfit_level(y, self.model_error) / 0.25
         damp = check_positive("damp", damp, allow_zero=True)
         iterations = check_int("iterations", iterations, low=1)
         known = self.known()

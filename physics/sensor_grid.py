@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ._validate import ParameterError, check_array, check_int
+from ._validate import ParameterError, check_array, check_int, check_range
 from .operator import ForwardOperator, check_keep, is_numpy, like
 
 
@@ -305,6 +305,9 @@ class SensorGridOperator(ForwardOperator):
         ``optics_sim.optics.dmd.footprint_samples``), each of equal weight.
     time_samples : int
         Sub-samples per frame for the continuous sweep.
+    model_error : float
+        The model's own relative error, measured by its calibration
+        (:attr:`~physics.ForwardOperator.model_error`; 0: not known).
 
     Notes
     -----
@@ -322,10 +325,12 @@ class SensorGridOperator(ForwardOperator):
         supersample: int = 4,
         time_samples: int = 4,
         footprint_samples=None,
+        model_error: float = 0.0,
     ):
         self.mask = check_array("mask", mask, ndim=2).astype(np.float32)
         self.T = check_int("T", T, low=1)
         self.geometry = geometry
+        self.model_error = check_range("model_error", model_error, 0.0, 1.0)
         rows, cols = (check_int("sensor_shape", v, low=1) for v in sensor_shape)
         self.video_shape = (self.T, *self.mask.shape)
         self.measurement_shape = (rows, cols)

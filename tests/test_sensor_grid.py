@@ -104,6 +104,29 @@ def test_expand_inverts_pixel_mismatch_and_blur():
     assert np.sqrt(np.mean(err**2)) < 1e-3
 
 
+def test_a_models_own_error_damps_the_expansion_as_noise_would():
+    """The automatic damping counts the operator's relative error as noise on the lit
+    level: in quadrature with the measured noise, so an exact model keeps its old damping."""
+    from physics.noise import estimate_noise, misfit_level
+
+    T = 8
+    mask = make_mask(MaskConfig("spca", T), (32, 32)).mask
+    rng = np.random.default_rng(4)
+    x = rng.random((T, 32, 32)).astype(np.float32)
+    exact = SensorGridOperator(mask, T, MISMATCH, (50, 62))
+    y = exact.forward(x) + 0.002 * rng.standard_normal(exact.measurement_shape).astype(np.float32)
+    assert misfit_level(y) == estimate_noise(y)
+    lit = y >= 0.1 * np.percentile(y, 99)
+    level = np.sqrt(np.mean(y[lit].astype(np.float64) ** 2))
+    assert misfit_level(y, 0.02) == pytest.approx(np.hypot(estimate_noise(y), 0.02 * level))
+    rough = SensorGridOperator(mask, T, MISMATCH, (50, 62), model_error=0.02)
+    assert rough.subset(np.ones(y.shape, bool)).model_error == 0.02
+    np.testing.assert_array_equal(rough.expand(y).values, exact.expand(y, damp=misfit_level(y, 0.02) / 0.25).values)
+    assert not np.array_equal(rough.expand(y).values, exact.expand(y).values)
+    with pytest.raises(ParameterError, match="model_error"):
+        SensorGridOperator(mask, T, MISMATCH, (50, 62), model_error=-0.1)
+
+
 def test_open_response_is_the_forward_of_an_open_dmd():
     for geometry in (MISMATCH, Geometry(((1.2, 0.0), (0.0, 1.25)), (3.0, 2.0), (0.0, 1.2), distortion_k1=2e-5,
                                         centre=(20.0, 25.0))):

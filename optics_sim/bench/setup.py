@@ -84,7 +84,10 @@ class CameraConfig:
         (:data:`~optics_sim.bench.shot.RENDER_VARIANCE_TARGET`), and the sensor then
         draws only the shot noise the render has not already put in, so the frame's
         noise is the physical one (to its variance); where the passes do not reach it,
-        the render's noise stands alone (above the physical). ``'add'`` (the default,
+        the render's noise stands alone (above the physical). The operator's own error
+        is then no longer small beside the noise: the shot measures it on a mask frame
+        (:func:`~optics_sim.bench.shot.mask_frame_error`, a quarter of the passes) and
+        the operator's expansion damps for it. ``'add'`` (the default,
         one pass): the full shot noise on top, which at the default signal level
         (6000 e-) and budget makes the photon noise 3.6 times the physical; every shot
         reports its factor (``BenchShot.render_noise``, docs/sensor.md). The backward

@@ -10,6 +10,7 @@ so that every reconstruction method sees ``(y, operator)`` as with the ideal mod
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from dataclasses import dataclass
@@ -18,10 +19,11 @@ import numpy as np
 
 from physics.sensor_grid import SensorGridOperator
 
+from ..cache import artifact_cache
 from ..radiometry import signal_scale
 from ..render.engine import RenderResult, merge_passes
 from ..sensor import SensorFrame
-from .calibration import Calibration, calibration_for
+from .calibration import Calibration, calibration_for, calibration_key
 from .camera import BenchCamera
 from .setup import BenchSetup, effective_setup
 
@@ -123,6 +125,14 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
     tic = time.perf_counter()
     operator = calibration.operator(mask, **setup.camera.operator_options)
     seconds["operator"] = time.perf_counter() - tic
+    if match:
+        # With the physical noise the operator's own error is no longer small beside it,
+        # and the expansion's damping must know it (docs/benchmarks.md).
+        tic = time.perf_counter()
+        operator.model_error = mask_frame_error(camera, calibration, operator, mask,
+                                                passes=max(2, result.passes // 4))
+        seconds["model_error"] = time.perf_counter() - tic
+        log(f"operator's own error on a uniform scene through the mask: {operator.model_error:.2%} of the signal")
     measurement = calibration.to_scene_units(linear_e, scale=led_scale)
     return BenchShot(measurement, operator, frame, result, calibration, setup, led_scale, seconds, noise)
 
@@ -160,6 +170,35 @@ def _render(camera: BenchCamera, video: np.ndarray, mask: np.ndarray):
                 scale = level(mean_e)
     variance_e = camera.electrons_variance(result)
     return result, mean_e * scale, None if variance_e is None else variance_e * scale**2, scale
+
+
+def mask_frame_error(camera: BenchCamera, calibration: Calibration, operator: SensorGridOperator,
+                     mask: np.ndarray, *, passes: int) -> float:
+    """The calibrated operator's own relative error, measured on a mask frame.
+
+    A lab's mask frame is a uniform scene shown through the coded aperture for a whole
+    exposure, averaged over many frames (so without temporal noise, through the pixels'
+    PRNU). It is rendered here in ``passes`` passes; the operator's misfit to it over the
+    lit pixels, less the render's own variance, over the frame's power, is the error
+    squared. Cached per calibration and mask: it holds for every scene shot through them
+    (on the shared videos it was 1.33 % for all three, their own misfit 1.34 %).
+    """
+    def measure() -> float:
+        video = np.ones((camera.setup.exposure.n_frames, *mask.shape), np.float32)
+        result, mean_e = camera.render_shot(video, mask, passes=passes, first_pass=1 << 20)
+        prnu = camera.sensor.prnu_gain(mean_e.shape)
+        per_electron = calibration.to_scene_units(np.ones(mean_e.shape)).astype(np.float64)
+        frame = calibration.to_scene_units(mean_e * prnu).astype(np.float64)
+        variance = camera.electrons_variance(result) * (prnu * per_electron) ** 2
+        model = np.asarray(operator.forward(video), np.float64)
+        lit = model >= 0.1 * model.max()
+        squared = np.sum((frame - model)[lit] ** 2) - np.sum(variance[lit])
+        return float(np.sqrt(max(squared, 0.0) / np.sum(frame[lit] ** 2)))
+
+    mask_hash = hashlib.sha256(np.asarray(mask, np.float32).tobytes()).hexdigest()
+    key = {"calibration": calibration_key(camera.setup), "mask": mask_hash,
+           "operator": camera.setup.camera.operator_options}
+    return artifact_cache(key, measure, name="model-error")
 
 
 #: Pixels whose expected signal is at least this fraction of the 99th percentile's are the

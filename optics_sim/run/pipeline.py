@@ -158,6 +158,7 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
             "shear_px_per_frame": float(cal.geometry.shear_per_frame[1]),
             "residual_px": float(cal.residual_px),
             "psf_sigma_px": float(cal.geometry.psf_sigma_px),
+            "model_error": float(sim.shot.operator.model_error),
         }
         metrics["render_noise"] = dict(sim.shot.render_noise)
         setup = sim.shot.setup

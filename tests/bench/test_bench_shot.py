@@ -165,11 +165,14 @@ def test_the_frames_photon_noise_is_the_physical_one_when_the_render_noise_is_ma
     if mode == "match":
         assert noise["passes"] > 2 and noise["render_variance_ratio"] <= 0.55
         assert transfer == pytest.approx(1.0, rel=0.06)
+        # The operator's own error, measured on a mask frame, damps its expansion.
+        assert 0.002 < shot.operator.model_error < 0.2
     else:
         # One pass: the rays' own estimate, which their stratification makes a little high.
         ratio = noise["render_variance_ratio"]
         assert noise["passes"] == 1 and ratio > 4
         assert 1.0 + 0.7 * ratio < transfer < 1.0 + 1.05 * ratio
+        assert shot.operator.model_error == 0.0
 
 
 def test_the_calibrated_gain_keeps_the_sensors_prnu():
