@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from physics.noise import LIT_FRACTION
 from physics.sensor_grid import SensorGridOperator
 
 from ..cache import artifact_cache
@@ -51,7 +52,8 @@ class BenchShot:
         Factor on the LED's configured radiometry that gave ``camera.signal_e``.
     seconds : dict
         Wall time of each stage (``bench_load``, ``render``, ``sensor``, ``calibration``,
-        ``operator``).
+        ``operator``; with ``camera.render_noise = 'match'`` also ``model_error``, the
+        mask frame of :func:`mask_frame_error`).
     render_noise : dict
         How the render's Monte-Carlo noise entered the frame (:func:`render_noise_report`).
     """
@@ -201,13 +203,9 @@ def mask_frame_error(camera: BenchCamera, calibration: Calibration, operator: Se
     return artifact_cache(key, measure, name="model-error")
 
 
-#: Pixels whose expected signal is at least this fraction of the 99th percentile's are the
-#: lit ones over which the render's noise is judged.
-_LIT_FRACTION = 0.1
-
-
 def _lit(mean_e: np.ndarray) -> np.ndarray:
-    return mean_e >= _LIT_FRACTION * max(float(np.percentile(mean_e, 99)), 1e-30)
+    """The lit pixels, over which the render's noise is judged (as ``physics.misfit_level``'s)."""
+    return mean_e >= LIT_FRACTION * max(float(np.percentile(mean_e, 99)), 1e-30)
 
 
 #: The render's Monte-Carlo variance that ``camera.render_noise = 'match'`` renders down to,
