@@ -61,17 +61,23 @@ def estimate_noise(y: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(lap - np.median(lap))) / np.sqrt(20.0))
 
 
-#: Pixels at least this fraction of the measurement's 99th percentile are the lit ones
-#: whose level scales a model's relative error (:func:`misfit_level`).
+#: Pixels at least this fraction of an image's 99th percentile are its lit ones
+#: (:func:`lit_pixels`).
 LIT_FRACTION = 0.1
+
+
+def lit_pixels(image: np.ndarray) -> np.ndarray:
+    """The pixels of ``image`` at least :data:`LIT_FRACTION` of its 99th percentile (bool, its shape)."""
+    image = np.asarray(image)
+    return image >= LIT_FRACTION * max(float(np.percentile(image, 99)), 1e-30)
 
 
 def misfit_level(y: np.ndarray, model_error: float = 0.0) -> float:
     """The expected misfit (standard deviation per pixel) of a measurement to its model.
 
     White noise from :func:`estimate_noise` and the model's own error, ``model_error`` (a
-    fraction of the signal) times the root mean square of the lit pixels (at least
-    :data:`LIT_FRACTION` of the 99th percentile), added in quadrature. The noise estimate
+    fraction of the signal) times the root mean square of the lit pixels
+    (:func:`lit_pixels`), added in quadrature. The noise estimate
     sees only the finest scale, where a calibrated model's error (its PSF shape, its
     quadrature of the mirrors and the sweep) hardly shows.
     """
@@ -79,6 +85,6 @@ def misfit_level(y: np.ndarray, model_error: float = 0.0) -> float:
     noise = estimate_noise(y)
     if not model_error:
         return noise
-    lit = y >= LIT_FRACTION * max(float(np.percentile(y, 99)), 1e-30)
+    lit = lit_pixels(y)
     level = float(np.sqrt(np.mean(y[lit] ** 2))) if lit.any() else 0.0
     return float(np.hypot(noise, model_error * level))

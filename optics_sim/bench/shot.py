@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from physics.noise import LIT_FRACTION
+from physics.noise import lit_pixels
 from physics.sensor_grid import SensorGridOperator
 
 from ..cache import artifact_cache
@@ -98,9 +98,9 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
     seconds["bench_load"] = time.perf_counter() - tic
 
     tic = time.perf_counter()
-    result, mean_e, variance_e, led_scale = _render(camera, video, mask)
+    match = setup.camera.render_noise == "match" and camera.reports_variance
+    result, mean_e, variance_e, led_scale = _render(camera, video, mask, match=match)
     seconds["render"] = time.perf_counter() - tic
-    match = variance_e is not None and setup.camera.render_noise == "match"
     noise = render_noise_report(mean_e, variance_e, "match" if match else "add", result.passes)
     if noise["noise_factor"] is not None:
         hint = "" if match else " (camera.render_noise = 'match' makes it physical)"
@@ -139,8 +139,8 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
     return BenchShot(measurement, operator, frame, result, calibration, setup, led_scale, seconds, noise)
 
 
-def _render(camera: BenchCamera, video: np.ndarray, mask: np.ndarray):
-    """The shot's render at its signal level, with the passes ``camera.render_noise`` asks for.
+def _render(camera: BenchCamera, video: np.ndarray, mask: np.ndarray, *, match: bool):
+    """The shot's render at its signal level, with the passes ``match`` (``camera.render_noise``) asks for.
 
     Returns the render, its expected electrons and their Monte-Carlo variance (None where
     the engine reports none) at the shot's signal level, and that level's factor on the
@@ -155,7 +155,6 @@ def _render(camera: BenchCamera, video: np.ndarray, mask: np.ndarray):
 
     # 'match' first renders two passes: their scatter scales the rays' variance estimate,
     # which the stratified rays can make far too high (10 times for ideal optics).
-    match = cfg.render_noise == "match" and camera.reports_variance
     first = min(2, cfg.max_render_passes) if match else 1
     with tqdm(total=len(camera.timeline), desc="render", unit="step", disable=None, leave=False) as bar:
         result, mean_e = camera.render_shot(video, mask, progress=lambda done, total: bar.update(1), passes=first)
@@ -203,11 +202,6 @@ def mask_frame_error(camera: BenchCamera, calibration: Calibration, operator: Se
     return artifact_cache(key, measure, name="model-error")
 
 
-def _lit(mean_e: np.ndarray) -> np.ndarray:
-    """The lit pixels, over which the render's noise is judged (as ``physics.misfit_level``'s)."""
-    return mean_e >= LIT_FRACTION * max(float(np.percentile(mean_e, 99)), 1e-30)
-
-
 #: The render's Monte-Carlo variance that ``camera.render_noise = 'match'`` renders down to,
 #: as a fraction of the shot noise's. The variance comes from the rays' sum of squares,
 #: scaled to the passes' scatter over the lit pixels, so it is right on average but not
@@ -228,7 +222,7 @@ def render_passes(mean_e: np.ndarray, variance_e: np.ndarray, max_passes: int) -
         shot's signal level.
     max_passes : int
     """
-    lit = _lit(mean_e)
+    lit = lit_pixels(mean_e)
     ratio = float(np.percentile(variance_e[lit] / mean_e[lit], 90)) / RENDER_VARIANCE_TARGET
     return int(min(max(math.ceil(ratio - 1e-9), 1), max_passes))
 
@@ -244,7 +238,7 @@ def render_noise_report(mean_e: np.ndarray, variance_e: np.ndarray | None, mode:
     """
     if variance_e is None:
         return {"mode": mode, "passes": int(passes), "render_variance_ratio": None, "noise_factor": None}
-    lit = _lit(mean_e)
+    lit = lit_pixels(mean_e)
     ratio = float(np.median(variance_e[lit] / mean_e[lit]))
     factor = math.sqrt(max(1.0, ratio)) if mode == "match" else math.sqrt(1.0 + ratio)
     return {"mode": mode, "passes": int(passes), "render_variance_ratio": ratio, "noise_factor": factor}
