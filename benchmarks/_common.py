@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import platform
 from datetime import date
+from pathlib import Path
 
 import numpy as np
 
@@ -25,8 +26,26 @@ def load_cacti(name: str, T: int) -> np.ndarray:
         raise SystemExit(str(err)) from None
 
 
+def cpu_model() -> str:
+    """The processor's name (Linux ``/proc/cpuinfo``), else what :mod:`platform` knows."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def machine_line() -> str:
-    """Date, CPU count and processor, for the header of a results table."""
-    return (
-        f"{date.today().isoformat()}, {os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}), no GPU"
-    )
+    """Date, CPU count, processor and its bfloat16 support, for the header of a results table.
+
+    The INRs' speed depends on the last: their default bfloat16 runs only where the CPU
+    computes it natively (:func:`reconstruct.inr.fitting.native_bf16`).
+    """
+    import torch
+
+    from reconstruct.inr.fitting import native_bf16
+
+    bf16 = "native bfloat16" if native_bf16(torch.device("cpu")) else "no native bfloat16"
+    return f"{date.today().isoformat()}, {os.cpu_count()} CPU cores ({cpu_model()}, {bf16}), no GPU"

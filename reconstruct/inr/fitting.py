@@ -8,8 +8,10 @@ the machine's load).
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -205,6 +207,41 @@ def resolve_device(device: str) -> torch.device:
     return torch.device(device)
 
 
+BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
+"""CPU flags (Linux ``/proc/cpuinfo``) of native bfloat16 matrix products. Without them
+bfloat16 autocast is emulated and slower than float32: 2.1x slower per training step of
+the space-time SIREN on an AVX-512 Xeon without them (72 against 35 ms, 2048 samples),
+1.7x faster than float32 on a CPU with them (``docs/reconstruction.md``)."""
+
+
+@functools.cache
+def _cpu_flags() -> frozenset[str]:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return frozenset()
+    return frozenset(word for line in text.splitlines() if line.startswith("flags") for word in line.split())
+
+
+def native_bf16(device: torch.device) -> bool:
+    """Whether ``device`` computes bfloat16 matrix products natively.
+
+    CUDA: as torch says; CPU: one of :data:`BF16_CPU_FLAGS` (none known off Linux: False).
+    """
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    return not _cpu_flags().isdisjoint(BF16_CPU_FLAGS)
+
+
+def resolve_bf16(bf16: bool | str, device: torch.device) -> bool:
+    """``bf16`` as a bool: ``'auto'`` is :func:`native_bf16` of ``device``."""
+    if bf16 == "auto":
+        return native_bf16(device)
+    if not isinstance(bf16, bool):
+        raise ValueError(f"bf16 = {bf16!r}: expected True, False or 'auto'")
+    return bf16
+
+
 def reconstruct_from_samples(
     y,
     operator,
@@ -234,7 +271,7 @@ def reconstruct_from_samples(
     operator
         Forward model with ``video_shape``, ``measurement_shape`` and ``expand``.
     model : dict
-        Keyword arguments of :class:`Siren`.
+        Keyword arguments of :class:`Siren`; its ``bf16`` may be ``'auto'`` (:func:`resolve_bf16`).
     lr, iterations, time_budget_s, batch_size, loss, lr_final
         See :func:`fit_samples`.
     seed : int
@@ -263,6 +300,7 @@ def reconstruct_from_samples(
         ``coordinate_seconds`` (computing ``coordinates``), ``motion_coordinates`` (whether
         they gave the network's input, or it fell back to the voxel grid),
         ``inference_seconds``, ``seconds``, ``parameters``, ``samples``, with
+        ``bf16`` (whether the hidden layers ran in bfloat16), with
         ``frame_gain`` the learned ``frame_gains`` (T floats), and with ``residual``
         ``residual_weight`` (the weight given to the residual) and ``residual_seconds``.
     """
@@ -270,6 +308,7 @@ def reconstruct_from_samples(
     y = operator.check_measurement(y)
     check_budget(iterations, time_budget_s)
     dev = resolve_device(device)
+    model = {**model, "bf16": resolve_bf16(model.get("bf16", False), dev)}
     samples = operator.expand(y)
     with torch_threads(threads):
         voxels, coordinate_seconds = timed_coordinates(coordinates, samples)
@@ -314,6 +353,7 @@ def reconstruct_from_samples(
         "inference_seconds": inference_seconds,
         "seconds": time.perf_counter() - start,
         "parameters": sum(p.numel() for p in net.parameters()),
+        "bf16": model["bf16"],
         "samples": int(flat.size),
         **residual_info,
     }

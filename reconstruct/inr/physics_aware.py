@@ -39,6 +39,7 @@ from .fitting import (
     evaluate,
     fit_samples,
     predict_video,
+    resolve_bf16,
     resolve_device,
     seeded_generator,
     timed_coordinates,
@@ -61,7 +62,7 @@ def inr_physics(
     time_scale: float = 0.1,
     motion_passes: int = 2,
     frame_gain: bool = False,
-    bf16: bool = True,
+    bf16: bool | str = "auto",
     seed: int = 0,
     threads: int | None = None,
     device: str = "cpu",
@@ -104,8 +105,9 @@ def inr_physics(
         ``motion`` is False.
     frame_gain : bool
         A learned gain per frame times the network, as for ``'inr'``.
-    bf16 : bool
-        bfloat16 autocast on the hidden layers.
+    bf16 : bool or 'auto'
+        As for ``'inr'``: bfloat16 autocast on the hidden layers where the device
+        computes it natively (``'auto'``, default).
     seed : int
     threads : int or None
         Torch CPU threads (``None``: as set).
@@ -121,7 +123,7 @@ def inr_physics(
         ``relative_residual`` (``||A x - y|| / ||y||`` of the returned video),
         ``iterations``, ``stopped_by``, ``train_seconds``, ``coordinate_seconds`` (the motion
         estimate), ``motion_coordinates`` (whether it gave the input), ``inference_seconds``,
-        ``seconds``, ``support``.
+        ``seconds``, ``support``, ``bf16``.
     """
     start = time.perf_counter()
     y = operator.check_measurement(y)
@@ -131,6 +133,7 @@ def inr_physics(
     warm_start = check_range("warm_start", warm_start, 0.0, 0.99)
     coordinates = motion_input(motion, time_scale, motion_passes)
     dev = resolve_device(device)
+    bf16 = resolve_bf16(bf16, dev)
     shape = tuple(operator.video_shape)
     flat = operator.support()
     if flat.size == 0:
@@ -210,6 +213,7 @@ def inr_physics(
         "inference_seconds": inference_seconds,
         "seconds": time.perf_counter() - start,
         "support": int(n),
+        "bf16": bf16,
     }
     if frame_gain:
         info["frame_gains"] = net.gains().detach().tolist()

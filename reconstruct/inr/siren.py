@@ -41,8 +41,9 @@ class Siren(nn.Module):
     omega_hidden : float
         Frequency of the hidden layers.
     bf16 : bool
-        Run the hidden layers under bfloat16 autocast (CPU; about 1.7x faster than
-        float32 here at the same quality); the first and last layers stay float32.
+        Run the hidden layers under bfloat16 autocast; the first and last layers stay
+        float32. Same quality; faster only where the device computes bfloat16 natively
+        (:func:`reconstruct.inr.fitting.native_bf16`).
     """
 
     def __init__(

@@ -37,7 +37,7 @@ def inr(
     batch_size: int = 2048,
     lr: float = 5e-4,
     lr_final: float = 5e-5,
-    bf16: bool = True,
+    bf16: bool | str = "auto",
     seed: int = 0,
     threads: int | None = None,
     device: str = "auto",
@@ -79,8 +79,10 @@ def inr(
         Samples per step.
     lr, lr_final : float
         Initial and final learning rate (geometric decay).
-    bf16 : bool
-        bfloat16 autocast on the hidden layers.
+    bf16 : bool or 'auto'
+        bfloat16 autocast on the hidden layers; ``'auto'`` (default): where the device
+        computes it natively (:func:`reconstruct.inr.fitting.native_bf16`; elsewhere it
+        is emulated and slower than float32). ``info['bf16']`` says which ran.
     seed : int
     threads : int or None
         Torch CPU threads (``None``: as set).

@@ -106,11 +106,12 @@ def test_frame_gains_follow_a_flashing_scene(method):
 def test_inference_does_not_depend_on_its_chunk():
     import torch
 
-    from reconstruct.inr.fitting import predict_video
+    from reconstruct.inr.fitting import native_bf16, predict_video
     from reconstruct.inr.siren import SPACE_TIME_MODEL, Siren, grid_coordinates
 
     torch.manual_seed(0)
-    net = Siren(**SPACE_TIME_MODEL, bf16=True)
+    # As the default runs here: emulated bfloat16 rounds differently with the chunk's size.
+    net = Siren(**SPACE_TIME_MODEL, bf16=native_bf16(torch.device("cpu")))
     shape = (3, 20, 30)
     inputs = grid_coordinates(shape)
     default, _ = predict_video(net, inputs, shape)
@@ -118,3 +119,31 @@ def test_inference_does_not_depend_on_its_chunk():
     assert default.shape == shape and default.dtype == np.float32
     np.testing.assert_allclose(odd, default, rtol=0, atol=1e-6)
     assert np.ptp(default) > 0.01  # a constant field would pass in any order
+
+
+def test_bf16_auto_follows_the_cpu(monkeypatch):
+    import torch
+
+    from reconstruct.inr import fitting
+
+    cpu = torch.device("cpu")
+    monkeypatch.setattr(fitting, "_cpu_flags", lambda: frozenset({"avx512f", "amx_bf16"}))
+    assert fitting.resolve_bf16("auto", cpu) is True
+    monkeypatch.setattr(fitting, "_cpu_flags", lambda: frozenset({"avx512f", "avx2"}))
+    assert fitting.resolve_bf16("auto", cpu) is False
+    assert fitting.resolve_bf16(True, cpu) is True
+    with pytest.raises(ValueError, match=r"bf16 = 'yes'"):
+        fitting.resolve_bf16("yes", cpu)
+
+
+@pytest.mark.parametrize("method", ["inr", "inr-physics"])
+def test_bf16_choice_is_reported(method, monkeypatch):
+    from reconstruct.inr import fitting
+
+    monkeypatch.setattr(fitting, "_cpu_flags", lambda: frozenset())
+    _, operator, y = setup("random", T=4, size=16)
+    options = {"iterations": 4, "batch_size": 64, "threads": 1, "progress": False, "motion": False}
+    assert reconstruct(y, operator, method, device="cpu", **options).info["bf16"] is False
+    assert reconstruct(y, operator, method, device="cpu", bf16=True, **options).info["bf16"] is True
+    with pytest.raises(ValueError, match="bf16"):
+        reconstruct(y, operator, method, bf16="fast", **options)
