@@ -14,6 +14,7 @@ by half a unit for a diamond DMD. Many pairs tie; the tie-break is documented in
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -376,3 +377,9 @@ def sampling_statistics(mask: np.ndarray, T: int, shear_px: int = 1) -> dict:
         "max_samples": int(region.max()),
         "gram_offdiag": float((region * (region - 1)).sum() / samples),
     }
+
+
+def mask_identity(mask: np.ndarray) -> str:
+    """SHA-256 of a mask's on/off state and shape: the same for its PNG and NPY files."""
+    on = np.ascontiguousarray(np.asarray(mask) > 0)
+    return hashlib.sha256(f"{on.shape}".encode() + np.packbits(on).tobytes()).hexdigest()

@@ -15,6 +15,7 @@ and ``reconstruct`` build on it, ``optics_sim`` (the physical bench) on top of a
 - :class:`NoiseConfig` / :func:`add_noise`: the ideal model's measurement noise;
   :func:`estimate_noise`: the noise level of a measurement; :func:`misfit_level`: that and
   a model's own error together (the automatic damping of ``expand``);
+  :func:`frame_model_error`: that error, measured on a frame of a known scene;
 - :class:`ParameterError`: every bad input, naming the parameter, its value and what is allowed.
 
 Videos are ``(T, H, W)`` (frame, row, column); the galvo shears along columns.
@@ -27,6 +28,7 @@ _EXPORTS = {
     "NoiseConfig": ".noise",
     "add_noise": ".noise",
     "estimate_noise": ".noise",
+    "frame_model_error": ".noise",
     "misfit_level": ".noise",
     "ForwardOperator": ".operator",
     "Samples": ".samples",
@@ -61,6 +63,7 @@ __all__ = [
     "StreakOperator",
     "add_noise",
     "estimate_noise",
+    "frame_model_error",
     "misfit_level",
     "open_response",
 ]

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import check_range
+from ._validate import ParameterError, check_range
 
 SIGMA_MAX = 1e3
 PHOTONS_MAX = 1e12
@@ -88,3 +88,36 @@ def misfit_level(y: np.ndarray, model_error: float = 0.0) -> float:
     lit = lit_pixels(y)
     level = float(np.sqrt(np.mean(y[lit] ** 2))) if lit.any() else 0.0
     return float(np.hypot(noise, model_error * level))
+
+
+def frame_model_error(frame: np.ndarray, model: np.ndarray, variance: np.ndarray | float = 0.0) -> float:
+    """A model's own relative error, from a frame of a known scene and the model's prediction of it.
+
+    The frame is a mean over many exposures (a lab's mask frame: a uniform scene shown
+    through the coded aperture), ``variance`` the variance of that mean per pixel (its
+    temporal noise). Over the lit pixels of ``model`` (:func:`lit_pixels`), the squared
+    misfit less the noise's share, over the frame's power, is the error squared; this is
+    the ``model_error`` of :func:`misfit_level`. 0 where the noise explains the misfit.
+
+    Parameters
+    ----------
+    frame, model : (rows, cols) ndarray
+        The measured frame and the model's prediction, in the same units.
+    variance : (rows, cols) ndarray or float
+        Variance of ``frame``'s noise per pixel (its units squared).
+
+    Returns
+    -------
+    float
+        The relative error, >= 0.
+    """
+    frame, model = np.asarray(frame, np.float64), np.asarray(model, np.float64)
+    if frame.shape != model.shape:
+        raise ParameterError("frame", frame.shape, f"the model's shape {model.shape}")
+    lit = lit_pixels(model)
+    power = float(np.sum(frame[lit] ** 2))
+    if not lit.any() or power <= 0:
+        raise ParameterError("frame", "no signal where the model is lit", "a lit frame of the model's scene")
+    variance = np.broadcast_to(np.asarray(variance, np.float64), frame.shape)
+    squared = float(np.sum((frame - model)[lit] ** 2) - np.sum(variance[lit]))
+    return float(np.sqrt(max(squared, 0.0) / power))

@@ -127,6 +127,31 @@ def test_a_models_own_error_damps_the_expansion_as_noise_would():
         SensorGridOperator(mask, T, MISMATCH, (50, 62), model_error=-0.1)
 
 
+def test_frame_model_error_finds_a_models_error_beneath_the_frames_noise():
+    """A mask frame of a model blurred 2.0 px, explained by one blurred 1.6 px: the error is
+    the misfit of the noise-free frames, recovered from a noisy mean less its variance."""
+    from physics.noise import frame_model_error
+
+    T = 8
+    mask = make_mask(MaskConfig("spca", T), (32, 32)).mask
+    uniform = np.ones((T, 32, 32), np.float32)
+    true = SensorGridOperator(mask, T, dataclasses.replace(MISMATCH, psf_sigma_px=2.0), (50, 62)).forward(uniform)
+    model = SensorGridOperator(mask, T, dataclasses.replace(MISMATCH, psf_sigma_px=1.6), (50, 62)).forward(uniform)
+    lit = model >= 0.1 * np.percentile(model, 99)
+    exact = np.sqrt(np.sum((true - model)[lit] ** 2) / np.sum(true[lit] ** 2))
+    assert 0.005 < exact < 0.2
+    rng = np.random.default_rng(0)
+    sigma = 0.05 * float(true.max())  # twice the error per lit pixel (RMS)
+    noisy = true + sigma * rng.standard_normal(true.shape)
+    assert frame_model_error(noisy, model, sigma**2) == pytest.approx(exact, rel=0.1)
+    assert frame_model_error(noisy, model) > 1.5 * exact  # the noise alone, not discounted
+    assert frame_model_error(true, true) == 0.0
+    with pytest.raises(ParameterError, match="frame"):
+        frame_model_error(true[:, :10], model)
+    with pytest.raises(ParameterError, match="frame"):
+        frame_model_error(np.zeros_like(true), model)
+
+
 def test_open_response_is_the_forward_of_an_open_dmd():
     for geometry in (MISMATCH, Geometry(((1.2, 0.0), (0.0, 1.25)), (3.0, 2.0), (0.0, 1.2), distortion_k1=2e-5,
                                         centre=(20.0, 25.0))):

@@ -38,6 +38,7 @@ from physics.sensor_grid import (
 
 from .. import io
 from ..cache import artifact_cache
+from ..coded_aperture import mask_identity
 from ..config import to_dict
 from ..optics.dmd import footprint_samples
 from .camera import BenchCamera
@@ -45,8 +46,10 @@ from .setup import BenchSetup, nominal_geometry
 
 Capture = Callable[[np.ndarray, float, float], np.ndarray]
 
-FILE_VERSION = 2
-"""Version of the ``calibration.npz`` layout (its arrays and description)."""
+FILE_VERSION = 3
+"""Version of the ``calibration.npz`` layout (its arrays and description); version 3 added
+``model_errors``, and version 2 files are still read."""
+READ_VERSIONS = (2, FILE_VERSION)
 ARRAYS = ("gain", "footprint_samples", "dark_dn", "colour_response")
 
 METHOD_VERSION = 6
@@ -91,6 +94,11 @@ class Calibration:
     dot_spacing : int or None
         A simulated calibration's mirrors between dots (of :func:`calibration_dots`: the
         configured spacing, or a multiple of it where the blur needed); None for a lab's.
+    model_errors : dict or None
+        A lab calibration's measured error of its operator (relative, of the signal) per
+        coded aperture, from mask frames (:class:`~optics_sim.lab.manifest.MaskFrame`):
+        ``{mask_sha256: {"median_psf": e, "field_psf": e}}`` (the two blurs of
+        :meth:`operator`); :meth:`operator` sets the operator's ``model_error`` from it.
     """
 
     geometry: Geometry
@@ -106,6 +114,7 @@ class Calibration:
     camera: dict | None = None
     colour_response: np.ndarray | None = None
     dot_spacing: int | None = None
+    model_errors: dict | None = None
 
     @property
     def magnification_px(self) -> float:
@@ -125,9 +134,14 @@ class Calibration:
 
         ``field_psf``: blur with the calibrated blur across the field instead of its median
         (see ``CameraConfig.field_psf``); ``options`` go to :class:`~physics.SensorGridOperator`.
+        Its ``model_error`` is the one measured for this mask (``model_errors``), unless
+        ``options`` give one; 0 where none was measured.
         """
         if tuple(mask.shape) != tuple(self.dmd_shape):
             raise ParameterError("mask", mask, f"expected the calibrated DMD shape {self.dmd_shape}")
+        measured = (self.model_errors or {}).get(mask_identity(mask))
+        if measured is not None and "model_error" not in options:
+            options = {**options, "model_error": measured["field_psf" if field_psf else "median_psf"]}
         return SensorGridOperator(
             mask,
             self.T,
@@ -165,9 +179,9 @@ def load_calibration(path: str | Path, *, expected_hash: str | None = None) -> C
             arrays = {k: data[k] if k in data else None for k in ARRAYS}
     except (OSError, ValueError, KeyError) as err:
         raise ParameterError("calibration", str(path), f"a calibration.npz ({err})") from None
-    if meta.pop("file_version", None) != FILE_VERSION:
+    if meta.pop("file_version", None) not in READ_VERSIONS:
         raise ParameterError("calibration", str(path), f"was written by another version of the file format "
-                             f"(this one reads version {FILE_VERSION}); recalibrate")
+                             f"(this one reads versions {', '.join(map(str, READ_VERSIONS))}); recalibrate")
     if expected_hash is not None and meta["config_hash"] != expected_hash:
         raise ParameterError(
             "calibration",

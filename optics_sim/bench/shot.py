@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from physics.noise import lit_pixels
+from physics.noise import frame_model_error, lit_pixels
 from physics.sensor_grid import SensorGridOperator
 
 from ..cache import artifact_cache
@@ -132,7 +132,7 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
         # and the expansion's damping must know it (docs/benchmarks.md).
         tic = time.perf_counter()
         operator.model_error = mask_frame_error(camera, calibration, operator, mask,
-                                                passes=max(2, result.passes // 4))
+                                                passes=mask_frame_passes(result.passes))
         seconds["model_error"] = time.perf_counter() - tic
         log(f"operator's own error on a uniform scene through the mask: {operator.model_error:.2%} of the signal")
     measurement = calibration.to_scene_units(linear_e, scale=led_scale)
@@ -173,32 +173,42 @@ def _render(camera: BenchCamera, video: np.ndarray, mask: np.ndarray, *, match: 
     return result, mean_e * scale, None if variance_e is None else variance_e * scale**2, scale
 
 
+def mask_frame_passes(shot_passes: int) -> int:
+    """Render passes of a mask frame (:func:`mask_frame_error`, the lab export's) for a shot of
+    ``shot_passes``: a quarter of them, at least 2 (their scatter scales the variance estimate)."""
+    return max(2, shot_passes // 4)
+
+
+def mask_frame_electrons(camera: BenchCamera, mask: np.ndarray, *, passes: int) -> tuple[RenderResult, np.ndarray]:
+    """A mask frame's render and expected electrons at LED scale 1 (rows, cols): a uniform
+    scene shown through ``mask`` for the whole exposure, seeded apart from the shots."""
+    video = np.ones((camera.setup.exposure.n_frames, *mask.shape), np.float32)
+    return camera.render_shot(video, mask, passes=passes, first_pass=1 << 20)
+
+
 def mask_frame_error(camera: BenchCamera, calibration: Calibration, operator: SensorGridOperator,
                      mask: np.ndarray, *, passes: int) -> float:
     """The calibrated operator's own relative error, measured on a mask frame.
 
     A lab's mask frame is a uniform scene shown through the coded aperture for a whole
     exposure, averaged over many frames (so without temporal noise, through the pixels'
-    PRNU). It is rendered here in ``passes`` passes; the operator's misfit to it over the
-    lit pixels, less the render's own variance, over the frame's power, is the error
-    squared. Cached per calibration and mask: it holds for every scene shot through them
-    (on the shared videos it was 1.33 % for all three, their own misfit 1.34 %).
+    PRNU). It is rendered here in ``passes`` passes; :func:`physics.frame_model_error` of it,
+    less the render's own variance, is the error. Cached per calibration and mask: it holds
+    for every scene shot through them (on the shared videos it was 1.33 % for all three,
+    their own misfit 1.34 %).
     """
     def measure() -> float:
-        video = np.ones((camera.setup.exposure.n_frames, *mask.shape), np.float32)
-        result, mean_e = camera.render_shot(video, mask, passes=passes, first_pass=1 << 20)
+        result, mean_e = mask_frame_electrons(camera, mask, passes=passes)
         prnu = camera.sensor.prnu_gain(mean_e.shape)
         per_electron = calibration.to_scene_units(np.ones(mean_e.shape)).astype(np.float64)
-        frame = calibration.to_scene_units(mean_e * prnu).astype(np.float64)
+        frame = calibration.to_scene_units(mean_e * prnu)
         variance = camera.electrons_variance(result) * (prnu * per_electron) ** 2
-        model = np.asarray(operator.forward(video), np.float64)
-        lit = model >= 0.1 * model.max()
-        squared = np.sum((frame - model)[lit] ** 2) - np.sum(variance[lit])
-        return float(np.sqrt(max(squared, 0.0) / np.sum(frame[lit] ** 2)))
+        model = operator.forward(np.ones((calibration.T, *mask.shape), np.float32))
+        return frame_model_error(frame, model, variance)
 
     mask_hash = hashlib.sha256(np.asarray(mask, np.float32).tobytes()).hexdigest()
     key = {"calibration": calibration_key(camera.setup), "mask": mask_hash,
-           "operator": camera.setup.camera.operator_options}
+           "operator": camera.setup.camera.operator_options, "lit": "p99"}
     return artifact_cache(key, measure, name="model-error")
 
 

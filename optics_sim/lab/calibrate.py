@@ -17,14 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-from physics import Geometry
+from physics import Geometry, frame_model_error
 from physics._validate import ParameterError, check_choice
 
 from ..bench.calibration import DISTORTION_MODELS, METHOD_VERSION, Calibration, calibrate
+from ..coded_aperture import mask_identity
 from ..config import to_dict
 from ..optics.dmd import footprint_samples
-from .files import mask_identity, mean_frame, read_pattern
-from .manifest import LabCamera, LabManifest, read_manifest
+from .files import frame_statistics, mean_frame, read_pattern
+from .manifest import LabCamera, LabManifest, MaskFrame, read_manifest
 
 
 def lab_config_hash(manifest: LabManifest) -> str:
@@ -32,6 +33,8 @@ def lab_config_hash(manifest: LabManifest) -> str:
     key = {"method_version": METHOD_VERSION, "camera": to_dict(manifest.camera), "dmd": to_dict(manifest.dmd),
            "design": to_dict(manifest.design), "dark": list(manifest.dark),
            "captures": [to_dict(c) for c in manifest.captures], "pixel_flat": list(manifest.pixel_flat)}
+    if manifest.mask_frames:
+        key["mask_frames"] = [to_dict(m) for m in manifest.mask_frames]
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -43,21 +46,23 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
     folder : path
         A lab folder (``lab.toml``, dark frames, an ``open`` capture and ``dots`` captures
         at frame 0 and at the shots' last frame ``T - 1``; optionally ``pixel_flat``
-        frames of the bare sensor, whose per-pixel response the gain then keeps).
+        frames of the bare sensor, whose per-pixel response the gain then keeps; optionally
+        ``mask_frames``, which measure the operator's own error per coded aperture).
     flat_smoothing_px, distortion
         As :func:`~optics_sim.bench.calibration.calibrate`.
 
     Returns
     -------
     Calibration
-        With ``dark_dn`` (the mean dark frame) and ``camera``; ``T`` is the last dots
-        capture's frame + 1; ``throughput`` is in DN per unit scene value.
+        With ``dark_dn`` (the mean dark frame), ``camera`` and, from mask frames,
+        ``model_errors`` (:func:`mask_frame_errors`); ``T`` is the last dots capture's
+        frame + 1; ``throughput`` is in DN per unit scene value.
     """
     check_choice("distortion", distortion, ("auto", *DISTORTION_MODELS))
     folder = Path(folder)
     manifest = read_manifest(folder)
     camera, dmd = manifest.camera, manifest.dmd
-    dark = mean_frame([folder / f for f in manifest.dark], camera, name="dark")
+    dark, dark_variance = frame_statistics([folder / f for f in manifest.dark], camera, name="dark")
     captures = {}
     for capture in manifest.captures:
         pattern = read_pattern(folder / capture.pattern, dmd.shape, name=f"{capture.kind} pattern")
@@ -124,7 +129,43 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         if not 0.5 < measured / design.sweep_px_per_frame < 2:
             raise ParameterError("design.sweep_px_per_frame", design.sweep_px_per_frame,
                                  f"within a factor 2 of the measured sweep ({measured:.3f} px per frame)")
-    return dataclasses.replace(calibration, dark_dn=dark.astype(np.float32), camera=to_dict(camera))
+    calibration = dataclasses.replace(calibration, dark_dn=dark.astype(np.float32), camera=to_dict(camera))
+    errors = {m.mask_sha256: mask_frame_errors(folder, m, calibration, manifest,
+                                               0.0 if dark_variance is None else dark_variance)
+              for m in manifest.mask_frames}
+    return dataclasses.replace(calibration, model_errors=errors or None)
+
+
+def mask_frame_errors(folder: Path, frame: MaskFrame, calibration: Calibration, manifest: LabManifest,
+                      dark_variance: np.ndarray | float) -> dict[str, float]:
+    """The calibrated operator's relative error on one mask frame, with either blur of
+    :meth:`~optics_sim.bench.calibration.Calibration.operator`: ``{"median_psf": e, "field_psf": e}``.
+
+    The frames' mean less the dark frame, in scene units, against the operator's image of a
+    uniform scene (:func:`physics.frame_model_error`); the variance of the two means (the
+    frames' scatter over their count) is the noise that it discounts.
+    """
+    mask = read_pattern(folder / frame.mask, manifest.dmd.shape, name="mask frame's mask")
+    if mask_identity(mask) != frame.mask_sha256:
+        raise ParameterError("mask_frames.mask_sha256", frame.mask_sha256[:12] + "...",
+                             f"the SHA-256 of {frame.mask}'s on/off state ({mask_identity(mask)[:12]}...)")
+    if frame.T != calibration.T:
+        raise ParameterError("mask_frames.T", frame.T, f"the calibration's T = {calibration.T} (its last dots "
+                             "frame + 1)")
+    mean, variance = frame_statistics([folder / f for f in frame.files], manifest.camera, name="mask frame")
+    if variance is None:
+        raise ParameterError("mask_frames.files", list(frame.files), "at least two raw frames (their scatter is "
+                             "the mean's noise)")
+    if mean.shape != tuple(calibration.sensor_shape):
+        raise ParameterError("mask frame", frame.files[0], f"frames of the dark frames' "
+                             f"{calibration.sensor_shape[0]} x {calibration.sensor_shape[1]} pixels")
+    scale = frame.led_relative_power
+    image = calibration.to_scene_units(mean - calibration.dark_dn, scale=scale)
+    per_dn = calibration.to_scene_units(np.ones(mean.shape), scale=scale).astype(np.float64)
+    noise = (variance + dark_variance) * per_dn**2
+    uniform = np.ones((calibration.T, *mask.shape), np.float32)
+    return {name: frame_model_error(image, calibration.operator(mask, field_psf=field_psf).forward(uniform), noise)
+            for name, field_psf in (("median_psf", False), ("field_psf", True))}
 
 
 def _nominal_geometry(open_image: np.ndarray, manifest: LabManifest) -> Geometry:

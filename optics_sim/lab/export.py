@@ -3,7 +3,8 @@
 What is written is what a real bench produces and nothing of the simulator: the raw
 streak frame, a stack of dark frames, a stack of frames of the bare sensor under uniform
 light (its pixels' response), repeated raw captures of a fully open DMD and of
-a dot grid (shown during frame 0 and during the last frame), the patterns the DMD
+a dot grid (shown during frame 0 and during the last frame), optionally a mask frame
+(the coded aperture under uniform light for a whole exposure), the patterns the DMD
 showed, and the camera's, DMD's and design values a lab knows. ``calibrate`` and
 ``reconstruct`` from these files alone reproduce the run's reconstruction.
 """
@@ -18,18 +19,18 @@ from .. import io
 from ..bench.calibration import calibration_dots, capture_budget
 from ..bench.camera import BenchCamera
 from ..bench.setup import nominal_geometry
-from ..bench.shot import BenchShot
+from ..bench.shot import BenchShot, mask_frame_electrons
+from ..coded_aperture import mask_identity
 from ..sensor import to_raw16, write_raw16
 from ..sensor.model import CHANNELS
-from .files import mask_identity
-from .manifest import CaptureSet, LabCamera, LabDesign, LabDMD, LabManifest, Shot, write_manifest
+from .manifest import CaptureSet, LabCamera, LabDesign, LabDMD, LabManifest, MaskFrame, Shot, write_manifest
 
 WELL_FILL = 0.5
 """Calibration captures are lit (by the LED's power) to this fraction of the full well at their peak."""
 
 
 def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int = 16, dark_frames: int = 16,
-               seed: int = 0) -> LabManifest:
+               seed: int = 0, mask_frame_render_passes: int | None = None) -> LabManifest:
     """Write the lab files of ``shot`` (taken through ``mask``) into ``folder``, which must exist.
 
     Parameters
@@ -46,6 +47,13 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
         Dark frames (LED off, the shot's exposure), written as one TIFF stack.
     seed : int
         Seed of the captures' sensor noise.
+    mask_frame_render_passes : int or None
+        Render passes of a mask frame (``repeats`` raw frames of the mask under uniform
+        light, :class:`~optics_sim.lab.manifest.MaskFrame`); None: as many as the shot
+        took, where the shot measured its operator's error (``camera.render_noise =
+        'match'``), else no mask frame; 0: none. The render's Monte-Carlo noise stays in
+        the frame as a fixed pattern, which the lab's estimate cannot tell from the
+        model's error (docs/lab.md).
 
     Returns
     -------
@@ -91,6 +99,18 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
             files.append(name)
         captures.append(CaptureSet(kind=kind, pattern=f"patterns/{kind}.png", frame=frame, files=tuple(files),
                                    led_relative_power=power))
+    mask_frames = ()
+    passes = mask_frame_render_passes
+    if passes is None:
+        passes = shot.render.passes if shot.operator.model_error > 0 else 0
+    if passes:
+        _, mean_e = mask_frame_electrons(camera, mask, passes=passes)
+        mean_e = mean_e * shot.led_scale
+        power = float(f"{WELL_FILL * cfg.full_well_e / max(float(mean_e.max()), 1e-30):.2g}")
+        name = "captures/mask_frame.tif"
+        _write_tiff_stack(folder / name, np.stack([raw(mean_e * power) for _ in range(repeats)]))
+        mask_frames = (MaskFrame(files=(name,), mask="patterns/mask.png", mask_sha256=mask_identity(mask), T=T,
+                                 led_relative_power=power),)
     nominal = nominal_geometry(setup)
     dmd = setup.bench.dmd
     manifest = LabManifest(
@@ -104,6 +124,7 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
         pixel_flat=("flat/pixel_flat.tif",),
         captures=tuple(captures),
         shots=(Shot(file="streak.png", mask="patterns/mask.png", mask_sha256=mask_identity(mask), T=T),),
+        mask_frames=mask_frames,
     )
     write_manifest(folder, manifest)
     return manifest

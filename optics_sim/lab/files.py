@@ -1,8 +1,7 @@
-"""Reading a lab's files: raw camera frames as DN, DMD patterns, and the identity of a mask."""
+"""Reading a lab's files: raw camera frames as DN and DMD patterns."""
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -59,20 +58,34 @@ def read_raw(path: str | Path, camera: LabCamera, *, name: str = "raw") -> np.nd
 
 def mean_frame(paths: Sequence[str | Path], camera: LabCamera, *, name: str) -> np.ndarray:
     """The mean (rows, cols) DN of every frame of the files ``paths`` (frames and stacks alike)."""
-    total, count, shape = None, 0, None
+    return frame_statistics(paths, camera, name=name)[0]
+
+
+def frame_statistics(paths: Sequence[str | Path], camera: LabCamera, *,
+                     name: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """The mean (rows, cols) DN of every frame of the files ``paths``, and the variance of that mean.
+
+    The variance (DN^2 per pixel) is the frames' scatter over their count (None for one
+    frame): the mean's temporal noise.
+    """
+    total, squares, count, shape = None, None, 0, None
     for path in paths:
         data = read_raw(path, camera, name=name)
         frames = data[None] if data.ndim == 2 else data
         if shape is None:
             shape = frames.shape[1:]
+            total, squares = np.zeros(shape), np.zeros(shape)
         elif frames.shape[1:] != shape:
             raise ParameterError(name, str(path), f"frames of {shape[0]} x {shape[1]} like the other files, got "
                                  f"{frames.shape[1]} x {frames.shape[2]}")
-        total = frames.sum(axis=0) if total is None else total + frames.sum(axis=0)
+        total += frames.sum(axis=0)
+        squares += np.square(frames).sum(axis=0)
         count += len(frames)
     if count == 0:
         raise ParameterError(name, list(paths), "at least one raw frame")
-    return total / count
+    mean = total / count
+    variance = np.maximum(squares / count - mean**2, 0.0) / (count - 1) if count > 1 else None
+    return mean, variance
 
 
 def load_mask(path: str | Path) -> np.ndarray:
@@ -104,9 +117,3 @@ def read_pattern(path: str | Path, shape: tuple[int, int], *, name: str = "patte
     if pattern.shape != tuple(shape):
         raise ParameterError(name, str(path), f"the DMD's shape {tuple(shape)}, got {pattern.shape}")
     return pattern
-
-
-def mask_identity(mask: np.ndarray) -> str:
-    """SHA-256 of a mask's on/off state and shape: the same for its PNG and NPY files."""
-    on = np.ascontiguousarray(np.asarray(mask) > 0)
-    return hashlib.sha256(f"{on.shape}".encode() + np.packbits(on).tobytes()).hexdigest()

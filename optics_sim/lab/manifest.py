@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 from physics._validate import ParameterError, check_choice, check_int, check_positive
 
@@ -163,8 +164,23 @@ class CaptureSet:
             raise ParameterError("captures.files", list(self.files), "at least one raw frame")
 
 
-@dataclass(frozen=True)
-class Shot:
+@dataclass(frozen=True, kw_only=True)
+class _ThroughMask:
+    """What a shot and a mask frame record alike: the coded aperture shown, T and the LED power."""
+
+    mask: str
+    mask_sha256: str
+    T: int
+    led_relative_power: float = 1.0
+    table: ClassVar[str]
+
+    def __post_init__(self):
+        check_int(f"{self.table}.T", self.T, low=1)
+        check_positive(f"{self.table}.led_relative_power", self.led_relative_power)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Shot(_ThroughMask):
     """One streak shot.
 
     Attributes
@@ -174,7 +190,7 @@ class Shot:
     mask : str
         The coded aperture the DMD showed (PNG or NPY, DMD shape).
     mask_sha256 : str
-        SHA-256 of the mask's on/off state (:func:`~optics_sim.lab.files.mask_identity`).
+        SHA-256 of the mask's on/off state (:func:`~optics_sim.coded_aperture.mask_identity`).
     T : int
         Frames of the shot.
     led_relative_power : float
@@ -182,14 +198,36 @@ class Shot:
     """
 
     file: str
-    mask: str
-    mask_sha256: str
-    T: int
-    led_relative_power: float = 1.0
+    table: ClassVar[str] = "shots"
+
+
+@dataclass(frozen=True, kw_only=True)
+class MaskFrame(_ThroughMask):
+    """Repeated raw frames of the coded aperture under uniform light: the calibrated model's own error.
+
+    The DMD shows the mask (scene uniform, every frame window) with the galvo sweeping,
+    as in a shot, for ``files`` frames (a stack, or one file per frame: at least two, their
+    scatter is the mean's noise). Their mean against the calibrated operator's image of a
+    uniform scene is the operator's error for that mask
+    (:func:`physics.frame_model_error`), which the reconstruction's damping then knows.
+
+    Attributes
+    ----------
+    files : list of str
+        The raw frames.
+    mask, mask_sha256, T
+        As for a :class:`Shot` (T: the shots' exposure).
+    led_relative_power : float
+        LED power relative to the shots'.
+    """
+
+    files: tuple[str, ...]
+    table: ClassVar[str] = "mask_frames"
 
     def __post_init__(self):
-        check_int("shots.T", self.T, low=1)
-        check_positive("shots.led_relative_power", self.led_relative_power)
+        super().__post_init__()
+        if not self.files:
+            raise ParameterError("mask_frames.files", list(self.files), "at least one raw file")
 
 
 @dataclass(frozen=True)
@@ -208,6 +246,7 @@ class LabManifest:
     flat field), at the shots' exposure: their mean less the dark frame, over its mean in
     each colour channel, is each pixel's response (PRNU), which the calibration keeps in
     the gain."""
+    mask_frames: tuple[MaskFrame, ...] = ()
 
     def __post_init__(self):
         if self.format != FORMAT:
@@ -224,7 +263,8 @@ def read_manifest(folder: str | Path) -> LabManifest:
         raise ParameterError("lab folder", str(folder), "a folder with a lab.toml (see docs/lab.md)")
     manifest = load_toml(LabManifest, path)
     names = [*manifest.dark, *(f for c in manifest.captures for f in c.files), *(c.pattern for c in manifest.captures),
-             *(s.file for s in manifest.shots), *(s.mask for s in manifest.shots), *manifest.pixel_flat]
+             *(s.file for s in manifest.shots), *(s.mask for s in manifest.shots), *manifest.pixel_flat,
+             *(f for m in manifest.mask_frames for f in (*m.files, m.mask))]
     for name in names:
         if not (folder / name).is_file():
             raise ParameterError("lab.toml", name, f"names a file that is not in {folder}")

@@ -23,7 +23,8 @@ def calibration_report(folder: str | Path, calibration: Calibration) -> tuple[di
         (``radial``, ``polyN`` or ``none``), ``distortion_k1``, ``psf_sigma_px`` (the median
         blur), ``psf_sigma_field_px`` (the calibrated blur across the field, per region),
         ``residual_px`` (RMS over the dots, frame 0), ``max_residual_px``,
-        ``throughput_dn``, ``gain_p1_p99``, ``dark_mean_dn``, ``dark_rms_dn``, ``dots``.
+        ``throughput_dn``, ``gain_p1_p99``, ``dark_mean_dn``, ``dark_rms_dn``, ``dots``,
+        ``model_errors`` (the operator's own error per mask frame's mask, ``{}`` without).
     arrays : dict
         ``dots_sensor`` (N, 2) measured centroids; ``residual`` (N, 2) measured - fitted;
         ``distortion`` (N, 2) the fitted distortion; ``gain`` (rows, cols); ``psf`` a list of
@@ -77,6 +78,7 @@ def calibration_report(folder: str | Path, calibration: Calibration) -> tuple[di
         "dots": int(ok.sum()),
         "T": calibration.T,
         "config_hash": calibration.config_hash,
+        "model_errors": calibration.model_errors or {},
     }
     arrays = {"dots_sensor": measured[ok], "residual": residual[ok], "distortion": (fitted - affine)[ok],
               "gain": gain, "psf": crops, "psf_centres": centres}

@@ -136,7 +136,9 @@ def reconstruct_command(
     (``optics-sim calibrate``): ``measurement`` is the raw camera frame, dark-corrected
     (the calibration's dark frames, or ``dark``), scaled by the calibrated throughput and
     explained by the calibrated sensor-grid operator; T, the mask and the LED power
-    recorded for it in its folder's ``lab.toml`` are used, and contradictions refused;
+    recorded for it in its folder's ``lab.toml`` are used, and contradictions refused; the
+    operator's own error measured on a mask frame of that mask, if any, enters the damping
+    (``metrics.json``: ``model_error``);
     ``field_psf`` blurs with the calibrated blur across the field (``CameraConfig.field_psf``).
     """
     import reconstruct
@@ -155,6 +157,8 @@ def reconstruct_command(
         T, power = check_shot(measurement, mask, cal, T)
         y = lab_measurement(measurement, cal, dark=dark, led_relative_power=power)
         operator = cal.operator(mask, **{**CameraConfig().operator_options, "field_psf": field_psf})
+        if operator.model_error:
+            log(f"the operator's own error, measured on the mask frame: {operator.model_error:.2%} of the signal")
     else:
         if dark:
             raise ParameterError("dark", [str(d) for d in dark], "only with a calibration (--calibration)")
@@ -180,9 +184,10 @@ def reconstruct_command(
     result = run_reconstruction(y, operator, recon)
     seconds = {"reconstruction": time.perf_counter() - tic}
     header = {"T": T, "method": recon.method, "source": str(measurement)}
+    summary = {"T": T, "method": recon.method, "seconds": seconds, "method_info": result.info}
     if calibration is not None:
         header["calibration"] = str(calibration)
-    summary = {"T": T, "method": recon.method, "seconds": seconds, "method_info": result.info}
+        summary["model_error"] = operator.model_error
     with io.output_folder(out_dir, overwrite=overwrite) as folder:
         write_reconstruction(folder, result.video, header)
         if video is not None:
@@ -221,4 +226,7 @@ def calibrate_command(lab_dir: Path, out_dir: Path, *, distortion: str = "auto",
     log(f"calibration: {summary['magnification_px']:.4f} sensor px per DMD px, sweep "
         f"{summary['shear_px_per_frame'][1]:.4f} px/frame, residual {summary['residual_px']:.3f} px "
         f"({summary['dots']} dots) -> {out_dir}")
+    for sha, error in summary["model_errors"].items():
+        log(f"the operator's own error on the mask frame of mask {sha[:12]}...: {error['median_psf']:.2%} "
+            f"({error['field_psf']:.2%} with the blur across the field)")
     return summary

@@ -1,0 +1,119 @@
+"""A lab's mask frame: the calibrated operator's own error, measured from lab files, in the damping."""
+
+import dataclasses
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+import reconstruct
+from optics_sim import io
+from optics_sim.bench.calibration import load_calibration, save_calibration
+from optics_sim.bench.setup import CameraConfig
+from optics_sim.coded_aperture import mask_identity
+from optics_sim.config import replace_dotted
+from optics_sim.lab.calibrate import calibrate_lab, lab_measurement
+from optics_sim.lab.files import load_mask
+from optics_sim.lab.manifest import read_manifest, write_manifest
+from optics_sim.run.commands import calibrate_command, reconstruct_command
+from optics_sim.run.config import ReconConfig, RunConfig
+from optics_sim.run.pipeline import load_scene_video, run
+from physics._validate import ParameterError
+
+
+@pytest.fixture(scope="module")
+def matched(tmp_path_factory):
+    """A 64 x 64, T = 8 run with the physical photon noise (which measures its operator's
+    error), its lab export with a mask frame, the lab calibration and reconstruction."""
+    root = tmp_path_factory.mktemp("matched")
+    config = RunConfig()
+    settings = {"scene.rows": 64, "scene.cols": 64, "mask.T": 8, "camera.render_noise": "match",
+                "camera.max_render_passes": 8}
+    for key, value in settings.items():
+        config = replace_dotted(config, key, value)
+    metrics = run(config, root / "run", export_lab=root / "lab", log=lambda *_: None)
+    summary = calibrate_command(root / "lab", root / "cal", log=lambda *_: None)
+    rec = reconstruct_command(root / "lab" / "streak.png", root / "lab" / "patterns" / "mask.png", root / "rec",
+                              calibration=root / "cal" / "calibration.npz",
+                              recon=ReconConfig(config.recon.method, {}), log=lambda *_: None)
+    return {"root": root, "config": config, "metrics": metrics, "summary": summary, "rec": rec}
+
+
+def test_the_lab_measures_the_operators_error_from_its_mask_frame(matched):
+    root = matched["root"]
+    run_error = matched["metrics"]["calibration"]["model_error"]
+    assert 0.003 < run_error < 0.05
+    mask = load_mask(root / "lab" / "patterns" / "mask.png")
+    frames = read_manifest(root / "lab").mask_frames
+    assert len(frames) == 1 and frames[0].mask_sha256 == mask_identity(mask)
+    cal = load_calibration(root / "cal" / "calibration.npz")
+    lab_error = cal.model_errors[mask_identity(mask)]
+    # The export's frame keeps the render's Monte-Carlo noise (8 passes), which the run
+    # subtracted and a lab cannot: the lab's estimate is that much higher, not lower.
+    assert run_error < lab_error["median_psf"] < 2 * run_error
+    assert lab_error["field_psf"] == pytest.approx(lab_error["median_psf"], rel=0.2)
+    assert matched["summary"]["model_errors"] == cal.model_errors
+    # The lab operator carries it into the damping; another mask gets none.
+    assert cal.operator(mask).model_error == lab_error["median_psf"]
+    assert cal.operator(mask, field_psf=True).model_error == lab_error["field_psf"]
+    assert cal.operator(1 - mask).model_error == 0.0
+    assert cal.operator(mask, model_error=0.01).model_error == 0.01
+    metrics = json.loads((root / "rec" / "metrics.json").read_text())
+    assert metrics["model_error"] == lab_error["median_psf"]
+
+
+def _nni_psnr(video, y, operator):
+    return reconstruct.video_metrics(video, reconstruct.reconstruct(y, operator, "nni").video)["psnr_db"]
+
+
+def test_the_lab_reconstruction_is_the_runs_at_the_measured_error_and_gains_by_it(matched):
+    """From the lab files, NNI (the run's method) is what the run's own measurement gives
+    through the run's calibration at the lab's measured error; without the error it is worse."""
+    root, config = matched["root"], matched["config"]
+    assert config.recon.method == "nni"
+    video = load_scene_video(config.scene, config.mask.T)
+    channels, _ = io.read_exr(root / "rec" / "reconstruction.exr")
+    lab_psnr = reconstruct.video_metrics(video, np.stack([channels[k] for k in sorted(channels)]))["psnr_db"]
+    mask = load_mask(root / "lab" / "patterns" / "mask.png")
+    lab = load_calibration(root / "cal" / "calibration.npz")
+    error = lab.model_errors[mask_identity(mask)]["median_psf"]
+    options = CameraConfig().operator_options
+    simulated = load_calibration(root / "run" / "calibration.npz").operator(mask, **options, model_error=error)
+    assert lab_psnr == pytest.approx(_nni_psnr(video, np.load(root / "run" / "measurement.npy"), simulated), abs=0.25)
+    y = lab_measurement(root / "lab" / "streak.png", lab)
+    assert lab_psnr > _nni_psnr(video, y, lab.operator(mask, **options, model_error=0.0)) + 0.2
+
+
+def test_mask_frames_that_contradict_the_files_are_refused_by_name(matched, tmp_path):
+    folder = tmp_path / "lab"
+    shutil.copytree(matched["root"] / "lab", folder)
+    manifest = read_manifest(folder)
+    frame = manifest.mask_frames[0]
+    for change, name in (({"mask_sha256": "0" * 64}, "mask_frames.mask_sha256"), ({"T": 6}, "mask_frames.T")):
+        write_manifest(folder, dataclasses.replace(manifest, mask_frames=(dataclasses.replace(frame, **change),)))
+        with pytest.raises(ParameterError, match=name):
+            calibrate_lab(folder)
+    import imageio.v3 as iio
+
+    stack = iio.imread(folder / frame.files[0], index=None, plugin="tifffile")
+    iio.imwrite(folder / "one.png", stack[0])
+    write_manifest(folder, dataclasses.replace(manifest, mask_frames=(dataclasses.replace(frame, files=("one.png",)),)))
+    with pytest.raises(ParameterError, match="at least two raw frames"):
+        calibrate_lab(folder)
+
+
+def test_calibration_files_keep_the_model_errors_and_version_2_files_still_read(matched, tmp_path):
+    path = save_calibration(tmp_path / "c.npz", load_calibration(matched["root"] / "cal" / "calibration.npz"))
+    assert load_calibration(path).model_errors == matched["summary"]["model_errors"]
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays.pop("meta")))
+    meta["file_version"] = 2
+    del meta["model_errors"]
+    np.savez_compressed(tmp_path / "v2.npz", meta=json.dumps(meta), **arrays)
+    assert load_calibration(tmp_path / "v2.npz").model_errors is None
+    meta["file_version"] = 1
+    np.savez_compressed(tmp_path / "v1.npz", meta=json.dumps(meta), **arrays)
+    with pytest.raises(ParameterError, match="versions 2, 3"):
+        load_calibration(tmp_path / "v1.npz")
