@@ -164,8 +164,17 @@ def mask_frame_errors(folder: Path, frame: MaskFrame, calibration: Calibration, 
     per_dn = calibration.to_scene_units(np.ones(mean.shape), scale=scale).astype(np.float64)
     noise = (variance + dark_variance) * per_dn**2
     uniform = np.ones((calibration.T, *mask.shape), np.float32)
-    return {name: frame_model_error(image, calibration.operator(mask, field_psf=field_psf).forward(uniform), noise)
+    return {name: frame_model_error(image, lab_operator(calibration, mask, field_psf=field_psf).forward(uniform), noise)
             for name, field_psf in (("median_psf", False), ("field_psf", True))}
+
+
+def lab_operator(calibration: Calibration, mask: np.ndarray, *, field_psf: bool = False, **options):
+    """The sensor-grid operator of a lab calibration and ``mask``, integrated at the default
+    quality's density (``CameraConfig().operator_options``), which its mask frames' errors
+    were measured with; ``options`` go to :meth:`~optics_sim.bench.calibration.Calibration.operator`."""
+    from ..bench.setup import CameraConfig
+
+    return calibration.operator(mask, **{**CameraConfig().operator_options, "field_psf": field_psf, **options})
 
 
 def _nominal_geometry(open_image: np.ndarray, manifest: LabManifest) -> Geometry:

@@ -150,13 +150,12 @@ def reconstruct_command(
     H, W = mask.shape
     if calibration is not None:
         from ..bench.calibration import load_calibration
-        from ..bench.setup import CameraConfig
-        from ..lab.calibrate import check_shot, lab_measurement
+        from ..lab.calibrate import check_shot, lab_measurement, lab_operator
 
         cal = load_calibration(calibration)
         T, power = check_shot(measurement, mask, cal, T)
         y = lab_measurement(measurement, cal, dark=dark, led_relative_power=power)
-        operator = cal.operator(mask, **{**CameraConfig().operator_options, "field_psf": field_psf})
+        operator = lab_operator(cal, mask, field_psf=field_psf)
         if operator.model_error:
             log(f"the operator's own error, measured on the mask frame: {operator.model_error:.2%} of the signal")
     else:
