@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from physics._validate import check_int
+
 from .. import io
 from ..bench.calibration import calibration_dots, capture_budget
 from ..bench.camera import BenchCamera
@@ -60,6 +62,10 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
     LabManifest
         What ``lab.toml`` says.
     """
+    if mask_frame_render_passes is None:
+        passes = shot.render.passes if shot.operator.model_error > 0 else 0
+    else:
+        passes = check_int("mask_frame_render_passes", mask_frame_render_passes, low=0)
     setup = shot.setup
     camera = BenchCamera(setup)
     cfg, exposure_s = setup.sensor, setup.exposure.exposure_s
@@ -90,8 +96,7 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
         mean_e = camera.exposure_image(patterns[kind], frame * period, (frame + 1) * period,
                                        seed=8_000_001 + frame + len(captures),
                                        budget=capture_budget(camera, patterns[kind])) * shot.led_scale
-        # A lab notes the LED power to two digits.
-        power = float(f"{WELL_FILL * cfg.full_well_e / max(float(mean_e.max()), 1e-30):.2g}")
+        power = _led_power(mean_e, cfg.full_well_e)
         files = []
         for r in range(repeats):
             name = f"captures/{kind}_frame{frame:03d}_{r:02d}.png"
@@ -100,13 +105,10 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
         captures.append(CaptureSet(kind=kind, pattern=f"patterns/{kind}.png", frame=frame, files=tuple(files),
                                    led_relative_power=power))
     mask_frames = ()
-    passes = mask_frame_render_passes
-    if passes is None:
-        passes = shot.render.passes if shot.operator.model_error > 0 else 0
     if passes:
         _, mean_e = mask_frame_electrons(camera, mask, passes=passes)
         mean_e = mean_e * shot.led_scale
-        power = float(f"{WELL_FILL * cfg.full_well_e / max(float(mean_e.max()), 1e-30):.2g}")
+        power = _led_power(mean_e, cfg.full_well_e)
         name = "captures/mask_frame.tif"
         _write_tiff_stack(folder / name, np.stack([raw(mean_e * power) for _ in range(repeats)]))
         mask_frames = (MaskFrame(files=(name,), mask="patterns/mask.png", mask_sha256=mask_identity(mask), T=T,
@@ -128,6 +130,12 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
     )
     write_manifest(folder, manifest)
     return manifest
+
+
+def _led_power(mean_e: np.ndarray, full_well_e: float) -> float:
+    """The LED power, relative to the shot's, that lights ``mean_e`` to :data:`WELL_FILL` of the
+    full well at its peak, to two digits as a lab notes it."""
+    return float(f"{WELL_FILL * full_well_e / max(float(mean_e.max()), 1e-30):.2g}")
 
 
 def _roi_cfa(camera: BenchCamera) -> str:
