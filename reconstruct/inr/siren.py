@@ -70,19 +70,11 @@ class Siren(nn.Module):
                 layer.weight.uniform_(-bound, bound)
 
     def forward(self, coords: torch.Tensor) -> torch.Tensor:
-        # omega scales the layers' weights, not their outputs: the same function and
-        # parameters, but a (hidden x hidden) product instead of a (batch x hidden) one
-        # each way; a training step of 2048 samples took 27 ms instead of 34 on 2 cores.
-        h = torch.sin(_scaled_linear(self.first, self.omega_0, coords))
+        h = torch.sin(self.omega_0 * self.first(coords))
         with torch.autocast(coords.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             for layer in self.hidden:
-                h = torch.sin(_scaled_linear(layer, self.omega_hidden, h))
+                h = torch.sin(self.omega_hidden * layer(h))
         return self.last(h.float())
-
-
-def _scaled_linear(layer: nn.Linear, omega: float, x: torch.Tensor) -> torch.Tensor:
-    """``omega * layer(x)``, with ``omega`` applied to the weights and bias."""
-    return nn.functional.linear(x, omega * layer.weight, omega * layer.bias)
 
 
 GAIN_RATE = 10.0
