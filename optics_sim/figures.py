@@ -81,12 +81,14 @@ def image_figure(
 
 
 def calibration_figure(path: str | Path, summary: dict, arrays: dict) -> Path:
-    """A lab calibration's report: dot residuals, fitted distortion, flat field, PSFs across the field.
+    """A lab calibration's report: dot residuals, fitted distortion, flat field, PSFs across the field
+    and, with a mask frame, the operator's residual on it.
 
     ``summary`` and ``arrays`` as :func:`optics_sim.lab.report.calibration_report` returns them.
     """
     plt = _pyplot()
-    fig, axes = plt.subplots(2, 2, figsize=(10, 8.6))
+    mask_frame = arrays.get("mask_frame_residual")
+    fig, axes = plt.subplots(2, 2 if mask_frame is None else 3, figsize=(10 if mask_frame is None else 15, 8.6))
     rows, cols = arrays["gain"].shape
     dots, residual, distortion = arrays["dots_sensor"], arrays["residual"], arrays["distortion"]
     for ax, vectors, what in ((axes[0, 0], residual, "dot residual (measured - model)"),
@@ -123,6 +125,15 @@ def calibration_figure(path: str | Path, summary: dict, arrays: dict) -> Path:
     axes[1, 1].set_title(f"dot images across the field (frame 0, {n} x {n}, each normalised)\n"
                          f"calibrated blur sigma per region (median {summary['psf_sigma_px']:.2f} px)",
                          fontsize=9)
+    if mask_frame is not None:
+        limit = float(np.nanpercentile(np.abs(mask_frame), 99)) or 1.0
+        im = axes[0, 2].imshow(mask_frame, cmap="coolwarm", vmin=-limit, vmax=limit)
+        fig.colorbar(im, ax=axes[0, 2], label="of the model's peak")
+        axes[0, 2].set_title(f"mask frame: measured - model (lit pixels)\noperator's own error "
+                             f"{arrays['mask_frame_error']:.2%} of the signal", fontsize=9)
+        axes[0, 2].set_xlabel("sensor column (px)")
+        axes[0, 2].set_ylabel("sensor row (px)")
+        axes[1, 2].axis("off")
     fig.suptitle(f"calibration: {summary['magnification_px']:.4f} px per DMD pixel, rotation "
                  f"{summary['rotation_deg']:.3f} deg, sweep {summary['shear_px_per_frame'][1]:.4f} px/frame, "
                  f"residual {summary['residual_px']:.3f} px RMS ({summary['dots']} dots)", fontsize=10)

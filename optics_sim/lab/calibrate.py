@@ -141,9 +141,23 @@ def mask_frame_errors(folder: Path, frame: MaskFrame, calibration: Calibration, 
     """The calibrated operator's relative error on one mask frame, with either blur of
     :meth:`~optics_sim.bench.calibration.Calibration.operator`: ``{"median_psf": e, "field_psf": e}``.
 
-    The frames' mean less the dark frame, in scene units, against the operator's image of a
-    uniform scene (:func:`physics.frame_model_error`); the variance of the two means (the
-    frames' scatter over their count) is the noise that it discounts.
+    The frame (:func:`mask_frame_image`) against the operator's image of a uniform scene
+    (:func:`physics.frame_model_error`); the variance of the two means (the frames' and the
+    dark frames' scatter over their counts) is the noise that it discounts.
+    """
+    mask, image, variance = mask_frame_image(folder, frame, calibration, manifest)
+    noise = variance + dark_variance * calibration.to_scene_units(
+        np.ones(image.shape), scale=frame.led_relative_power).astype(np.float64) ** 2
+    return {name: frame_model_error(image, uniform_image(calibration, mask, field_psf=field_psf), noise)
+            for name, field_psf in (("median_psf", False), ("field_psf", True))}
+
+
+def mask_frame_image(folder: Path, frame: MaskFrame, calibration: Calibration,
+                     manifest: LabManifest) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A mask frame's mask, its frames' mean less the dark frame in scene units, and that mean's variance.
+
+    Returns ``(mask (H, W), image (rows, cols), variance (rows, cols))``, the variance the
+    frames' scatter over their count, in scene units squared.
     """
     mask = read_pattern(folder / frame.mask, manifest.dmd.shape, name="mask frame's mask")
     if mask_identity(mask) != frame.mask_sha256:
@@ -160,12 +174,14 @@ def mask_frame_errors(folder: Path, frame: MaskFrame, calibration: Calibration, 
         raise ParameterError("mask frame", frame.files[0], f"frames of the dark frames' "
                              f"{calibration.sensor_shape[0]} x {calibration.sensor_shape[1]} pixels")
     scale = frame.led_relative_power
-    image = calibration.to_scene_units(mean - calibration.dark_dn, scale=scale)
     per_dn = calibration.to_scene_units(np.ones(mean.shape), scale=scale).astype(np.float64)
-    noise = (variance + dark_variance) * per_dn**2
-    uniform = np.ones((calibration.T, *mask.shape), np.float32)
-    return {name: frame_model_error(image, lab_operator(calibration, mask, field_psf=field_psf).forward(uniform), noise)
-            for name, field_psf in (("median_psf", False), ("field_psf", True))}
+    return mask, calibration.to_scene_units(mean - calibration.dark_dn, scale=scale), variance * per_dn**2
+
+
+def uniform_image(calibration: Calibration, mask: np.ndarray, *, field_psf: bool = False) -> np.ndarray:
+    """The lab operator's image (rows, cols) of a uniform scene of value 1 through ``mask`` for the whole exposure."""
+    return lab_operator(calibration, mask, field_psf=field_psf).forward(
+        np.ones((calibration.T, *mask.shape), np.float32))
 
 
 def lab_operator(calibration: Calibration, mask: np.ndarray, *, field_psf: bool = False, **options):

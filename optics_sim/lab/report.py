@@ -8,7 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
+from physics.noise import lit_pixels
+
 from ..bench.calibration import Calibration, distortion_model, dot_window_radius, dots_of, spot_centroids
+from .calibrate import mask_frame_image, uniform_image
 from .files import mean_frame, read_pattern
 from .manifest import LabCamera, read_manifest
 
@@ -29,7 +32,9 @@ def calibration_report(folder: str | Path, calibration: Calibration) -> tuple[di
         ``dots_sensor`` (N, 2) measured centroids; ``residual`` (N, 2) measured - fitted;
         ``distortion`` (N, 2) the fitted distortion; ``gain`` (rows, cols); ``psf`` a list of
         crops, one per region of ``psf_sigma_field_px`` (frame 0's dots nearest to the
-        regions' centres), with ``psf_centres`` (row, col).
+        regions' centres), with ``psf_centres`` (row, col); with mask frames, the first's
+        ``mask_frame_residual`` (rows, cols): (frame - model) over the model's peak on the
+        lit pixels, NaN elsewhere, and its ``mask_frame_error``.
     """
     folder = Path(folder)
     manifest = read_manifest(folder)
@@ -82,4 +87,10 @@ def calibration_report(folder: str | Path, calibration: Calibration) -> tuple[di
     }
     arrays = {"dots_sensor": measured[ok], "residual": residual[ok], "distortion": (fitted - affine)[ok],
               "gain": gain, "psf": crops, "psf_centres": centres}
+    if manifest.mask_frames:
+        frame = manifest.mask_frames[0]
+        mask, image, _ = mask_frame_image(folder, frame, calibration, manifest)
+        model = uniform_image(calibration, mask)
+        arrays["mask_frame_residual"] = np.where(lit_pixels(model), (image - model) / np.max(model), np.nan)
+        arrays["mask_frame_error"] = calibration.model_errors[frame.mask_sha256]["median_psf"]
     return summary, arrays

@@ -115,3 +115,21 @@ def test_calibration_files_keep_the_model_errors_and_version_2_files_still_read(
     np.savez_compressed(tmp_path / "v1.npz", meta=json.dumps(meta), **arrays)
     with pytest.raises(ParameterError, match="versions 2, 3"):
         load_calibration(tmp_path / "v1.npz")
+
+
+def test_the_report_maps_the_mask_frames_residual(matched):
+    import imageio.v3 as iio
+
+    from optics_sim.lab.report import calibration_report
+
+    root = matched["root"]
+    cal = load_calibration(root / "cal" / "calibration.npz")
+    _, arrays = calibration_report(root / "lab", cal)
+    residual = arrays["mask_frame_residual"]
+    assert residual.shape == tuple(cal.sensor_shape)
+    lit = np.isfinite(residual)
+    assert 0.2 < lit.mean() < 1 and np.all(np.abs(residual[lit]) < 0.5) and np.std(residual[lit]) > 0
+    assert arrays["mask_frame_error"] == cal.model_errors[read_manifest(root / "lab").mask_frames[0].mask_sha256][
+        "median_psf"]
+    # A third column of panels: the figure is half as wide again as without a mask frame.
+    assert iio.imread(root / "cal" / "calibration_report.png").shape[1] == 1500
