@@ -145,19 +145,18 @@ def mask_frame_errors(folder: Path, frame: MaskFrame, calibration: Calibration, 
     (:func:`physics.frame_model_error`); the variance of the two means (the frames' and the
     dark frames' scatter over their counts) is the noise that it discounts.
     """
-    mask, image, variance = mask_frame_image(folder, frame, calibration, manifest)
-    noise = variance + dark_variance * calibration.to_scene_units(
-        np.ones(image.shape), scale=frame.led_relative_power).astype(np.float64) ** 2
+    mask, image, noise = mask_frame_image(folder, frame, calibration, manifest, dark_variance=dark_variance)
     return {name: frame_model_error(image, uniform_image(calibration, mask, field_psf=field_psf), noise)
             for name, field_psf in (("median_psf", False), ("field_psf", True))}
 
 
-def mask_frame_image(folder: Path, frame: MaskFrame, calibration: Calibration,
-                     manifest: LabManifest) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A mask frame's mask, its frames' mean less the dark frame in scene units, and that mean's variance.
+def mask_frame_image(folder: Path, frame: MaskFrame, calibration: Calibration, manifest: LabManifest, *,
+                     dark_variance: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A mask frame's mask, its frames' mean less the dark frame in scene units, and that image's variance.
 
-    Returns ``(mask (H, W), image (rows, cols), variance (rows, cols))``, the variance the
-    frames' scatter over their count, in scene units squared.
+    Returns ``(mask (H, W), image (rows, cols), variance (rows, cols))``: the variance is the
+    frames' scatter over their count plus ``dark_variance`` (DN^2, the dark mean's), in
+    scene units squared.
     """
     mask = read_pattern(folder / frame.mask, manifest.dmd.shape, name="mask frame's mask")
     if mask_identity(mask) != frame.mask_sha256:
@@ -175,7 +174,8 @@ def mask_frame_image(folder: Path, frame: MaskFrame, calibration: Calibration,
                              f"{calibration.sensor_shape[0]} x {calibration.sensor_shape[1]} pixels")
     scale = frame.led_relative_power
     per_dn = calibration.to_scene_units(np.ones(mean.shape), scale=scale).astype(np.float64)
-    return mask, calibration.to_scene_units(mean - calibration.dark_dn, scale=scale), variance * per_dn**2
+    image = calibration.to_scene_units(mean - calibration.dark_dn, scale=scale)
+    return mask, image, (variance + dark_variance) * per_dn**2
 
 
 def uniform_image(calibration: Calibration, mask: np.ndarray, *, field_psf: bool = False) -> np.ndarray:

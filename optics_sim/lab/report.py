@@ -32,7 +32,8 @@ def calibration_report(folder: str | Path, calibration: Calibration) -> tuple[di
         ``dots_sensor`` (N, 2) measured centroids; ``residual`` (N, 2) measured - fitted;
         ``distortion`` (N, 2) the fitted distortion; ``gain`` (rows, cols); ``psf`` a list of
         crops, one per region of ``psf_sigma_field_px`` (frame 0's dots nearest to the
-        regions' centres), with ``psf_centres`` (row, col); with mask frames, the first's
+        regions' centres), with ``psf_centres`` (row, col); with mask frames that the
+        calibration measured, the first's
         ``mask_frame_residual`` (rows, cols): (frame - model) over the model's peak on the
         lit pixels, NaN elsewhere, and its ``mask_frame_error``.
     """
@@ -87,10 +88,11 @@ def calibration_report(folder: str | Path, calibration: Calibration) -> tuple[di
     }
     arrays = {"dots_sensor": measured[ok], "residual": residual[ok], "distortion": (fitted - affine)[ok],
               "gain": gain, "psf": crops, "psf_centres": centres}
-    if manifest.mask_frames:
-        frame = manifest.mask_frames[0]
+    frame = manifest.mask_frames[0] if manifest.mask_frames else None
+    measured = (calibration.model_errors or {}).get(frame.mask_sha256) if frame else None
+    if measured is not None:
         mask, image, _ = mask_frame_image(folder, frame, calibration, manifest)
         model = uniform_image(calibration, mask)
         arrays["mask_frame_residual"] = np.where(lit_pixels(model), (image - model) / np.max(model), np.nan)
-        arrays["mask_frame_error"] = calibration.model_errors[frame.mask_sha256]["median_psf"]
+        arrays["mask_frame_error"] = measured["median_psf"]
     return summary, arrays

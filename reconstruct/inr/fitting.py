@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from physics import Samples
-from physics._validate import check_choice, check_int, check_positive
+from physics._validate import ParameterError, check_choice, check_int, check_positive
 
 from ..progress import Iterations, check_budget, torch_threads
 from ..registry import Reconstruction
@@ -238,7 +238,7 @@ def resolve_bf16(bf16: bool | str, device: torch.device) -> bool:
     if bf16 == "auto":
         return native_bf16(device)
     if not isinstance(bf16, bool):
-        raise ValueError(f"bf16 = {bf16!r}: expected True, False or 'auto'")
+        raise ParameterError("bf16", bf16, "True, False or 'auto'")
     return bf16
 
 
@@ -299,8 +299,8 @@ def reconstruct_from_samples(
         all samples after training), ``iterations``, ``stopped_by``, ``train_seconds``,
         ``coordinate_seconds`` (computing ``coordinates``), ``motion_coordinates`` (whether
         they gave the network's input, or it fell back to the voxel grid),
-        ``inference_seconds``, ``seconds``, ``parameters``, ``samples``, with
-        ``bf16`` (whether the hidden layers ran in bfloat16), with
+        ``inference_seconds``, ``seconds``, ``parameters``, ``samples``, ``bf16``
+        (whether the hidden layers ran in bfloat16); with
         ``frame_gain`` the learned ``frame_gains`` (T floats), and with ``residual``
         ``residual_weight`` (the weight given to the residual) and ``residual_seconds``.
     """

@@ -5,6 +5,7 @@ from recon_cases import setup
 import scenes
 from optics_sim.coded_aperture import MaskConfig, make_mask
 from physics import StreakOperator
+from physics._validate import ParameterError
 from reconstruct import reconstruct
 
 
@@ -132,7 +133,7 @@ def test_bf16_auto_follows_the_cpu(monkeypatch):
     monkeypatch.setattr(fitting, "_cpu_flags", lambda: frozenset({"avx512f", "avx2"}))
     assert fitting.resolve_bf16("auto", cpu) is False
     assert fitting.resolve_bf16(True, cpu) is True
-    with pytest.raises(ValueError, match=r"bf16 = 'yes'"):
+    with pytest.raises(ParameterError, match=r"bf16='yes' is not allowed: True, False or 'auto'"):
         fitting.resolve_bf16("yes", cpu)
 
 
@@ -145,5 +146,5 @@ def test_bf16_choice_is_reported(method, monkeypatch):
     options = {"iterations": 4, "batch_size": 64, "threads": 1, "progress": False, "motion": False}
     assert reconstruct(y, operator, method, device="cpu", **options).info["bf16"] is False
     assert reconstruct(y, operator, method, device="cpu", bf16=True, **options).info["bf16"] is True
-    with pytest.raises(ValueError, match="bf16"):
+    with pytest.raises(ParameterError, match="bf16"):
         reconstruct(y, operator, method, bf16="fast", **options)
