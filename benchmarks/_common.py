@@ -49,3 +49,27 @@ def machine_line() -> str:
 
     bf16 = "native bfloat16" if native_bf16(torch.device("cpu")) else "no native bfloat16"
     return f"{date.today().isoformat()}, {os.cpu_count()} CPU cores ({cpu_model()}, {bf16}), no GPU"
+
+
+def quiet(method: str) -> dict:
+    """``{"progress": False}`` for a method that takes that option, else no options (the
+    interpolations refuse it; :func:`reconstruct.registry.method_options`)."""
+    from reconstruct.registry import method_options
+
+    return {"progress": False} if "progress" in method_options(method) else {}
+
+
+def psnr_damped(video, y, operator, method: str, factor: float) -> float:
+    """PSNR of ``method`` with the expansion damped ``factor`` times its automatic choice
+    (``physics.misfit_level / 0.25``, which counts the operator's own error as noise)."""
+    import functools
+
+    from physics.noise import misfit_level
+    from reconstruct import reconstruct, video_metrics
+
+    damped = functools.partial(operator.expand, damp=factor * misfit_level(y, operator.model_error) / 0.25)
+    operator.expand = lambda measurement, **_: damped(measurement)
+    try:
+        return video_metrics(video, reconstruct(y, operator, method, **quiet(method)).video)["psnr_db"]
+    finally:
+        del operator.expand

@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import VIDEOS, load_cacti, machine_line
+from _common import VIDEOS, load_cacti, machine_line, quiet
 
 from optics_sim.bench import BenchSetup, CameraConfig, take_shot
 from optics_sim.coded_aperture import MaskConfig, make_mask
@@ -35,7 +35,7 @@ from reconstruct import reconstruct, video_metrics
 
 def score(video, y, operator, method: str, budget_s: float | None) -> dict:
     """Reconstruct ``y`` with ``method`` and score it against ``video``."""
-    options = {} if method in ("nni", "linear", "cubic") else {"progress": False}
+    options = quiet(method)
     if budget_s is not None and method in ("inr", "inr-physics"):
         options["time_budget_s"] = budget_s
     tic = time.perf_counter()

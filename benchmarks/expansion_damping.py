@@ -15,13 +15,11 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from _common import machine_line
+from _common import machine_line, psnr_damped
 
-import reconstruct
 import scenes
 from optics_sim.bench import BenchSetup, take_shot
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from physics.noise import misfit_level
 
 SCENES = {
     "chelsea pan": ("photo", {"image": "chelsea", "motion": "pan", "speed": 1.5}),
@@ -34,19 +32,6 @@ SCENES = {
     "text occlusion": ("photo", {"image": "text", "motion": "occlusion", "speed": 3.0}),
 }
 METHODS = ("nni", "cubic", "motion")
-
-
-class DampedExpansion:
-    """An operator whose ``expand`` uses a fixed damping; everything else is the operator's."""
-
-    def __init__(self, operator, damp: float):
-        self._operator, self._damp = operator, damp
-
-    def __getattr__(self, name):
-        return getattr(self._operator, name)
-
-    def expand(self, y, **_):
-        return self._operator.expand(y, damp=self._damp)
 
 
 def main() -> None:
@@ -65,12 +50,9 @@ def main() -> None:
     for name, (scene, options) in SCENES.items():
         video = scenes.load_scene(scene, size=256, frames=args.T, **options)
         shot = take_shot(BenchSetup(), video, mask, seed=0, log=lambda _: None)
-        y, operator = shot.measurement, shot.operator
-        auto = misfit_level(y, operator.model_error) / 0.25
         cells = []
         for method in METHODS:
-            psnr = [reconstruct.video_metrics(video, reconstruct.reconstruct(
-                y, DampedExpansion(operator, f * auto), method).video)["psnr_db"] for f in factors]
+            psnr = [psnr_damped(video, shot.measurement, shot.operator, method, f) for f in factors]
             table[method].append(psnr)
             cells.append(" / ".join(f"{p:.2f}" for p in psnr))
         print(f"| {name} | " + " | ".join(cells) + " |", flush=True)

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import machine_line
+from _common import machine_line, quiet
 
 import reconstruct
 from optics_sim.bench.calibration import load_calibration
@@ -85,8 +85,7 @@ def main() -> None:
         operator = lab_operator(calibration, mask, model_error=error)
         cells = []
         for method in methods:
-            out = reconstruct.reconstruct(y_lab if y is None else y, operator, method,
-                                          **({} if method in ("nni", "linear", "cubic") else {"progress": False}))
+            out = reconstruct.reconstruct(y_lab if y is None else y, operator, method, **quiet(method))
             m = reconstruct.video_metrics(video, out.video)
             cells.append(f"{m['psnr_db']:.2f} / {m['ssim']:.3f}")
         print(f"| {label} | " + " | ".join(cells) + " |", flush=True)

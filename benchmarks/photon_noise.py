@@ -21,31 +21,16 @@ Usage: ``python benchmarks/photon_noise.py [--T 16] [--videos drop40 ...] [--sig
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 
 import numpy as np
-from _common import VIDEOS, load_cacti, machine_line
+from _common import VIDEOS, load_cacti, machine_line, psnr_damped
 
 from optics_sim.bench import BenchSetup, CameraConfig, take_shot
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from physics.noise import misfit_level
-from reconstruct import reconstruct, video_metrics
 
 DAMP_FACTORS = (1, 2, 4)
 METHODS = ("nni", "gaptv")
-
-
-def psnr_at(video, y, operator, method: str, factor: float) -> float:
-    """PSNR of ``method`` with the expansion damped ``factor`` times the automatic choice
-    (which counts the operator's own error, measured with ``'match'``, as noise)."""
-    damped = functools.partial(operator.expand, damp=factor * misfit_level(y, operator.model_error) / 0.25)
-    operator.expand = lambda measurement, **_: damped(measurement)
-    try:
-        options = {} if method == "nni" else {"progress": False}
-        return video_metrics(video, reconstruct(y, operator, method, **options).video)["psnr_db"]
-    finally:
-        del operator.expand
 
 
 def main() -> None:
@@ -68,7 +53,7 @@ def main() -> None:
                        "render_s": shot.seconds["render"], "misfit": misfit,
                        "model_error": operator.model_error}
                 for method in METHODS:
-                    row[method] = [round(psnr_at(video, y, operator, method, f), 2) for f in DAMP_FACTORS]
+                    row[method] = [round(psnr_damped(video, y, operator, method, f), 2) for f in DAMP_FACTORS]
                 rows.append(row)
                 print(json.dumps(row), flush=True)
     print(f"\nT = {args.T}, SPCA, default bench; {machine_line()}")

@@ -139,7 +139,7 @@ class Calibration:
         """
         if tuple(mask.shape) != tuple(self.dmd_shape):
             raise ParameterError("mask", mask, f"expected the calibrated DMD shape {self.dmd_shape}")
-        measured = (self.model_errors or {}).get(mask_identity(mask))
+        measured = self.model_errors.get(mask_identity(mask)) if self.model_errors else None
         if measured is not None and "model_error" not in options:
             options = {**options, "model_error": measured["field_psf" if field_psf else "median_psf"]}
         return SensorGridOperator(
