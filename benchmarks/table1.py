@@ -23,15 +23,13 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
-from _common import load_cacti
+from _common import load_cacti, machine_line, quiet
 
 from optics_sim.coded_aperture import MaskConfig, make_mask
 from physics import StreakOperator
@@ -55,7 +53,6 @@ LABELS = {
 VIDEOS = ["drop40", "runner40", "traffic48"]
 MASKS = ["random", "spca"]
 TS = [16, 25, 31]
-ITERATIVE = {"gaptv", "gaptv-motion", "gaptv-published", "inr-paper", "inr", "inr-physics"}
 # Table rows that are a registered method with other options.
 VARIANTS = {
     "gaptv-motion": ("gaptv", {"anchor": "motion"}),
@@ -96,9 +93,7 @@ def run_case(video: np.ndarray, kind: str, method: str, options: dict) -> dict:
 
 def method_options(method: str, args) -> dict:
     """Options for ``method`` from the command line (the time budgets)."""
-    options = {}
-    if method in ITERATIVE:
-        options["progress"] = False
+    options = quiet(VARIANTS.get(method, (method,))[0])
     if method in ("inr", "inr-physics") and args.budget_s is not None:
         options["time_budget_s"] = args.budget_s
     if method == "inr-paper":
@@ -238,7 +233,7 @@ def main(argv=None) -> None:
                             f"{r['seconds']:.1f} s",
                             flush=True,
                         )
-        results["machine"] = f"{platform.machine()} {os.cpu_count()} cores, {datetime.date.today()}"
+        results["machine"] = machine_line()
         save_results(args.results, results)
     print(f"\nMean over {', '.join(VIDEOS)} ({results.get('machine', '')}):\n")
     print(table(results, VIDEOS))
