@@ -157,13 +157,15 @@ def build_parser() -> argparse.ArgumentParser:
     _add_out(p)
 
     p = sub.add_parser("reconstruct", help="reconstruct a saved measurement or, with --calibration, a raw frame")
-    p.add_argument("measurement", type=Path, help="measurement .exr/.npy/.png, or a raw frame with --calibration")
+    p.add_argument("measurement", type=Path,
+                   help="measurement .exr/.npy/.png (a run's), or a lab's raw frame with its --calibration")
     p.add_argument("--mask", type=Path,
                    help="mask .npy or .png (with --calibration, default: the one lab.toml records for the frame)")
     p.add_argument("--T", type=int, help="number of frames (default: from the shapes)")
     p.add_argument("--truth", type=Path, help="ground-truth video to score against")
     p.add_argument("--calibration", type=Path,
-                   help="a lab calibration.npz (optics-sim calibrate): the measurement is then a raw camera frame")
+                   help="a lab calibration.npz (optics-sim calibrate), the measurement a raw camera frame; or a "
+                        "bench run's own calibration.npz, the measurement that run's")
     p.add_argument("--dark", type=Path, nargs="+", help="dark frames to subtract instead of the calibration's")
     p.add_argument("--field-psf", action="store_true",
                    help="with --calibration: blur with the calibrated blur across the field, not its median")

@@ -38,6 +38,9 @@ CANDIDATES = (
 
 
 def _candidates(entries) -> list[tuple[str, dict]]:
+    if isinstance(entries, (str, dict)):
+        raise ParameterError("candidates", entries, 'a list of method names or {method, options} tables, '
+                                                    'e.g. ["cubic", "gaptv"]')
     out = []
     for k, entry in enumerate(entries):
         if isinstance(entry, str):

@@ -132,8 +132,11 @@ def reconstruct_command(
 ) -> dict:
     """Reconstruct a saved measurement; with a ground truth, also score it.
 
-    Without ``calibration``: an ideal-model (eq. 1) measurement. With a lab calibration
-    (``optics-sim calibrate``): ``measurement`` is the raw camera frame, dark-corrected
+    Without ``calibration``: an ideal-model (eq. 1) measurement. With a bench run's own
+    ``calibration.npz`` (a simulated calibration): the run's ``measurement`` (scene units),
+    explained by the calibrated sensor-grid operator at the default quality's density, so
+    that other methods can be tried on one shot without rendering it again. With a lab
+    calibration (``optics-sim calibrate``): ``measurement`` is the raw camera frame, dark-corrected
     (the calibration's dark frames, or ``dark``), scaled by the calibrated throughput and
     explained by the calibrated sensor-grid operator; T, the mask and the LED power
     recorded for it in its folder's ``lab.toml`` are used, and contradictions refused
@@ -157,7 +160,13 @@ def reconstruct_command(
 
         cal = load_calibration(calibration)
         T, power = check_shot(measurement, mask, cal, T)
-        y = lab_measurement(measurement, cal, dark=dark, led_relative_power=power)
+        if cal.camera is None:
+            if dark:
+                raise ParameterError("dark", [str(d) for d in dark], "only with a lab calibration: a run's "
+                                     "measurement is dark-corrected")
+            y = _run_measurement(Path(measurement), cal)
+        else:
+            y = lab_measurement(measurement, cal, dark=dark, led_relative_power=power)
         operator = lab_operator(cal, mask, field_psf=field_psf)
         if operator.model_error:
             log(f"the operator's own error, measured on the mask frame: {operator.model_error:.2%} of the signal")
@@ -207,6 +216,19 @@ def reconstruct_command(
         io.write_json(folder / "metrics.json", summary)
     log(f"reconstruction written to {out_dir}")
     return summary
+
+
+def _run_measurement(path: Path, calibration) -> np.ndarray:
+    """A bench run's own measurement (scene units, dark- and flat-corrected), for the run's simulated calibration."""
+    if path.suffix.lower() == ".exr" and "dn" in io.read_exr(path, name="measurement")[0]:
+        raise ParameterError("measurement", str(path), "a run's measurement (measurement.exr or .npy) with a run's "
+                             "calibration; a raw frame needs a lab calibration (optics-sim calibrate)")
+    y = load_measurement(path)
+    if y.shape != tuple(calibration.sensor_shape):
+        rows, cols = calibration.sensor_shape
+        raise ParameterError("measurement", str(path), f"the calibration's {rows} x {cols} sensor pixels, got "
+                             f"{y.shape[0]} x {y.shape[1]}")
+    return y
 
 
 def _recorded_mask(raw: Path, calibration: Path | None) -> Path:

@@ -191,6 +191,22 @@ def test_cli_lab_path(lab, tmp_path, capsys):
     assert "lab.toml" in capsys.readouterr().err
 
 
+def test_a_runs_measurement_reconstructs_again_with_the_runs_calibration(lab, tmp_path, capsys):
+    """Another method on one bench shot without rendering it again: the run's own files reproduce its video."""
+    run_dir = lab["root"] / "run"
+    args = ["--calibration", str(run_dir / "calibration.npz"), "--mask", str(run_dir / "mask.npy")]
+    for name in ("measurement.exr", "measurement.npy"):
+        assert main(["reconstruct", str(run_dir / name), *args, "--out", str(tmp_path / name)]) == 0
+        np.testing.assert_array_equal(_reconstruction(tmp_path / name), _reconstruction(run_dir))
+    capsys.readouterr()
+    assert main(["reconstruct", str(run_dir / "raw.exr"), *args, "--out", str(tmp_path / "raw")]) == 2
+    err = capsys.readouterr().err
+    assert "measurement=" in err and "lab calibration" in err and not (tmp_path / "raw").exists()
+    assert main(["reconstruct", str(run_dir / "measurement.npy"), *args, "--dark", str(run_dir / "raw.exr"),
+                 "--out", str(tmp_path / "dark")]) == 2
+    assert "dark=" in capsys.readouterr().err
+
+
 def test_a_bayer_camera_round_trips_through_the_lab_files(tmp_path):
     """The paper's colour camera: GBRG raws, white-balanced by the calibration, all pixels used."""
     config = RunConfig()

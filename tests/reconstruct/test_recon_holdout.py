@@ -63,6 +63,8 @@ def test_auto_names_bad_candidates():
     _, operator, y = setup("spca", T=4, size=16)
     with pytest.raises(ParameterError, match="candidates"):
         reconstruct(y, operator, "auto", candidates=[])
+    with pytest.raises(ParameterError, match=r"candidates='cubic,nni'.*a list of method names"):
+        reconstruct(y, operator, "auto", candidates="cubic,nni")  # what --option candidates=cubic,nni passes
     with pytest.raises(ParameterError, match=r"candidates\[0\].options.bogus"):
         reconstruct(y, operator, "auto", candidates=[{"method": "gaptv", "options": {"bogus": 1}}])
 
