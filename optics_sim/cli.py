@@ -162,7 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mask", type=Path,
                    help="mask .npy or .png (with --calibration, default: the one lab.toml records for the frame)")
     p.add_argument("--T", type=int, help="number of frames (default: from the shapes)")
-    p.add_argument("--truth", type=Path, help="ground-truth video to score against")
+    p.add_argument("--truth", type=Path,
+                   help="ground-truth video to score against, or a run's config.toml (its scene)")
     p.add_argument("--calibration", type=Path,
                    help="a lab calibration.npz (optics-sim calibrate), the measurement a raw camera frame; or a "
                         "bench run's own calibration.npz, the measurement that run's")

@@ -13,7 +13,7 @@ from physics._validate import ParameterError
 from .. import io
 from ..bench.setup import BenchSetup, effective_setup
 from ..coded_aperture import MaskConfig, make_mask
-from ..config import config_hash, dump_toml
+from ..config import config_hash, dump_toml, load_toml
 from ..lab.files import load_mask
 from .config import ReconConfig, RunConfig
 from .outputs import write_config, write_mask, write_reconstruction
@@ -186,11 +186,7 @@ def reconstruct_command(
             raise ParameterError("T", T, f"the measurement ({y.shape}) and the mask ({mask.shape}) imply "
                                  f"T = {inferred}")
         operator = StreakOperator(mask, T)
-    video = None
-    if truth is not None:
-        import scenes
-
-        video = scenes.load_video(truth, size=(H, W), frames=T)
+    video = None if truth is None else _truth_video(Path(truth), (H, W), T)
     tic = time.perf_counter()
     result = run_reconstruction(y, operator, recon)
     seconds = {"reconstruction": time.perf_counter() - tic}
@@ -216,6 +212,21 @@ def reconstruct_command(
         io.write_json(folder / "metrics.json", summary)
     log(f"reconstruction written to {out_dir}")
     return summary
+
+
+def _truth_video(path: Path, size: tuple[int, int], T: int) -> np.ndarray:
+    """The ground truth to score against: a video file, or a run's ``config.toml`` (its scene, as the run loaded it)."""
+    if path.suffix.lower() != ".toml":
+        import scenes
+
+        return scenes.load_video(path, size=size, frames=T)
+    if not path.is_file():
+        raise ParameterError("truth", str(path), "no such file")
+    config = load_toml(RunConfig, path)
+    if (config.scene.rows, config.scene.cols, config.mask.T) != (*size, T):
+        raise ParameterError("truth", str(path), f"a run of {size[0]} x {size[1]} x {T} (the mask's shape and T), "
+                             f"not {config.scene.rows} x {config.scene.cols} x {config.mask.T}")
+    return load_scene_video(config.scene, T)
 
 
 def _run_measurement(path: Path, calibration) -> np.ndarray:

@@ -1,6 +1,7 @@
 """The lab path: a bench run exported as a lab's files, calibrated and reconstructed from those files alone."""
 
 import dataclasses
+import json
 import shutil
 
 import numpy as np
@@ -198,6 +199,16 @@ def test_a_runs_measurement_reconstructs_again_with_the_runs_calibration(lab, tm
     for name in ("measurement.exr", "measurement.npy"):
         assert main(["reconstruct", str(run_dir / name), *args, "--out", str(tmp_path / name)]) == 0
         np.testing.assert_array_equal(_reconstruction(tmp_path / name), _reconstruction(run_dir))
+    # The run's config.toml is its ground truth: the same score as the run's own.
+    assert main(["reconstruct", str(run_dir / "measurement.npy"), *args, "--truth", str(run_dir / "config.toml"),
+                 "--out", str(tmp_path / "scored")]) == 0
+    scored = json.loads((tmp_path / "scored" / "metrics.json").read_text())
+    assert scored["psnr_db"] == lab["metrics"]["psnr_db"]
+    (tmp_path / "other.toml").write_text("[mask]\nT = 16\n")
+    capsys.readouterr()
+    assert main(["reconstruct", str(run_dir / "measurement.npy"), *args, "--truth", str(tmp_path / "other.toml"),
+                 "--out", str(tmp_path / "other")]) == 2
+    assert "truth=" in capsys.readouterr().err and not (tmp_path / "other").exists()
     capsys.readouterr()
     assert main(["reconstruct", str(run_dir / "raw.exr"), *args, "--out", str(tmp_path / "raw")]) == 2
     err = capsys.readouterr().err
