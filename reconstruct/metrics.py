@@ -17,6 +17,9 @@ def _pair(truth, estimate):
     estimate = np.asarray(estimate, dtype=np.float64)
     if truth.shape != estimate.shape or truth.ndim != 3:
         raise ParameterError("estimate", estimate, f"a (T, H, W) video of the truth's shape {truth.shape}")
+    for name, video in (("truth", truth), ("estimate", estimate)):
+        if not np.isfinite(video).all():
+            raise ParameterError(name, video, "finite values (it holds NaN or Inf)")
     return truth, estimate
 
 
@@ -46,7 +49,8 @@ def ssim_per_frame(truth, estimate, *, data_range: float = 1.0) -> np.ndarray:
 
 def video_metrics(truth, estimate, *, data_range: float = 1.0) -> dict:
     """Mean and per-frame PSNR (dB) and SSIM; the estimate is clipped to [0, data_range] first."""
-    estimate = np.clip(np.asarray(estimate, dtype=np.float64), 0.0, data_range)
+    truth, estimate = _pair(truth, estimate)
+    estimate = np.clip(estimate, 0.0, data_range)
     psnr = psnr_per_frame(truth, estimate, data_range=data_range)
     ssim = ssim_per_frame(truth, estimate, data_range=data_range)
     return {

@@ -204,6 +204,8 @@ def resolve_device(device: str) -> torch.device:
     check_choice("device", device, ("auto", "cpu", "cuda"))
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
+    elif device == "cuda" and not torch.cuda.is_available():
+        raise ParameterError("device", device, "'cpu' or 'auto': torch sees no CUDA device here")
     return torch.device(device)
 
 

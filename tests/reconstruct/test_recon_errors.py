@@ -83,3 +83,18 @@ def test_motion_coordinate_options(method, option, value):
 def test_a_switch_takes_a_bool_only(method, option, value):
     _, operator, y = setup(T=4, size=16)
     fails_naming(f"options.{option}", lambda: reconstruct(y, operator, method, **{option: value}))
+
+
+@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="a CUDA device is present")
+@pytest.mark.parametrize("method", ["inr-paper", "inr", "inr-physics"])
+def test_cuda_without_a_device_is_refused_by_name(method):
+    _, operator, y = setup(T=4, size=16)
+    fails_naming("device", lambda: get_method(method)(y, operator, device="cuda", iterations=2, progress=False))
+
+
+def test_metrics_refuse_non_finite_videos():
+    from reconstruct import video_metrics
+
+    video = np.full((2, 16, 16), 0.5)
+    fails_naming("estimate", lambda: video_metrics(video, np.full_like(video, np.nan)))
+    fails_naming("truth", lambda: video_metrics(np.full_like(video, np.inf), video))
