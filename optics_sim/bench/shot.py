@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from physics._validate import ParameterError, check_array
 from physics.noise import frame_model_error, lit_pixels
 from physics.sensor_grid import SensorGridOperator
 
@@ -91,6 +92,7 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
     BenchShot
     """
 
+    video, mask = _check_scene(video, mask, setup)
     setup = effective_setup(setup, video.shape[1:], video.shape[0])
     seconds = {}
     tic = time.perf_counter()
@@ -184,6 +186,24 @@ def mask_frame_electrons(camera: BenchCamera, mask: np.ndarray, *, passes: int) 
     scene shown through ``mask`` for the whole exposure, seeded apart from the shots."""
     video = np.ones((camera.setup.exposure.n_frames, *mask.shape), np.float32)
     return camera.render_shot(video, mask, passes=passes, first_pass=1 << 20)
+
+
+def _check_scene(video, mask, setup: BenchSetup) -> tuple[np.ndarray, np.ndarray]:
+    """``video`` (T, H, W) and ``mask`` (H, W) as float32, refused by name unless the DMD can show them."""
+    video = check_array("video", video, ndim=3).astype(np.float32, copy=False)
+    mask = check_array("mask", mask, ndim=2).astype(np.float32, copy=False)
+    if mask.shape != video.shape[1:]:
+        raise ParameterError("mask", mask.shape, f"the video's frame shape {video.shape[1:]}")
+    for name, array in (("video", video), ("mask", mask)):
+        if array.size and (array.min() < 0 or array.max() > 1):
+            raise ParameterError(name, f"values in [{array.min():.3g}, {array.max():.3g}]",
+                                 "values in [0, 1] (the DMD's pattern)")
+    if not (mask > 0).any():
+        raise ParameterError("mask", "every mirror off", "at least one open mirror")
+    if setup.camera.signal_e > 0 and not (video * mask > 0).any():
+        raise ParameterError("video", "no light through the mask", "a scene that the mask lets light through "
+                             "(camera.signal_e scales the frame to its brightest pixels)")
+    return video, mask
 
 
 def mask_frame_error(camera: BenchCamera, calibration: Calibration, operator: SensorGridOperator,

@@ -199,3 +199,22 @@ def test_the_calibrated_gain_keeps_the_sensors_prnu():
     with pytest.raises(ParameterError, match="pixel_response"):
         calibrate(capture, dmd_shape=shape, T=T, sensor_shape=gain.shape, frame_period_s=1.0, t0_s=0.0,
                   nominal=shot.calibration.geometry, config_hash="x", pixel_response=np.ones((3, 3)))
+
+
+@pytest.mark.parametrize(
+    ("name", "video", "mask"),
+    [
+        ("mask", np.full((4, 16, 16), 0.5), np.zeros((16, 16))),
+        ("video", np.zeros((4, 16, 16)), np.ones((16, 16))),
+        ("video", np.full((4, 16, 16), 3.0), np.ones((16, 16))),
+        ("mask", np.full((4, 16, 16), 0.5), np.full((16, 16), -1.0)),
+        ("mask", np.full((4, 16, 16), 0.5), np.ones((16, 14))),
+        ("video", np.full((4, 16, 16), np.nan), np.ones((16, 16))),
+        ("video", np.full((16, 16), 0.5), np.ones((16, 16))),
+    ],
+    ids=["closed mask", "dark scene", "video above 1", "negative mask", "shapes", "NaN", "one frame 2-D"],
+)
+def test_a_shot_refuses_what_the_dmd_cannot_show_by_name_before_rendering(name, video, mask):
+    with pytest.raises(ParameterError) as err:
+        take_shot(BenchSetup(), video, mask, seed=0, log=lambda _: None)
+    assert err.value.name == name
