@@ -51,8 +51,12 @@ def read_raw(path: str | Path, camera: LabCamera, *, name: str = "raw") -> np.nd
                                  f"{shift} bits are set: the file is right-aligned")
         data = data >> shift
     elif data.max(initial=0) > 2**bits - 1:
+        shift = 16 - bits
+        hint = (f"the data look left-aligned (their low {shift} bits are 0): set camera.alignment = 'left'"
+                if not np.any(data & ((1 << shift) - 1)) else
+                f"they need {int(data.max()).bit_length()} bits: check camera.adc_bits")
         raise ParameterError(name, str(path), f"values up to {int(data.max())} exceed the {bits}-bit range of "
-                             "camera.adc_bits: the data are left-aligned (set camera.alignment = 'left')")
+                             f"camera.adc_bits; {hint}")
     return data.astype(np.float64)
 
 

@@ -149,6 +149,8 @@ def test_raw_files_are_read_at_their_stated_alignment(tmp_path):
         read_raw(tmp_path / "left.png", CAMERA)
     with pytest.raises(ParameterError, match="right-aligned"):
         read_raw(tmp_path / "right.png", left)
+    with pytest.raises(ParameterError, match="need 12 bits: check camera.adc_bits"):
+        read_raw(tmp_path / "right.png", dataclasses.replace(CAMERA, adc_bits=8))
     iio.imwrite(tmp_path / "stack.tif", np.stack([dn, dn + 2]), extension=".tiff")
     mean = mean_frame([tmp_path / "stack.tif", tmp_path / "right.png"], CAMERA, name="dark")
     np.testing.assert_allclose(mean, dn + 2 / 3)
