@@ -95,10 +95,12 @@ class Calibration:
         A simulated calibration's mirrors between dots (of :func:`calibration_dots`: the
         configured spacing, or a multiple of it where the blur needed); None for a lab's.
     model_errors : dict or None
-        A lab calibration's measured error of its operator (relative, of the signal) per
-        coded aperture, from mask frames (:class:`~optics_sim.lab.manifest.MaskFrame`):
+        The measured error of its operator (relative, of the signal) per coded aperture:
+        a lab calibration's from mask frames (:class:`~optics_sim.lab.manifest.MaskFrame`),
         ``{mask_sha256: {"median_psf": e, "field_psf": e}}`` (the two blurs of
-        :meth:`operator`); :meth:`operator` sets the operator's ``model_error`` from it.
+        :meth:`operator`); a simulated one's from the shot's mask frame
+        (``camera.render_noise = 'match'``), for the blur the shot used.
+        :meth:`operator` sets the operator's ``model_error`` from it.
     """
 
     geometry: Geometry
@@ -134,14 +136,15 @@ class Calibration:
 
         ``field_psf``: blur with the calibrated blur across the field instead of its median
         (see ``CameraConfig.field_psf``); ``options`` go to :class:`~physics.SensorGridOperator`.
-        Its ``model_error`` is the one measured for this mask (``model_errors``), unless
-        ``options`` give one; 0 where none was measured.
+        Its ``model_error`` is the one measured for this mask and blur (``model_errors``),
+        unless ``options`` give one; 0 where none was measured.
         """
         if tuple(mask.shape) != tuple(self.dmd_shape):
             raise ParameterError("mask", mask, f"expected the calibrated DMD shape {self.dmd_shape}")
-        measured = self.model_errors.get(mask_identity(mask)) if self.model_errors else None
+        blur = "field_psf" if field_psf else "median_psf"
+        measured = (self.model_errors or {}).get(mask_identity(mask), {}).get(blur)
         if measured is not None and "model_error" not in options:
-            options = {**options, "model_error": measured["field_psf" if field_psf else "median_psf"]}
+            options = {**options, "model_error": measured}
         return SensorGridOperator(
             mask,
             self.T,

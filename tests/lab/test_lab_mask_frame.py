@@ -133,3 +133,21 @@ def test_the_report_maps_the_mask_frames_residual(matched):
         "median_psf"]
     # A third column of panels: the figure is half as wide again as without a mask frame.
     assert iio.imread(root / "cal" / "calibration_report.png").shape[1] == 1500
+
+
+def test_a_matched_runs_calibration_keeps_the_error_it_measured(matched, tmp_path):
+    """Reconstructed again from the run's own files, the shot gets the run's damping: the same video."""
+    root = matched["root"] / "run"
+    cal = load_calibration(root / "calibration.npz")
+    mask = np.load(root / "mask.npy")
+    error = matched["metrics"]["calibration"]["model_error"]
+    assert cal.model_errors == {mask_identity(mask): {"median_psf": error}}
+    assert cal.operator(mask).model_error == error
+    assert cal.operator(mask, field_psf=True).model_error == 0.0  # not measured for that blur
+    reconstruct_command(root / "measurement.npy", root / "mask.npy", tmp_path / "again",
+                        calibration=root / "calibration.npz", recon=ReconConfig(matched["config"].recon.method, {}),
+                        log=lambda *_: None)
+    again, _ = io.read_exr(tmp_path / "again" / "reconstruction.exr")
+    run_video, _ = io.read_exr(root / "reconstruction.exr")
+    for name in run_video:
+        np.testing.assert_array_equal(again[name], run_video[name])
