@@ -156,7 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "predicts held-out dots best)")
     _add_out(p)
 
-    p = sub.add_parser("reconstruct", help="reconstruct a saved measurement or, with --calibration, a raw frame")
+    p = sub.add_parser("reconstruct", help="reconstruct a run's saved measurement or, with a lab's --calibration, "
+                                          "a raw frame")
     p.add_argument("measurement", type=Path,
                    help="measurement .exr/.npy/.png (a run's), or a lab's raw frame with its --calibration")
     p.add_argument("--mask", type=Path,
