@@ -15,7 +15,7 @@ from physics._validate import ParameterError
 
 from .data import DATASETS, fetch
 from .loaders import fit_size, load_video, normalise
-from .registry import SCENES, list_scenes, load_scene
+from .registry import SCENES, check_scene_options, list_scenes, load_scene, scene_options
 
 SceneError = ParameterError
 """A scene parameter, or the content of a video file, is not allowed (the toolkit's one error class)."""
@@ -24,10 +24,12 @@ __all__ = [
     "DATASETS",
     "SCENES",
     "SceneError",
+    "check_scene_options",
     "fetch",
     "fit_size",
     "list_scenes",
     "load_scene",
     "load_video",
     "normalise",
+    "scene_options",
 ]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from physics._validate import ParameterError, check_int
+from physics._validate import ParameterError, check_choice, check_int
 
 from . import photo, procedural
 from .data import DATASETS, data_path, is_data_name
@@ -30,6 +30,27 @@ _PATH_SUFFIXES = {".mat", ".npy", *VIDEO_SUFFIXES, *FRAME_SUFFIXES}
 def list_scenes() -> list[str]:
     """Names of the procedural scenes and of the dataset videos (``cacti:drop40``, ...), sorted."""
     return sorted(SCENES) + sorted(f"{d}:{v}" for d, dataset in DATASETS.items() for v in dataset.files)
+
+
+def scene_options(name: str) -> dict:
+    """The options of procedural scene ``name`` (its generator's keyword-only parameters but
+    ``seed``) with their defaults."""
+    import inspect
+
+    check_choice("scene", name, SCENES)
+    return {p.name: p.default for p in inspect.signature(SCENES[name]).parameters.values()
+            if p.kind is p.KEYWORD_ONLY and p.name != "seed"}
+
+
+def check_scene_options(name: str, options: dict, *, prefix: str = "options") -> dict:
+    """Return ``options`` if procedural scene ``name`` takes every one of them, else a ParameterError
+    naming the first other (``prefix``: its dotted prefix in the message, e.g. ``scene.options``)."""
+    allowed = scene_options(name)
+    for key, value in options.items():
+        if key not in allowed:
+            raise ParameterError(f"{prefix}.{key}", value, f"not an option of scene {name!r}, which takes "
+                                 f"{', '.join(sorted(allowed)) or 'no options'}")
+    return options
 
 
 def _looks_like_path(text: str) -> bool:

@@ -1,7 +1,10 @@
+import numpy as np
 import pytest
 
+import scenes
 from optics_sim.config import config_hash, dump_toml, load_toml, replace_dotted
-from optics_sim.run.config import RunConfig
+from optics_sim.run.config import RunConfig, SceneConfig
+from optics_sim.run.pipeline import load_scene_video
 from physics._validate import ParameterError
 
 
@@ -21,3 +24,16 @@ def test_unknown_and_bad_keys_are_named():
         replace_dotted(RunConfig(), "scene.nope", 1)
     with pytest.raises(ParameterError, match="noise.sigma"):
         replace_dotted(RunConfig(), "noise.sigma", -2.0)
+
+
+def test_a_run_sets_a_procedural_scenes_options():
+    """The suite's photographs in motion, from a run's configuration; videos take none."""
+    config = replace_dotted(RunConfig(scene=SceneConfig("photo", 32, 32)), "scene.options.motion", "rotate")
+    assert load_toml(RunConfig, dump_toml(config)) == config
+    video = load_scene_video(config.scene, 4)
+    np.testing.assert_array_equal(video, scenes.load_scene("photo", size=(32, 32), frames=4, motion="rotate"))
+    assert not np.array_equal(video, scenes.load_scene("photo", size=(32, 32), frames=4))
+    with pytest.raises(ParameterError, match="scene.options.spin"):
+        SceneConfig("photo", options={"spin": 1})
+    with pytest.raises(ParameterError, match="scene.options.*only procedural scenes"):
+        SceneConfig("cacti:drop40", options={"motion": "pan"})

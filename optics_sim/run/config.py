@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from physics._validate import check_choice, check_int, check_range
+from physics._validate import ParameterError, check_choice, check_int, check_range
 from physics.noise import NoiseConfig
 from reconstruct.metrics import SSIM_MIN_SIDE
 
@@ -39,6 +39,11 @@ class SceneConfig:
         First frame taken from a video file (procedural scenes ignore it).
     seed : int
         Seed of a procedural scene.
+    options : dict
+        A procedural scene's own options (:func:`scenes.scene_options`), e.g. for
+        ``photo`` ``{image = "astronaut", motion = "rotate", speed = 1.0}``, for ``fan``
+        ``{blades = 5}``; checked against its generator's keyword parameters. Videos take
+        none.
     """
 
     name: str = "fan"
@@ -46,12 +51,20 @@ class SceneConfig:
     cols: int = 256
     start: int = 0
     seed: int = 0
+    options: dict = field(default_factory=dict)
 
     def __post_init__(self):
+        import scenes
+
         check_int("scene.rows", self.rows, low=SSIM_MIN_SIDE)
         check_int("scene.cols", self.cols, low=SSIM_MIN_SIDE)
         check_int("scene.start", self.start, low=0)
         check_int("scene.seed", self.seed, low=0)
+        if self.name in scenes.SCENES:
+            scenes.check_scene_options(self.name, self.options, prefix="scene.options")
+        elif self.options:
+            raise ParameterError("scene.options", self.options, f"none for the video {self.name!r} (only "
+                                 "procedural scenes take options; scene.start picks its first frame)")
 
 
 @dataclass(frozen=True)

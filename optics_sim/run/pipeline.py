@@ -37,7 +37,7 @@ def load_scene_video(config: SceneConfig, T: int) -> np.ndarray:
     """The ``(T, rows, cols)`` video of a scene configuration."""
     import scenes
 
-    options = {} if config.name in scenes.SCENES else {"start": config.start}
+    options = dict(config.options) if config.name in scenes.SCENES else {"start": config.start}
     return scenes.load_scene(config.name, size=(config.rows, config.cols), frames=T, seed=config.seed, **options)
 
 

@@ -48,6 +48,13 @@ def test_procedural_scene_needs_size_and_frames():
         load_scene("fan", size=8)
 
 
+def test_a_scenes_options_are_its_generators_keywords():
+    assert scenes.scene_options("photo") == {"image": "camera", "motion": "pan", "speed": 1.0}
+    assert "blades" in scenes.scene_options("fan") and "seed" not in scenes.scene_options("fan")
+    with pytest.raises(SceneError, match="scene.options.blade.*takes blades"):
+        scenes.check_scene_options("fan", {"blade": 3}, prefix="scene.options")
+
+
 def test_scenes_imports_nothing_of_ours():
     for source in Path(scenes.__file__).parent.glob("*.py"):
         for node in ast.walk(ast.parse(source.read_text())):
