@@ -116,6 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("optics", help="lens report: EFL/BFL, magnification, spots, distortion, PSFs")
     p.add_argument("--config", type=Path, help="a config.toml whose [bench] (and scene size) to analyse")
+    p.add_argument("--size", help="DMD region as ROWSxCOLS")
+    _add_presets(p)
+    p.add_argument("--set", action="append", metavar="DOTTED=VALUE",
+                   help="set any configuration value, e.g. --set bench.defocus_um=20")
     _add_out(p)
 
     p = sub.add_parser("render", help="render the bench's per-time-step sensor images (EXR), no sensor noise")
@@ -181,13 +185,16 @@ def _run_config(args):
     from .run.config import ReconConfig, RunConfig
 
     config = load_toml(RunConfig, args.config) if args.config else RunConfig()
+    scene = getattr(args, "scene", None)
+    if scene is not None and scene != config.scene.name:
+        # Another scene starts from its own defaults: the saved options belong to the saved scene.
+        config = replace_dotted(config, "scene", dataclasses.replace(config.scene, name=scene, options={}))
     updates = {
-        "scene.name": args.scene,
-        "mask.T": args.T,
-        "mask.kind": args.ca,
+        "mask.T": getattr(args, "T", None),
+        "mask.kind": getattr(args, "ca", None),
         "mask.lattice": getattr(args, "lattice", None),
         "model": getattr(args, "model", None),
-        "camera.quality": args.quality,
+        "camera.quality": getattr(args, "quality", None),
         "noise.sigma": getattr(args, "noise_sigma", None),
         "noise.photons": getattr(args, "photons", None),
         "seed": getattr(args, "seed", None),
@@ -236,10 +243,8 @@ def _run(args) -> None:
 
 def _optics(args) -> None:
     from .run.commands import optics_command
-    from .run.config import RunConfig
 
-    config = load_toml(RunConfig, args.config) if args.config else RunConfig()
-    summary = optics_command(config, args.out, overwrite=args.overwrite)
+    summary = optics_command(_run_config(args), args.out, overwrite=args.overwrite)
     print(
         f"relay-1 magnification {summary['relay1_magnification']:.4f}, galvo shear "
         f"{summary['galvo_shear_mm_per_rad']:.2f} mm/rad -> {args.out}"

@@ -121,3 +121,27 @@ def test_the_calibrate_help_names_every_distortion_model(capsys):
     text = " ".join(capsys.readouterr().out.split())
     listed = text.split("distortion model: ")[1].split(" (default")[0]
     assert listed.replace(" or ", ", ").split(", ") == [*DISTORTION_MODELS, "auto"]
+
+
+def test_the_lens_report_takes_the_run_flags():
+    from optics_sim.cli import _run_config, build_parser
+    from optics_sim.optics.dmd import dmd_preset
+
+    args = build_parser().parse_args(["optics", "--set", "bench.defocus_um=50", "--dmd", "dlp4500", "--size", "64x48",
+                                      "--out", "unused"])
+    config = _run_config(args)
+    assert config.bench.defocus_um == 50 and config.bench.dmd == dmd_preset("dlp4500")
+    assert (config.scene.rows, config.scene.cols) == (64, 48)
+
+
+def test_another_scene_starts_from_its_own_options(tmp_path):
+    from optics_sim.cli import _run_config, build_parser
+    from optics_sim.config import dump_toml
+
+    args = build_parser().parse_args(["run", "--scene", "photo", "--set", "scene.options.motion=rotate"])
+    saved = tmp_path / "config.toml"
+    saved.write_text(dump_toml(_run_config(args)))
+    same = _run_config(build_parser().parse_args(["run", "--config", str(saved), "--scene", "photo"]))
+    assert same.scene.options == {"motion": "rotate"}
+    other = _run_config(build_parser().parse_args(["run", "--config", str(saved), "--scene", "fan"]))
+    assert other.scene.name == "fan" and other.scene.options == {}
