@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 from pathlib import Path
 
@@ -35,8 +36,6 @@ def list_scenes() -> list[str]:
 def scene_options(name: str) -> dict:
     """The options of procedural scene ``name`` (its generator's keyword-only parameters but
     ``seed``) with their defaults."""
-    import inspect
-
     check_choice("scene", name, SCENES)
     return {p.name: p.default for p in inspect.signature(SCENES[name]).parameters.values()
             if p.kind is p.KEYWORD_ONLY and p.name != "seed"}
