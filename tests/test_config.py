@@ -35,5 +35,7 @@ def test_a_run_sets_a_procedural_scenes_options():
     assert not np.array_equal(video, scenes.load_scene("photo", size=(32, 32), frames=4))
     with pytest.raises(ParameterError, match="scene.options.spin"):
         SceneConfig("photo", options={"spin": 1})
+    with pytest.raises(ParameterError, match="scene.options.motion='spin'.*'rotate'"):
+        load_scene_video(SceneConfig("photo", 32, 32, options={"motion": "spin"}), 4)
     with pytest.raises(ParameterError, match="scene.options.*only procedural scenes"):
         SceneConfig("cacti:drop40", options={"motion": "pan"})

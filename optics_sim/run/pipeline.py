@@ -38,7 +38,12 @@ def load_scene_video(config: SceneConfig, T: int) -> np.ndarray:
     import scenes
 
     options = dict(config.options) if config.name in scenes.SCENES else {"start": config.start}
-    return scenes.load_scene(config.name, size=(config.rows, config.cols), frames=T, seed=config.seed, **options)
+    try:
+        return scenes.load_scene(config.name, size=(config.rows, config.cols), frames=T, seed=config.seed, **options)
+    except ParameterError as err:
+        if err.name not in config.options:
+            raise
+        raise ParameterError(f"scene.options.{err.name}", err.value, err.allowed) from None
 
 
 def check_config(config: RunConfig) -> None:
