@@ -7,8 +7,9 @@ one line.
 
 from __future__ import annotations
 
+import inspect
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 import numpy as np
 
@@ -101,3 +102,26 @@ def parse_size(name: str, text) -> tuple[int, int]:
     if len(values) != 2 or min(values) < 1:
         raise ParameterError(name, text, "expected HxW with positive integers such as 256x256")
     return values[0], values[1]
+
+
+def keyword_options(func: Callable, *, exclude: Iterable[str] = ()) -> dict:
+    """The options of ``func``: its keyword-only parameters (less ``exclude``) and their defaults."""
+    skip = set(exclude)
+    return {p.name: p.default for p in inspect.signature(func).parameters.values()
+            if p.kind is inspect.Parameter.KEYWORD_ONLY and p.name not in skip}
+
+
+def check_known_options(owner: str, options: dict, allowed: dict, *, prefix: str) -> dict:
+    """Return ``options`` if every one is in ``allowed`` (names and defaults, :func:`keyword_options`), with a
+    bool for each switch, else a ParameterError naming the first other as ``prefix.key``.
+
+    ``owner`` names what takes them in the message (e.g. ``"method 'gaptv'"``).
+    """
+    for key, value in options.items():
+        if key not in allowed:
+            takes = ", ".join(sorted(allowed)) or "no options"
+            raise ParameterError(f"{prefix}.{key}", value, f"not an option of {owner}, which takes {takes}")
+        # A switch given as text ('false', 'maybe') would be read as true.
+        if isinstance(allowed[key], bool) and not isinstance(value, (bool, np.bool_)):
+            raise ParameterError(f"{prefix}.{key}", value, "true or false")
+    return options

@@ -12,13 +12,12 @@ configuration) does not load torch. :func:`register_method` adds a method of one
 from __future__ import annotations
 
 import importlib
-import inspect
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from physics._validate import ParameterError, check_choice
+from physics._validate import ParameterError, check_choice, check_known_options, keyword_options
 
 
 @dataclass
@@ -80,8 +79,7 @@ def get_method(name: str) -> Method:
 
 def method_options(name: str) -> dict[str, object]:
     """The options of method ``name`` (its keyword-only parameters) and their defaults."""
-    parameters = inspect.signature(get_method(name)).parameters.values()
-    return {p.name: p.default for p in parameters if p.kind is inspect.Parameter.KEYWORD_ONLY}
+    return keyword_options(get_method(name))
 
 
 def check_options(name: str, options: dict, *, prefix: str = "options") -> dict:
@@ -97,15 +95,7 @@ def check_options(name: str, options: dict, *, prefix: str = "options") -> dict:
     prefix : str
         Dotted prefix of the options in error messages (e.g. ``recon.options``).
     """
-    allowed = method_options(name)
-    for key, value in options.items():
-        if key not in allowed:
-            takes = ", ".join(sorted(allowed)) or "no options"
-            raise ParameterError(f"{prefix}.{key}", value, f"not an option of method {name!r}, which takes {takes}")
-        # A switch given as text ('false', 'maybe') would be read as true.
-        if isinstance(allowed[key], bool) and not isinstance(value, (bool, np.bool_)):
-            raise ParameterError(f"{prefix}.{key}", value, "true or false")
-    return options
+    return check_known_options(f"method {name!r}", options, method_options(name), prefix=prefix)
 
 
 def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:

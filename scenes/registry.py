@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from physics._validate import ParameterError, check_choice, check_int
+from physics._validate import ParameterError, check_choice, check_int, check_known_options, keyword_options
 
 from . import photo, procedural
 from .data import DATASETS, data_path, is_data_name
@@ -37,19 +36,13 @@ def scene_options(name: str) -> dict:
     """The options of procedural scene ``name`` (its generator's keyword-only parameters but
     ``seed``) with their defaults."""
     check_choice("scene", name, SCENES)
-    return {p.name: p.default for p in inspect.signature(SCENES[name]).parameters.values()
-            if p.kind is p.KEYWORD_ONLY and p.name != "seed"}
+    return keyword_options(SCENES[name], exclude=("seed",))
 
 
 def check_scene_options(name: str, options: dict, *, prefix: str = "options") -> dict:
     """Return ``options`` if procedural scene ``name`` takes every one of them, else a ParameterError
     naming the first other (``prefix``: its dotted prefix in the message, e.g. ``scene.options``)."""
-    allowed = scene_options(name)
-    for key, value in options.items():
-        if key not in allowed:
-            raise ParameterError(f"{prefix}.{key}", value, f"not an option of scene {name!r}, which takes "
-                                 f"{', '.join(sorted(allowed)) or 'no options'}")
-    return options
+    return check_known_options(f"scene {name!r}", options, scene_options(name), prefix=prefix)
 
 
 def _looks_like_path(text: str) -> bool:

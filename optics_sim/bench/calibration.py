@@ -141,8 +141,7 @@ class Calibration:
         """
         if tuple(mask.shape) != tuple(self.dmd_shape):
             raise ParameterError("mask", mask, f"expected the calibrated DMD shape {self.dmd_shape}")
-        blur = "field_psf" if field_psf else "median_psf"
-        measured = (self.model_errors or {}).get(mask_identity(mask), {}).get(blur)
+        measured = (self.model_errors or {}).get(mask_identity(mask), {}).get(_blur(field_psf))
         if measured is not None and "model_error" not in options:
             options = {**options, "model_error": measured}
         return SensorGridOperator(
@@ -154,6 +153,19 @@ class Calibration:
             footprint_samples=self.footprint_samples,
             **options,
         )
+
+    def with_model_error(self, mask: np.ndarray, error: float, *, field_psf: bool = False) -> Calibration:
+        """This calibration with ``error`` recorded as the measured error of ``mask``'s operator for that
+        blur (``model_errors``), as a mask frame measures it."""
+        errors = dict(self.model_errors or {})
+        key = mask_identity(mask)
+        errors[key] = {**errors.get(key, {}), _blur(field_psf): error}
+        return dataclasses.replace(self, model_errors=errors)
+
+
+def _blur(field_psf: bool) -> str:
+    """The key of :attr:`Calibration.model_errors` for the operator's blur."""
+    return "field_psf" if field_psf else "median_psf"
 
 
 def save_calibration(path: str | Path, calibration: Calibration) -> Path:

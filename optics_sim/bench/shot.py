@@ -13,7 +13,7 @@ from __future__ import annotations
 import hashlib
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -22,7 +22,6 @@ from physics.noise import frame_model_error, lit_pixels
 from physics.sensor_grid import SensorGridOperator
 
 from ..cache import artifact_cache
-from ..coded_aperture import mask_identity
 from ..radiometry import signal_scale
 from ..render.engine import RenderResult, merge_passes
 from ..sensor import SensorFrame
@@ -139,9 +138,7 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
         seconds["model_error"] = time.perf_counter() - tic
         # kept with the calibration as a lab's mask frame is, so the saved calibration.npz
         # rebuilds this operator (optics-sim reconstruct --calibration)
-        blur = "field_psf" if setup.camera.field_psf else "median_psf"
-        calibration = replace(calibration, model_errors={**(calibration.model_errors or {}),
-                                                         mask_identity(mask): {blur: operator.model_error}})
+        calibration = calibration.with_model_error(mask, operator.model_error, field_psf=setup.camera.field_psf)
         log(f"operator's own error on a uniform scene through the mask: {operator.model_error:.2%} of the signal")
     measurement = calibration.to_scene_units(linear_e, scale=led_scale)
     return BenchShot(measurement, operator, frame, result, calibration, setup, led_scale, seconds, noise)
