@@ -108,31 +108,37 @@ def fan(
     )
     r_hub, r_in, r_out, w_in, w_out, tip_len = 0.16, 0.12, 0.86, 0.07, 0.17, 0.08
     y, x = _sample_grid(size, supersample)
-    radius, theta = np.hypot(x, y), np.arctan2(y, x)
+    radius = np.hypot(x, y)
     period = 2 * np.pi / blades
-    hub_tone = 0.85 - 0.25 * (radius / r_hub) ** 2
+    # Only the samples that a blade or the hub can reach change from frame to frame (the
+    # blades lie within r_out + tip_len of the axis): the others stay the ceiling.
+    hub, ring = radius < r_hub, (radius >= r_hub) & (radius < r_out + tip_len)
+    r_hub_s, theta_hub = radius[hub], np.arctan2(y[hub], x[hub])
+    r_ring, theta_ring = radius[ring], np.arctan2(y[ring], x[ring])
+    hub_tone = 0.85 - 0.25 * (r_hub_s / r_hub) ** 2
 
-    def local(offset):
+    def local(r, theta, offset):
         """Index of the nearest blade (or screw) and the sample in its frame (u along, v across)."""
         turns = (theta - offset) / period + 0.5
         index = np.floor(turns)
         rel = (turns - index - 0.5) * period
-        return index.astype(int) % blades, radius * np.cos(rel), radius * np.sin(rel)
+        return index.astype(int) % blades, r * np.cos(rel), r * np.sin(rel)
 
     def shade(k):
         # Blades are far apart, so each sample sees only the blade of its angular sector.
-        index, u, v = local(angle0 + speed * k)
+        index, u, v = local(r_ring, theta_ring, angle0 + speed * k)
         half_width = w_in + (w_out - w_in) * np.clip((u - r_in) / (r_out - r_in), 0, 1)
         body = (u > r_in) & (u < r_out) & (np.abs(v) < half_width)
         tip = (u >= r_out) & (((u - r_out) / tip_len) ** 2 + (v / w_out) ** 2 < 1)
         grain = np.sin(2 * np.pi * (9.0 * v / w_out + 0.8 * np.sin(7.0 * u)) + grain_phase[index])
         bevel = np.clip((half_width - np.abs(v)) / 0.03, 0, 1)  # darker rims read as edges
         blade = (0.575 + 0.125 * grain) * (0.6 + 0.4 * bevel)
-        image = np.where(body | tip, blade, ceiling)
+        image = ceiling.copy()
+        image[ring] = np.where(body | tip, blade, ceiling[ring])
         # Screws on the hub turn with the blades and show the rotation near the axis.
-        _, su, sv = local(angle0 + speed * k + period / 2)
-        screw = np.hypot(su - 0.09, sv) < 0.022
-        return np.where(radius < r_hub, np.where(screw, 0.3, hub_tone), image)
+        _, su, sv = local(r_hub_s, theta_hub, angle0 + speed * k + period / 2)
+        image[hub] = np.where(np.hypot(su - 0.09, sv) < 0.022, 0.3, hub_tone)
+        return image
 
     return _render(size, frames, supersample, shade)
 

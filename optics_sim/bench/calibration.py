@@ -731,6 +731,30 @@ def capture_budget(camera: BenchCamera, pattern: np.ndarray) -> float | None:
     return budget * DOT_BUDGET_FACTOR if lit <= 0.01 else None
 
 
+#: Edge fraction of a glance (:func:`crowding`) above which a simulated calibration shows
+#: its dots twice as far apart without calibrating first: :data:`MAX_EDGE_FRACTION` with
+#: room for the glance's own error (measured, T = 31, default bench: 0.36 with dots 16
+#: mirrors apart and 0.02 with 32 at 714 x 574; 0.11 and 0.01 at 600 x 480; 0.09 with 8
+#: and 0.02 with 16 at 256 x 256).
+GLANCE_EDGE_FRACTION = 2 * MAX_EDGE_FRACTION
+
+
+def crowding(camera: BenchCamera, pattern: np.ndarray, nominal: Geometry) -> float:
+    """How much of their windows' light a dot pattern's spots put at the windows' edges, at a glance.
+
+    One render of ``pattern`` during frame 0 at the engine's plain budget (a sixteenth of
+    a dot capture's), its dots' windows placed by the ``nominal`` geometry: the 90th
+    percentile of :func:`spot_centroids`' edge fractions. It costs a tenth of a
+    calibration that :class:`DotsTooClose` would end.
+    """
+    setup = camera.setup
+    dots = dots_of(pattern, setup.bench.dmd.shape)
+    period = setup.exposure.frame_period_s
+    image = camera.exposure_image(pattern, 0.0, period, seed=6_999_999)
+    predicted = np.stack(nominal.dmd_to_sensor(dots[:, 0], dots[:, 1], 0.5), axis=1)
+    return float(np.nanpercentile(spot_centroids(image, predicted, dot_window_radius(dots, nominal.matrix))[2], 90))
+
+
 def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Calibration:
     """Simulated lab calibration through the same renderer and sensor pixels.
 
@@ -740,9 +764,10 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Cali
     left out is a 1 % per-pixel error of the operator).
 
     Starts from ``camera.dot_spacing`` and, like a lab whose dots blur into each other,
-    shows dots twice as far apart while their spots do not fit their windows
-    (:class:`DotsTooClose`) and the region has room for them (a small region keeps its
-    4 x 4 dots, windows cut or not); each capture is rendered once.
+    shows dots twice as far apart while their spots do not fit their windows and the
+    region has room for them (a small region keeps its 4 x 4 dots, windows cut or not):
+    at a glance (:func:`crowding`, before any capture of them) or after calibrating
+    (:class:`DotsTooClose`). Each capture is rendered once.
     """
     setup = camera.setup
     rendered = {}
@@ -758,8 +783,15 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Cali
         return rendered[key]
 
     rows, cols = setup.bench.dmd.shape
+    nominal = nominal_geometry(setup)
     spacing, check = setup.camera.dot_spacing, MAX_EDGE_FRACTION
     while True:
+        roomy = calibration_dots(setup, 2 * spacing).sum() < calibration_dots(setup, spacing).sum()
+        if roomy and (glance := crowding(camera, calibration_dots(setup, spacing), nominal)) > GLANCE_EDGE_FRACTION:
+            log(f"calibration: a glance at dots {spacing} mirrors apart finds {glance:.0%} of their windows' "
+                f"light at the windows' edges; dots {2 * spacing} mirrors apart instead")
+            spacing *= 2
+            continue
         try:
             calibration = calibrate(
                 capture,
@@ -768,7 +800,7 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Cali
                 sensor_shape=setup.bench.roi_shape,
                 frame_period_s=setup.exposure.frame_period_s,
                 t0_s=0.0,
-                nominal=nominal_geometry(setup),
+                nominal=nominal,
                 fill_factor=math.sqrt(setup.bench.dmd.fill_factor),
                 config_hash=setup_hash,
                 dot_pattern=calibration_dots(setup, spacing),

@@ -90,8 +90,9 @@ class LightTraceEngine(EngineBase):
             image = np.zeros(self.shape, np.float32)
             return (image, np.zeros(self.shape)) if variance else image
         starts = self.mirrors.starts(table, t_start_s, t_end_s - t_start_s, self._wavelength_at)
-        uv, _, throughput, valid = relay_rays(self.tracer, self.angle_at, starts, self.diffraction)
+        rays = relay_rays(self.tracer, self.angle_at, starts, self.diffraction)
         scale = self.radiance_w_per_mm2_sr * table.area_per_ray_mm2 / self.bench.pitch_mm**2
-        out = splat(uv, dr.opaque(Float, scale) * throughput, valid, self.shape, float(self.bench.pitch_mm),
-                    self.bench.roi_offset_mm, second_moment=variance)
+        out = splat(rays.uv, dr.opaque(Float, scale) * rays.throughput, rays.valid, self.shape,
+                    float(self.bench.pitch_mm), self.bench.roi_offset_mm, full_scale=scale * rays.slope_area,
+                    second_moment=variance)
         return tuple(part.reshape(self.shape) for part in out) if variance else out.reshape(self.shape)

@@ -29,9 +29,9 @@ most backward rays end on dark mirrors. The forward engines (the Mitsuba integra
    ray's landing point moved by a sample of the wavefront PSF of its field and
    wavelength (uniforms hashed from the ray's index).
 5. **Splat** (:func:`splat`): the landing point ``(u, v)`` adds its value to the pixel
-   that contains it, summed in float64 in a fixed order, so a rerun with the same seed
-   repeats bit for bit; the sum of the squared values is the image's Monte-Carlo
-   variance (the engines' ``render(..., variance=True)``).
+   that contains it, summed in 64-bit fixed point in the tracing kernel, so a rerun with
+   the same seed repeats bit for bit; the sum of the squared values is the image's
+   Monte-Carlo variance (the engines' ``render(..., variance=True)``).
 
 Radiometry: a point of an on-mirror that sends radiance ``L`` towards the relay, with
 slopes ``a = (a_x, a_y)`` uniform over a disc of area ``A_s``, ``d omega = cos^3(theta)
@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -251,6 +252,21 @@ def _opaque(value):
     return dr.opaque(Float, float(value)) if isinstance(value, int | float) else value
 
 
+class RelayHits(NamedTuple):
+    """Where :func:`relay_rays` lands its rays, and what they carry."""
+
+    uv: object
+    """Landing point on the sensor (Array2f, mm)."""
+    direction: object
+    """Unit start direction at the DMD, towards lens 1 (Array3f)."""
+    throughput: object
+    """``A_s cos^4(theta)``: the projected solid angle each ray stands for (Float, sr)."""
+    valid: object
+    """False where an aperture clipped the ray or the point is a neighbour's (Bool)."""
+    slope_area: float
+    """``A_s``, the area of the slope disc: no ray's throughput exceeds it (sr)."""
+
+
 def relay_rays(tracer, angle_at, starts: RayStarts, diffraction=None):
     """Trace the rays of ``starts`` through the relay to the sensor.
 
@@ -268,14 +284,7 @@ def relay_rays(tracer, angle_at, starts: RayStarts, diffraction=None):
 
     Returns
     -------
-    uv : Array2f
-        Landing point on the sensor (mm).
-    direction : Array3f
-        Unit start direction at the DMD (towards lens 1).
-    throughput : Float
-        ``A_s cos^4(theta)``: the projected solid angle each ray stands for (sr).
-    valid : Bool
-        False where an aperture clipped the ray or the point is a neighbour's.
+    RelayHits
     """
     import drjit as dr
     from drjit.llvm.ad import Array3f, Float
@@ -288,54 +297,78 @@ def relay_rays(tracer, angle_at, starts: RayStarts, diffraction=None):
     ax, ay, disc_area = tracer.source_slopes(starts.xy_mm, starts.pupil, angle)
     cos2 = 1.0 / (1.0 + ax * ax + ay * ay)
     direction = dr.normalize(Array3f(ax, ay, 1.0))
-    return uv, direction, float(disc_area) * cos2 * cos2, valid & starts.inside
+    return RelayHits(uv, direction, float(disc_area) * cos2 * cos2, valid & starts.inside, float(disc_area))
 
 
-SPLAT_SLICE = 1 << 22
-"""Rays summed per ``np.bincount`` call in :func:`splat` (the slices add in order)."""
+FIXED_POINT_BITS = 40
+"""Fraction bits of the splat's sums: a ray's value in units of the full scale, times
+``2**40`` and rounded, is added as a 64-bit integer (a pixel holds ``2**23`` rays at
+the full scale)."""
+
+_HEADROOM = 2.0
+"""A ray may carry at most this many times the full scale (rounding and a loose bound)."""
 
 
 def splat(uv, value, active, shape: tuple[int, int], pitch_mm: float, offset_mm: tuple[float, float], *,
-          second_moment: bool = False):
+          full_scale: float, second_moment: bool = False):
     """Add ``value`` at sensor points ``uv`` (mm) into a ``rows x cols`` image.
 
     Pixel ``(row, col)`` covers ``u`` in ``offset_u + (col - cols/2 + [0, 1]) * pitch`` and
     ``v`` in ``offset_v + (rows/2 - row - [1, 0]) * pitch`` (the sensor-frame grid of
     docs/architecture.md): the pixel that contains the point (a box filter). The sums run
-    in float64 in the rays' order (``np.bincount``), so a rerun with the same seed gives
-    the same image bit for bit, which parallel atomic adds in float32 do not (they
-    differed by 3e-8 of 0.5 between runs, and an INR fit carried that to 3 % of its
-    held-out error).
+    in fixed point, in the kernel that traces the rays: each ray adds its value in units
+    of ``full_scale`` times ``2**FIXED_POINT_BITS``, rounded, to a 64-bit integer. Integer
+    sums do not depend on the order of the parallel adds, so a rerun with the same seed
+    gives the same image bit for bit, which float32 atomic adds do not (they differed by
+    3e-8 of 0.5 between runs, and an INR fit carried that to 3 % of its held-out error),
+    and no ray's landing point is kept in memory (105 M rays for an open 714 x 574 DMD).
+    Each ray is rounded to ``2**-40`` of the full scale.
 
     With ``second_moment``, also each pixel's sum of ``value**2``: the Monte-Carlo
     variance of the pixel's sum for independent rays (the rays' stratification lowers it
     little: the noise falls as ``1 / sqrt(rays)``, docs/benchmarks.md).
 
+    Parameters
+    ----------
+    full_scale : float
+        The most a ray can carry, in the units of ``value`` (> 0): the engines' bound,
+        e.g. the slope disc's area for a throughput. A ray above twice this, or not a
+        number, is an error (RuntimeError), not a clipped sum.
+
     Returns
     -------
     (rows * cols,) float32 ndarray
-        The image, row-major; with ``second_moment`` a pair ``(image, sum of squares)``.
+        The image, row-major; with ``second_moment`` a pair ``(image, sum of squares)``,
+        the second float64.
     """
     import drjit as dr
-    from drjit.llvm.ad import UInt32
+    from drjit.llvm.ad import Float64, UInt32, UInt64
 
+    if not (isinstance(full_scale, int | float) and math.isfinite(full_scale) and full_scale > 0):
+        raise ParameterError("full_scale", full_scale, "a finite number > 0")
     rows, cols = shape
     du, dv = (float(o) for o in offset_mm)
     x = (uv.x - du) * (1.0 / pitch_mm) + 0.5 * cols
     y = 0.5 * rows - (uv.y - dv) * (1.0 / pitch_mm)
     hit = active & (x >= 0) & (x < cols) & (y >= 0) & (y < rows)
-    index = dr.select(hit, UInt32(y) * cols + UInt32(x), rows * cols)
-    weight = dr.select(hit, value, 0.0)
-    dr.eval(index, weight)
-    index, weight = np.asarray(index), np.asarray(weight)
-    bins = rows * cols + 1
-    total, squares = np.zeros(bins), np.zeros(bins) if second_moment else None
-    # in slices, so that the float64 and int64 copies bincount makes stay small (an open
-    # 714 x 574 DMD traces 105 M rays: 3 GB of copies in one piece)
-    for lo in range(0, index.size, SPLAT_SLICE):
-        part, w = index[lo : lo + SPLAT_SLICE], weight[lo : lo + SPLAT_SLICE].astype(np.float64)
-        total += np.bincount(part, weights=w, minlength=bins)
-        if second_moment:
-            squares += np.bincount(part, weights=w * w, minlength=bins)
-    image = total[: rows * cols].astype(np.float32)
-    return image if not second_moment else (image, squares[: rows * cols])
+    # per step the full scale changes: opaque, so that the kernel does not
+    relative = Float64(value) * dr.opaque(Float64, 1.0 / full_scale)
+    in_range = (relative >= 0.0) & (relative <= _HEADROOM)
+    index = UInt32(y) * cols + UInt32(x)
+    one = float(1 << FIXED_POINT_BITS)
+    total = dr.zeros(UInt64, rows * cols)
+    dr.scatter_add(total, UInt64(dr.fma(relative, one, 0.5)), index, hit & in_range)
+    targets = [total]
+    if second_moment:
+        squares = dr.zeros(UInt64, rows * cols)
+        dr.scatter_add(squares, UInt64(dr.fma(relative * relative, one, 0.5)), index, hit & in_range)
+        targets.append(squares)
+    outside = dr.zeros(UInt32, 1)
+    dr.scatter_add(outside, UInt32(1), UInt32(0), hit & ~in_range)
+    dr.eval(*targets, outside)
+    if (bad := int(outside[0])) > 0:
+        raise RuntimeError(f"{bad} rays carried more than {_HEADROOM} x the splat's full scale {full_scale:.6g} "
+                           "or not a number: the engine's bound on a ray's value is wrong")
+    sums = [np.asarray(t).astype(np.float64) * (full_scale / one) for t in targets]
+    image = sums[0].astype(np.float32)
+    return image if not second_moment else (image, sums[1] * full_scale)

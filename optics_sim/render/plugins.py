@@ -248,6 +248,10 @@ def _forward_integrator_class():
             Key from :func:`hold_dmd`: the pattern region's geometry (mirror centres,
             outlines, layout). The scene's DMD shape must lie in the plane z = 0, facing
             +z, with the on-state mirror as its BSDF.
+        radiance_bound : float
+            The most radiance the DMD sends towards the relay (W/mm^2/sr; the LED's
+            through the mirrors' reflectance): the full scale of the splat's sums
+            (:func:`~optics_sim.render.mirror_sampling.splat`).
 
         Traversed parameters
         --------------------
@@ -265,6 +269,9 @@ def _forward_integrator_class():
             mi.AdjointIntegrator.__init__(self, props)
             self.dmd = _held(props.get("dmd_key"), "dmd_key", DMDConfig)
             self.mirrors = MirrorSampler(self.dmd)
+            self.radiance_bound = float(props.get("radiance_bound", 0.0))
+            if not self.radiance_bound > 0:
+                raise ValueError(f"{FORWARD_PLUGIN} needs radiance_bound > 0 (W/mm^2/sr), got {self.radiance_bound}")
             self.pattern = dr.zeros(mi.Float, self.dmd.rows * self.dmd.cols)
 
         def traverse(self, callback):
@@ -287,11 +294,12 @@ def _forward_integrator_class():
                 return mi.TensorXf(dr.zeros(mi.Float, shape[0] * shape[1] * 2), (*shape, 2))
             starts = self.mirrors.starts(table, sensor.t_start_s, sensor.t_span_s,
                                          lambda u: interp_table(sensor.wavelength_quantiles_nm, u))
-            uv, direction, throughput, valid = relay_rays(sensor.tracer, sensor.angle_at, starts, sensor.diffraction)
-            radiance = self._illumination(scene, starts.xy_mm, direction, valid, table.seed32)
-            scale = dr.opaque(mi.Float, table.area_per_ray_mm2 / sensor.pitch_mm**2)
-            image, square = splat(uv, scale * throughput * radiance, valid, shape, sensor.pitch_mm, sensor.offset_mm,
-                                  second_moment=True)
+            rays = relay_rays(sensor.tracer, sensor.angle_at, starts, sensor.diffraction)
+            radiance = self._illumination(scene, starts.xy_mm, rays.direction, rays.valid, table.seed32)
+            scale = table.area_per_ray_mm2 / sensor.pitch_mm**2
+            image, square = splat(rays.uv, dr.opaque(mi.Float, scale) * rays.throughput * radiance, rays.valid, shape,
+                                  sensor.pitch_mm, sensor.offset_mm,
+                                  full_scale=scale * rays.slope_area * self.radiance_bound, second_moment=True)
             return mi.TensorXf(mi.Float(np.stack([image, square.astype(np.float32)], axis=-1).ravel()), (*shape, 2))
 
         @staticmethod

@@ -346,7 +346,8 @@ def build_scene(cfg: RenderConfig, bench: BenchConfig, raster: MirrorRaster | No
         }
     scene[DMD_ID] = dmd
     if forward:
-        scene["integrator"] = {"type": FORWARD_PLUGIN, "dmd_key": hold_dmd(dmd_cfg)}
+        scene["integrator"] = {"type": FORWARD_PLUGIN, "dmd_key": hold_dmd(dmd_cfg),
+                               "radiance_bound": float(radiance * throughput.total)}
     else:
         max_depth = cfg.max_depth if cfg.max_depth is not None else (1 if cfg.emissive_dmd else 2)
         scene["integrator"] = {"type": "path", "max_depth": int(max_depth)}

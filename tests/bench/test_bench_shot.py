@@ -218,3 +218,25 @@ def test_a_shot_refuses_what_the_dmd_cannot_show_by_name_before_rendering(name, 
     with pytest.raises(ParameterError) as err:
         take_shot(BenchSetup(), video, mask, seed=0, log=lambda _: None)
     assert err.value.name == name
+
+
+def test_crowded_dots_are_spread_at_a_glance(monkeypatch):
+    """Dots 4 mirrors apart (5 px, 2 px blurs) fill their windows: a glance at one cheap render
+    shows them further apart before any calibration capture is taken of them."""
+    from optics_sim.bench import BenchCamera
+    from optics_sim.bench.calibration import DOT_BUDGET_FACTOR, calibrate_camera, calibration_dots
+
+    setup = dataclasses.replace(_setup(ideal=False, rays=64), camera=CameraConfig(signal_e=12000.0, dot_spacing=4))
+    setup = effective_setup(setup, (96, 96), 4)
+    camera = BenchCamera(setup)
+    budgets = []
+    render = camera.exposure_image
+    monkeypatch.setattr(camera, "exposure_image",
+                        lambda pattern, *a, **k: budgets.append((int(pattern.sum()), k.get("budget"))) or render(
+                            pattern, *a, **k))
+    logs = []
+    calibration = calibrate_camera(camera, "test", log=logs.append)
+    assert "a glance at dots 4 mirrors apart" in logs[0] and calibration.dot_spacing >= 8
+    crowded = int(calibration_dots(setup, 4).sum())
+    assert (crowded, None) in budgets and (crowded, 64 * DOT_BUDGET_FACTOR) not in budgets
+    assert calibration.residual_px < 0.2

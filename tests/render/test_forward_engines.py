@@ -10,7 +10,7 @@ from conftest import render_cfg, small_bench
 from scipy import ndimage
 
 from optics_sim.render.engine import make_engine
-from optics_sim.render.mirror_sampling import allocate_rays
+from optics_sim.render.mirror_sampling import allocate_rays, splat
 from physics._validate import ParameterError
 
 FORWARD = ("mitsuba_forward", "light_trace")
@@ -100,6 +100,37 @@ def test_allocation_sums_and_is_proportional():
     assert (counts.sum(1) == 1000).all()
     np.testing.assert_allclose(counts.mean(0), 1000 * pattern / pattern.sum(), atol=0.5)
     assert (counts.max(0) - counts.min(0) <= 1).all()  # floor or ceil of the share
+
+
+def test_splat_sums_each_pixels_rays_in_fixed_point():
+    from drjit.llvm.ad import Array2f, Bool, Float
+
+    rng = np.random.default_rng(3)
+    n, shape, pitch = 200_000, (6, 9), 0.0055
+    u, v = rng.uniform(-0.03, 0.03, n), rng.uniform(-0.02, 0.02, n)
+    value = rng.uniform(0.0, 2.5e-7, n) * (rng.random(n) < 0.9)
+    keep = rng.random(n) < 0.8
+
+    def run(values, **kw):
+        uv = Array2f(Float(u.astype(np.float32)), Float(v.astype(np.float32)))
+        return splat(uv, Float(values.astype(np.float32)), Bool(keep), shape, pitch, (0.001, -0.002),
+                     full_scale=2.5e-7, **kw)
+
+    image, squares = run(value, second_moment=True)
+    col = np.floor((u.astype(np.float32) - 0.001) / pitch + 0.5 * shape[1]).astype(int)
+    row = np.floor(0.5 * shape[0] - (v.astype(np.float32) + 0.002) / pitch).astype(int)
+    inside = keep & (col >= 0) & (col < shape[1]) & (row >= 0) & (row < shape[0])
+    assert 0 < inside.sum() < keep.sum()  # some rays land outside the region
+    pixel = row[inside] * shape[1] + col[inside]
+    w = value.astype(np.float32).astype(np.float64)[inside]
+    np.testing.assert_allclose(image, np.bincount(pixel, w, shape[0] * shape[1]), rtol=1e-6)
+    np.testing.assert_allclose(squares, np.bincount(pixel, w * w, shape[0] * shape[1]), rtol=1e-9)
+    with pytest.raises(RuntimeError, match="1 rays carried more than 2.0 x the splat's full scale"):
+        run(np.where(np.arange(n) == np.flatnonzero(inside)[0], 6e-7, value))
+    with pytest.raises(RuntimeError, match="or not a number"):
+        run(np.where(np.arange(n) == np.flatnonzero(inside)[1], np.nan, value))
+    with pytest.raises(ParameterError, match="full_scale"):
+        splat(Array2f(Float(0.0), Float(0.0)), Float(1.0), Bool(True), shape, pitch, (0, 0), full_scale=0.0)
 
 
 @pytest.mark.parametrize("engine", FORWARD)

@@ -31,8 +31,8 @@ def _landing_energy(tracer, diffraction, xy, n=300_000, seed=0):
     starts = RayStarts(xy_mm=Array2f(constant(xy[0]), constant(xy[1])), pupil=Array2f(uniform(), uniform()),
                        t_s=constant(0.0), wavelength_nm=constant(525.0), inside=Bool(np.ones(n, bool)),
                        diffraction=[uniform() for _ in range(5)])
-    uv, _, _, valid = relay_rays(tracer, lambda t: 0.0 * t, starts, diffraction)
-    keep = np.asarray(valid)
+    rays = relay_rays(tracer, lambda t: 0.0 * t, starts, diffraction)
+    uv, keep = rays.uv, np.asarray(rays.valid)
     u, v = np.asarray(uv.x)[keep] * 1e3, np.asarray(uv.y)[keep] * 1e3
     r = np.hypot(u - u.mean(), v - v.mean())
     return np.array([(r <= radius).mean() for radius in RADII_UM])
