@@ -254,6 +254,17 @@ def dots_of(pattern: np.ndarray, dmd_shape: tuple[int, int]) -> np.ndarray:
     return dots
 
 
+#: The fewest dot rows and columns of a calibration grid (:func:`calibration_dots` keeps at
+#: least these in a small region): a pattern with no more in either direction has no
+#: sparser grid to show, so its dots are calibrated even where their spots fill their windows.
+MIN_DOT_LINES = 4
+
+
+def sparsest_grid(dots: np.ndarray) -> bool:
+    """Whether dots (N, 2) of (m, n) lie on at most :data:`MIN_DOT_LINES` rows or columns."""
+    return min(len(np.unique(dots[:, 0])), len(np.unique(dots[:, 1]))) <= MIN_DOT_LINES
+
+
 def dot_window_radius(dots: np.ndarray, matrix) -> float:
     """Radius (sensor pixels) of the window a dot's centroid is taken in: 0.35 of the dots'
     nearest distance on the sensor under ``matrix`` (rows and columns may differ in scale)."""
@@ -701,8 +712,8 @@ def calibration_dots(setup: BenchSetup, spacing: int | None = None) -> np.ndarra
     the pitch)."""
     dmd = setup.bench.dmd
     rows, cols = dmd.shape
-    spacing = min(setup.camera.dot_spacing if spacing is None else spacing, max(4, min(rows, cols) // 4))
-    row_spacing = min(max(spacing, round(spacing / dmd.row_spacing)), max(4, rows // 4))
+    spacing = min(setup.camera.dot_spacing if spacing is None else spacing, max(4, min(rows, cols) // MIN_DOT_LINES))
+    row_spacing = min(max(spacing, round(spacing / dmd.row_spacing)), max(4, rows // MIN_DOT_LINES))
     return dot_grid((rows, cols), spacing, row_spacing=row_spacing)[0]
 
 

@@ -20,7 +20,16 @@ import numpy as np
 from physics import Geometry, frame_model_error
 from physics._validate import ParameterError, check_choice
 
-from ..bench.calibration import DISTORTION_MODELS, METHOD_VERSION, Calibration, calibrate
+from ..bench.calibration import (
+    DISTORTION_MODELS,
+    MAX_EDGE_FRACTION,
+    METHOD_VERSION,
+    MIN_DOT_LINES,
+    Calibration,
+    calibrate,
+    dots_of,
+    sparsest_grid,
+)
 from ..coded_aperture import mask_identity
 from ..config import to_dict
 from ..optics.dmd import footprint_samples
@@ -38,7 +47,8 @@ def lab_config_hash(manifest: LabManifest) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distortion: str = "auto") -> Calibration:
+def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distortion: str = "auto",
+                  log=print) -> Calibration:
     """Calibrate a bench from the files of a lab folder.
 
     Parameters
@@ -50,6 +60,13 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         ``mask_frames``, which measure the operator's own error per coded aperture).
     flat_smoothing_px, distortion
         As :func:`~optics_sim.bench.calibration.calibrate`.
+    log : callable
+        Where notes go (a dots pattern calibrated although its spots fill their windows).
+
+    Dots whose spots fill their windows are refused (``DotsTooClose``: show them further
+    apart), unless the pattern is already the sparsest grid
+    (:func:`~optics_sim.bench.calibration.sparsest_grid`, as a simulated calibration of a
+    small region keeps it).
 
     Returns
     -------
@@ -111,6 +128,11 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
     design = manifest.design
     nominal = _nominal_geometry(captures["open", 0][1], manifest)
     spec = dmd.config()
+    check = MAX_EDGE_FRACTION
+    if sparsest_grid(dots_of(dots_pattern, dmd.shape)):
+        check = None
+        log(f"calibration: the dots lie on at most {MIN_DOT_LINES} rows or columns, the sparsest calibration "
+            "grid: kept even where their spots fill their windows")
     calibration = calibrate(
         capture,
         dmd_shape=dmd.shape,
@@ -127,6 +149,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         flat_smoothing_px=flat_smoothing_px,
         channels=camera.channels(dark.shape),
         pixel_response=pixel_response,
+        max_edge_fraction=check,
     )
     if design.sweep_px_per_frame > 0 and T > 1:
         measured = calibration.geometry.shear_per_frame[1]

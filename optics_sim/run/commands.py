@@ -278,7 +278,7 @@ def calibrate_command(lab_dir: Path, out_dir: Path, *, distortion: str = "auto",
 
     io.check_apart(out_dir, {"lab folder": lab_dir})
     io.check_output_folder(out_dir, overwrite=overwrite)
-    calibration = calibrate_lab(lab_dir, distortion=distortion)
+    calibration = calibrate_lab(lab_dir, distortion=distortion, log=log)
     summary, arrays = calibration_report(lab_dir, calibration)
     with io.output_folder(out_dir, overwrite=overwrite) as folder:
         save_calibration(folder / "calibration.npz", calibration)

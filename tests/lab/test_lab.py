@@ -11,7 +11,7 @@ import reconstruct
 from optics_sim.bench.calibration import load_calibration, save_calibration
 from optics_sim.cli import main
 from optics_sim.coded_aperture import mask_identity
-from optics_sim.config import replace_dotted
+from optics_sim.config import load_toml, replace_dotted
 from optics_sim.lab.calibrate import calibrate_lab, check_shot, lab_measurement
 from optics_sim.lab.files import load_mask, mean_frame, read_raw
 from optics_sim.lab.manifest import LabCamera, read_manifest, write_manifest
@@ -345,3 +345,21 @@ def test_raw_files_too_narrow_for_the_adc_or_negative_are_refused(tmp_path):
     np.save(tmp_path / "negative.npy", np.full((4, 4), -3, np.int16))
     with pytest.raises(ParameterError, match="DN >= 0"):
         read_raw(tmp_path / "negative.npy", CAMERA)
+
+
+def test_a_small_region_calibrates_from_its_sparsest_dots(tmp_path):
+    """A 48 x 48 DLP4500 region keeps its 4 x 4 dots, whose spots fill their windows: the run
+    calibrates with them, and so must the lab path, to the run's PSNR."""
+    assert main(["run", "--dmd", "dlp4500", "--size", "48x48", "--T", "8", "--quality", "draft",
+                 "--export-lab", str(tmp_path / "lab"), "--out", str(tmp_path / "run")]) == 0
+    notes = []
+    calibrate_command(tmp_path / "lab", tmp_path / "cal", log=notes.append)
+    assert "the sparsest calibration grid" in notes[0]
+    reconstruct_command(tmp_path / "lab" / "streak.png", tmp_path / "lab" / "patterns" / "mask.png", tmp_path / "rec",
+                        calibration=tmp_path / "cal" / "calibration.npz", recon=ReconConfig("nni", {}),
+                        log=lambda *_: None)
+    config = load_toml(RunConfig, tmp_path / "run" / "config.toml")
+    psnr = reconstruct.video_metrics(load_scene_video(config.scene, config.mask.T),
+                                     _reconstruction(tmp_path / "rec"))["psnr_db"]
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert psnr == pytest.approx(metrics["psnr_db"], abs=0.1)
