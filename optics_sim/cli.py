@@ -181,6 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --calibration: blur with the calibrated blur across the field, not its median")
     _add_recon_args(p, "nni")
     _add_out(p)
+    for command in sub.choices.values():  # after the command too; unset there, the top level's value stands
+        command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                             help="show the traceback of an internal error")
     return parser
 
 
@@ -333,6 +336,18 @@ def _one_line(text) -> str:
     return " ".join(str(text).split())
 
 
+def _interrupted(err: BaseException) -> bool:
+    """Whether ``err`` is, or was raised from, a KeyboardInterrupt (Dr.Jit re-raises one
+    inside a kernel's Python callback as a RuntimeError)."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code: 0, 2 for a bad input (one line on stderr), 1 for an
     internal error (one line; ``--debug`` shows the traceback), 130 when interrupted."""
@@ -353,6 +368,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{prefix}: interrupted", file=sys.stderr)
         return 130
     except Exception as err:  # noqa: BLE001  (one line for the user; --debug for the traceback)
+        if _interrupted(err):
+            print(f"{prefix}: interrupted", file=sys.stderr)
+            return 130
         if args.debug:
             raise
         print(f"{prefix}: internal error: {type(err).__name__}: {_one_line(err)} (rerun with --debug for the "

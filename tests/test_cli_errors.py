@@ -175,10 +175,18 @@ def test_a_killed_run_leaves_no_folder_and_its_leftovers_go_on_the_next_run(tmp_
     def interrupted(y, operator):
         raise KeyboardInterrupt
 
+    @reconstruct.register_method("test_interrupted_in_a_kernel")
+    def interrupted_in_a_kernel(y, operator):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as err:  # as Dr.Jit re-raises Ctrl-C in a kernel's Python callback
+            raise RuntimeError("drjit.custom(...): error while performing a custom differentiable operation") from err
+
     try:
         assert main(["run", *SMALL, "--method", "test_interrupted", "--out", str(out)]) == 130
+        assert main(["run", *SMALL, "--method", "test_interrupted_in_a_kernel", "--debug", "--out", str(out)]) == 130
     finally:
-        del reconstruct.METHODS["test_interrupted"]
+        del reconstruct.METHODS["test_interrupted"], reconstruct.METHODS["test_interrupted_in_a_kernel"]
     assert not out.exists() and not leftover.exists() and not list(tmp_path.iterdir())
 
 
@@ -193,6 +201,8 @@ def test_an_internal_error_is_one_line_exit_1_and_debug_shows_it(tmp_path, capsy
         assert "internal error: RuntimeError: a bug over two lines" in err and len(err.strip().splitlines()) == 1
         with pytest.raises(RuntimeError, match="a bug"):
             main(["--debug", "run", *SMALL, "--method", "test_broken", "--out", str(tmp_path / "b")])
+        with pytest.raises(RuntimeError, match="a bug"):  # after the command too
+            main(["run", *SMALL, "--method", "test_broken", "--out", str(tmp_path / "b"), "--debug"])
     finally:
         del reconstruct.METHODS["test_broken"]
     assert not list(tmp_path.iterdir())
