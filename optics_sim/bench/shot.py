@@ -222,22 +222,26 @@ def mask_frame_error(camera: BenchCamera, calibration: Calibration, operator: Se
     A lab's mask frame is a uniform scene shown through the coded aperture for a whole
     exposure, averaged over many frames (so without temporal noise, through the pixels'
     PRNU). It is rendered here in ``passes`` passes; :func:`physics.frame_model_error` of it,
-    less the render's own variance, is the error. Cached per calibration and mask: it holds
-    for every scene shot through them (on the shared videos it was 1.33 % for all three,
-    their own misfit 1.34 %).
+    less the render's own variance, is the error. Cached per calibration, mask, operator
+    (its forward of the uniform scene: the blur and integration it was built with) and
+    passes: it holds for every scene shot through them (on the shared videos it was 1.33 %
+    for all three, their own misfit 1.34 %).
     """
+    model = operator.forward(np.ones((calibration.T, *mask.shape), np.float32))
+
     def measure() -> float:
         result, mean_e = mask_frame_electrons(camera, mask, passes=passes)
         prnu = camera.sensor.prnu_gain(mean_e.shape)
         per_electron = calibration.to_scene_units(np.ones(mean_e.shape)).astype(np.float64)
         frame = calibration.to_scene_units(mean_e * prnu)
         variance = camera.electrons_variance(result) * (prnu * per_electron) ** 2
-        model = operator.forward(np.ones((calibration.T, *mask.shape), np.float32))
         return frame_model_error(frame, model, variance)
 
-    mask_hash = hashlib.sha256(np.asarray(mask, np.float32).tobytes()).hexdigest()
-    key = {"calibration": calibration_key(camera.setup), "mask": mask_hash,
-           "operator": camera.setup.camera.operator_options, "lit": "p99"}
+    def digest(array) -> str:
+        return hashlib.sha256(np.ascontiguousarray(array, np.float32).tobytes()).hexdigest()
+
+    key = {"calibration": calibration_key(camera.setup), "mask": digest(mask), "operator": digest(model),
+           "passes": passes, "lit": "p99"}
     return artifact_cache(key, measure, name="model-error")
 
 

@@ -240,3 +240,21 @@ def test_crowded_dots_are_spread_at_a_glance(monkeypatch):
     crowded = int(calibration_dots(setup, 4).sum())
     assert (crowded, None) in budgets and (crowded, 64 * DOT_BUDGET_FACTOR) not in budgets
     assert calibration.residual_px < 0.2
+
+
+def test_the_mask_frame_error_is_of_the_operator_it_is_given():
+    """Cached per operator: a blurrier operator of the same calibration and mask is measured
+    again (it was keyed on the setup's operator options, so it got the first one's error)."""
+    from optics_sim.bench import BenchCamera
+    from optics_sim.bench.calibration import calibration_for
+    from optics_sim.bench.shot import mask_frame_error
+
+    setup = effective_setup(_setup(ideal=False, rays=64), (32, 32), 4)
+    camera = BenchCamera(setup)
+    calibration = calibration_for(camera, log=lambda *_: None)
+    mask = make_mask(MaskConfig("spca", 4), (32, 32)).mask
+    blurrier = dataclasses.replace(calibration, geometry=dataclasses.replace(
+        calibration.geometry, psf_sigma_px=2 * calibration.geometry.psf_sigma_px))
+    errors = [mask_frame_error(camera, c, c.operator(mask), mask, passes=2) for c in (calibration, blurrier)]
+    assert errors[1] > 1.5 * errors[0]
+    assert mask_frame_error(camera, calibration, calibration.operator(mask), mask, passes=2) == errors[0]
