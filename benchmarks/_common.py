@@ -61,13 +61,12 @@ def quiet(method: str) -> dict:
 
 def psnr_damped(video, y, operator, method: str, factor: float) -> float:
     """PSNR of ``method`` with the expansion damped ``factor`` times its automatic choice
-    (``physics.misfit_level / 0.25``, which counts the operator's own error as noise)."""
+    (``operator.misfit_level / 0.25``, which counts the operator's own error as noise)."""
     import functools
 
-    from physics.noise import misfit_level
     from reconstruct import reconstruct, video_metrics
 
-    damped = functools.partial(operator.expand, damp=factor * misfit_level(y, operator.model_error) / 0.25)
+    damped = functools.partial(operator.expand, damp=factor * operator.misfit_level(y) / 0.25)
     operator.expand = lambda measurement, **_: damped(measurement)
     try:
         return video_metrics(video, reconstruct(y, operator, method, **quiet(method)).video)["psnr_db"]

@@ -54,16 +54,31 @@ def add_noise(y: np.ndarray, config: NoiseConfig, rng: np.random.Generator) -> n
     return out.astype(np.float32)
 
 
-def estimate_noise(y: np.ndarray) -> float:
+def estimate_noise(y: np.ndarray, where: np.ndarray | None = None) -> float:
     """Standard deviation of white noise in an image, from the median absolute Laplacian.
 
     The 4-neighbour Laplacian of white noise of std s has std ``s * sqrt(20)``; the
     median absolute deviation (times 1.4826) estimates it robustly against edges.
+
+    Parameters
+    ----------
+    y : (rows, cols) array
+    where : (rows, cols) bool array, optional
+        The pixels to estimate it on (the Laplacians whose five pixels all lie there):
+        a measurement's lit pixels, so that a dark border, whose pixels hold only the
+        read noise, does not pull the estimate down. Default: every pixel.
     """
     y = check_array("y", y, ndim=2).astype(np.float64)
     if min(y.shape) < 3:
         raise ParameterError("y", y, "an image of at least 3 x 3 pixels")
     lap = 4 * y[1:-1, 1:-1] - y[:-2, 1:-1] - y[2:, 1:-1] - y[1:-1, :-2] - y[1:-1, 2:]
+    if where is not None:
+        where = np.asarray(where, bool)
+        if where.shape != y.shape:
+            raise ParameterError("where", where.shape, f"the shape of y {y.shape}")
+        inside = (where[1:-1, 1:-1] & where[:-2, 1:-1] & where[2:, 1:-1] & where[1:-1, :-2] & where[1:-1, 2:])
+        if inside.sum() >= 9:
+            lap = lap[inside]
     return float(1.4826 * np.median(np.abs(lap - np.median(lap))) / np.sqrt(20.0))
 
 
@@ -78,17 +93,17 @@ def lit_pixels(image: np.ndarray) -> np.ndarray:
     return image >= LIT_FRACTION * max(float(np.percentile(image, 99)), 1e-30)
 
 
-def misfit_level(y: np.ndarray, model_error: float = 0.0) -> float:
+def misfit_level(y: np.ndarray, model_error: float = 0.0, where: np.ndarray | None = None) -> float:
     """The expected misfit (standard deviation per pixel) of a measurement to its model.
 
-    White noise from :func:`estimate_noise` and the model's own error, ``model_error`` (a
-    fraction of the signal) times the root mean square of the lit pixels
-    (:func:`lit_pixels`), added in quadrature. The noise estimate
+    White noise from :func:`estimate_noise` (on the pixels ``where``, default all) and the
+    model's own error, ``model_error`` (a fraction of the signal) times the root mean
+    square of the lit pixels (:func:`lit_pixels`), added in quadrature. The noise estimate
     sees only the finest scale, where a calibrated model's error (its PSF shape, its
     quadrature of the mirrors and the sweep) hardly shows.
     """
     y = np.asarray(y, np.float64)
-    noise = estimate_noise(y)
+    noise = estimate_noise(y, where)
     if not model_error:
         return noise
     lit = lit_pixels(y)

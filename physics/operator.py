@@ -70,8 +70,9 @@ class ForwardOperator:
             Measurement in scene units.
         damp : float or 'auto'
             Tikhonov weight. ``'auto'``: the Wiener choice ``sigma_misfit / sigma_scene``,
-            with the misfit the noise estimated from the measurement's finest scale and
-            the model's own error (:attr:`model_error`) together
+            with the misfit the noise estimated from the measurement's finest scale on
+            the pixels a white scene lights (not a dark border) and the model's own
+            error (:attr:`model_error`) together
             (:func:`physics.noise.misfit_level`), and a scene contrast of 0.25; near 0
             for a clean measurement of an exact model.
         iterations : int
@@ -79,12 +80,10 @@ class ForwardOperator:
         """
         from scipy.sparse.linalg import LinearOperator, lsqr
 
-        from .noise import misfit_level
-
         y = check_array("y", y, ndim=2)
         self._check_shape("y", y, self.measurement_shape)
         if damp == "auto":
-            damp = misfit_level(y, self.model_error) / 0.25
+            damp = self.misfit_level(y) / 0.25
         damp = check_positive("damp", damp, allow_zero=True)
         iterations = check_int("iterations", iterations, low=1)
         known = self.known()
@@ -99,6 +98,14 @@ class ForwardOperator:
         values = np.zeros(int(np.prod(self.video_shape)), np.float32)
         values[cols] = solution
         return Samples(values=values.reshape(self.video_shape), known=known)
+
+    def misfit_level(self, y) -> float:
+        """The expected misfit of measurement ``y`` to this model (:func:`physics.noise.misfit_level`):
+        its noise estimated on the pixels a white scene lights, and :attr:`model_error`."""
+        from .noise import lit_pixels, misfit_level
+
+        white = np.asarray(self.forward(np.ones(self.video_shape, np.float32)))
+        return misfit_level(y, self.model_error, where=lit_pixels(white))
 
     def _restricted(self, cols: np.ndarray):
         """``(matvec, rmatvec)``: ``A`` on values of the voxels ``cols`` (flat, C order) and ``A^T`` back to them."""

@@ -41,3 +41,24 @@ def test_noise_settings_are_numbers_and_add_noise_checks_its_inputs():
     refused("y", lambda: add_noise(np.full((4, 6), np.nan), NoiseConfig(photons=10.0), np.random.default_rng(0)))
     refused("y", lambda: estimate_noise(np.ones((2, 2))))
     refused("y", lambda: estimate_noise(np.ones(5)))
+
+
+def test_the_misfit_is_estimated_where_the_scene_lights_the_sensor():
+    """A dark border holds only the read noise: counted, it pulled the expansion's damping down
+    (a 32 x 32 bench shot lost 9.5 dB between borders of 0 and 14 px)."""
+    rng = np.random.default_rng(0)
+    mask, video = np.ones((24, 24), np.float32), np.full((4, 24, 24), 0.5, np.float32)  # smooth: only noise is fine
+    levels, everywhere = [], []
+    for border in (0, 20):
+        geometry = Geometry(matrix=((1.3, 0), (0, 1.3)), offset=(2.0 + border, 2.0 + border),
+                            shear_per_frame=(0, 1.3), footprint=(0.96, 0.96), psf_sigma_px=1.0)
+        operator = SensorGridOperator(mask, 4, geometry, (36 + 2 * border, 40 + 2 * border))
+        y = operator.forward(video)
+        lit = y > 0.05 * y.max()
+        noisy = np.where(lit, y + rng.normal(0, 0.02, y.shape), y).astype(np.float32)
+        levels.append(operator.misfit_level(noisy))
+        everywhere.append(estimate_noise(noisy))
+    assert levels[1] == pytest.approx(levels[0], rel=0.15) and 0.018 < min(levels) <= max(levels) < 0.03
+    assert everywhere[1] < 0.5 * everywhere[0]  # what the border did to an estimate over every pixel
+    with pytest.raises(ParameterError, match="where"):
+        estimate_noise(np.zeros((8, 8)), where=np.ones((8, 9), bool))
