@@ -192,6 +192,12 @@ def _run_config(args):
     from .run.config import ReconConfig, RunConfig
 
     config = load_toml(RunConfig, args.config) if args.config else RunConfig()
+    model = getattr(args, "model", None) or config.model
+    for flag in ("camera", "dmd"):
+        if getattr(args, flag, None) and model != "bench":
+            # the ideal model has neither: the run would record a camera or DMD it never used
+            raise ParameterError(f"--{flag}", getattr(args, flag), f"only with --model bench (the run's model is "
+                                 f"{model!r})")
     scene = getattr(args, "scene", None)
     if scene is not None and scene != config.scene.name:
         # Another scene starts from its own defaults: the saved options belong to the saved scene.
@@ -227,11 +233,6 @@ def _run_config(args):
     for pair in args.set or []:
         key, value = next(iter(_parse_options([pair], "--set").items()))
         config = replace_dotted(config, key, value)
-    for flag in ("camera", "dmd"):
-        if getattr(args, flag, None) and config.model != "bench":
-            # the ideal model has neither: the run would record a camera or DMD it never used
-            raise ParameterError(f"--{flag}", getattr(args, flag), f"only with --model bench (the run's model is "
-                                 f"{config.model!r})")
     return config
 
 

@@ -9,10 +9,21 @@ from physics._validate import ParameterError
 
 
 def test_toml_round_trip_and_hash():
-    config = replace_dotted(RunConfig(), "noise.sigma", 0.01)
+    config = replace_dotted(RunConfig(), "camera.signal_e", 3000.0)
     again = load_toml(RunConfig, dump_toml(config))
     assert again == config
     assert config_hash(again) == config_hash(config) != config_hash(RunConfig())
+
+
+def test_a_setting_the_model_does_not_use_is_refused():
+    """A run (or a study's axis) would record it and change nothing."""
+    with pytest.raises(ParameterError, match=r"noise.sigma=0.01.*model = 'bench' does not use"):
+        replace_dotted(RunConfig(), "noise.sigma", 0.01)
+    with pytest.raises(ParameterError, match=r"bench.defocus_um=500.0.*model = 'ideal' does not use"):
+        replace_dotted(RunConfig(model="ideal"), "bench.defocus_um", 500.0)
+    with pytest.raises(ParameterError, match=r"render.spp"):
+        load_toml(RunConfig, 'model = "ideal"\n[render]\nspp = 4\n')
+    assert replace_dotted(RunConfig(model="ideal"), "noise.sigma", 0.01).noise.sigma == 0.01
 
 
 def test_unknown_and_bad_keys_are_named():

@@ -8,6 +8,7 @@ stored (see :mod:`optics_sim.bench.setup` for the bench's derived settings).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -97,6 +98,24 @@ class ReconConfig:
         check_range("recon.holdout", self.holdout, 0.0, 0.5)
 
 
+#: The sections each model does not use: set away from their defaults they are refused, so
+#: that a run or a study's axis cannot record a setting that changes nothing.
+IGNORED_BY = {"bench": ("noise",), "ideal": ("bench", "render", "exposure", "sensor", "camera")}
+
+
+def _first_change(config, default, prefix: str):
+    """The first ``(dotted name, value)`` where the dataclass ``config`` differs from ``default``, or None."""
+    for f in dataclasses.fields(config):
+        value, base = getattr(config, f.name), getattr(default, f.name)
+        if dataclasses.is_dataclass(value) and dataclasses.is_dataclass(base) and type(value) is type(base):
+            changed = _first_change(value, base, f"{prefix}.{f.name}")
+            if changed is not None:
+                return changed
+        elif value != base:
+            return f"{prefix}.{f.name}", value
+    return None
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Everything one run depends on; saved as ``config.toml`` with its outputs.
@@ -136,6 +155,12 @@ class RunConfig:
     def __post_init__(self):
         check_choice("model", self.model, MODELS)
         check_int("seed", self.seed, low=0)
+        for section in IGNORED_BY[self.model]:
+            changed = _first_change(getattr(self, section), type(getattr(self, section))(), section)
+            if changed is not None:
+                other = "ideal" if self.model == "bench" else "bench"
+                raise ParameterError(changed[0], changed[1], f"its default: a setting of the {other} model, which "
+                                     f"model = {self.model!r} does not use (it would change nothing)")
 
     @property
     def bench_setup(self) -> BenchSetup:

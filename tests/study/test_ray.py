@@ -36,7 +36,7 @@ name = "tiny"
 keep_outputs = {str(keep).lower()}
 {base}
 [axes]
-"noise.sigma" = [0.0, 0.02]
+{AXES[base]}
 """)
     return path
 
@@ -44,6 +44,10 @@ keep_outputs = {str(keep).lower()}
 IDEAL = '[base]\nmodel = "ideal"\nscene = { rows = 32, cols = 32 }\nmask = { T = 4 }'
 BENCH = ('[base]\nmodel = "bench"\nscene = { rows = 24, cols = 24 }\nmask = { T = 4 }\n'
          'camera = { quality = "draft" }\nrender = { engine = "light_trace" }')
+
+
+#: an axis each model uses (the other model's settings are refused)
+AXES = {IDEAL: '"noise.sigma" = [0.0, 0.02]', BENCH: '"camera.signal_e" = [3000.0, 6000.0]'}
 
 
 def _results(out: Path) -> list[tuple]:
