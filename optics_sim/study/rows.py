@@ -88,14 +88,18 @@ def run_point(point: Point, out_dir: str, keep_outputs: bool = False) -> dict[st
     row = point_row(point)
     started = time.perf_counter()
     built = len(cache.BUILT)
+    messages = []
     try:
         target = Path(out_dir) / "points" / point.key if keep_outputs else None
-        metrics = run(point.config, target, log=lambda _msg: None)
+        metrics = run(point.config, target, log=messages.append)
         row.update(metrics_row(metrics))
         row.update({"status": "ok", "error": ""})
     except Exception as err:  # noqa: BLE001  (a failed point is recorded; the study goes on)
         row.update({"status": "error", "error": f"{type(err).__name__}: {err}",
                     "traceback": "".join(traceback.format_exception(err))[-4000:]})
+    # what the run said (a calibration that kept crowded dots, a render that did not reach
+    # its noise target, ...), which a study has no console for
+    row["log"] = " | ".join(str(m) for m in messages)
     row["wall_seconds"] = time.perf_counter() - started
     row["finished_at"] = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     # Which shared artefacts (calibrations, ...) this point had to build rather than reuse.

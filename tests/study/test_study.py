@@ -194,6 +194,7 @@ def test_run_writes_one_row_per_point_and_records_failures(tmp_path):
     assert row["versions.numpy"] and row["versions.python"]
     assert {"grid.mask.kind", "grid.noise.sigma", "grid.repeat", "noise.sigma", "seed", "mask.T"} <= set(row)
     assert len(row["psnr_per_frame"]) == 4
+    assert "reconstruction (nni): PSNR" in row["log"]  # what the run printed
     # The noise seed differs between repeats, so their PSNRs differ for sigma > 0.
     noisy = [r for r in by_method["nni"] if r["noise.sigma"] > 0 and r["mask.kind"] == "spca"]
     assert {r["seed"] for r in noisy} == {0, 1} and noisy[0]["psnr_db"] != noisy[1]["psnr_db"]
