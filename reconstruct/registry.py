@@ -153,11 +153,39 @@ class _Probe(ForwardOperator):
     _forward = _adjoint = expand = subset = _stop
 
 
+#: The most a measurement may be, per pixel, of what a white scene (1 everywhere) gives
+#: through its operator (:func:`check_scene_units`): noise above 1, not another unit.
+SCENE_UNITS_MAX = 4.0
+
+
+def check_scene_units(y: np.ndarray, operator) -> None:
+    """Refuse a measurement that cannot be of a video in [0, 1] through ``operator``.
+
+    The methods' settings (TV weights, the INRs' output range, the expansion's damping
+    against a scene contrast) are for scene units; a measurement in DN or photoelectrons
+    gave flat videos or diverging fits without an error. Where a white scene lights the
+    sensor (at least half its 99th percentile), the 99.9th percentile of ``y`` over it
+    must be at most :data:`SCENE_UNITS_MAX`.
+    """
+    white = np.asarray(operator.forward(np.ones(operator.video_shape, np.float32)), np.float64)
+    lit = white >= 0.5 * max(float(np.percentile(white, 99)), 1e-30)
+    if not lit.any():
+        return
+    level = float(np.percentile(y[lit] / white[lit], 99.9))
+    if level > SCENE_UNITS_MAX:
+        raise ParameterError("y", f"{level:.3g} times what a white scene gives through the operator",
+                             f"a measurement in scene units (of a video in [0, 1]: at most {SCENE_UNITS_MAX:g} "
+                             "times, noise included); divide y by its full scale")
+
+
 def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:
     """Reconstruct the video behind measurement ``y`` with ``method`` (their names checked first; each
-    method checks their values before it computes)."""
+    method checks their values before it computes). ``y`` is in scene units: the measurement of a
+    video in [0, 1] (:func:`check_scene_units`)."""
     y = np.asarray(y, dtype=np.float32)
     if not np.all(np.isfinite(y)):
         raise ParameterError("y", y, "must be finite: the measurement contains NaN or Inf values")
     check_known_options(f"method {method!r}", options, method_options(method), prefix="options")
+    if y.shape == tuple(operator.measurement_shape):  # else the method names the shapes
+        check_scene_units(y, operator)
     return get_method(method)(y, operator, **options)

@@ -48,6 +48,8 @@ def files(tmp_path_factory):
         out[name] = root / name
     out["measurement.npy"] = root / "measurement.npy"
     np.save(out["measurement.npy"], np.zeros((16, 19), np.float32))
+    out["big.npy"] = root / "big.npy"
+    np.save(out["big.npy"], np.zeros((4, 20, 20), np.float32))
     out["mask.npy"] = root / "mask.npy"
     np.save(out["mask.npy"], np.ones((16, 16), np.float32))
     (root / "empty_study.toml").write_text("# nothing to run\n[study]\nname = 'empty'\n")
@@ -75,6 +77,8 @@ CASES = [
     ("truncated .mat", ["run", "--model", "ideal", "--scene", "{truncated.mat}", "--size", "16x16", "--T", "4"],
      "truncated.mat"),
     ("mixed-size frames", ["run", "--model", "ideal", "--scene", "{mixed}", "--size", "16x16", "--T", "2"], "size"),
+    ("a truth of another size", ["reconstruct", "{measurement.npy}", "--mask", "{mask.npy}", "--truth", "{big.npy}",
+                                 "--out", "{out}"], "truth="),
     ("unknown method option", ["run", *SMALL, "--option", "iterations=3"], "recon.options.iterations"),
     ("unknown method", ["run", *SMALL, "--method", "magic"], "--method"),
     ("photons overflow", ["run", *SMALL, "--photons", "1e20"], "noise.photons"),

@@ -230,7 +230,13 @@ def _truth_video(path: Path, size: tuple[int, int], T: int) -> np.ndarray:
     if path.suffix.lower() != ".toml":
         import scenes
 
-        return scenes.load_video(path, size=size, frames=T)
+        # at its own size: a truth cropped and resized to the mask's scores another video
+        video = scenes.load_video(path, frames=T)
+        if video.shape[1:] != tuple(size):
+            raise ParameterError("truth", str(path), f"a video of {size[0]} x {size[1]} frames (the mask's shape), "
+                                 f"not {video.shape[1]} x {video.shape[2]}; a run's config.toml gives its scene as "
+                                 "the run loaded it")
+        return video
     if not path.is_file():
         raise ParameterError("truth", str(path), "no such file")
     config = load_toml(RunConfig, path)

@@ -175,3 +175,12 @@ def test_auto_refuses_candidate_options_that_are_not_a_table_and_a_name_is_regis
     with pytest.raises(ParameterError, match="name='nni'.*replace=True"):
         register_method("nni")
     fails_naming("step", lambda: reconstruct(y, operator, "gaptv", solver="gap", step=2.0))
+
+
+def test_a_measurement_in_other_units_than_the_scenes_is_refused():
+    """Scaled by 1000 (DN, photoelectrons) the methods gave flat videos or diverged silently."""
+    video, operator, y = setup("spca", T=4, size=16)
+    with pytest.raises(ParameterError, match=r"y=.*times what a white scene gives.*scene units"):
+        reconstruct(1000 * y, operator, "nni")
+    assert reconstruct(y, operator, "nni").video.shape == video.shape
+    assert reconstruct(y / 1000, operator, "nni").video.shape == video.shape  # a dark scene is a scene
