@@ -107,7 +107,7 @@ def test_expand_inverts_pixel_mismatch_and_blur():
 def test_a_models_own_error_damps_the_expansion_as_noise_would():
     """The automatic damping counts the operator's relative error as noise on the lit
     level: in quadrature with the measured noise, so an exact model keeps its old damping."""
-    from physics.noise import estimate_noise, misfit_level
+    from physics.noise import estimate_noise, lit_pixels, misfit_level
 
     T = 8
     mask = make_mask(MaskConfig("spca", T), (32, 32)).mask
@@ -121,7 +121,9 @@ def test_a_models_own_error_damps_the_expansion_as_noise_would():
     assert misfit_level(y, 0.02) == pytest.approx(np.hypot(estimate_noise(y), 0.02 * level))
     rough = SensorGridOperator(mask, T, MISMATCH, (50, 62), model_error=0.02)
     assert rough.subset(np.ones(y.shape, bool)).model_error == 0.02
-    np.testing.assert_array_equal(rough.expand(y).values, exact.expand(y, damp=misfit_level(y, 0.02) / 0.25).values)
+    white = exact.forward(np.ones(exact.video_shape, np.float32))
+    assert rough.misfit_level(y) == misfit_level(y, 0.02, where=lit_pixels(white))  # the noise where it is lit
+    np.testing.assert_array_equal(rough.expand(y).values, exact.expand(y, damp=rough.misfit_level(y) / 0.25).values)
     assert not np.array_equal(rough.expand(y).values, exact.expand(y).values)
     with pytest.raises(ParameterError, match="model_error"):
         SensorGridOperator(mask, T, MISMATCH, (50, 62), model_error=-0.1)
