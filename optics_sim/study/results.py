@@ -41,19 +41,43 @@ def remove_stale_temporaries(out_dir: str | Path) -> list[Path]:
     return stale
 
 
-def drop_points_not_in(out_dir: str | Path, keys: set[str]) -> list[str]:
-    """Delete the part files (and kept outputs) of points no longer in the study's grid (an edited study).
+ASIDE = "aside"
+"""Where a study folder keeps the runs of points no longer in its grid (``aside/parts``,
+``aside/points``): out of its table, back in it when an edit brings the points back."""
 
-    Returns the keys dropped.
+
+def set_aside_points_not_in(out_dir: str | Path, keys: set[str]) -> tuple[list[str], list[str]]:
+    """Move the part files (and kept outputs) of points no longer in the grid to :data:`ASIDE`,
+    and those of grid points found there back (an edited study, then edited back).
+
+    Returns the keys set aside and the keys restored. Nothing is deleted: narrowing an
+    axis by mistake costs no finished run.
     """
+    out_dir = Path(out_dir)
+    aside = out_dir / ASIDE
+    restored = []
+    for path in sorted((aside / "parts").glob("*.json")) if (aside / "parts").is_dir() else []:
+        if path.stem in keys and not part_path(out_dir, path.stem).exists():
+            _move(aside / "points" / path.stem, out_dir / "points" / path.stem)
+            _move(path, part_path(out_dir, path.stem))
+            restored.append(path.stem)
+    gone = [key for key in read_parts(out_dir) if key not in keys]
+    for key in gone:
+        _move(out_dir / "points" / key, aside / "points" / key)
+        _move(part_path(out_dir, key), aside / "parts" / f"{key}.json")
+    return gone, restored
+
+
+def _move(source: Path, target: Path) -> None:
+    """Move a file or folder that may be missing, replacing an older copy at ``target``."""
     import shutil
 
-    out_dir = Path(out_dir)
-    dropped = [key for key in read_parts(out_dir) if key not in keys]
-    for key in dropped:
-        part_path(out_dir, key).unlink()
-        shutil.rmtree(out_dir / "points" / key, ignore_errors=True)
-    return dropped
+    if not source.exists():
+        return
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if target.is_dir():
+        shutil.rmtree(target)
+    source.replace(target)
 
 
 def _csv_value(value):

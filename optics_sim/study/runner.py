@@ -26,7 +26,7 @@ from .. import io
 from ..cache import ARTIFACT_DIR_ENV
 from ..config import to_dict
 from .executors import EXECUTORS, default_workers, local_rows, ray_rows
-from .results import consolidate, drop_points_not_in, part_path, read_parts, remove_stale_temporaries
+from .results import consolidate, part_path, read_parts, remove_stale_temporaries, set_aside_points_not_in
 from .rows import relabel
 from .spec import Point, Study, load_study
 
@@ -123,7 +123,7 @@ def run_study(
     previous = _claim_folder(out_dir, study)
     remove_stale_temporaries(out_dir)
     keys = [p.key for p in points]
-    drop_points_not_in(out_dir, set(keys))
+    set_aside_points_not_in(out_dir, set(keys))
     io.write_json(out_dir / "study.json", plan(study, points))
     if study.source is not None:
         io.write_text(out_dir / "study.toml", study.source.read_text())
