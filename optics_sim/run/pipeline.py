@@ -83,6 +83,10 @@ def run_reconstruction(y: np.ndarray, operator: ForwardOperator, recon: ReconCon
     return reconstruct.reconstruct(y, operator, recon.method, **recon.options)
 
 
+#: A shot with more than this share of its pixels saturated says so (:func:`run`).
+SATURATION_NOTE = 0.001
+
+
 def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool = False,
         export_lab: str | Path | None = None, log=print) -> dict:
     """Run scene -> measurement -> reconstruction -> metrics, writing outputs to ``out_dir``.
@@ -173,6 +177,14 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
         }
         metrics["render_noise"] = dict(sim.shot.render_noise)
         setup = sim.shot.setup
+        frame = sim.shot.frame
+        saturated = float(np.mean((frame.electrons >= setup.sensor.full_well_e) | (frame.dn >= setup.sensor.dn_max)))
+        # led_scale: the shot's LED power over the configured one (camera.signal_e sets it), which
+        # the render's steps (at the configured power) and the raw frame differ by
+        metrics["exposure"] = {"led_scale": float(sim.shot.led_scale), "saturated_fraction": saturated}
+        if saturated > SATURATION_NOTE:
+            log(f"sensor: {saturated:.1%} of the pixels at the full well or the ADC's top "
+                f"(lower camera.signal_e or sensor.offset_dn / the gain)")
         if setup.render.engine != "light_trace" and not setup.render.emissive_dmd:
             from ..optics.tracer import cached_tracer
             from ..render.stray import stray_light

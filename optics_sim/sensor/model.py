@@ -128,8 +128,10 @@ class SensorConfig:
 
     def __post_init__(self):
         check_positive("pitch_um", self.pitch_um)
-        check_int("array_rows_px", self.array_rows_px, low=1)
-        check_int("array_cols_px", self.array_cols_px, low=1)
+        # the integers as ints (a float seed from a TOML file failed in numpy, unnamed)
+        for name, low, high in (("array_rows_px", 1, None), ("array_cols_px", 1, None), ("gain_reference_bits", 1, 32),
+                                ("adc_bits", 8, 16), ("seed", 0, None)):
+            object.__setattr__(self, name, check_int(name, getattr(self, name), low=low, high=high))
         check_range("qe", self.qe, 0.0, 1.0)
         if len(self.cfa_qe) != 3:
             raise ParameterError("cfa_qe", self.cfa_qe, "expected three values (R, G, B)")
@@ -147,11 +149,11 @@ class SensorConfig:
         check_range("prnu_rms", self.prnu_rms, 0.0, 1.0)
         check_positive("dsnu_rms_e_per_s", self.dsnu_rms_e_per_s, allow_zero=True)
         check_positive("conversion_gain_dn_per_e", self.conversion_gain_dn_per_e)
-        check_int("gain_reference_bits", self.gain_reference_bits, low=1, high=32)
         check_positive("analog_gain", self.analog_gain)
         check_positive("offset_dn", self.offset_dn, allow_zero=True)
-        check_int("adc_bits", self.adc_bits, low=8, high=16)
-        check_int("seed", self.seed, low=0)
+        if self.offset_dn >= self.dn_max:
+            raise ParameterError("offset_dn", self.offset_dn, f"below the ADC's largest output {self.dn_max} "
+                                 f"DN at adc_bits = {self.adc_bits} (every pixel would read it)")
 
     def _check_qe_curve(self):
         if not self.qe_curve_nm and not self.qe_curve:

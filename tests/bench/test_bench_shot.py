@@ -258,3 +258,18 @@ def test_the_mask_frame_error_is_of_the_operator_it_is_given():
     errors = [mask_frame_error(camera, c, c.operator(mask), mask, passes=2) for c in (calibration, blurrier)]
     assert errors[1] > 1.5 * errors[0]
     assert mask_frame_error(camera, calibration, calibration.operator(mask), mask, passes=2) == errors[0]
+
+
+def test_a_run_reports_its_led_scale_and_its_saturated_pixels(tmp_path):
+    from optics_sim.config import replace_dotted
+    from optics_sim.run.config import RunConfig
+    from optics_sim.run.pipeline import run
+
+    config = RunConfig()
+    for key, value in {"scene.rows": 24, "scene.cols": 24, "mask.T": 4, "camera.quality": "draft",
+                       "camera.signal_e": 20000.0}.items():
+        config = replace_dotted(config, key, value)
+    logs = []
+    metrics = run(config, log=logs.append)
+    assert 0 < metrics["exposure"]["led_scale"] < 1 and metrics["exposure"]["saturated_fraction"] > 0.01
+    assert any("pixels at the full well" in line for line in logs)

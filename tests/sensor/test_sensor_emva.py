@@ -82,3 +82,13 @@ def test_too_few_levels_below_saturation_is_an_error():
     dark = simulate_flat_pairs(sensor, [0.0], exposure_s=1e-3, rng=1)[0]
     with pytest.raises(ParameterError, match="bright_pairs"):
         analyse_photon_transfer(bright, dark)
+
+
+def test_integer_settings_are_ints_and_the_black_level_is_below_the_adcs_top():
+    from optics_sim.sensor import SensorConfig
+    from physics._validate import ParameterError
+
+    config = SensorConfig(seed=1.0, array_rows_px=2048.0)  # as a TOML file may give them
+    assert type(config.seed) is int and type(config.array_rows_px) is int
+    with pytest.raises(ParameterError, match=r"offset_dn=5000.*below the ADC's largest output 4095"):
+        SensorConfig(offset_dn=5000)
