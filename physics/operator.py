@@ -49,10 +49,12 @@ class ForwardOperator:
     (``optics_sim.bench.shot``). :meth:`expand`'s automatic damping counts it as noise."""
 
     def _forward(self, x):
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} must implement _forward(x): A x for a (T, H, W) numpy "
+                                  "array or torch tensor (physics.ForwardOperator)")
 
     def _adjoint(self, y):
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} must implement _adjoint(y): A^T y for a (rows, cols) numpy "
+                                  "array or torch tensor (physics.ForwardOperator)")
 
     def expand(self, y, *, damp: float | str = "auto", iterations: int = 60) -> Samples:
         """Eq. 6 for any operator: the samples at the open voxels, by damped least squares.

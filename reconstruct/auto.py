@@ -22,7 +22,7 @@ import numpy as np
 from physics._validate import ParameterError
 
 from .holdout import score_split, split
-from .registry import Reconstruction, check_options, reconstruct
+from .registry import Reconstruction, check_options, method_names, reconstruct
 
 BLEND_GAIN = 0.01
 """The share by which a blend of the two best candidates must lower the best one's held-out error."""
@@ -49,6 +49,9 @@ def _candidates(entries) -> list[tuple[str, dict]]:
             raise ParameterError(f"candidates[{k}]", entry, "a method name or a table {method, options}")
         if entry["method"] == "auto":
             raise ParameterError(f"candidates[{k}]", entry, "a method other than 'auto'")
+        if entry["method"] not in method_names():
+            raise ParameterError(f"candidates[{k}]", entry["method"],
+                                 f"one of the registered methods ({', '.join(sorted(set(method_names()) - {'auto'}))})")
         options = entry.get("options", {})
         if not isinstance(options, dict):
             raise ParameterError(f"candidates[{k}].options", options, "a table of the method's options")

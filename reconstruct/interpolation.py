@@ -14,6 +14,8 @@ import time
 import numpy as np
 from scipy import interpolate, ndimage, spatial
 
+from physics._validate import ParameterError
+
 from .registry import Reconstruction
 
 
@@ -59,7 +61,11 @@ def _scattered(values: np.ndarray, known: np.ndarray, kind: str) -> np.ndarray:
         raise ValueError("the measurement holds fewer than 3 samples per frame: cannot triangulate")
     H, W = known.shape
     rows, cols = np.nonzero(known)
-    triangulation = spatial.Delaunay(np.column_stack([rows, cols]).astype(np.float64))
+    try:
+        triangulation = spatial.Delaunay(np.column_stack([rows, cols]).astype(np.float64))
+    except spatial.QhullError:
+        raise ParameterError("mask", f"{rows.size} samples per frame on one line",
+                             f"samples that span an area for {kind} interpolation (nni takes any)") from None
     columns = values[:, rows, cols].T.astype(np.float64)  # (N, F): one interpolant, F value sets
     grid_r, grid_c = np.mgrid[0:H, 0:W]
     field = _INTERPOLATORS[kind](triangulation, columns, fill_value=np.nan)(grid_r.ravel(), grid_c.ravel())

@@ -3,6 +3,7 @@ import pytest
 from recon_cases import setup
 
 from optics_sim.coded_aperture import MaskConfig, make_mask
+from physics import ForwardOperator as ForwardOperatorBase
 from physics import StreakOperator
 from physics._validate import ParameterError
 from reconstruct import get_method, reconstruct
@@ -184,3 +185,19 @@ def test_a_measurement_in_other_units_than_the_scenes_is_refused():
         reconstruct(1000 * y, operator, "nni")
     assert reconstruct(y, operator, "nni").video.shape == video.shape
     assert reconstruct(y / 1000, operator, "nni").video.shape == video.shape  # a dark scene is a scene
+
+
+def test_samples_on_one_line_and_an_operator_without_its_adjoint_are_named():
+    mask = np.zeros((16, 16), np.float32)
+    mask[5, :] = 1
+    operator = StreakOperator(mask, 4)
+    y = operator.forward(np.full((4, 16, 16), 0.5, np.float32))
+    with pytest.raises(ParameterError, match="mask=.*on one line"):
+        reconstruct(y, operator, "linear")
+    assert reconstruct(y, operator, "nni").video.shape == (4, 16, 16)
+
+    class NoAdjoint(StreakOperator):
+        _adjoint = ForwardOperatorBase._adjoint
+
+    with pytest.raises(NotImplementedError, match="NoAdjoint must implement _adjoint"):
+        NoAdjoint(np.ones((8, 8), np.float32), 2).adjoint(np.zeros((8, 9), np.float32))

@@ -6,7 +6,7 @@ from operator_cases import BlurredStreak
 from recon_cases import setup
 
 from physics import ParameterError
-from reconstruct import reconstruct
+from reconstruct import check_options, reconstruct
 from reconstruct.holdout import holdout_error, split
 
 
@@ -65,6 +65,8 @@ def test_auto_names_bad_candidates():
         reconstruct(y, operator, "auto", candidates=[])
     with pytest.raises(ParameterError, match=r"candidates='cubic,nni'.*a list of method names"):
         reconstruct(y, operator, "auto", candidates="cubic,nni")  # what --option candidates=cubic,nni passes
+    with pytest.raises(ParameterError, match=r"options.candidates\[0\]='nope'.*registered methods"):
+        check_options("auto", {"candidates": ["cubic", "nope"][1:]})  # before any data, as a run checks it
     with pytest.raises(ParameterError, match=r"candidates\[0\].options.bogus"):
         reconstruct(y, operator, "auto", candidates=[{"method": "gaptv", "options": {"bogus": 1}}])
 
