@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import json
 from collections.abc import Callable
 from pathlib import Path
 
@@ -39,10 +41,35 @@ def scene_options(name: str) -> dict:
     return keyword_options(SCENES[name], exclude=("seed",))
 
 
+#: The frame size and count a scene's options are tried at (:func:`check_scene_options`).
+_PROBE_SIZE, _PROBE_FRAMES = (16, 16), 2
+
+
 def check_scene_options(name: str, options: dict, *, prefix: str = "options") -> dict:
-    """Return ``options`` if procedural scene ``name`` takes every one of them, else a ParameterError
-    naming the first other (``prefix``: its dotted prefix in the message, e.g. ``scene.options``)."""
-    return check_known_options(f"scene {name!r}", options, scene_options(name), prefix=prefix)
+    """Return ``options`` if procedural scene ``name`` takes every one of them with an allowed value,
+    else a ParameterError naming the first other (``prefix``: its dotted prefix in the message,
+    e.g. ``scene.options``).
+
+    The values are checked by the generator itself on a 16 x 16, two-frame scene, so a study
+    refuses a bad one before its first point, not when the point runs.
+    """
+    check_known_options(f"scene {name!r}", options, scene_options(name), prefix=prefix)
+    if options:
+        err = _probe_error(name, json.dumps(options, sort_keys=True, default=str))
+        if err is not None and err.name in options:
+            raise ParameterError(f"{prefix}.{err.name}", err.value, err.allowed)
+    return options
+
+
+@functools.lru_cache(maxsize=256)
+def _probe_error(name: str, options_json: str) -> ParameterError | None:
+    """The ParameterError of scene ``name`` with these options on a probe size, or None (once per
+    options: a study builds many configurations of one scene)."""
+    try:
+        SCENES[name](_PROBE_SIZE, _PROBE_FRAMES, **json.loads(options_json))
+    except ParameterError as err:
+        return err
+    return None
 
 
 def _looks_like_path(text: str) -> bool:

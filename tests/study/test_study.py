@@ -109,6 +109,8 @@ def test_ranges(spec, expected):
         ('"noise.sigma" = [0.0]', "repetitions = 3", "repetitions"),
         ('"noise.sigma" = [0.0]\n[plot]\nx = ["noise.photons"]', "", "plot.x"),
         ('"noise.sigma" = [0.0]\nrepeats = 3', "", "axes.repeats"),
+        ('"noise.sigma" = [0.0]', 'scenes = [{ name = "photo", options = { motion = "spinn" } }]',
+         "scenes[0].options.motion"),  # a value the scene refuses, before its point runs
     ],
 )
 def test_bad_study_is_an_error_naming_the_key_before_any_point_runs(tmp_path, axes, extra, key):
