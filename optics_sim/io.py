@@ -91,10 +91,12 @@ def check_output_folder(path: str | Path, *, overwrite: bool = False, name: str 
     if path.exists() and not path.is_dir():
         raise ParameterError(name, str(path), "a folder, not an existing file")
     if path.is_dir() and any(p for p in path.iterdir()):
+        ours = (path / OUTPUT_MARK).is_file()
         if not overwrite:
-            raise ParameterError(name, str(path), "a new or empty folder: this one holds earlier outputs "
-                                 "(--overwrite, or overwrite=True, replaces it whole)")
-        if not (path / OUTPUT_MARK).is_file():
+            held = ("earlier outputs (--overwrite, or overwrite=True, replaces it whole)" if ours
+                    else "other files than an earlier output's (choose another folder)")
+            raise ParameterError(name, str(path), f"a new or empty folder: this one holds {held}")
+        if not ours:
             raise ParameterError(name, str(path), f"an earlier output folder to overwrite (one holding "
                                  f"{OUTPUT_MARK}): this one holds other files, which --overwrite would delete")
     parent = path.parent

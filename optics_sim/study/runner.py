@@ -14,6 +14,7 @@ flight, and a restart skips every key that has a part file.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -31,6 +32,28 @@ from .rows import relabel
 from .spec import Point, Study, load_study
 
 CONSOLIDATE_EVERY_S = 10.0
+
+
+LOCK = ".study.lock"
+"""The lock file a running study holds in its folder (:func:`_study_lock`)."""
+
+
+@contextlib.contextmanager
+def _study_lock(out_dir: Path):
+    """Hold the study folder's lock while the study runs: a second study in the same folder is
+    refused (both ran every point, and an edit's set-aside could move the other's rows)."""
+    from filelock import FileLock, Timeout
+
+    lock = FileLock(out_dir / LOCK)
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        raise ParameterError("out_dir", str(out_dir), "a study folder that no other optics-sim study is running "
+                             "in: one is (wait for it, or choose another folder)") from None
+    try:
+        yield
+    finally:
+        lock.release()
 
 
 def _claim_folder(out_dir: Path, study: Study) -> list[str] | None:
@@ -52,7 +75,7 @@ def _claim_folder(out_dir: Path, study: Study) -> list[str] | None:
         if name != study.name:
             raise ParameterError("out_dir", str(out_dir), f"a folder of study {study.name!r} (or a new one): it holds "
                                  f"study {name!r}; a folder holds one study")
-    elif out_dir.is_dir() and any(out_dir.iterdir()):
+    elif out_dir.is_dir() and any(p.name != LOCK for p in out_dir.iterdir()):
         raise ParameterError("out_dir", str(out_dir), "a new or empty folder, or one of this study: it holds other "
                              "files")
     try:
@@ -121,57 +144,58 @@ def run_study(
     out_dir = Path(out_dir)
     points = study.points()
     previous = _claim_folder(out_dir, study)
-    remove_stale_temporaries(out_dir)
-    keys = [p.key for p in points]
-    set_aside_points_not_in(out_dir, set(keys))
-    io.write_json(out_dir / "study.json", plan(study, points))
-    if study.source is not None:
-        io.write_text(out_dir / "study.toml", study.source.read_text())
-    finished = read_parts(out_dir)
-    relabelled = 0
-    for point in points:
-        # an edited study (an axis added, values reordered) keeps a run whose configuration
-        # is unchanged; its grid columns come from the new plan
-        if point.key in finished and (row := relabel(finished[point.key], point)) != finished[point.key]:
-            io.write_json(part_path(out_dir, point.key), row)
-            finished[point.key] = row
-            relabelled += 1
-    todo = [p for p in points if p.key not in finished or (retry_failed and finished[p.key]["status"] != "ok")]
-    if todo or relabelled or previous != keys:
-        shutil.rmtree(out_dir / "plots", ignore_errors=True)  # figures of other rows than these
-    keep = study.keep_outputs
-    os.environ[ARTIFACT_DIR_ENV] = str((out_dir / "artifacts").resolve())
-    if executor == "ray":
-        rows = ray_rows(todo, str(out_dir.resolve()), keep, ray_address)
-    else:
-        rows = local_rows(todo, str(out_dir.resolve()), keep, min(workers, max(len(todo), 1)))
-    from tqdm.auto import tqdm
+    with _study_lock(out_dir):
+        remove_stale_temporaries(out_dir)
+        keys = [p.key for p in points]
+        set_aside_points_not_in(out_dir, set(keys))
+        io.write_json(out_dir / "study.json", plan(study, points))
+        if study.source is not None:
+            io.write_text(out_dir / "study.toml", study.source.read_text())
+        finished = read_parts(out_dir)
+        relabelled = 0
+        for point in points:
+            # an edited study (an axis added, values reordered) keeps a run whose configuration
+            # is unchanged; its grid columns come from the new plan
+            if point.key in finished and (row := relabel(finished[point.key], point)) != finished[point.key]:
+                io.write_json(part_path(out_dir, point.key), row)
+                finished[point.key] = row
+                relabelled += 1
+        todo = [p for p in points if p.key not in finished or (retry_failed and finished[p.key]["status"] != "ok")]
+        if todo or relabelled or previous != keys:
+            shutil.rmtree(out_dir / "plots", ignore_errors=True)  # figures of other rows than these
+        keep = study.keep_outputs
+        os.environ[ARTIFACT_DIR_ENV] = str((out_dir / "artifacts").resolve())
+        if executor == "ray":
+            rows = ray_rows(todo, str(out_dir.resolve()), keep, ray_address)
+        else:
+            rows = local_rows(todo, str(out_dir.resolve()), keep, min(workers, max(len(todo), 1)))
+        from tqdm.auto import tqdm
 
-    started = last = time.perf_counter()
-    try:
-        with tqdm(total=len(points), initial=len(points) - len(todo), desc=study.name, unit="point",
-                  disable=not progress, dynamic_ncols=True) as bar:
-            for row in rows:
-                io.write_json(part_path(out_dir, row["key"]), row)
-                finished[row["key"]] = row
-                bar.update(1)
-                if row["status"] != "ok":
-                    bar.write(f"point {row['point']} ({row['key']}) failed: {row['error']}")
-                if time.perf_counter() - last > CONSOLIDATE_EVERY_S:
-                    consolidate(out_dir)
-                    last = time.perf_counter()
-    finally:  # an interrupted study's table holds what finished
-        parquet, csv_path = consolidate(out_dir)
-    statuses = [finished[p.key]["status"] for p in points if p.key in finished]
-    return {
-        "study": study.name,
-        "out_dir": str(out_dir),
-        "points": len(points),
-        "skipped": len(points) - len(todo),
-        "ran": len(todo),
-        "ok": statuses.count("ok"),
-        "failed": len(statuses) - statuses.count("ok"),
-        "seconds": time.perf_counter() - started,
-        "results": str(parquet),
-        "csv": str(csv_path),
-    }
+        started = last = time.perf_counter()
+        try:
+            with tqdm(total=len(points), initial=len(points) - len(todo), desc=study.name, unit="point",
+                      disable=not progress, dynamic_ncols=True) as bar:
+                for row in rows:
+                    io.write_json(part_path(out_dir, row["key"]), row)
+                    finished[row["key"]] = row
+                    bar.update(1)
+                    if row["status"] != "ok":
+                        bar.write(f"point {row['point']} ({row['key']}) failed: {row['error']}")
+                    if time.perf_counter() - last > CONSOLIDATE_EVERY_S:
+                        consolidate(out_dir)
+                        last = time.perf_counter()
+        finally:  # an interrupted study's table holds what finished
+            parquet, csv_path = consolidate(out_dir)
+        statuses = [finished[p.key]["status"] for p in points if p.key in finished]
+        return {
+            "study": study.name,
+            "out_dir": str(out_dir),
+            "points": len(points),
+            "skipped": len(points) - len(todo),
+            "ran": len(todo),
+            "ok": statuses.count("ok"),
+            "failed": len(statuses) - statuses.count("ok"),
+            "seconds": time.perf_counter() - started,
+            "results": str(parquet),
+            "csv": str(csv_path),
+        }

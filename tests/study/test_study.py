@@ -431,3 +431,17 @@ def test_shipped_example_studies_validate(path):
     if "cacti:" in path.read_text() and not cacti_available():
         pytest.skip("the study reads the CACTI videos, which are not at hand")
     assert load_study(path).points()
+
+
+def test_a_study_folder_runs_one_study_at_a_time(tmp_path):
+    """Two processes on one folder both ran every point; the second is refused while the first holds it."""
+    from filelock import FileLock
+
+    from optics_sim.study.runner import LOCK
+
+    path, out = write(tmp_path, study_text(axes='"noise.sigma" = [0.0]')), tmp_path / "out"
+    out.mkdir()
+    with FileLock(out / LOCK, timeout=0):  # another study running in it
+        with pytest.raises(ParameterError, match="no other optics-sim study is running in"):
+            run_study(path, out, workers=1, progress=False)
+    assert run_study(path, out, workers=1, progress=False)["ran"] == 4
