@@ -115,7 +115,7 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
 
     tic = time.perf_counter()
     exposure_s = setup.exposure.exposure_s
-    frame = camera.sensor.expose_electrons(mean_e, exposure_s=exposure_s, rng=np.random.default_rng(seed),
+    frame = camera.sensor.expose_electrons(mean_e, exposure_s=exposure_s, rng=seed,
                                            render_variance_e=variance_e if match else None)
     cfg = setup.sensor
     dark = camera.sensor.dark_rate_e_per_s(mean_e.shape, frame.origin_px) * exposure_s
