@@ -49,6 +49,10 @@ class Axis:
         return self.keys[0]
 
 
+#: The plain numbers of a study's row that a plot may show (besides ``seconds.*`` and ``metrics.*``).
+PLOT_METRICS = ("psnr_db", "ssim", "wall_seconds")
+
+
 @dataclass(frozen=True)
 class PlotSpec:
     """What :func:`optics_sim.study.plots.plot_study` draws.
@@ -388,7 +392,13 @@ def _parse_plot(spec, axes: tuple[Axis, ...]) -> PlotSpec:
     for fmt in formats:
         check_choice("plot.formats", fmt, ("png", "pdf", "svg"))
     spread = check_choice("plot.spread", spec.get("spread", "std"), ("std", "minmax"))
-    return PlotSpec(strings("metrics", PlotSpec.metrics), x, tuple(map(tuple, pairs)), spread, formats)
+    metrics = strings("metrics", PlotSpec.metrics)
+    for metric in metrics:
+        # a row's numbers (optics_sim.study.rows.metrics_row): refused now, not after the study ran
+        if metric not in PLOT_METRICS and not metric.startswith(("seconds.", "metrics.")):
+            raise ParameterError("plot.metrics", metric, f"one of {', '.join(PLOT_METRICS)}, a seconds.<stage> or a "
+                                 "metrics.<name> column")
+    return PlotSpec(metrics, x, tuple(map(tuple, pairs)), spread, formats)
 
 
 def _parse_base(spec, root: Path) -> RunConfig:

@@ -109,6 +109,7 @@ def test_ranges(spec, expected):
         ('"noise.sigma" = [0.0]', "repetitions = 3", "repetitions"),
         ('"noise.sigma" = [0.0]\n[plot]\nx = ["noise.photons"]', "", "plot.x"),
         ('"noise.sigma" = [0.0]\nrepeats = 3', "", "axes.repeats"),
+        ('"noise.sigma" = [0.0]\n[plot]\nmetrics = ["psnr"]', "", "plot.metrics"),
         ('"noise.sigma" = [0.0]', 'scenes = [{ name = "photo", options = { motion = "spinn" } }]',
          "scenes[0].options.motion"),  # a value the scene refuses, before its point runs
     ],
@@ -418,9 +419,9 @@ def test_plot_refuses_a_study_with_nothing_to_draw(tmp_path):
     _run_with_a_failing_method(tmp_path, ["test_fails"])
     with pytest.raises(ParameterError, match="none of its 8 has finished without an error"):
         plot_study(tmp_path / "out")
-    text = study_text() + '[plot]\nmetrics = ["psnr"]\n'
+    text = study_text() + '[plot]\nmetrics = ["metrics.nothing"]\n'  # a column no row has
     run_study(write(tmp_path, text, "other.toml"), tmp_path / "other", workers=1, progress=False)
-    with pytest.raises(ParameterError, match="plot.metrics='psnr'"):
+    with pytest.raises(ParameterError, match="plot.metrics='metrics.nothing'"):
         plot_study(tmp_path / "other")
     assert not (tmp_path / "other" / "plots").exists()
 
