@@ -79,6 +79,8 @@ CASES = [
     ("mixed-size frames", ["run", "--model", "ideal", "--scene", "{mixed}", "--size", "16x16", "--T", "2"], "size"),
     ("a truth of another size", ["reconstruct", "{measurement.npy}", "--mask", "{mask.npy}", "--truth", "{big.npy}",
                                  "--out", "{out}"], "truth="),
+    ("a galvo mirror that clips every ray", ["run", "--size", "24x24", "--T", "4", "--quality", "draft", "--set",
+                                              "bench.galvo.mirror_diameter_mm=0.01"], "mirror_diameter_mm = 0.01"),
     ("unknown method option", ["run", *SMALL, "--option", "iterations=3"], "recon.options.iterations"),
     ("unknown method", ["run", *SMALL, "--method", "magic"], "--method"),
     ("photons overflow", ["run", *SMALL, "--photons", "1e20"], "noise.photons"),

@@ -270,7 +270,13 @@ def _traced_sweep(bench: BenchConfig) -> tuple[float, float]:
         roi_offset_mm=(0.0, 0.0),
         galvo=GalvoConfig(mirror_diameter_mm=bench.galvo.mirror_diameter_mm, fold_deg=bench.galvo.fold_deg),
         dmd=dataclasses.replace(bench.dmd, bit_depth=0))
-    return _traced_sweep_of(optics)
+    magnification, shift = _traced_sweep_of(optics)
+    if not (math.isfinite(magnification) and math.isfinite(shift) and magnification > 0 and shift > 0):
+        # every traced ray was clipped: name what the user set, not the sweep derived from it
+        raise ParameterError("bench", "a relay whose traced spots are empty", "lenses, stops and a galvo mirror "
+                             f"(bench.galvo.mirror_diameter_mm = {bench.galvo.mirror_diameter_mm}) that pass the "
+                             "DMD's light to the sensor")
+    return magnification, shift
 
 
 @functools.lru_cache(maxsize=64)
