@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -289,8 +290,10 @@ def _traced_sweep_of(optics: BenchConfig) -> tuple[float, float]:
     tracer = RelayTracer(optics)
     band = list(np.linspace(*optics.band_nm, 5))
     x = 0.25 * optics.dmd.half_extent_mm[0]
-    u = [analysis.spot(tracer, (f, 0.0), wavelengths_nm=band).centroid_mm[0] for f in (0.0, x)]
-    return abs(u[1] - u[0]) / x, abs(analysis.galvo_shear_mm_per_rad(tracer))
+    with warnings.catch_warnings():  # spots that hold no ray are NaN, which _traced_sweep names
+        warnings.simplefilter("ignore", RuntimeWarning)
+        u = [analysis.spot(tracer, (f, 0.0), wavelengths_nm=band).centroid_mm[0] for f in (0.0, x)]
+        return abs(u[1] - u[0]) / x, abs(analysis.galvo_shear_mm_per_rad(tracer))
 
 
 def nominal_geometry(setup: BenchSetup) -> Geometry:
