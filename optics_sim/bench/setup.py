@@ -287,11 +287,11 @@ def _traced_sweep_of(optics: BenchConfig) -> tuple[float, float]:
     from ..optics import analysis
     from ..optics.tracer import RelayTracer
 
-    tracer = RelayTracer(optics)
     band = list(np.linspace(*optics.band_nm, 5))
     x = 0.25 * optics.dmd.half_extent_mm[0]
     with warnings.catch_warnings():  # spots that hold no ray are NaN, which _traced_sweep names
         warnings.simplefilter("ignore", RuntimeWarning)
+        tracer = RelayTracer(optics)
         u = [analysis.spot(tracer, (f, 0.0), wavelengths_nm=band).centroid_mm[0] for f in (0.0, x)]
         return abs(u[1] - u[0]) / x, abs(analysis.galvo_shear_mm_per_rad(tracer))
 
