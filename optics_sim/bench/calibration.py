@@ -755,8 +755,9 @@ def crowding(camera: BenchCamera, pattern: np.ndarray, nominal: Geometry) -> flo
 
     One render of ``pattern`` during frame 0 at the engine's plain budget (a sixteenth of
     a dot capture's), its dots' windows placed by the ``nominal`` geometry: the 90th
-    percentile of :func:`spot_centroids`' edge fractions. It costs a tenth of a
-    calibration that :class:`DotsTooClose` would end.
+    percentile of :func:`spot_centroids`' edge fractions. At 714 x 574 with dots 16
+    mirrors apart it took 0.6 s, where the calibration that :class:`DotsTooClose` ended
+    took two dot captures of 4.2 s each and their analysis.
     """
     setup = camera.setup
     dots = dots_of(pattern, setup.bench.dmd.shape)
