@@ -153,9 +153,11 @@ class _Probe(ForwardOperator):
     _forward = _adjoint = expand = subset = _stop
 
 
-#: The most a measurement may be, per pixel, of what a white scene (1 everywhere) gives
-#: through its operator (:func:`check_scene_units`): noise above 1, not another unit.
-SCENE_UNITS_MAX = 4.0
+#: The most a measurement's mean over its lit pixels may be of a white scene's (1 everywhere)
+#: through its operator (:func:`check_scene_units`): a video in [0, 1] gives at most 1, and
+#: noise averages out over the pixels (a per-pixel bound refused Poisson noise of 0.3
+#: photons per unit, whose pixels read several times their mean).
+SCENE_UNITS_MAX = 1.5
 
 
 def check_scene_units(y: np.ndarray, operator) -> None:
@@ -164,18 +166,18 @@ def check_scene_units(y: np.ndarray, operator) -> None:
     The methods' settings (TV weights, the INRs' output range, the expansion's damping
     against a scene contrast) are for scene units; a measurement in DN or photoelectrons
     gave flat videos or diverging fits without an error. Where a white scene lights the
-    sensor (at least half its 99th percentile), the 99.9th percentile of ``y`` over it
-    must be at most :data:`SCENE_UNITS_MAX`.
+    sensor (at least half its 99th percentile), the sum of ``y`` over that of the white
+    scene must be at most :data:`SCENE_UNITS_MAX`.
     """
     white = np.asarray(operator.forward(np.ones(operator.video_shape, np.float32)), np.float64)
     lit = white >= 0.5 * max(float(np.percentile(white, 99)), 1e-30)
     if not lit.any():
         return
-    level = float(np.percentile(y[lit] / white[lit], 99.9))
+    level = float(np.sum(y[lit], dtype=np.float64) / np.sum(white[lit]))
     if level > SCENE_UNITS_MAX:
-        raise ParameterError("y", f"{level:.3g} times what a white scene gives through the operator",
-                             f"a measurement in scene units (of a video in [0, 1]: at most {SCENE_UNITS_MAX:g} "
-                             "times, noise included); divide y by its full scale")
+        raise ParameterError("y", f"{level:.3g} times what a white scene gives through the operator (mean where it "
+                             "is lit)", f"a measurement in scene units (of a video in [0, 1]: at most "
+                             f"{SCENE_UNITS_MAX:g} times); divide y by its full scale")
 
 
 def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:

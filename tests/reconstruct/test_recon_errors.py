@@ -185,6 +185,11 @@ def test_a_measurement_in_other_units_than_the_scenes_is_refused():
         reconstruct(1000 * y, operator, "nni")
     assert reconstruct(y, operator, "nni").video.shape == video.shape
     assert reconstruct(y / 1000, operator, "nni").video.shape == video.shape  # a dark scene is a scene
+    from physics import NoiseConfig, add_noise
+
+    # Poisson noise of 0.1 photons per unit: single pixels read ten times a white scene's
+    shot = add_noise(y, NoiseConfig(photons=0.1), np.random.default_rng(0))
+    assert reconstruct(shot, operator, "nni").video.shape == video.shape
 
 
 def test_samples_on_one_line_and_an_operator_without_its_adjoint_are_named():
