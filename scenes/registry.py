@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -45,31 +44,37 @@ def scene_options(name: str) -> dict:
 _PROBE_SIZE, _PROBE_FRAMES = (16, 16), 2
 
 
-def check_scene_options(name: str, options: dict, *, prefix: str = "options") -> dict:
+def check_scene_options(name: str, options: dict, *, prefix: str = "options", values: bool = True) -> dict:
     """Return ``options`` if procedural scene ``name`` takes every one of them with an allowed value,
     else a ParameterError naming the first other (``prefix``: its dotted prefix in the message,
     e.g. ``scene.options``).
 
-    The values are checked by the generator itself on a 16 x 16, two-frame scene, so a study
-    refuses a bad one before its first point, not when the point runs.
+    With ``values`` the values are checked by the generator itself on a 16 x 16, two-frame
+    scene (once per options), so a study refuses a bad one before its first point, not when
+    the point runs; :func:`load_scene`, which runs the generator next, checks the names only.
     """
     check_known_options(f"scene {name!r}", options, scene_options(name), prefix=prefix)
-    if options:
-        err = _probe_error(name, json.dumps(options, sort_keys=True, default=str))
+    if values and options:
+        err = _probe_error(name, options)
         if err is not None and err.name in options:
             raise ParameterError(f"{prefix}.{err.name}", err.value, err.allowed)
     return options
 
 
-@functools.lru_cache(maxsize=256)
-def _probe_error(name: str, options_json: str) -> ParameterError | None:
-    """The ParameterError of scene ``name`` with these options on a probe size, or None (once per
-    options: a study builds many configurations of one scene)."""
-    try:
-        SCENES[name](_PROBE_SIZE, _PROBE_FRAMES, **json.loads(options_json))
-    except ParameterError as err:
-        return err
-    return None
+_PROBED: dict[str, ParameterError | None] = {}
+""":func:`_probe_error`'s answers, by scene and options (a study builds many configurations of one scene)."""
+
+
+def _probe_error(name: str, options: dict) -> ParameterError | None:
+    """The ParameterError of scene ``name`` with ``options`` on the probe size, or None."""
+    key = json.dumps([name, options], sort_keys=True, default=repr)
+    if key not in _PROBED:
+        try:
+            SCENES[name](_PROBE_SIZE, _PROBE_FRAMES, **options)
+            _PROBED[key] = None
+        except ParameterError as err:
+            _PROBED[key] = err
+    return _PROBED[key]
 
 
 def _looks_like_path(text: str) -> bool:
@@ -109,7 +114,7 @@ def load_scene(
             raise ParameterError(
                 "frames", frames, f"procedural scene {name_or_path!r} needs a frame count"
             )
-        check_scene_options(name_or_path, options)
+        check_scene_options(name_or_path, options, values=False)
         return SCENES[name_or_path](size, frames, seed=check_int("seed", seed, low=0), **options)
     if not isinstance(name_or_path, (str, Path)):
         raise ParameterError("name_or_path", name_or_path, "expected a scene name or a path")

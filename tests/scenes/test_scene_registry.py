@@ -53,7 +53,11 @@ def test_a_scenes_options_are_its_generators_keywords():
     assert "blades" in scenes.scene_options("fan") and "seed" not in scenes.scene_options("fan")
     with pytest.raises(SceneError, match="scene.options.blade.*takes blades"):
         scenes.check_scene_options("fan", {"blade": 3}, prefix="scene.options")
-
+    with pytest.raises(SceneError, match="scene.options.blades=0"):  # a value, by the generator
+        scenes.check_scene_options("fan", {"blades": 0}, prefix="scene.options")
+    # the values the generator takes, numpy numbers too (a JSON round trip made them strings)
+    assert scenes.check_scene_options("fan", {"speed_rad_per_frame": np.float32(0.2)})
+    assert load_scene("fan", size=16, frames=2, speed_rad_per_frame=np.float32(0.2)).shape == (2, 16, 16)
 
 
 def test_load_scene_refuses_an_option_by_name_before_the_generator_runs():
