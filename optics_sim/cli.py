@@ -365,10 +365,7 @@ def main(argv: list[str] | None = None) -> int:
         where = f" ({err.filename})" if err.filename else ""
         print(f"{prefix}: error: {_one_line(err.strerror or err)}{where}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"{prefix}: interrupted", file=sys.stderr)
-        return 130
-    except Exception as err:  # noqa: BLE001  (one line for the user; --debug for the traceback)
+    except (KeyboardInterrupt, Exception) as err:  # noqa: BLE001  (one line for the user; --debug for the traceback)
         if _interrupted(err):
             print(f"{prefix}: interrupted", file=sys.stderr)
             return 130

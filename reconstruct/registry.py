@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from physics._validate import ParameterError, check_choice, check_known_options, keyword_options
+from physics.noise import lit_pixels
 from physics.operator import ForwardOperator
 
 
@@ -166,11 +167,12 @@ def check_scene_units(y: np.ndarray, operator) -> None:
     The methods' settings (TV weights, the INRs' output range, the expansion's damping
     against a scene contrast) are for scene units; a measurement in DN or photoelectrons
     gave flat videos or diverging fits without an error. Where a white scene lights the
-    sensor (at least half its 99th percentile), the sum of ``y`` over that of the white
-    scene must be at most :data:`SCENE_UNITS_MAX`.
+    sensor (:func:`physics.noise.lit_pixels`, as the expansion's noise estimate takes
+    them), the sum of ``y`` over that of the white scene must be at most
+    :data:`SCENE_UNITS_MAX`.
     """
     white = np.asarray(operator.forward(np.ones(operator.video_shape, np.float32)), np.float64)
-    lit = white >= 0.5 * max(float(np.percentile(white, 99)), 1e-30)
+    lit = lit_pixels(white)
     if not lit.any():
         return
     level = float(np.sum(y[lit], dtype=np.float64) / np.sum(white[lit]))

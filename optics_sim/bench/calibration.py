@@ -798,8 +798,9 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Cali
     nominal = nominal_geometry(setup)
     spacing, check = setup.camera.dot_spacing, MAX_EDGE_FRACTION
     while True:
-        roomy = calibration_dots(setup, 2 * spacing).sum() < calibration_dots(setup, spacing).sum()
-        if roomy and (glance := crowding(camera, calibration_dots(setup, spacing), nominal)) > GLANCE_EDGE_FRACTION:
+        pattern = calibration_dots(setup, spacing)
+        roomy = calibration_dots(setup, 2 * spacing).sum() < pattern.sum()
+        if roomy and (glance := crowding(camera, pattern, nominal)) > GLANCE_EDGE_FRACTION:
             log(f"calibration: a glance at dots {spacing} mirrors apart finds {glance:.0%} of their windows' "
                 f"light at the windows' edges; dots {2 * spacing} mirrors apart instead")
             spacing *= 2
@@ -815,7 +816,7 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Cali
                 nominal=nominal,
                 fill_factor=math.sqrt(setup.bench.dmd.fill_factor),
                 config_hash=setup_hash,
-                dot_pattern=calibration_dots(setup, spacing),
+                dot_pattern=pattern,
                 footprint_samples=footprint_samples(setup.bench.dmd),
                 channels=camera.channels,
                 pixel_response=prnu,
@@ -823,7 +824,7 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Cali
             )
             return dataclasses.replace(calibration, dot_spacing=spacing)
         except DotsTooClose as err:
-            if calibration_dots(setup, 2 * spacing).sum() == calibration_dots(setup, spacing).sum():
+            if not roomy:
                 log(f"calibration: {err}; no room for dots further apart in this region: kept")
                 check = None
             else:

@@ -351,7 +351,7 @@ def splat(uv, value, active, shape: tuple[int, int], pitch_mm: float, offset_mm:
     x = (uv.x - du) * (1.0 / pitch_mm) + 0.5 * cols
     y = 0.5 * rows - (uv.y - dv) * (1.0 / pitch_mm)
     hit = active & (x >= 0) & (x < cols) & (y >= 0) & (y < rows)
-    # per step the full scale changes: opaque, so that the kernel does not
+    # the full scale changes from step to step: opaque, so that one kernel serves every step
     relative = Float64(value) * dr.opaque(Float64, 1.0 / full_scale)
     in_range = (relative >= 0.0) & (relative <= _HEADROOM)
     index = UInt32(y) * cols + UInt32(x)
