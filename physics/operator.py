@@ -4,12 +4,15 @@ A forward model is a linear map ``A`` from a video ``x`` of shape ``(T, H, W)`` 
 DMD grid (frame, row, column) to a measurement ``y`` of shape ``(rows, cols)``; the
 coded aperture ``mask`` (H, W) is part of it. :class:`ForwardOperator` checks shapes
 at the boundary and leaves the arithmetic to its subclasses, which implement it once
-for numpy arrays and torch tensors alike (the torch path differentiable). Solvers see
+for numpy arrays and torch tensors alike (the torch path differentiable), or for numpy
+only, which the base class then gives torch tensors through (:func:`through_numpy`). Solvers see
 only this interface: ``forward``, ``adjoint``, ``expand`` (eq. 6), ``row_sums_AAt``
 (the majorising diagonal of GAP), ``support`` and ``check_measurement``.
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -31,12 +34,46 @@ def like(array: np.ndarray, reference):
     return torch.as_tensor(array, dtype=reference.dtype, device=reference.device)
 
 
+def through_numpy(x, apply, apply_t):
+    """``apply(x)`` of a torch tensor computed by a numpy function, differentiable in ``x``.
+
+    Parameters
+    ----------
+    x : torch.Tensor
+        Any device and dtype; it goes to the CPU for ``apply`` and the result comes back.
+    apply, apply_t : callable
+        A linear map on numpy arrays and its adjoint (the gradient: ``apply_t(grad)``).
+    """
+    return _numpy_function()(x, apply, apply_t)
+
+
+@functools.cache
+def _numpy_function():
+    import torch
+
+    def to_torch(array, reference):
+        return torch.from_numpy(np.ascontiguousarray(array)).to(reference.device, reference.dtype)
+
+    class NumpyFunction(torch.autograd.Function):
+        @staticmethod
+        def forward(ctx, x, apply, apply_t):
+            ctx.apply_t = apply_t
+            return to_torch(apply(x.detach().cpu().numpy()), x)
+
+        @staticmethod
+        def backward(ctx, grad):
+            return to_torch(ctx.apply_t(grad.detach().cpu().numpy()), grad), None, None
+
+    return NumpyFunction.apply
+
+
 class ForwardOperator:
     """Base class of the linear COSUP forward models.
 
     Subclasses set ``mask`` ((H, W) float32, transmission >= 0), ``T``, ``video_shape``
     ``(T, H, W)`` and ``measurement_shape`` ``(rows, cols)`` in their constructor and
-    implement :meth:`_forward`, :meth:`_adjoint` (numpy and torch) and :meth:`expand`.
+    implement :meth:`_forward`, :meth:`_adjoint` (numpy and torch, or numpy only with
+    :attr:`backends` ``("numpy",)``) and, where they have a faster one, :meth:`expand`.
     """
 
     mask: np.ndarray
@@ -47,6 +84,10 @@ class ForwardOperator:
     """The model's own relative error (root mean square, a fraction of the signal), beyond
     the measurement's noise: 0 for an exact model; a calibrated model measures it
     (``optics_sim.bench.shot``). :meth:`expand`'s automatic damping counts it as noise."""
+    backends: tuple[str, ...] = ("numpy", "torch")
+    """The array types :meth:`_forward` and :meth:`_adjoint` take. ``("numpy",)``: torch
+    tensors (the INRs', GAP-TV's) reach them as numpy arrays on the CPU and come back
+    differentiable, the gradient being the adjoint's (:func:`through_numpy`)."""
 
     def _forward(self, x):
         raise NotImplementedError(f"{type(self).__name__} must implement _forward(x): A x for a (T, H, W) numpy "
@@ -131,12 +172,23 @@ class ForwardOperator:
     def forward(self, x):
         """Measurement ``A x`` (rows, cols) of a video ``x`` (T, H, W); numpy array or torch tensor."""
         self._check_shape("x", x, self.video_shape)
-        return self._forward(x)
+        return self._apply(self._forward, self._adjoint, x)
 
     def adjoint(self, y):
         """``A^T y`` (T, H, W) of a measurement ``y`` (rows, cols); numpy array or torch tensor."""
         self._check_shape("y", y, self.measurement_shape)
-        return self._adjoint(y)
+        return self._apply(self._adjoint, self._forward, y)
+
+    def _apply(self, apply, apply_t, array):
+        if is_numpy(array) or "torch" in self.backends:
+            out = apply(array)
+        else:
+            out = through_numpy(array, apply, apply_t)
+        if is_numpy(out) != is_numpy(array):
+            raise TypeError(f"{type(self).__name__}.{apply.__name__} returned a {type(out).__name__} for a "
+                            f"{type(array).__name__}: return the input's array type, or declare "
+                            "backends = ('numpy',) and the base class passes torch tensors through numpy")
+        return out
 
     def known(self) -> np.ndarray:
         """Where :meth:`expand` puts samples, (T, H, W) bool: open voxels of the mask that reach the measurement."""

@@ -22,7 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._validate import ParameterError, check_array, check_int, check_mask, check_range
-from .operator import ForwardOperator, check_keep, is_numpy, like
+from .operator import ForwardOperator, check_keep, is_numpy, like, through_numpy
 
 
 def _as_torch_csr(matrix: sp.csr_matrix):
@@ -107,7 +107,7 @@ class _Blur:
         """The blur of a (rows, cols) image (numpy or torch), or its adjoint."""
         if not is_numpy(image) and image.device.type == "cpu":
             # scipy's 1-D filters are 2-3 times faster than torch's convolutions on the CPU.
-            return _numpy_on_cpu()(image, self, transpose)
+            return through_numpy(image, lambda a: self._apply(a, transpose), lambda g: self._apply(g, not transpose))
         return self._apply(image, transpose)
 
     def _apply(self, image, transpose: bool):
@@ -125,24 +125,6 @@ class _Blur:
             level = _separable(level, self.taps[k])
             out = out + weights[k] * level
         return out
-
-
-@functools.cache
-def _numpy_on_cpu():
-    """``blur(x)`` of a CPU tensor computed in numpy, differentiable in ``x`` (the gradient is the adjoint's)."""
-    import torch
-
-    class NumpyBlur(torch.autograd.Function):
-        @staticmethod
-        def forward(ctx, x, blur, transpose):
-            ctx.blur, ctx.transpose = blur, transpose
-            return torch.from_numpy(np.ascontiguousarray(blur._apply(x.detach().numpy(), transpose)))
-
-        @staticmethod
-        def backward(ctx, grad):
-            return torch.from_numpy(np.ascontiguousarray(ctx.blur._apply(grad.numpy(), not ctx.transpose))), None, None
-
-    return NumpyBlur.apply
 
 
 def _separable(image, taps: np.ndarray):

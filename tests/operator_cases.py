@@ -47,6 +47,19 @@ class BlurredStreak(ForwardOperator):
         return self.streak.adjoint(self._blur(y))  # the blur is symmetric
 
 
+class NumpyBlurredStreak(BlurredStreak):
+    """:class:`BlurredStreak` written for numpy arrays only (scipy's filter): torch reaches it through the base
+    class (``backends``)."""
+
+    backends = ("numpy",)
+
+    @staticmethod
+    def _blur(y):
+        from scipy.ndimage import convolve1d
+
+        return convolve1d(y, np.array([0.25, 0.5, 0.25], y.dtype), axis=1, mode="constant")
+
+
 @dataclass(frozen=True)
 class Case:
     """An operator factory, whether its mask is an SPCA (non-multiplexed), its expansion error bound on a
@@ -94,6 +107,7 @@ CASES = [
         1e-6,
     ),
     Case("blurred-streak", lambda: BlurredStreak(StreakOperator(_spca(4, (8, 10)), 4)), True, 1e-5),
+    Case("blurred-streak-numpy-only", lambda: NumpyBlurredStreak(StreakOperator(_spca(4, (8, 10)), 4)), True, 1e-5),
     Case("streak-spca-subset", lambda: (lambda op: op.subset(_keep(op)))(StreakOperator(_spca(6, (10, 12)), 6)),
          True, 1e-6, {}),
     Case("sensor-grid-subset",

@@ -1,7 +1,8 @@
 """The operator-based solvers use only the public interface: a blurred model works too."""
 
 import numpy as np
-from operator_cases import BlurredStreak
+import pytest
+from operator_cases import BlurredStreak, NumpyBlurredStreak
 from recon_cases import setup
 
 from reconstruct import reconstruct
@@ -52,3 +53,31 @@ def test_physics_inr_stops_where_the_residual_stalls():
     assert stopped.info["relative_residual"] < 1.1 * full.info["relative_residual"]
     exact = reconstruct(clean, operator, "inr-physics", **options)
     assert exact.info["iterations"] > stopped.info["iterations"]
+
+
+def test_an_operator_written_for_numpy_only_serves_the_torch_methods():
+    """GAP-TV and ``inr-physics`` work on torch tensors; a numpy-only operator (``backends``)
+    reaches them through numpy and gives what the same model written for both gives."""
+    video, streak, _ = setup("random", T=4, size=16)
+    both, numpy_only = BlurredStreak(streak), NumpyBlurredStreak(streak)
+    y = both.forward(video)
+    # (the two blurs round differently in float32, which 60 training steps carry to 0.3 %)
+    runs = {"gaptv": (dict(init="expand", iterations=20, tol=0, progress=False), 1e-4),
+            "inr-physics": (dict(time_budget_s=None, iterations=60, bf16=False, seed=0, threads=1, progress=False),
+                            3e-3)}
+    for method, (options, tolerance) in runs.items():
+        expected = reconstruct(y, both, method, **options).video
+        got = reconstruct(y, numpy_only, method, **options).video
+        np.testing.assert_allclose(got, expected, atol=tolerance * float(np.abs(expected).max()), err_msg=method)
+
+
+def test_an_operator_returning_the_wrong_array_type_is_named():
+    class Careless(BlurredStreak):
+        def _forward(self, x):
+            return np.asarray(super()._forward(np.asarray(x)))
+
+    operator = Careless(setup("random", T=4, size=16)[1])
+    import torch
+
+    with pytest.raises(TypeError, match=r"Careless\._forward returned a ndarray for a Tensor.*backends"):
+        operator.forward(torch.zeros(operator.video_shape))
