@@ -11,6 +11,7 @@ configuration) does not load torch. :func:`register_method` adds a method of one
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import re
 import warnings
@@ -161,35 +162,82 @@ class _Probe(ForwardOperator):
 SCENE_UNITS_MAX = 1.5
 
 
-def check_scene_units(y: np.ndarray, operator) -> None:
-    """Refuse a measurement that cannot be of a video in [0, 1] through ``operator``.
+#: The 99th percentile of ``y / (A 1)`` over the lit pixels below which :func:`reconstruct`
+#: scales a measurement up to it (:func:`scene_level`): the methods' settings are absolute
+#: (a TV weight, the INRs' learning rate and output range), so a dim measurement (a
+#: scene at 1 % of white: GAP-TV -9.6 dB, ``inr`` -15.5 dB) was over-regularised. Every
+#: scene of the suite and the shared videos has it at 0.48 or more and is taken as it is.
+DIM_LEVEL = 0.4
 
-    The methods' settings (TV weights, the INRs' output range, the expansion's damping
-    against a scene contrast) are for scene units; a measurement in DN or photoelectrons
-    gave flat videos or diverging fits without an error. Where a white scene lights the
-    sensor (:func:`physics.noise.lit_pixels`, as the expansion's noise estimate takes
-    them), the sum of ``y`` over that of the white scene must be at most
-    :data:`SCENE_UNITS_MAX`.
+
+def scene_level(y: np.ndarray, operator) -> tuple[float, float]:
+    """How bright measurement ``y`` is against a white scene (1 everywhere) through ``operator``.
+
+    Returns
+    -------
+    (mean, peak) : (float, float)
+        Over the pixels a white scene lights (:func:`physics.noise.lit_pixels`, as the
+        expansion's noise estimate takes them): the sum of ``y`` over that of the white
+        scene's, and the 99th percentile of their ratio; (0, 0) where nothing is lit.
     """
     white = np.asarray(operator.forward(np.ones(operator.video_shape, np.float32)), np.float64)
     lit = lit_pixels(white)
     if not lit.any():
-        return
-    level = float(np.sum(y[lit], dtype=np.float64) / np.sum(white[lit]))
-    if level > SCENE_UNITS_MAX:
-        raise ParameterError("y", f"{level:.3g} times what a white scene gives through the operator (mean where it "
+        return 0.0, 0.0
+    mean = float(np.sum(y[lit], dtype=np.float64) / np.sum(white[lit]))
+    return mean, float(np.percentile(y[lit] / white[lit], 99))
+
+
+def check_scene_units(y: np.ndarray, operator) -> float:
+    """Refuse a measurement that cannot be of a video in [0, 1] through ``operator``; return its peak level.
+
+    The methods' settings (TV weights, the INRs' output range, the expansion's damping
+    against a scene contrast) are for scene units; a measurement in DN or photoelectrons
+    gave flat videos or diverging fits without an error. The mean of :func:`scene_level`
+    must be at most :data:`SCENE_UNITS_MAX`; its peak is returned.
+    """
+    mean, peak = scene_level(y, operator)
+    if mean > SCENE_UNITS_MAX:
+        raise ParameterError("y", f"{mean:.3g} times what a white scene gives through the operator (mean where it "
                              "is lit)", f"a measurement in scene units (of a video in [0, 1]: at most "
                              f"{SCENE_UNITS_MAX:g} times); divide y by its full scale")
+    return peak
+
+
+def _unscale(info: dict, scale: float) -> dict:
+    """``info`` with its held-out errors (of the scaled measurement) in the measurement's own units."""
+    out = {}
+    for key, value in info.items():
+        if key == "holdout_rmse":
+            value = value / scale
+        elif key == "holdout" and isinstance(value, list):
+            value = [_unscale(entry, scale) if isinstance(entry, dict) else entry for entry in value]
+        out[key] = value
+    return out
 
 
 def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:
     """Reconstruct the video behind measurement ``y`` with ``method`` (their names checked first; each
-    method checks their values before it computes). ``y`` is in scene units: the measurement of a
-    video in [0, 1] (:func:`check_scene_units`)."""
+    method checks their values before it computes).
+
+    ``y`` is in scene units: the measurement of a video in [0, 1] (:func:`check_scene_units`).
+    A dim one (the 99th percentile of its lit pixels below :data:`DIM_LEVEL` of a white
+    scene's) is reconstructed scaled up to that level and the video scaled back, so that
+    the result does not depend on how dim it is (``info["scene_scale"]``, 1 when not
+    scaled; held-out errors are reported in ``y``'s units). Calling a method's function
+    directly skips both.
+    """
     y = np.asarray(y, dtype=np.float32)
     if not np.all(np.isfinite(y)):
         raise ParameterError("y", y, "must be finite: the measurement contains NaN or Inf values")
     check_known_options(f"method {method!r}", options, method_options(method), prefix="options")
+    scale = 1.0
     if y.shape == tuple(operator.measurement_shape):  # else the method names the shapes
-        check_scene_units(y, operator)
-    return get_method(method)(y, operator, **options)
+        peak = check_scene_units(y, operator)
+        if 0 < peak < DIM_LEVEL:
+            scale = DIM_LEVEL / peak
+    result = get_method(method)(y * np.float32(scale) if scale != 1 else y, operator, **options)
+    if scale == 1:
+        return dataclasses.replace(result, info={**result.info, "scene_scale": 1.0})
+    return Reconstruction(video=(result.video / np.float32(scale)).astype(np.float32),
+                          info={**_unscale(result.info, scale), "scene_scale": scale})

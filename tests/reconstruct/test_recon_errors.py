@@ -192,6 +192,26 @@ def test_a_measurement_in_other_units_than_the_scenes_is_refused():
     assert reconstruct(shot, operator, "nni").video.shape == video.shape
 
 
+def test_a_dim_measurement_gives_the_same_video_at_any_dimness():
+    """GAP-TV's TV weight is absolute: at 1 % of white it over-smoothed (-9.6 dB on a 128 x 128 drop40);
+    a measurement below DIM_LEVEL is reconstructed at that level and scaled back."""
+    from reconstruct.registry import DIM_LEVEL, scene_level
+
+    video, operator, y = setup("spca", T=4, size=16)
+    options = dict(iterations=10, progress=False)
+    bright = reconstruct(y, operator, "gaptv", **options)
+    assert bright.info["scene_scale"] == 1.0
+    np.testing.assert_array_equal(bright.video, get_method("gaptv")(y, operator, **options).video)
+    dim = {c: reconstruct(c * y, operator, "gaptv", **options) for c in (0.1, 1e-3)}
+    peak = scene_level(y, operator)[1]
+    for c, out in dim.items():
+        assert out.info["scene_scale"] == pytest.approx(DIM_LEVEL / (c * peak), rel=1e-5)
+    np.testing.assert_allclose(dim[0.1].video / 0.1, dim[1e-3].video / 1e-3, rtol=1e-3, atol=1e-4)
+    # unscaled, the dimmer one is smoothed flat
+    flat = get_method("gaptv")(1e-3 * y, operator, **options).video / 1e-3
+    assert np.abs(flat - video).mean() > 1.5 * np.abs(dim[1e-3].video / 1e-3 - video).mean()
+
+
 def test_samples_on_one_line_and_an_operator_without_its_adjoint_are_named():
     mask = np.zeros((16, 16), np.float32)
     mask[5, :] = 1
