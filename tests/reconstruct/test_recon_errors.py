@@ -193,7 +193,7 @@ def test_a_measurement_in_other_units_than_the_scenes_is_refused():
 
 
 def test_a_dim_measurement_gives_the_same_video_at_any_dimness():
-    """GAP-TV's TV weight is absolute: at 1 % of white it over-smoothed (-9.6 dB on a 128 x 128 drop40);
+    """GAP-TV's TV weight is absolute: at 0.1 % of white it over-smoothed (-9.6 dB on a 128 x 128 drop40);
     a measurement below DIM_LEVEL is reconstructed at that level and scaled back."""
     from reconstruct.registry import DIM_LEVEL, scene_level
 
