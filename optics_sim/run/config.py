@@ -162,6 +162,36 @@ class RunConfig:
                 raise ParameterError(changed[0], changed[1], f"its default: a setting of the {other} model, which "
                                      f"model = {self.model!r} does not use (it would change nothing)")
 
+    def unused_settings(self) -> dict[str, str]:
+        """The settings this configuration leaves unused, by dotted name, each with why.
+
+        A study refuses an axis over one of them (it would run the same point again and
+        again); a single run takes them, since an axis over another setting may make them
+        count (``bench.galvo.sine_duty`` with an axis over ``bench.galvo.drive``).
+        """
+        import scenes
+
+        unused = {}
+        if self.scene.name in scenes.SCENES:
+            unused["scene.start"] = f"the procedural scene {self.scene.name!r} has no frames to skip"
+        else:
+            unused["scene.seed"] = f"the video {self.scene.name!r} is not drawn from a seed"
+        if self.model == "ideal":
+            return unused
+        galvo = self.bench.galvo
+        if galvo.drive == "linear":
+            unused["bench.galvo.sine_duty"] = "the linear drive has no sine (bench.galvo.drive = 'sinusoidal')"
+        if galvo.jitter_rad == 0:
+            for name in ("jitter_seed", "jitter_max_hz"):
+                unused[f"bench.galvo.{name}"] = "the galvo has no jitter (bench.galvo.jitter_rad = 0)"
+        forward = self.render.engine != "mitsuba"
+        for name in (("spp", "sampler", "max_depth") if forward else ("rays_per_mirror",)):
+            unused[f"render.{name}"] = (f"the {self.render.engine!r} engine does not use it"
+                                        + (" (render.engine = 'mitsuba' does)" if forward else ""))
+        if self.camera.render_noise == "add":
+            unused["camera.max_render_passes"] = "one render pass is taken (camera.render_noise = 'match' takes more)"
+        return unused
+
     @property
     def bench_setup(self) -> BenchSetup:
         """The bench-side settings as a :class:`~optics_sim.bench.setup.BenchSetup`."""

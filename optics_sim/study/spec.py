@@ -134,7 +134,8 @@ class Study:
 
         Every point's configuration is built and validated here (its values, its method's
         options, what its run checks first), so a bad value is an error before anything
-        runs; identical configurations are kept once.
+        runs; two points that are the same run, or an axis over a setting that no point uses
+        (:meth:`~optics_sim.run.config.RunConfig.unused_settings`), are refused.
         """
         dims: list[list[tuple[dict, dict]]] = []
         if self.scenes:
@@ -145,7 +146,7 @@ class Study:
             dims.append([({"recon": self._with_base_options(r)}, {"recon.method": r.method}) for r in self.methods])
         for axis in self.axes:
             dims.append([({k: v for k in axis.keys}, {axis.name: v}) for v in axis.values])
-        points, seen = [], set()
+        points, seen, unused = [], {}, None
         for combo in itertools.product(*dims, range(self.repeats)):
             config, params = self.base, {}
             for updates, labels in combo[:-1]:
@@ -162,10 +163,20 @@ class Study:
                 config = _replace(config, key, get_dotted(config, key) + repeat, params)
             params["repeat"] = repeat
             key = config_hash(config)
-            if key not in seen:
-                seen.add(key)
-                _check_point(config, params)
-                points.append(Point(key, len(points), config, params))
+            if key in seen:
+                raise ParameterError("study grid", "two points of one run",
+                                     f"points that differ: {seen[key]} and {params} are the same run (a value "
+                                     "twice, or a repeat offsetting a seed that an axis also sets)")
+            seen[key] = params
+            _check_point(config, params)
+            points.append(Point(key, len(points), config, params))
+            ignored = config.unused_settings()
+            unused = ignored if unused is None else {k: v for k, v in unused.items() if k in ignored}
+        for axis in self.axes:
+            left = [k for k in axis.keys if k in (unused or {})]
+            if len(axis.values) > 1 and len(left) == len(axis.keys):
+                raise ParameterError(f"axes.{axis.name}", list(axis.values),
+                                     f"a setting these runs use; at every point it changes nothing: {unused[left[0]]}")
         return points
 
 
@@ -251,6 +262,9 @@ def range_values(name: str, spec: dict) -> tuple:
         raise ParameterError(name, spec, "give exactly one of step and num")
     if "num" in spec:
         num = check_int(f"{name}.num", spec["num"], low=1)
+        if num == 1 and stop != start:
+            raise ParameterError(f"{name}.num", num, f"at least 2 to reach stop = {stop} from start = {start} "
+                                 "(one value is start alone)")
         if log:
             if start <= 0 or stop <= 0:
                 raise ParameterError(f"{name}.start", start, "a logarithmic range needs start and stop > 0")

@@ -62,9 +62,43 @@ def test_grid_is_the_product_with_the_last_dimension_fastest(tmp_path):
     assert len({p.key for p in points}) == len(points)
 
 
-def test_identical_points_are_kept_once(tmp_path):
-    study = load_study(write(tmp_path, study_text(axes='"noise.sigma" = [0.0, 0, 0.02]')))
-    assert len(study.points()) == 2 * 2 * 2
+def test_two_points_that_are_the_same_run_are_refused(tmp_path):
+    """They were merged silently, which left grid cells without a row."""
+    with pytest.raises(ParameterError, match=r"study grid=.*noise.sigma.: 0.0, .repeat.: 0}.*the same run"):
+        load_study(write(tmp_path, study_text(axes='"noise.sigma" = [0.0, 0, 0.02]'))).points()
+    # repeat 1 of seed 0 is repeat 0 of seed 1
+    with pytest.raises(ParameterError, match=r"the same run.*repeat"):
+        load_study(write(tmp_path, study_text(axes='"seed" = [0, 1]'), "overlap.toml")).points()
+
+
+def test_an_axis_over_a_setting_no_point_uses_is_refused(tmp_path):
+    def study(axes):
+        text = textwrap.dedent(f"""
+            [study]
+            name = "unused"
+            [base]
+            scene = {{ rows = 32, cols = 32 }}
+            mask = {{ T = 4 }}
+            [axes]
+            {axes}
+            """)
+        return load_study(write(tmp_path, text, f"s{abs(hash(axes))}.toml")).points()
+
+    with pytest.raises(ParameterError, match=r"axes.bench.galvo.sine_duty=.*changes nothing: the linear drive"):
+        study('"bench.galvo.sine_duty" = [0.3, 0.6]')
+    with pytest.raises(ParameterError, match=r"axes.render.spp=.*'mitsuba_forward' engine does not use it"):
+        study('"render.spp" = [4, 64]')
+    with pytest.raises(ParameterError, match=r"axes.scene.start=.*procedural scene 'fan'"):
+        study('"scene.start" = [0, 5]')
+    # used at some points: the sinusoidal ones
+    both = study('"bench.galvo.drive" = ["linear", "sinusoidal"]\n"bench.galvo.sine_duty" = [0.3, 0.6]')
+    assert len(both) == 4
+
+
+def test_a_range_of_one_value_that_names_another_stop_is_refused():
+    with pytest.raises(ParameterError, match=r"axis.num=1.*at least 2 to reach stop = 2"):
+        range_values("axis", {"start": 1, "stop": 2, "num": 1})
+    assert range_values("axis", {"start": 1, "stop": 1, "num": 1}) == (1.0,)
 
 
 def test_linked_axis_sets_every_key(tmp_path):
