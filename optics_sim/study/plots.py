@@ -145,13 +145,15 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
-def _line_figure(rows, axis: dict, plot: dict, others: list[str], stem: Path) -> list[Path]:
+def _line_figure(rows, axis: dict, plot: dict, others: list[str], stem: Path, missing: str) -> list[Path]:
     import matplotlib.pyplot as plt
 
     name, values = axis["keys"][0], axis["values"]
     metrics = plot["metrics"]
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.8 * len(metrics), 3.6), squeeze=False)
     numeric = _numeric(values)
+    if numeric:  # a line joins its points in the order of x, whatever the file's order
+        values = sorted(values)
     order = [_hashable(v) for v in values]
     for ax, metric in zip(axes[0], metrics, strict=True):
         for series in line_series(rows, name, values, metric, spread=plot["spread"]):
@@ -167,14 +169,15 @@ def _line_figure(rows, axis: dict, plot: dict, others: list[str], stem: Path) ->
         ax.grid(alpha=0.3)
     over = ", ".join(["scenes", "seeds", *others])
     band = "1 std" if plot["spread"] == "std" else "min to max"
-    fig.suptitle(f"{name}: mean and {band} over {over}", fontsize=10)
+    fig.suptitle(f"{name}: mean and {band} over {over}{missing}", fontsize=10)
     axes[0][0].legend(fontsize=8)
     written = _save(fig, stem, plot["formats"])
     plt.close(fig)
     return written
 
 
-def _heatmap_figure(rows, x_axis: dict, y_axis: dict, metric: str, formats, stem: Path) -> list[Path]:
+def _heatmap_figure(rows, x_axis: dict, y_axis: dict, metric: str, formats, stem: Path, missing: str
+                    ) -> list[Path]:
     import matplotlib.pyplot as plt
 
     grids = heatmap_grid(rows, x_axis["keys"][0], x_axis["values"], y_axis["keys"][0], y_axis["values"], metric)
@@ -191,7 +194,7 @@ def _heatmap_figure(rows, x_axis: dict, y_axis: dict, metric: str, formats, stem
         ax.set_xlabel(x_axis["keys"][0])
         ax.set_title(label, fontsize=9)
     axes[0][0].set_ylabel(y_axis["keys"][0])
-    fig.suptitle(f"{LABELS.get(metric, metric)}: mean over scenes, seeds and other axes", fontsize=10)
+    fig.suptitle(f"{LABELS.get(metric, metric)}: mean over scenes, seeds and other axes{missing}", fontsize=10)
     fig.colorbar(image, ax=axes[0].tolist(), label=LABELS.get(metric, metric))
     written = _save(fig, stem, formats)
     plt.close(fig)
@@ -231,6 +234,9 @@ def plot_study(out_dir: str | Path) -> list[Path]:
         raise ParameterError("out_dir", str(out_dir), f"a study with a finished point to plot: none of its "
                              f"{len(plan['points'])} has finished without an error yet")
     numeric = sorted({k for r in ok for k, v in r.items() if isinstance(v, (int, float)) and not isinstance(v, bool)})
+    failed, unfinished = len(rows) - len(ok), len(keys) - len(rows)
+    missing = "".join(f"\n{n} of {len(keys)} points {what}: not drawn" for n, what in
+                      ((failed, "failed"), (unfinished, "not run yet")) if n)
     for metric in plot["metrics"]:
         check_choice("plot.metrics", metric, numeric)
     # drawn beside, then put in place whole: no figure of an earlier plan or [plot] table stays
@@ -239,11 +245,11 @@ def plot_study(out_dir: str | Path) -> list[Path]:
         written = []
         for name in plot["x"]:
             others = [a for a in axes if a != name]
-            written += _line_figure(ok, axes[name], plot, others, tmp / _safe(f"vs_{name}"))
+            written += _line_figure(ok, axes[name], plot, others, tmp / _safe(f"vs_{name}"), missing)
         for x_name, y_name in plot["heatmaps"]:
             for metric in plot["metrics"]:
                 stem = tmp / _safe(f"heatmap_{metric}_{x_name}_{y_name}")
-                written += _heatmap_figure(ok, axes[x_name], axes[y_name], metric, plot["formats"], stem)
+                written += _heatmap_figure(ok, axes[x_name], axes[y_name], metric, plot["formats"], stem, missing)
         shutil.rmtree(out_dir / "plots", ignore_errors=True)
         os.replace(tmp, out_dir / "plots")
     except BaseException:

@@ -480,3 +480,22 @@ def test_a_study_folder_runs_one_study_at_a_time(tmp_path):
         with pytest.raises(ParameterError, match="no other optics-sim study is running in"):
             run_study(path, out, workers=1, progress=False)
     assert run_study(path, out, workers=1, progress=False)["ran"] == 4
+
+
+def test_a_line_runs_in_the_order_of_x_and_the_points_not_drawn_are_counted(tmp_path, monkeypatch):
+    """An axis given out of order drew its line back and forth; failed points vanished without a word."""
+    from optics_sim.study import plots
+
+    path = write(tmp_path, study_text(axes='"noise.sigma" = [0.05, 0.0, 0.02]', extra="").replace(
+        'masks = ["spca", "random"]\nrepeats = 2', 'masks = ["spca"]'))
+    run_study(path, tmp_path / "out", workers=1, progress=False)
+    parts = plots.read_parts(tmp_path / "out")
+    last = next(k for k, row in parts.items() if row["grid.noise.sigma"] == 0.02)  # left: 0.05, 0.0 in file order
+    parts[last] = {**parts[last], "status": "failed"}
+    monkeypatch.setattr(plots, "read_parts", lambda _: parts)
+    figures = []
+    monkeypatch.setattr(plots, "_save", lambda fig, stem, formats: figures.append(fig) or [stem])
+    plots.plot_study(tmp_path / "out")
+    line = figures[0].axes[0].lines[0]
+    assert list(line.get_xdata()) == sorted(line.get_xdata()) and len(line.get_xdata()) == 2
+    assert "1 of 3 points failed: not drawn" in figures[0]._suptitle.get_text()
