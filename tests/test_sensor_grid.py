@@ -197,6 +197,35 @@ def _synthetic_capture(truth: Geometry, shape, sensor_shape, samples: int = 4):
     return capture
 
 
+def test_a_calibration_that_found_merged_spots_is_refused():
+    """Dots 1.6 px apart under a 3 px blur merge into one spot; the fit gave half the design's scale and
+    the run went on with it (a 100 um sensor pitch: '0.0000 sensor px per DMD px', status ok)."""
+    shape, sensor_shape = (64, 64), (40, 40)
+    truth = dataclasses.replace(MISMATCH, matrix=((0.1, 0.0), (0.0, 0.1)), offset=(15.0, 15.0),
+                                shear_per_frame=(0.0, 0.1), psf_sigma_px=3.0)
+    with pytest.raises(ParameterError, match=r"calibration=.* sensor px per DMD px.*within a factor 1.25 of the "
+                                             r"design's 0.1: the dots were not found"):
+        calibrate(_synthetic_capture(truth, shape, sensor_shape), dmd_shape=shape, T=4, sensor_shape=sensor_shape,
+                  frame_period_s=1.0, t0_s=0.0, nominal=truth, fill_factor=0.96, config_hash="abc",
+                  distortion="none", max_edge_fraction=None)
+
+
+def test_a_last_frame_without_dots_is_named():
+    """No dot in the last frame's windows (a sweep of 100 DMD px per frame smears them out; here its
+    capture is dark): the fit went on with a NaN shear ('geometry.offset=(nan, nan)')."""
+    shape, sensor_shape = (64, 64), (100, 120)
+    lit = _synthetic_capture(MISMATCH, shape, sensor_shape)
+
+    def capture(pattern, t0, t1):
+        image = lit(pattern, t0, t1)
+        return image if t0 < 3 or np.all(pattern == 1) else 0 * image
+
+    with pytest.raises(ParameterError, match=r"calibration='no dot found in both frame 0 and frame 3'.*smears a dot "
+                                             r"over 1.31 px"):
+        calibrate(capture, dmd_shape=shape, T=4, sensor_shape=sensor_shape, frame_period_s=1.0, t0_s=0.0,
+                  nominal=MISMATCH, fill_factor=0.96, config_hash="abc", distortion="none")
+
+
 def test_calibration_recovers_geometry_and_round_trips(tmp_path):
     shape, sensor_shape, T = (96, 96), (140, 160), 12
     nominal = Geometry(((1.3, 0), (0, 1.3)), (4.0, 3.5), (0, 1.3), (0.96, 0.96), diamond=True)

@@ -129,7 +129,7 @@ class Calibration:
     @property
     def magnification_px(self) -> float:
         """Sensor pixels per DMD pixel (geometric mean of the singular values of the matrix)."""
-        return float(np.sqrt(abs(np.linalg.det(np.asarray(self.geometry.matrix)))))
+        return _scale_px(self.geometry.matrix)
 
     def to_scene_units(self, linear: np.ndarray, *, scale: float = 1.0) -> np.ndarray:
         """A dark-corrected frame (the throughput's units) in scene units: divided by
@@ -343,6 +343,17 @@ def distortion_model(geometry: Geometry) -> str:
 
 class DotsTooClose(ParameterError):
     """The calibration dots' spots do not fit their windows: the dots must be further apart."""
+
+
+#: The most the calibrated scale (sensor px per DMD px) may differ from the design's, as a
+#: factor: the dots are looked for where the design puts them, so a fit this far off found
+#: something else (spots merged into one, or off the sensor).
+MAX_SCALE_FACTOR = 1.25
+
+
+def _scale_px(matrix) -> float:
+    """Sensor pixels per DMD pixel of a geometry's matrix (geometric mean of its singular values)."""
+    return float(np.sqrt(abs(np.linalg.det(np.asarray(matrix, np.float64)))))
 
 
 def fit_geometry(
@@ -599,11 +610,22 @@ def calibrate(
         fields, rms = fit_geometry(dots, first, diamond=nominal.diamond, distortion=model)
         last = centroids_at(T - 1, guess)[0] if T > 1 else first
         both = np.all(np.isfinite(first) & np.isfinite(last), axis=1)
+        if T > 1 and not both.any():
+            raise ParameterError("calibration", f"no dot found in both frame 0 and frame {T - 1}",
+                                 f"dots whose spots fit their windows ({2 * radius:.0f} sensor px wide), to measure "
+                                 f"the sweep; in a frame the design's sweep smears a dot over "
+                                 f"{float(np.hypot(*nominal.shear_per_frame)):.3g} px")
         shear = (np.median((last[both] - first[both]) / max(T - 1, 1), axis=0) if T > 1
                  else np.asarray(nominal.shear_per_frame))
         # A dot's centroid during frame 0 sits half a frame of sweep past the frame's start.
         fields["offset"] = tuple((np.asarray(fields["offset"]) - 0.5 * shear).tolist())
         guess = Geometry(shear_per_frame=tuple(np.asarray(shear, float).tolist()), diamond=nominal.diamond, **fields)
+    fitted, design = _scale_px(fields["matrix"]), _scale_px(nominal.matrix)
+    if not (np.isfinite(fitted) and design / MAX_SCALE_FACTOR <= fitted <= design * MAX_SCALE_FACTOR):
+        raise ParameterError("calibration", f"{fitted:.4g} sensor px per DMD px",
+                             f"within a factor {MAX_SCALE_FACTOR:g} of the design's {design:.4g}: the dots were "
+                             "not found where the design puts them (spots merged or off the sensor, or the "
+                             "design's magnification wrong)")
     edge = float(np.nanpercentile(edges, 90))
     if max_edge_fraction is not None and edge > max_edge_fraction:
         # A spot cut by its window (or with a neighbour's light in it) has its centroid and

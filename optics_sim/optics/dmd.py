@@ -37,7 +37,7 @@ class DMDConfig:
     Parameters
     ----------
     pitch_um : float
-        Pixel centre spacing along a row (um).
+        Pixel centre spacing along a row (um, in [1, 100]).
     layout : {'square', 'diamond', 'paired'}
         Square grid, the DLP4500's diamond grid (odd rows shifted by half a pitch), or
         a square grid of pixels that are each two mirrors of a native diamond array with
@@ -77,7 +77,8 @@ class DMDConfig:
     row_spacing: float = 1.0
 
     def __post_init__(self):
-        check_positive("dmd.pitch_um", self.pitch_um)
+        # A DMD's mirrors are 5.4-13.7 um apart; 0.0108 is a pitch typed in mm.
+        check_range("dmd.pitch_um", self.pitch_um, 1.0, 100.0)
         check_choice("dmd.layout", self.layout, ("square", "diamond", "paired"))
         if self.layout != "diamond" and self.row_spacing != 1.0:
             raise ParameterError("dmd.row_spacing", self.row_spacing, f"1 for the {self.layout} layout (square pixels)")

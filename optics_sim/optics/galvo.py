@@ -16,7 +16,7 @@ from typing import Literal
 
 import numpy as np
 
-from physics._validate import check_choice, check_int, check_positive, check_range
+from physics._validate import ParameterError, check_choice, check_int, check_positive, check_range
 
 from ..config import require_derived
 
@@ -55,9 +55,10 @@ class GalvoConfig:
         Fraction of the sine half-period used by the sinusoidal drive, in (0, 1].
     nonlinearity : float
         Quadratic bow: the angle gets ``nonlinearity * span/2 * (1 - x^2)`` added,
-        ``x = 2 t / duration - 1``, so the end points stay fixed.
+        ``x = 2 t / duration - 1``, so the end points stay fixed; in [-0.5, 0.5], where the
+        sweep still runs one way.
     jitter_rad : float
-        RMS of a smooth random angle error (rad), a sum of 8 sinusoids up to
+        RMS of a smooth random angle error (rad, at most 0.2 as the span), a sum of 8 sinusoids up to
         ``jitter_max_hz`` with phases drawn from ``jitter_seed``.
     jitter_max_hz : float
         Highest jitter frequency (Hz).
@@ -90,8 +91,11 @@ class GalvoConfig:
         if self.duration_s is not None:
             check_positive("galvo.duration_s", self.duration_s)
         check_range("galvo.sine_duty", self.sine_duty, 1e-3, 1.0)
-        check_range("galvo.nonlinearity", self.nonlinearity, -1.0, 1.0)
-        check_positive("galvo.jitter_rad", self.jitter_rad, allow_zero=True)
+        if not -0.5 <= self.nonlinearity <= 0.5:
+            # The angle's rate is proportional to 1 - 2 nonlinearity x: beyond 0.5 it changes sign.
+            raise ParameterError("galvo.nonlinearity", self.nonlinearity,
+                                 "in [-0.5, 0.5]: beyond it the sweep turns back before its end")
+        check_range("galvo.jitter_rad", self.jitter_rad, 0.0, 0.2)
         check_positive("galvo.jitter_max_hz", self.jitter_max_hz)
         check_int("galvo.jitter_seed", self.jitter_seed, low=0)
         check_range("galvo.reflectance", self.reflectance, 0.0, 1.0)

@@ -111,6 +111,11 @@ class EngineBase:
             tracer = cached_tracer(bench, ideal=bench.ideal)
         self.bench, self.cfg, self.tracer = bench, cfg, tracer
         self.throughput = throughput(bench, cfg, tracer)
+        if not self.throughput.grating > 0:
+            raise ParameterError("bench.dmd.pitch_um", bench.dmd.pitch_um,
+                                 f"a pitch whose diffraction orders reach the relay's pupil: at "
+                                 f"{bench.design_wavelength_nm:g} nm and a {bench.dmd.tilt_deg:g} deg tilt none "
+                                 "of them does (no light enters the relay)")
         self.angle_at = angle_at if angle_at is not None else bench.galvo.angle_at
         sampler = wavelength_sampler(cfg.led, qe)
         self.wavelength_quantiles_nm = sampler.sample(np.linspace(0.0, 1.0, cfg.wavelength_table_size))

@@ -79,6 +79,7 @@ def test_sensor_outside_the_image_is_rejected():
 
 
 @pytest.mark.parametrize("kwargs, name", [({"pitch_um": 0.0}, "dmd.pitch_um"),
+                                          ({"pitch_um": 0.0108}, "dmd.pitch_um"),  # typed in mm
                                           ({"layout": "hex"}, "dmd.layout"),
                                           ({"fill_factor": 1.5}, "dmd.fill_factor")])
 def test_bad_dmd_values(kwargs, name):
@@ -125,6 +126,17 @@ def test_sinusoidal_drive_nonlinearity_and_jitter():
     assert 0.3e-5 < err.std() < 3e-5
     again = dataclasses.replace(jit).angle_at(t)
     np.testing.assert_array_equal(again, jit.angle_at(t))
+
+
+@pytest.mark.parametrize("kwargs, name", [({"nonlinearity": 0.6}, "galvo.nonlinearity"),
+                                          ({"jitter_rad": 1.0}, "galvo.jitter_rad")])
+def test_a_drive_that_turns_back_or_jitters_past_any_span_is_refused(kwargs, name):
+    with pytest.raises(ParameterError) as err:
+        GalvoConfig(**kwargs)
+    assert err.value.name == name
+    # at the limit the sweep still runs one way: its speed falls to 0 at the end and no further
+    angle = GalvoConfig(span_rad=2e-3, duration_s=1e-3, nonlinearity=0.5).angle_at(np.linspace(0, 1e-3, 1001))
+    assert np.all(np.diff(angle) >= -1e-15)
 
 
 def test_drive_evaluates_in_drjit_too():

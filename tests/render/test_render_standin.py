@@ -165,3 +165,16 @@ def test_vignetted_rays_give_zeros_not_nan():
     renderer = make_engine(bench, render_cfg(spp=8), tracer=Vignetting(), angle_at=constant_drive(0.0))
     image = renderer.render(np.ones((4, 4), np.float32), 0.0, 1e-4)
     assert np.all(np.isfinite(image)) and image.max() > 0
+
+
+def test_a_dmd_whose_orders_miss_the_pupil_is_named():
+    """At a 1 um pitch no diffraction order enters the relay; the render failed on a zero radiance bound."""
+    import dataclasses
+
+    from physics._validate import ParameterError
+
+    bench = small_bench(rows=4, cols=4, roi=(8, 8))
+    bench = dataclasses.replace(bench, dmd=dataclasses.replace(bench.dmd, pitch_um=1.0))
+    with pytest.raises(ParameterError, match=r"bench.dmd.pitch_um=1.0 .*diffraction orders reach the relay's pupil"):
+        make_engine(bench, render_cfg(engine="mitsuba_forward", budget=4), tracer=ParaxialRelay(magnification=1.0,
+                                                                                                na=0.07))
