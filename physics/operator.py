@@ -180,6 +180,8 @@ class ForwardOperator:
         return self._apply(self._adjoint, self._forward, y)
 
     def _apply(self, apply, apply_t, array):
+        if not is_numpy(array) and not array.is_floating_point():
+            array = array.float()  # as numpy promotes: an integer tensor truncated the grey mask's products
         if is_numpy(array) or "torch" in self.backends:
             out = apply(array)
         else:

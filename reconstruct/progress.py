@@ -113,15 +113,19 @@ class Iterations:
 
 
 @contextlib.contextmanager
-def torch_threads(threads: int | None):
-    """Run the block with ``threads`` torch CPU threads (``None``: leave as is), then restore.
+def torch_session(threads: int | None):
+    """Run the block with ``threads`` torch CPU threads (``None``: leave as is) and its own random
+    state, then restore both: a fit seeds torch's global generator (the weights' initialisation),
+    which a caller's own training would otherwise find reseeded.
 
-    A fixed count makes CPU reductions, hence seeded results, reproducible.
+    A fixed count makes CPU reductions, hence seeded results, reproducible: the same seed
+    gives the same video on the same thread count, not across counts.
     """
     before = torch.get_num_threads()
     if threads is not None:
         torch.set_num_threads(check_int("threads", threads, low=1))
     try:
-        yield
+        with torch.random.fork_rng(devices=[]):
+            yield
     finally:
         torch.set_num_threads(before)

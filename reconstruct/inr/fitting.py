@@ -20,7 +20,7 @@ from torch import nn
 from physics import Samples
 from physics._validate import ParameterError, check_choice, check_int, check_positive
 
-from ..progress import Iterations, check_budget, check_progress, torch_threads
+from ..progress import Iterations, check_budget, check_progress, torch_session
 from ..registry import Reconstruction
 from .residual import add_residual
 from .siren import network_input, space_time_network
@@ -328,7 +328,7 @@ def reconstruct_from_samples(
     dev = resolve_device(device)
     model = {**model, "bf16": resolve_bf16(model.get("bf16", False), dev)}
     samples = operator.expand(y)
-    with torch_threads(threads):
+    with torch_session(threads):
         voxels, coordinate_seconds = timed_coordinates(coordinates, samples)
         generator = seeded_generator(seed)
         shape = tuple(operator.video_shape)

@@ -30,7 +30,7 @@ from torch import nn
 
 from physics._validate import check_int, check_positive, check_range
 
-from ..progress import Iterations, check_budget, torch_threads
+from ..progress import Iterations, check_budget, torch_session
 from ..registry import Reconstruction
 from .coordinates import motion_input
 from .fitting import (
@@ -157,7 +157,7 @@ def inr_physics(
     flat = operator.support()
     if flat.size == 0:
         raise ValueError("the operator maps every voxel to zero: nothing to fit")
-    with torch_threads(threads):
+    with torch_session(threads):
         samples = operator.expand(y) if coordinates or warm_start > 0 else None
         voxels, coordinate_seconds = timed_coordinates(coordinates, samples)
         generator = seeded_generator(seed)

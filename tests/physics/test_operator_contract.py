@@ -5,7 +5,7 @@ import pytest
 import torch
 from operator_cases import CASES
 
-from physics import ForwardOperator, ParameterError
+from physics import ForwardOperator, ParameterError, StreakOperator
 
 
 @pytest.fixture(params=CASES, ids=[c.name for c in CASES])
@@ -123,3 +123,13 @@ def test_operator_module_batches_and_differentiates(case):
     np.testing.assert_allclose(x.grad.numpy(), module.adjoint(w).numpy(), rtol=1e-4, atol=1e-5)
     with pytest.raises(ParameterError, match="x"):
         module(x[0])
+
+
+def test_integer_and_bool_tensors_are_taken_as_float_as_numpy_takes_them():
+    """A grey mask times an integer tensor was truncated to 0 (and a bool tensor gave a bool measurement)."""
+    operator = StreakOperator(np.full((4, 4), 0.5, np.float32), 2)
+    expected = operator.forward(np.ones((2, 4, 4), np.int64))
+    for dtype in (torch.int64, torch.bool):
+        got = operator.forward(torch.ones(2, 4, 4, dtype=dtype))
+        assert got.is_floating_point()
+        np.testing.assert_allclose(got.numpy(), expected)

@@ -81,3 +81,16 @@ def test_an_operator_returning_the_wrong_array_type_is_named():
 
     with pytest.raises(TypeError, match=r"Careless\._forward returned a ndarray for a Tensor.*backends"):
         operator.forward(torch.zeros(operator.video_shape))
+
+
+def test_a_fit_leaves_the_callers_random_state_alone():
+    """The fit seeds torch's global generator for its weights; a caller's own training was reseeded by it."""
+    import torch
+
+    video, streak, _ = setup("random", T=4, size=16)
+    y = streak.forward(video)
+    torch.manual_seed(123)
+    expected = torch.rand(3)
+    torch.manual_seed(123)
+    reconstruct(y, streak, "inr", iterations=5, time_budget_s=None, bf16=False, threads=1, progress=False)
+    assert torch.equal(torch.rand(3), expected)
