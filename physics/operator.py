@@ -123,8 +123,7 @@ class ForwardOperator:
         """
         from scipy.sparse.linalg import LinearOperator, lsqr
 
-        y = check_array("y", y, ndim=2)
-        self._check_shape("y", y, self.measurement_shape)
+        y = self.check_measurement(y)
         if damp == "auto":
             damp = self.misfit_level(y) / 0.25
         damp = check_positive("damp", damp, allow_zero=True)

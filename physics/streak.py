@@ -80,8 +80,7 @@ class StreakOperator(ForwardOperator):
         this is exactly the scene value at each sample (eq. 6 for a binary mask); where
         several samples share a sensor pixel (random masks) each gets their mean.
         """
-        y = check_array("y", y, ndim=2)
-        self._check_shape("y", y, self.measurement_shape)
+        y = self.check_measurement(y)
         weight = self.row_sums_AAt()
         normalised = np.divide(y, weight, out=np.zeros(y.shape, np.float32), where=weight > 0)
         return Samples(values=self.adjoint(normalised.astype(np.float32)), known=self.known())

@@ -43,9 +43,12 @@ class OperatorModule(torch.nn.Module):
 
     @staticmethod
     def _batched(name: str, array, shape: tuple[int, ...], apply) -> torch.Tensor:
-        if not isinstance(array, torch.Tensor) or array.ndim != 2 + len(shape) or tuple(array.shape[2:]) != shape:
-            got = tuple(array.shape) if hasattr(array, "shape") else type(array).__name__
-            raise ParameterError(name, got, f"a torch tensor of shape (B, C, {', '.join(map(str, shape))})")
+        want = f"(B, C, {', '.join(map(str, shape))})"
+        if not isinstance(array, torch.Tensor):
+            raise ParameterError(name, f"a {type(array).__name__}", f"a torch tensor of shape {want} "
+                                 "(torch.from_numpy for an array)")
+        if array.ndim != 2 + len(shape) or tuple(array.shape[2:]) != shape or 0 in array.shape[:2]:
+            raise ParameterError(name, tuple(array.shape), f"a torch tensor of shape {want}, B and C at least 1")
         batch, channels = array.shape[:2]
         flat = array.reshape(batch * channels, *shape)
         out = torch.stack([apply(item) for item in flat])

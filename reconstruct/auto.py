@@ -38,7 +38,7 @@ CANDIDATES = (
 
 
 def _candidates(entries) -> list[tuple[str, dict]]:
-    if isinstance(entries, (str, dict)):
+    if not isinstance(entries, (list, tuple)):
         raise ParameterError("candidates", entries, 'a list of method names or {method, options} tables, '
                                                     'e.g. ["cubic", "gaptv"]')
     out = []

@@ -54,9 +54,8 @@ def split(operator, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]
 
     ``fraction`` is the share of the scene's (rows, cols) pixels held out, in every frame.
     """
-    fraction = check_range("holdout", fraction, 0.0, 0.5)
-    if not fraction > 0:
-        raise ParameterError("holdout", fraction, "a fraction in (0, 0.5]")
+    if not 0 < check_range("holdout", fraction) <= 0.5:
+        raise ParameterError("holdout", fraction, "must be in (0, 0.5]")
     seed = check_int("seed", seed, low=0)
     T, H, W = operator.video_shape
     reach = operator.known().astype(np.float32)

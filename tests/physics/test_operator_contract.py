@@ -123,6 +123,10 @@ def test_operator_module_batches_and_differentiates(case):
     np.testing.assert_allclose(x.grad.numpy(), module.adjoint(w).numpy(), rtol=1e-4, atol=1e-5)
     with pytest.raises(ParameterError, match="x"):
         module(x[0])
+    with pytest.raises(ParameterError, match=r"x=.*a ndarray.*torch.from_numpy"):
+        module(x.detach().numpy())
+    with pytest.raises(ParameterError, match=r"x=\(0, 3, .*B and C at least 1"):
+        module(x[:0])
 
 
 def test_integer_and_bool_tensors_are_taken_as_float_as_numpy_takes_them():

@@ -171,6 +171,7 @@ def test_auto_refuses_candidate_options_that_are_not_a_table_and_a_name_is_regis
     from reconstruct import register_method
 
     _, operator, y = setup(T=4, size=16)
+    fails_naming("candidates", lambda: reconstruct(y, operator, "auto", candidates=5))
     fails_naming("candidates[0].options",
                  lambda: reconstruct(y, operator, "auto", candidates=[{"method": "gaptv", "options": [1, 2]}]))
     with pytest.raises(ParameterError, match="name='nni'.*replace=True"):
@@ -226,3 +227,14 @@ def test_samples_on_one_line_and_an_operator_without_its_adjoint_are_named():
 
     with pytest.raises(NotImplementedError, match="NoAdjoint must implement _adjoint"):
         NoAdjoint(np.ones((8, 8), np.float32), 2).adjoint(np.zeros((8, 9), np.float32))
+
+
+def test_a_measurement_one_column_short_is_named_alike_by_every_method():
+    """nni named the shape and the others a too large T; and holdout's two refusals named two intervals."""
+    _, operator, y = setup("spca", T=4, size=16)
+    for method in ("nni", "gaptv"):
+        with pytest.raises(ParameterError, match=r"T=4 is not allowed: too large"):
+            reconstruct(y[:, :-1], operator, method)
+    for fraction in (0, 0.9):
+        with pytest.raises(ParameterError, match=r"holdout=.* must be in \(0, 0.5\]"):
+            reconstruct(y, operator, "auto", holdout=fraction)
