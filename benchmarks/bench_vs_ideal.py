@@ -30,7 +30,7 @@ from optics_sim.bench import BenchSetup, CameraConfig, take_shot
 from optics_sim.coded_aperture import MaskConfig, make_mask
 from optics_sim.render.config import ENGINES, RenderConfig
 from physics import StreakOperator
-from reconstruct import reconstruct, video_metrics
+from reconstruct import reconstruct, still_metrics, video_metrics
 
 
 def score(video, y, operator, method: str, budget_s: float | None) -> dict:
@@ -70,6 +70,7 @@ def main() -> None:
                 "calibration_residual_px": float(shot.calibration.residual_px),
                 "magnification_px": float(shot.calibration.magnification_px),
                 "bench_seconds": {k: round(v, 2) for k, v in shot.seconds.items()},
+                "still": still_metrics(video),
             }
             for method in methods:
                 row[f"ideal/{method}"] = score(video, ideal.forward(video), ideal, method, args.budget_s)
@@ -95,6 +96,9 @@ def main() -> None:
             i = np.mean([r[f"ideal/{method}"]["psnr_db"] for r in sel])
             b = np.mean([r[f"bench/{method}"]["psnr_db"] for r in sel])
             print(f"| {T} | mean | {method} | {i:.2f} | {b:.2f} | {i - b:.2f} | |")
+    for T in args.T:
+        stills = [f"{r['video']} {r['still']['psnr_db']:.2f} / {r['still']['ssim']:.3f}" for r in rows if r["T"] == T]
+        print(f"\nT = {T}: a still photograph of each scene (its time mean), PSNR / SSIM: {', '.join(stills)}")
     render_s = np.mean([r["bench_seconds"]["render"] for r in rows])
     print(f"\nmean bench render time per shot: {render_s:.1f} s")
 

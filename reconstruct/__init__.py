@@ -21,7 +21,7 @@ from .registry import (
     register_method,
 )
 
-_METRICS = ("psnr_per_frame", "ssim_per_frame", "video_metrics")
+_METRICS = ("psnr_per_frame", "ssim_per_frame", "still_metrics", "video_metrics")
 
 
 def __getattr__(name: str):
@@ -46,5 +46,6 @@ __all__ = [
     "reconstruct",
     "register_method",
     "ssim_per_frame",
+    "still_metrics",
     "video_metrics",
 ]

@@ -66,3 +66,15 @@ def video_metrics(truth, estimate, *, data_range: float = 1.0) -> dict:
         "ssim_per_frame": [float(v) for v in ssim],
         "data_range": float(data_range),
     }
+
+
+def still_metrics(truth, *, data_range: float = 1.0) -> dict:
+    """PSNR (dB) and SSIM of a still photograph of the scene: its time mean in every frame.
+
+    What an ordinary camera's single exposure gives, and what a reconstruction must beat to
+    have resolved any motion at all: where it scores below, the shot's setting (a sweep too
+    short to part the frames, a scene too small for the blur) leaves nothing to reconstruct.
+    """
+    truth = np.asarray(truth, dtype=np.float64)
+    m = video_metrics(truth, np.broadcast_to(truth.mean(axis=0), truth.shape), data_range=data_range)
+    return {"psnr_db": m["psnr_db"], "ssim": m["ssim"]}

@@ -102,7 +102,9 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
     -------
     dict
         The metrics (also written to ``metrics.json``): ``psnr_db``, ``ssim``,
-        ``psnr_per_frame``, ``ssim_per_frame``, ``seconds`` per stage, ``config_hash``.
+        ``psnr_per_frame``, ``ssim_per_frame``, ``still`` (the scores of a still photograph
+        of the scene, :func:`reconstruct.metrics.still_metrics`), ``seconds`` per stage,
+        ``config_hash``.
     """
     import reconstruct
 
@@ -148,6 +150,13 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
     seconds["reconstruction"] = time.perf_counter() - tic
     metrics = reconstruct.video_metrics(video, result.video)
     log(f"reconstruction ({config.recon.method}): PSNR {metrics['psnr_db']:.2f} dB, SSIM {metrics['ssim']:.3f}")
+    metrics["still"] = reconstruct.still_metrics(video)
+    below = [f"{label} {metrics[key]:.{digits}f} against {metrics['still'][key]:.{digits}f}"
+             for key, label, digits in (("psnr_db", "PSNR", 2), ("ssim", "SSIM", 3))
+             if metrics[key] <= metrics["still"][key]]
+    if below:
+        log(f"the reconstruction scores below a still photograph of the scene (its time mean) in "
+            f"{' and '.join(below)}")
     if config.recon.holdout > 0:
         from reconstruct.holdout import holdout_error
 

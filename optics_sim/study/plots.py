@@ -160,6 +160,11 @@ def _line_figure(rows, axis: dict, plot: dict, others: list[str], stem: Path, mi
             pos = np.array(series.x if numeric else [order.index(v) for v in series.x], float)
             ax.plot(pos, series.mean, "o-", ms=3.5, label=series.label)
             ax.fill_between(pos, series.low, series.high, alpha=0.2)
+        # the floor: a still photograph of the scene (its time mean), the same for every method
+        still = [{**r, **dict.fromkeys(GROUP_KEYS, "")} for r in rows]
+        for series in line_series(still, name, values, f"metrics.still.{metric}"):
+            pos = np.array(series.x if numeric else [order.index(v) for v in series.x], float)
+            ax.plot(pos, series.mean, "--", color="0.45", lw=1.2, label="a still of the scene (its time mean)")
         if numeric and axis.get("log"):
             ax.set_xscale("log")
         if not numeric:

@@ -238,3 +238,19 @@ def test_a_measurement_one_column_short_is_named_alike_by_every_method():
     for fraction in (0, 0.9):
         with pytest.raises(ParameterError, match=r"holdout=.* must be in \(0, 0.5\]"):
             reconstruct(y, operator, "auto", holdout=fraction)
+
+
+def test_a_still_photograph_scores_perfectly_on_a_still_scene_only():
+    from reconstruct import still_metrics
+
+    still = np.full((4, 16, 16), 0.3, np.float32)
+    still[:, 4:9, 4:9] = 0.8
+    still[0, 0, 0] = 0.31  # not a perfect still (the PSNR would be infinite)
+    assert still_metrics(still)["ssim"] == pytest.approx(1.0, abs=1e-3)
+    moving = np.stack([np.roll(still[1], 2 * k, axis=1) for k in range(4)])
+    scores = still_metrics(moving)
+    assert scores["psnr_db"] < 25 and scores["ssim"] < 0.95
+    # a reconstruction that resolved the motion beats it
+    from reconstruct import video_metrics
+
+    assert video_metrics(moving, moving + 0.01)["psnr_db"] > scores["psnr_db"]

@@ -7,6 +7,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 from datasets import cacti_available
 
@@ -496,6 +497,10 @@ def test_a_line_runs_in_the_order_of_x_and_the_points_not_drawn_are_counted(tmp_
     figures = []
     monkeypatch.setattr(plots, "_save", lambda fig, stem, formats: figures.append(fig) or [stem])
     plots.plot_study(tmp_path / "out")
-    line = figures[0].axes[0].lines[0]
+    line, still = figures[0].axes[0].lines
     assert list(line.get_xdata()) == sorted(line.get_xdata()) and len(line.get_xdata()) == 2
     assert "1 of 3 points failed: not drawn" in figures[0]._suptitle.get_text()
+    # the floor drawn beside: a still photograph of the scene scores the same at every noise level
+    assert still.get_label().startswith("a still of the scene")
+    kept = [r for k, r in parts.items() if k != last]
+    assert np.allclose(still.get_ydata(), kept[0]["metrics.still.psnr_db"])
