@@ -108,7 +108,8 @@ class Study:
     repeats : int
         Noise realisations per point.
     seed_keys : tuple of str
-        Dotted seeds that repeat ``r`` sets to their base value plus ``r``.
+        Dotted seeds that repeat ``r`` sets to their base value plus ``r`` (a study file's
+        default: ``seed`` and, on the bench model, ``render.seed``).
     plot : PlotSpec
     keep_outputs : bool
         Also write every point's images (``points/<key>/``), not only its row.
@@ -363,7 +364,9 @@ def _parse_repeats(spec, base: RunConfig) -> tuple[int, tuple[str, ...]]:
     _expect("repeats", spec, dict, "a count or a table {count, seed_keys}")
     _check_keys("repeats", spec, ("count", "seed_keys"))
     count = check_int("repeats.count", spec.get("count", 1), low=1)
-    keys = spec.get("seed_keys", ["seed"])
+    # A bench shot's noise is the sensor's and the render's Monte-Carlo noise (the larger, with
+    # camera.render_noise = 'add'): a repeat draws both anew.
+    keys = spec.get("seed_keys", ["seed", "render.seed"] if base.model == "bench" else ["seed"])
     if not (isinstance(keys, list) and all(isinstance(k, str) for k in keys)):
         raise ParameterError("repeats.seed_keys", keys, "a list of dotted names of integer seeds")
     if count > 1 and not keys:

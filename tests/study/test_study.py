@@ -504,3 +504,22 @@ def test_a_line_runs_in_the_order_of_x_and_the_points_not_drawn_are_counted(tmp_
     assert still.get_label().startswith("a still of the scene")
     kept = [r for k, r in parts.items() if k != last]
     assert np.allclose(still.get_ydata(), kept[0]["metrics.still.psnr_db"])
+
+
+def test_bench_repeats_draw_the_renders_noise_anew_by_default(tmp_path):
+    """The render's Monte-Carlo noise is most of a bench shot's ('add'); repeats kept it and their spread
+    understated the noise (render.seed moved PSNR by 0.24 dB, seed by 0.06 dB)."""
+    text = textwrap.dedent("""
+        repeats = 2
+        [study]
+        name = "repeats"
+        [base]
+        scene = { rows = 32, cols = 32 }
+        mask = { T = 4 }
+        [axes]
+        "noise.sigma" = [0.0]
+        """)
+    bench = load_study(write(tmp_path, text.replace('"noise.sigma" = [0.0]', '"camera.signal_e" = [3000.0]')))
+    assert [(p.config.seed, p.config.render.seed) for p in bench.points()] == [(0, 0), (1, 1)]
+    ideal = load_study(write(tmp_path, text.replace("[base]", '[base]\nmodel = "ideal"'), "ideal.toml"))
+    assert [(p.config.seed, p.config.render.seed) for p in ideal.points()] == [(0, 0), (1, 0)]
