@@ -191,6 +191,16 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
         # led_scale: the shot's LED power over the configured one (camera.signal_e sets it), which
         # the render's steps (at the configured power) and the raw frame differ by
         metrics["exposure"] = {"led_scale": float(sim.shot.led_scale), "saturated_fraction": saturated}
+        # what the bench derived from other settings (None in the configuration, so a study's
+        # table would otherwise not hold the sweep or the ROI it ran)
+        bench = setup.bench
+        metrics["derived"] = {
+            "bench.galvo.span_rad": float(bench.galvo.span_rad),
+            "bench.galvo.duration_s": float(bench.galvo.duration_s),
+            "bench.roi_rows": int(bench.roi_rows), "bench.roi_cols": int(bench.roi_cols),
+            "bench.sensor_pitch_um": float(bench.sensor_pitch_um), "bench.dmd.rows": int(bench.dmd.rows),
+            "bench.dmd.cols": int(bench.dmd.cols), "exposure.n_frames": int(setup.exposure.n_frames),
+        }
         if saturated > SATURATION_NOTE:
             log(f"sensor: {saturated:.1%} of the pixels at the full well or the ADC's top "
                 f"(lower camera.signal_e or sensor.offset_dn / the gain)")

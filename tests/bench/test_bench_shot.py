@@ -273,3 +273,11 @@ def test_a_run_reports_its_led_scale_and_its_saturated_pixels(tmp_path):
     metrics = run(config, log=logs.append)
     assert 0 < metrics["exposure"]["led_scale"] < 1 and metrics["exposure"]["saturated_fraction"] > 0.01
     assert any("pixels at the full well" in line for line in logs)
+    # the settings the bench derived, which the configuration leaves None
+    derived = metrics["derived"]
+    assert (derived["bench.dmd.rows"], derived["exposure.n_frames"]) == (24, 4)
+    assert derived["bench.galvo.span_rad"] > 0 and derived["bench.roi_cols"] > derived["bench.roi_rows"]
+    # and the still photograph's scores, and a line where the reconstruction is below them
+    still = metrics["still"]
+    below = metrics["psnr_db"] <= still["psnr_db"] or metrics["ssim"] <= still["ssim"]
+    assert still["psnr_db"] > 0 and any("below a still photograph" in line for line in logs) == below
