@@ -21,6 +21,8 @@ from .sensor.model import SENSOR_PRESETS, sensor_preset
 
 FLAGS = {"out_dir": "--out", "export_lab": "--export-lab", "workers": "--workers", "distortion": "--distortion"}
 """Python parameter names that the command line sets by a flag, as its messages name them."""
+POSITIONAL = {"plot": {"out_dir": "DIR"}}
+"""Per command, Python parameter names that it sets by a positional argument instead."""
 
 
 def _parse_options(pairs: list[str], flag: str = "--option") -> dict:
@@ -357,8 +359,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         COMMANDS[args.command](args)
     except ParameterError as err:
-        if err.name in FLAGS:  # the Python name of a setting the command line gives as a flag
-            err = ParameterError(FLAGS[err.name], err.value, err.allowed)
+        names = {**FLAGS, **POSITIONAL.get(args.command, {})}
+        if err.name in names:  # the Python name of a setting the command line gives as a flag
+            err = ParameterError(names[err.name], err.value, err.allowed)
         print(f"{prefix}: error: {_one_line(err)}", file=sys.stderr)
         return 2
     except OSError as err:

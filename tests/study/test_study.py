@@ -523,3 +523,12 @@ def test_bench_repeats_draw_the_renders_noise_anew_by_default(tmp_path):
     assert [(p.config.seed, p.config.render.seed) for p in bench.points()] == [(0, 0), (1, 1)]
     ideal = load_study(write(tmp_path, text.replace("[base]", '[base]\nmodel = "ideal"'), "ideal.toml"))
     assert [(p.config.seed, p.config.render.seed) for p in ideal.points()] == [(0, 0), (1, 0)]
+
+
+def test_an_unquoted_dotted_axis_and_a_plot_folder_are_named_as_written(tmp_path, capsys):
+    from optics_sim.cli import main
+
+    with pytest.raises(ParameterError, match=r'axes.noise=.*dotted name is quoted: "noise.sigma" = '):
+        load_study(write(tmp_path, study_text(axes="noise.sigma = [0.0, 0.02]")))
+    assert main(["plot", str(tmp_path)]) == 2
+    assert "optics-sim plot: error: DIR=" in capsys.readouterr().err  # a positional argument, not --out
