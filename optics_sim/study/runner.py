@@ -140,6 +140,11 @@ def run_study(
     """
     study = path if isinstance(path, Study) else load_study(path)
     check_choice("executor", executor, EXECUTORS)
+    if executor == "ray" and workers is not None:
+        raise ParameterError("workers", workers, "none with Ray, which runs a task per CPU it has (or a local "
+                             "executor for worker processes)")
+    if executor == "local" and ray_address is not None:
+        raise ParameterError("ray_address", ray_address, "none with the local executor (or executor = 'ray')")
     workers = check_int("workers", workers if workers is not None else default_workers(), low=1)
     out_dir = Path(out_dir)
     points = study.points()

@@ -532,3 +532,13 @@ def test_an_unquoted_dotted_axis_and_a_plot_folder_are_named_as_written(tmp_path
         load_study(write(tmp_path, study_text(axes="noise.sigma = [0.0, 0.02]")))
     assert main(["plot", str(tmp_path)]) == 2
     assert "optics-sim plot: error: DIR=" in capsys.readouterr().err  # a positional argument, not --out
+
+
+def test_an_executor_option_the_executor_does_not_take_is_refused(tmp_path):
+    """--workers with --ray (and a Ray address with the local executor) were ignored without a word."""
+    path = write(tmp_path, study_text())
+    with pytest.raises(ParameterError, match=r"workers=2 .*none with Ray"):
+        run_study(path, tmp_path / "out", executor="ray", workers=2, progress=False)
+    with pytest.raises(ParameterError, match=r"ray_address='auto' .*none with the local executor"):
+        run_study(path, tmp_path / "out", executor="local", ray_address="auto", progress=False)
+    assert not (tmp_path / "out").exists()
