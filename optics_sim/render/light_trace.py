@@ -22,7 +22,6 @@ import numpy as np
 from physics._validate import check_int
 
 from ..optics.bench import BenchConfig
-from ..radiometry import led_radiance_w_per_mm2_sr
 from .config import RenderConfig
 from .engine import EngineBase
 from .mirror_sampling import MirrorSampler, interp_table, relay_rays, splat
@@ -43,7 +42,7 @@ class LightTraceEngine(EngineBase):
         import mitsuba as mi
 
         self.rays_per_mirror = cfg.budget("rays_per_mirror")
-        self.radiance_w_per_mm2_sr = float(led_radiance_w_per_mm2_sr(cfg.led) * self.throughput.total)
+        self.radiance_w_per_mm2_sr = self.throughput.lit_radiance_w_per_mm2_sr(cfg.led)
         wavelengths = mi.Float(self.wavelength_quantiles_nm.astype(np.float32))
         self._wavelength_at = lambda u: interp_table(wavelengths, u)
         self.mirrors = MirrorSampler(bench.dmd)

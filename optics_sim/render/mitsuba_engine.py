@@ -67,10 +67,7 @@ class MitsubaEngine(EngineBase):
         self.params[f"{SENSOR_ID}.wavelength_quantiles_nm"] = mi.Float(quantiles.astype(np.float32))
         self.params.update()
         if cfg.emissive_dmd:
-            from ..radiometry import led_radiance_w_per_mm2_sr
-
-            self._texture_scale = self.raster.coverage * np.float32(
-                led_radiance_w_per_mm2_sr(cfg.led) * self.throughput.total)
+            self._texture_scale = self.raster.coverage * np.float32(self.throughput.lit_radiance_w_per_mm2_sr(cfg.led))
         else:
             self._texture_scale = None
 

@@ -319,8 +319,8 @@ def build_scene(cfg: RenderConfig, bench: BenchConfig, raster: MirrorRaster | No
         dmd["bsdf"] = _tilted_mirror(tilt, azimuth, reflectance)
     elif cfg.emissive_dmd:
         dmd["bsdf"] = black
-        dmd["emitter"] = {"type": "area", "radiance": _bitmap(radiance * throughput.total * raster.coverage * patt,
-                                                              "pattern")}
+        lit = throughput.lit_radiance_w_per_mm2_sr(cfg.led)
+        dmd["emitter"] = {"type": "area", "radiance": _bitmap(lit * raster.coverage * patt, "pattern")}
     else:
         dmd["bsdf"] = {
             "type": "blendbsdf",
@@ -347,7 +347,7 @@ def build_scene(cfg: RenderConfig, bench: BenchConfig, raster: MirrorRaster | No
     scene[DMD_ID] = dmd
     if forward:
         scene["integrator"] = {"type": FORWARD_PLUGIN, "dmd_key": hold_dmd(dmd_cfg),
-                               "radiance_bound": float(radiance * throughput.total)}
+                               "radiance_bound": throughput.lit_radiance_w_per_mm2_sr(cfg.led)}
     else:
         max_depth = cfg.max_depth if cfg.max_depth is not None else (1 if cfg.emissive_dmd else 2)
         scene["integrator"] = {"type": "path", "max_depth": int(max_depth)}

@@ -23,6 +23,7 @@ import math
 from ..optics.bench import BenchConfig
 from ..optics.coatings import relay_transmission
 from ..optics.grating import extended_source_share
+from ..radiometry import LEDConfig, led_radiance_w_per_mm2_sr
 from .config import RenderConfig, dmd_reflectance
 from .scene import from_led, led_azimuth_rad
 
@@ -58,6 +59,11 @@ class Throughput:
     def total(self) -> float:
         """The factor on the LED's radiance: ``dmd x after_dmd``."""
         return self.dmd * self.after_dmd
+
+    def lit_radiance_w_per_mm2_sr(self, led: LEDConfig) -> float:
+        """What a fully lit mirror sends into the relay as the render counts it: the LED's
+        radiance (W / mm^2 / sr) times :attr:`total`."""
+        return float(led_radiance_w_per_mm2_sr(led) * self.total)
 
 
 def throughput(bench: BenchConfig, cfg: RenderConfig, tracer) -> Throughput:
