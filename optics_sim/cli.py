@@ -283,9 +283,11 @@ def _study(args) -> None:
         workers=args.workers,
         retry_failed=args.retry_failed,
     )
+    moves = (("set_aside", "no longer in the grid set aside in aside/"), ("restored", "restored from aside/"))
+    moved = "".join(f", {summary[k]} {what}" for k, what in moves if summary[k])
     print(
         f"{summary['ok']} ok, {summary['failed']} failed of {summary['points']} points "
-        f"({summary['skipped']} already done) -> {summary['results']}"
+        f"({summary['skipped']} already done{moved}) -> {summary['results']}"
     )
 
 

@@ -136,7 +136,9 @@ def run_study(
     -------
     dict
         ``points`` (in the grid), ``skipped`` (already finished), ``ran``, ``ok``,
-        ``failed`` (over the whole grid), ``seconds``, ``results`` and ``csv`` paths.
+        ``failed`` (over the whole grid), ``set_aside`` and ``restored`` (points an edit of
+        the study took out of the grid or brought back, :func:`set_aside_points_not_in`),
+        ``seconds``, ``results`` and ``csv`` paths.
     """
     study = path if isinstance(path, Study) else load_study(path)
     check_choice("executor", executor, EXECUTORS)
@@ -152,7 +154,7 @@ def run_study(
     with _study_lock(out_dir):
         remove_stale_temporaries(out_dir)
         keys = [p.key for p in points]
-        set_aside_points_not_in(out_dir, set(keys))
+        aside, restored = set_aside_points_not_in(out_dir, set(keys))
         io.write_json(out_dir / "study.json", plan(study, points))
         if study.source is not None:
             io.write_text(out_dir / "study.toml", study.source.read_text())
@@ -200,6 +202,8 @@ def run_study(
             "ran": len(todo),
             "ok": statuses.count("ok"),
             "failed": len(statuses) - statuses.count("ok"),
+            "set_aside": len(aside),
+            "restored": len(restored),
             "seconds": time.perf_counter() - started,
             "results": str(parquet),
             "csv": str(csv_path),

@@ -421,11 +421,12 @@ def test_an_edited_study_relabels_the_runs_it_keeps_and_its_plots_are_redrawn_wh
     assert second != first and not list(out.glob(".plots*"))
     # An axis narrowed sets its runs aside, out of the table; widened again, they come back.
     narrowed = run_study(write(tmp_path, study_text(axes='"noise.sigma" = [0.0]')), out, workers=1, progress=False)
-    assert (narrowed["points"], narrowed["ran"]) == (4, 0) and len(read_parts(out)) == 4
+    assert (narrowed["points"], narrowed["ran"], narrowed["set_aside"]) == (4, 0, 4) and len(read_parts(out)) == 4
     assert len(list((out / "aside" / "parts").glob("*.json"))) == 4
     widened = run_study(write(tmp_path, study_text(axes='"noise.sigma" = [0.0, 0.02]')), out, workers=1,
                         progress=False)
     assert (widened["points"], widened["ran"]) == (8, 0) and not list((out / "aside" / "parts").glob("*.json"))
+    assert (widened["set_aside"], widened["restored"]) == (0, 4)
 
 
 def test_a_damaged_study_folder_is_named_not_an_internal_error(tmp_path):
