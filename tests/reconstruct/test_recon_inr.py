@@ -11,7 +11,7 @@ from reconstruct import reconstruct
 
 def psnr_on(truth, estimate, where):
     err = np.mean((truth[where] - estimate[where]) ** 2)
-    return 10 * np.log10(1.0 / err)
+    return 10 * np.log10(1.0 / max(err, 1e-30))  # inr puts its residual at the samples back: exact there
 
 
 @pytest.mark.parametrize(
