@@ -103,6 +103,9 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
     match = setup.camera.render_noise == "match" and camera.reports_variance
     result, mean_e, variance_e, led_scale = _render(camera, video, mask, match=match)
     seconds["render"] = time.perf_counter() - tic
+    if setup.camera.signal_e == 0:
+        log(f"camera.signal_e = 0: the LED's own radiometry sets the signal (the pixels' 99th percentile: "
+            f"{np.percentile(mean_e, 99):.3g} e-), not a signal level")
     noise = render_noise_report(mean_e, variance_e, "match" if match else "add", result.passes)
     if noise["noise_factor"] is not None:
         hint = " (camera.render_noise = 'match' makes it physical)"

@@ -281,3 +281,18 @@ def test_a_run_reports_its_led_scale_and_its_saturated_pixels(tmp_path):
     still = metrics["still"]
     below = metrics["psnr_db"] <= still["psnr_db"] or metrics["ssim"] <= still["ssim"]
     assert still["psnr_db"] > 0 and any("below a still photograph" in line for line in logs) == below
+
+
+def test_a_run_at_signal_e_0_says_the_leds_radiometry_sets_the_signal():
+    """0 is not a signal level (it keeps the LED's own power); a study axis from 0 read it as one."""
+    from optics_sim.config import replace_dotted
+    from optics_sim.run.config import RunConfig
+    from optics_sim.run.pipeline import run
+
+    config = RunConfig()
+    for key, value in {"scene.rows": 24, "scene.cols": 24, "mask.T": 4, "camera.quality": "draft",
+                       "camera.signal_e": 0.0}.items():
+        config = replace_dotted(config, key, value)
+    logs = []
+    run(config, log=logs.append)
+    assert any(line.startswith("camera.signal_e = 0: the LED's own radiometry") for line in logs)
