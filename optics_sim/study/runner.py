@@ -18,6 +18,7 @@ import contextlib
 import json
 import os
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -148,6 +149,11 @@ def run_study(
     if executor == "local" and ray_address is not None:
         raise ParameterError("ray_address", ray_address, "none with the local executor (or executor = 'ray')")
     workers = check_int("workers", workers if workers is not None else default_workers(), low=1)
+    main = getattr(sys.modules.get("__main__"), "__file__", None)
+    if executor == "local" and workers > 1 and main is not None and not Path(main).is_file():
+        # spawned workers start by running the main script again; every point failed as "worker died"
+        raise ParameterError("workers", workers, f"1 when the main script is {main!r}, which worker processes "
+                             "cannot read again (or run the study from a script file)")
     out_dir = Path(out_dir)
     points = study.points()
     previous = _claim_folder(out_dir, study)

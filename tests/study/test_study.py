@@ -543,3 +543,19 @@ def test_an_executor_option_the_executor_does_not_take_is_refused(tmp_path):
     with pytest.raises(ParameterError, match=r"ray_address='auto' .*none with the local executor"):
         run_study(path, tmp_path / "out", executor="local", ray_address="auto", progress=False)
     assert not (tmp_path / "out").exists()
+
+
+def test_worker_processes_are_refused_for_a_script_read_from_stdin(tmp_path):
+    """Spawned workers run the main script again; from stdin every point failed as 'worker process died'."""
+    script = textwrap.dedent(f"""
+        from optics_sim.study import run_study
+        from physics._validate import ParameterError
+        try:
+            run_study({str(write(tmp_path, study_text()))!r}, {str(tmp_path / "out")!r}, workers=2, progress=False)
+        except ParameterError as err:
+            print(err)
+        """)
+    done = subprocess.run([sys.executable, "-"], input=script, capture_output=True, text=True, cwd=tmp_path,
+                          env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}, timeout=120)
+    assert "workers=2 is not allowed: 1 when the main script is '<stdin>'" in done.stdout, done.stderr
+    assert not (tmp_path / "out").exists()
