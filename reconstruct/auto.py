@@ -22,7 +22,8 @@ import numpy as np
 from physics._validate import ParameterError
 
 from .holdout import score_split, split
-from .registry import Reconstruction, check_options, method_names, reconstruct
+from .progress import check_progress
+from .registry import Reconstruction, check_options, method_names, method_options, reconstruct
 
 BLEND_GAIN = 0.01
 """The share by which a blend of the two best candidates must lower the best one's held-out error."""
@@ -62,7 +63,18 @@ def _candidates(entries) -> list[tuple[str, dict]]:
     return out
 
 
-def auto(y, operator, *, candidates=None, holdout: float = 0.1, seed: int = 0, blend: bool = True) -> Reconstruction:
+def _with_common(pool, seed: int, progress: bool | None) -> list[tuple[str, dict]]:
+    """The candidates with auto's ``seed`` (and ``progress``) where they take one and do not set it."""
+    out = []
+    for method, options in pool:
+        takes = method_options(method)
+        common = {"seed": seed, **({"progress": progress} if progress is not None else {})}
+        out.append((method, {**{k: v for k, v in common.items() if k in takes}, **options}))
+    return out
+
+
+def auto(y, operator, *, candidates=None, holdout: float = 0.1, seed: int = 0, blend: bool = True,
+         progress: bool | None = None) -> Reconstruction:
     """Reconstruct with the candidate (or blend of two) of the smallest held-out error (module docstring).
 
     Parameters
@@ -75,9 +87,13 @@ def auto(y, operator, *, candidates=None, holdout: float = 0.1, seed: int = 0, b
     holdout : float
         Share of the scene's pixels held out for the choice, in (0, 0.5].
     seed : int
-        Seed of the held-out pixels.
+        Seed of the held-out pixels, and of every candidate that takes a seed and does not
+        set its own.
     blend : bool
         Consider the blend of the two best candidates.
+    progress : bool or None
+        The candidates' progress bars (None: each method's default, a bar when stderr is
+        a terminal).
 
     Returns
     -------
@@ -90,8 +106,9 @@ def auto(y, operator, *, candidates=None, holdout: float = 0.1, seed: int = 0, b
         ``seconds``.
     """
     start = time.perf_counter()
+    check_progress(progress)
     y = operator.check_measurement(y)
-    pool = _candidates(CANDIDATES if candidates is None else candidates)
+    pool = _with_common(_candidates(CANDIDATES if candidates is None else candidates), seed, progress)
     pixels = split(operator, holdout, seed)
     scores, predictions = [], []
     for method, options in pool:

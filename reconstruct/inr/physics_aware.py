@@ -128,7 +128,10 @@ def inr_physics(
     threads : int or None
         Torch CPU threads (``None``: as set).
     device : {'auto', 'cpu', 'cuda'}
-        Where the network runs; the operator is applied on the same device.
+        Where the network runs; the operator is applied on the same device. ``'cpu'`` by
+        default, unlike ``'inr'``'s ``'auto'``: the operator's products on a GPU (its
+        sparse matrix, its blur) have not been measured, and an operator written for
+        numpy goes through the CPU at every step.
     progress : bool or None
 
     Returns

@@ -254,3 +254,16 @@ def test_a_still_photograph_scores_perfectly_on_a_still_scene_only():
     from reconstruct import video_metrics
 
     assert video_metrics(moving, moving + 0.01)["psnr_db"] > scores["psnr_db"]
+
+
+def test_auto_passes_its_seed_and_progress_to_the_candidates_that_take_them():
+    """Its seed chose only the held-out pixels (the INRs always ran with seed 0), and it took no progress."""
+    _, operator, y = setup("spca", T=4, size=16)
+    pool = ["cubic", {"method": "inr", "options": {"iterations": 5, "seed": 3}},
+            {"method": "inr-physics", "options": {"iterations": 5}}]
+    out = reconstruct(y, operator, "auto", candidates=pool, seed=2, progress=False)
+    options = {h["method"]: h["options"] for h in out.info["holdout"]}
+    assert options["cubic"] == {}
+    assert options["inr"] == {"seed": 3, "progress": False, "iterations": 5}  # its own seed stands
+    assert options["inr-physics"] == {"seed": 2, "progress": False, "iterations": 5}
+    fails_naming("progress", lambda: reconstruct(y, operator, "auto", progress="yes"))
