@@ -63,14 +63,11 @@ def _candidates(entries) -> list[tuple[str, dict]]:
     return out
 
 
-def _with_common(pool, seed: int, progress: bool | None) -> list[tuple[str, dict]]:
-    """The candidates with auto's ``seed`` (and ``progress``) where they take one and do not set it."""
-    out = []
-    for method, options in pool:
-        takes = method_options(method)
-        common = {"seed": seed, **({"progress": progress} if progress is not None else {})}
-        out.append((method, {**{k: v for k, v in common.items() if k in takes}, **options}))
-    return out
+def _with_common(method: str, options: dict, seed: int, progress: bool | None) -> dict:
+    """A candidate's options with auto's ``seed`` (and ``progress``) where it takes one and does not set it."""
+    takes = method_options(method)
+    common = {"seed": seed, **({"progress": progress} if progress is not None else {})}
+    return {**{k: v for k, v in common.items() if k in takes}, **options}
 
 
 def auto(y, operator, *, candidates=None, holdout: float = 0.1, seed: int = 0, blend: bool = True,
@@ -108,11 +105,11 @@ def auto(y, operator, *, candidates=None, holdout: float = 0.1, seed: int = 0, b
     start = time.perf_counter()
     check_progress(progress)
     y = operator.check_measurement(y)
-    pool = _with_common(_candidates(CANDIDATES if candidates is None else candidates), seed, progress)
+    pool = _candidates(CANDIDATES if candidates is None else candidates)
     pixels = split(operator, holdout, seed)
     scores, predictions = [], []
     for method, options in pool:
-        score = score_split(y, operator, method, pixels, **options)
+        score = score_split(y, operator, method, pixels, **_with_common(method, options, seed, progress))
         predictions.append(score.pop("prediction"))
         scores.append({"method": method, "options": options, **score})
     order = np.argsort([s["holdout_rmse"] for s in scores], kind="stable")
@@ -124,7 +121,8 @@ def auto(y, operator, *, candidates=None, holdout: float = 0.1, seed: int = 0, b
         if mixed < (1 - BLEND_GAIN) * rmse:
             members, rmse = [(scores[order[0]], weight), (scores[order[1]], 1.0 - weight)], mixed
     selection_seconds = time.perf_counter() - start
-    refits = [reconstruct(y, operator, member["method"], **member["options"]) for member, _ in members]
+    refits = [reconstruct(y, operator, member["method"], **_with_common(member["method"], member["options"], seed,
+                                                                        progress)) for member, _ in members]
     if len(members) == 1:
         video, choice, refit_info = refits[0].video, {"method": members[0][0]["method"],
                                                       "options": members[0][0]["options"]}, refits[0].info

@@ -258,12 +258,20 @@ def test_a_still_photograph_scores_perfectly_on_a_still_scene_only():
 
 def test_auto_passes_its_seed_and_progress_to_the_candidates_that_take_them():
     """Its seed chose only the held-out pixels (the INRs always ran with seed 0), and it took no progress."""
+    from reconstruct.holdout import score_split, split
+
     _, operator, y = setup("spca", T=4, size=16)
     pool = ["cubic", {"method": "inr", "options": {"iterations": 5, "seed": 3}},
             {"method": "inr-physics", "options": {"iterations": 5}}]
-    out = reconstruct(y, operator, "auto", candidates=pool, seed=2, progress=False)
-    options = {h["method"]: h["options"] for h in out.info["holdout"]}
-    assert options["cubic"] == {}
-    assert options["inr"] == {"seed": 3, "progress": False, "iterations": 5}  # its own seed stands
-    assert options["inr-physics"] == {"seed": 2, "progress": False, "iterations": 5}
+    scores = {}
+    for seed in (0, 2):
+        out = reconstruct(y, operator, "auto", candidates=pool, seed=seed, progress=False)
+        scores[seed] = {h["method"]: h["holdout_rmse"] for h in out.info["holdout"]}
+        # the options as given, which the info records
+        assert [h["options"] for h in out.info["holdout"]] == [{}, {"iterations": 5, "seed": 3}, {"iterations": 5}]
+    held = {seed: split(operator, 0.1, seed) for seed in (0, 2)}
+    for seed, method, options in ((2, "inr", {"seed": 3}), (2, "inr-physics", {"seed": 2}),
+                                  (0, "inr-physics", {"seed": 0})):
+        alone = score_split(y, operator, method, held[seed], iterations=5, progress=False, **options)
+        assert alone["holdout_rmse"] == scores[seed][method], (seed, method)
     fails_naming("progress", lambda: reconstruct(y, operator, "auto", progress="yes"))
