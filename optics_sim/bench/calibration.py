@@ -801,11 +801,17 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Cali
     shows dots twice as far apart while their spots do not fit their windows and the
     region has room for them (a small region keeps its 4 x 4 dots, windows cut or not):
     at a glance (:func:`crowding`, before any capture of them) or after calibrating
-    (:class:`DotsTooClose`). Each capture is rendered once.
+    (:class:`DotsTooClose`). Each capture is rendered once, with the galvo's jitter drawn
+    anew unless it repeats (``bench.galvo.jitter_repeats``).
     """
     setup = camera.setup
     rendered = {}
     prnu = camera.sensor.prnu_gain(setup.bench.roi_shape)
+    galvo = setup.bench.galvo
+    if galvo.jitter_rad > 0 and not galvo.jitter_repeats:
+        # the captures are other sweeps than the shot's: another draw of the jitter
+        other = dataclasses.replace(galvo, jitter_seed=galvo.jitter_seed + 1)
+        camera = BenchCamera(dataclasses.replace(setup, bench=dataclasses.replace(setup.bench, galvo=other)))
 
     def capture(pattern, t0, t1):
         key = (hashlib.sha256(pattern.tobytes()).hexdigest(), t0, t1)

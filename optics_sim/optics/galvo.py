@@ -64,6 +64,12 @@ class GalvoConfig:
         Highest jitter frequency (Hz).
     jitter_seed : int
         Seed of the jitter's frequencies and phases.
+    jitter_repeats : bool
+        Whether the jitter repeats from sweep to sweep (a servo's response to the same
+        ramp) or is drawn anew for each (vibration, position noise; the default). A lab's
+        calibration captures are other sweeps than its shot: drawn anew, they see the
+        jitter of ``jitter_seed + 1`` (:func:`optics_sim.bench.calibration.calibrate_camera`),
+        so the calibration cannot absorb the shot's own.
     reflectance : float
         Reflectance of the mirror's coating at the LED band. The default 0.975 is a
         protected-silver figure for the green at 45 degrees (*assumed*; galvo mirrors
@@ -80,6 +86,7 @@ class GalvoConfig:
     jitter_rad: float = 0.0
     jitter_max_hz: float = 20.0e3
     jitter_seed: int = 0
+    jitter_repeats: bool = False
     reflectance: float = 0.975
 
     def __post_init__(self):
@@ -98,6 +105,8 @@ class GalvoConfig:
         check_range("galvo.jitter_rad", self.jitter_rad, 0.0, 0.2)
         check_positive("galvo.jitter_max_hz", self.jitter_max_hz)
         check_int("galvo.jitter_seed", self.jitter_seed, low=0)
+        if not isinstance(self.jitter_repeats, bool):
+            raise ParameterError("galvo.jitter_repeats", self.jitter_repeats, "true or false")
         check_range("galvo.reflectance", self.reflectance, 0.0, 1.0)
 
     def _sweep(self) -> tuple[float, float]:

@@ -182,7 +182,7 @@ class RunConfig:
         if galvo.drive == "linear":
             unused["bench.galvo.sine_duty"] = "the linear drive has no sine (bench.galvo.drive = 'sinusoidal')"
         if galvo.jitter_rad == 0:
-            for name in ("jitter_seed", "jitter_max_hz"):
+            for name in ("jitter_seed", "jitter_max_hz", "jitter_repeats"):
                 unused[f"bench.galvo.{name}"] = "the galvo has no jitter (bench.galvo.jitter_rad = 0)"
         forward = self.render.engine != "mitsuba"
         for name in (("spp", "sampler", "max_depth") if forward else ("rays_per_mirror",)):

@@ -296,3 +296,22 @@ def test_a_run_at_signal_e_0_says_the_leds_radiometry_sets_the_signal():
     logs = []
     run(config, log=logs.append)
     assert any(line.startswith("camera.signal_e = 0: the LED's own radiometry") for line in logs)
+
+
+def test_a_jitter_drawn_anew_for_the_calibration_is_not_absorbed_by_it():
+    """The calibration's captures are other sweeps than the shot's: with a jitter that does not
+    repeat they see another draw of it, and the calibrated model fits the shot worse than one
+    calibrated on the shot's own jitter (which the captures saw before, always)."""
+    setup, video, mask = _integer_ratio_case(rays=1024)
+    span = effective_setup(setup, video.shape[1:], video.shape[0]).bench.galvo.span_rad
+    misfit, geometry = {}, {}
+    for repeats in (True, False):
+        galvo = dataclasses.replace(setup.bench.galvo, jitter_rad=0.5 * span / video.shape[0], jitter_seed=4,
+                                    jitter_repeats=repeats, jitter_max_hz=5e3)
+        shot = take_shot(dataclasses.replace(setup, bench=dataclasses.replace(setup.bench, galvo=galvo)), video, mask,
+                         seed=0, log=lambda *_: None)
+        y = shot.measurement
+        misfit[repeats] = np.linalg.norm(shot.operator.forward(video) - y) / np.linalg.norm(y)
+        geometry[repeats] = np.r_[shot.calibration.geometry.offset, shot.calibration.geometry.shear_per_frame]
+    assert np.abs(geometry[True] - geometry[False]).max() > 0.02
+    assert misfit[False] > 1.1 * misfit[True]
