@@ -626,6 +626,13 @@ def calibrate(
                              f"within a factor {MAX_SCALE_FACTOR:g} of the design's {design:.4g}: the dots were "
                              "not found where the design puts them (spots merged or off the sensor, or the "
                              "design's magnification wrong)")
+    seen = int(np.isfinite(first).all(axis=1).sum())
+    if T > 1 and seen - int(both.sum()) > max(1, 0.1 * seen):
+        raise ParameterError("calibration", f"{seen - int(both.sum())} of the {seen} dots of frame 0 not found in "
+                             f"frame {T - 1}", "each dot in both frames: the design's sweep "
+                             f"({float(np.hypot(*nominal.shear_per_frame)):.4g} px per frame) puts the last frame's "
+                             "windows beside its dots (and a fit then matches them to their neighbours), or the "
+                             "streak leaves the sensor")
     edge = float(np.nanpercentile(edges, 90))
     if max_edge_fraction is not None and edge > max_edge_fraction:
         # A spot cut by its window (or with a neighbour's light in it) has its centroid and

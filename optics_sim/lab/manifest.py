@@ -145,7 +145,9 @@ class CaptureSet:
     frame : int
         Frame window during which the DMD showed the pattern.
     led_relative_power : float
-        LED power relative to the shots' (captures may be brighter to fill the well).
+        LED power relative to the shots' (captures may be brighter to fill the well);
+        required: a capture at another power than recorded scales the whole calibration
+        (left out, 1.0 was taken: 8.0 dB instead of 18.9 dB on an exported lab).
     files : list of str
         The raw frames (each a frame or a stack), averaged.
     """
@@ -154,7 +156,7 @@ class CaptureSet:
     pattern: str
     frame: int
     files: tuple[str, ...]
-    led_relative_power: float = 1.0
+    led_relative_power: float
 
     def __post_init__(self):
         check_choice("captures.kind", self.kind, ("open", "dots"))
@@ -218,10 +220,11 @@ class MaskFrame(_ThroughMask):
     mask, mask_sha256, T
         As for a :class:`Shot` (T: the shots' exposure).
     led_relative_power : float
-        LED power relative to the shots'.
+        LED power relative to the shots'; required, as for a capture.
     """
 
     files: tuple[str, ...]
+    led_relative_power: float
     table: ClassVar[str] = "mask_frames"
 
     def __post_init__(self):

@@ -363,3 +363,21 @@ def test_a_small_region_calibrates_from_its_sparsest_dots(tmp_path):
                                      _reconstruction(tmp_path / "rec"))["psnr_db"]
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert psnr == pytest.approx(metrics["psnr_db"], abs=0.1)
+
+
+def test_a_capture_without_its_led_power_and_a_design_sweep_far_off_are_refused(lab, tmp_path):
+    """A capture's missing led_relative_power was taken as 1.0 (8.0 instead of 18.9 dB); a design sweep
+    of 3 px per frame matched the last frame's dots to their neighbours (4.33 px per frame, residual
+    0.02 px: 13.8 dB)."""
+    import re
+
+    folder = tmp_path / "lab"
+    shutil.copytree(lab["root"] / "lab", folder)
+    toml = (folder / "lab.toml").read_text()
+    (folder / "lab.toml").write_text(re.sub(r"led_relative_power = [0-9.e+-]+\n", "", toml, count=1))
+    with pytest.raises(ParameterError, match="required") as info:
+        read_manifest(folder)
+    assert info.value.name == "captures.led_relative_power"
+    (folder / "lab.toml").write_text(re.sub(r"\nsweep_px_per_frame = [0-9.]+\n", "\nsweep_px_per_frame = 3.0\n", toml))
+    with pytest.raises(ParameterError, match=r"calibration=.*dots of frame 0 not found in frame 7.*design's sweep"):
+        calibrate_lab(folder)
