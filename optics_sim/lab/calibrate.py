@@ -33,8 +33,13 @@ from ..bench.calibration import (
 from ..coded_aperture import mask_identity
 from ..config import to_dict
 from ..optics.dmd import footprint_samples
-from .files import frame_statistics, mean_frame, read_pattern
+from .files import clipped_share, frame_statistics, mean_frame, read_pattern
 from .manifest import LabCamera, LabManifest, MaskFrame, Shot, read_manifest
+
+#: The most of a calibration capture's lit pixels that may reach the ADC's top: a clipped
+#: open capture scaled the video wrongly (67 % clipped: 11.1 instead of 18.9 dB) and
+#: clipped dots widened the fitted blur, with nothing said.
+MAX_CLIPPED_SHARE = 0.001
 
 
 def lab_config_hash(manifest: LabManifest) -> str:
@@ -79,16 +84,24 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
     folder = Path(folder)
     manifest = read_manifest(folder)
     camera, dmd = manifest.camera, manifest.dmd
-    dark, dark_variance = frame_statistics([folder / f for f in manifest.dark], camera, name="dark")
+    dark, dark_variance = frame_statistics([folder / f for f in manifest.dark], camera, name="dark")[:2]
     captures = {}
     for capture in manifest.captures:
         pattern = read_pattern(folder / capture.pattern, dmd.shape, name=f"{capture.kind} pattern")
         if capture.kind == "open" and not np.all(pattern > 0):
             raise ParameterError("open pattern", capture.pattern, "every mirror on")
-        image = mean_frame([folder / f for f in capture.files], camera, name=f"{capture.kind} capture")
+        stats = frame_statistics([folder / f for f in capture.files], camera, name=f"{capture.kind} capture")
+        image = stats.mean
         if image.shape != dark.shape:
             raise ParameterError(f"{capture.kind} capture", capture.files[0],
                                  f"frames of the dark frames' {dark.shape[0]} x {dark.shape[1]} pixels")
+        clipped, share = clipped_share(stats, dark)
+        if share > MAX_CLIPPED_SHARE:
+            # a clipped flat is a wrong flat field and scale, clipped dots wrong centroids and blur
+            raise ParameterError(f"{capture.kind} capture", capture.files[0],
+                                 f"frames below the ADC's top ({2**camera.adc_bits - 1} DN): {clipped} of its lit "
+                                 f"pixels reach it ({share:.1%}; at most {MAX_CLIPPED_SHARE:.1%}); take it at a "
+                                 "lower LED power (and state it: led_relative_power) or exposure")
         captures[capture.kind, capture.frame] = (pattern, (image - dark) / capture.led_relative_power)
     pixel_response = None
     if manifest.pixel_flat:
@@ -192,7 +205,7 @@ def mask_frame_image(folder: Path, frame: MaskFrame, calibration: Calibration, m
     if frame.T != calibration.T:
         raise ParameterError("mask_frames.T", frame.T, f"the calibration's T = {calibration.T} (its last dots "
                              "frame + 1)")
-    mean, variance = frame_statistics([folder / f for f in frame.files], manifest.camera, name="mask frame")
+    mean, variance = frame_statistics([folder / f for f in frame.files], manifest.camera, name="mask frame")[:2]
     if variance is None:
         raise ParameterError("mask_frames.files", list(frame.files), "at least two raw frames (their scatter is "
                              "the mean's noise)")
@@ -232,7 +245,7 @@ def _nominal_geometry(open_image: np.ndarray, manifest: LabManifest) -> Geometry
 
 
 def lab_measurement(raw: str | Path, calibration: Calibration, *, dark: list[Path] | None = None,
-                    led_relative_power: float = 1.0) -> np.ndarray:
+                    led_relative_power: float = 1.0, log=None) -> np.ndarray:
     """A raw shot in the calibration's scene units: (DN - dark) / (throughput x LED power), float32.
 
     Parameters
@@ -245,12 +258,16 @@ def lab_measurement(raw: str | Path, calibration: Calibration, *, dark: list[Pat
         Dark frames to subtract instead of the calibration's.
     led_relative_power : float
         The shot's LED power relative to the calibration's reference.
+    log : callable, optional
+        Told when the frame is a stack (its mean is taken) and when its pixels reach the
+        ADC's top (their light is lost).
     """
     if calibration.camera is None or calibration.dark_dn is None:
         raise ParameterError("calibration", "a simulated calibration",
                              "a lab calibration (optics-sim calibrate) for a raw frame")
     camera = LabCamera(**calibration.camera)
-    image = mean_frame([raw], camera, name="raw")
+    stats = frame_statistics([raw], camera, name="raw")
+    image = stats.mean
     dark_dn = mean_frame(dark, camera, name="dark") if dark else calibration.dark_dn
     for name, shape in (("raw", image.shape), ("dark", dark_dn.shape)):
         if shape != tuple(calibration.sensor_shape):
@@ -260,6 +277,13 @@ def lab_measurement(raw: str | Path, calibration: Calibration, *, dark: list[Pat
     if dark and np.median(dark_dn) > np.median(image):
         raise ParameterError("dark", str(dark[0]), f"dark frames (no light): these are brighter than the shot "
                              f"(median {np.median(dark_dn):.1f} DN against its {np.median(image):.1f})")
+    if log is not None:
+        if stats.frames > 1:
+            log(f"raw: the mean of its {stats.frames} frames")
+        clipped, share = clipped_share(stats, dark_dn)
+        if share > MAX_CLIPPED_SHARE:
+            log(f"raw: {clipped} of its lit pixels ({share:.1%}) at the ADC's top ({2**camera.adc_bits - 1} DN): "
+                "their light is lost and the video there too dark (a lower LED power or exposure keeps it)")
     return calibration.to_scene_units(image - dark_dn, scale=led_relative_power)
 
 

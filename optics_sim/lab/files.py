@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -67,34 +68,52 @@ def read_raw(path: str | Path, camera: LabCamera, *, name: str = "raw") -> np.nd
 
 def mean_frame(paths: Sequence[str | Path], camera: LabCamera, *, name: str) -> np.ndarray:
     """The mean (rows, cols) DN of every frame of the files ``paths`` (frames and stacks alike)."""
-    return frame_statistics(paths, camera, name=name)[0]
+    return frame_statistics(paths, camera, name=name).mean
 
 
-def frame_statistics(paths: Sequence[str | Path], camera: LabCamera, *,
-                     name: str) -> tuple[np.ndarray, np.ndarray | None]:
-    """The mean (rows, cols) DN of every frame of the files ``paths``, and the variance of that mean.
+class FrameStatistics(NamedTuple):
+    """What :func:`frame_statistics` finds in a set of raw frames."""
 
-    The variance (DN^2 per pixel) is the frames' scatter over their count (None for one
-    frame): the mean's temporal noise.
-    """
-    total, squares, count, shape = None, None, 0, None
+    mean: np.ndarray
+    """(rows, cols) mean DN."""
+    variance: np.ndarray | None
+    """The mean's temporal noise: the frames' scatter over their count (DN^2; None for one frame)."""
+    clipped: np.ndarray
+    """(rows, cols) bool: at the ADC's top (``2**adc_bits - 1``) in some frame, its light lost."""
+    frames: int
+
+
+def frame_statistics(paths: Sequence[str | Path], camera: LabCamera, *, name: str) -> FrameStatistics:
+    """The mean DN of every frame of the files ``paths``, its variance and the clipped pixels."""
+    total, squares, clipped, count, shape = None, None, None, 0, None
+    top = 2**camera.adc_bits - 1
     for path in paths:
         data = read_raw(path, camera, name=name)
         frames = data[None] if data.ndim == 2 else data
         if shape is None:
             shape = frames.shape[1:]
-            total, squares = np.zeros(shape), np.zeros(shape)
+            total, squares, clipped = np.zeros(shape), np.zeros(shape), np.zeros(shape, bool)
         elif frames.shape[1:] != shape:
             raise ParameterError(name, str(path), f"frames of {shape[0]} x {shape[1]} like the other files, got "
                                  f"{frames.shape[1]} x {frames.shape[2]}")
         total += frames.sum(axis=0)
         squares += np.square(frames).sum(axis=0)
+        clipped |= (frames >= top).any(axis=0)
         count += len(frames)
     if count == 0:
         raise ParameterError(name, list(paths), "at least one raw frame")
     mean = total / count
     variance = np.maximum(squares / count - mean**2, 0.0) / (count - 1) if count > 1 else None
-    return mean, variance
+    return FrameStatistics(mean, variance, clipped, count)
+
+
+def clipped_share(stats: FrameStatistics, dark: np.ndarray) -> tuple[int, float]:
+    """How many of the pixels that ``stats`` shows lit (above a tenth of its brightest, over ``dark``)
+    are clipped, and their share of them."""
+    signal = stats.mean - dark
+    lit = signal > 0.1 * max(float(signal.max()), 1e-12)
+    count = int(np.count_nonzero(stats.clipped & lit))
+    return count, count / max(int(np.count_nonzero(lit)), 1)
 
 
 def load_mask(path: str | Path) -> np.ndarray:

@@ -177,7 +177,7 @@ def reconstruct_command(
                                      "measurement is dark-corrected")
             y = _run_measurement(Path(measurement), cal)
         else:
-            y = lab_measurement(measurement, cal, dark=dark, led_relative_power=power)
+            y = lab_measurement(measurement, cal, dark=dark, led_relative_power=power, log=log)
         operator = cal.operator(mask, field_psf=field_psf)
         if operator.model_error:
             log(f"the operator's own error, measured on the mask frame: {operator.model_error:.2%} of the signal")

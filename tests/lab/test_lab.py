@@ -381,3 +381,34 @@ def test_a_capture_without_its_led_power_and_a_design_sweep_far_off_are_refused(
     (folder / "lab.toml").write_text(re.sub(r"\nsweep_px_per_frame = [0-9.]+\n", "\nsweep_px_per_frame = 3.0\n", toml))
     with pytest.raises(ParameterError, match=r"calibration=.*dots of frame 0 not found in frame 7.*design's sweep"):
         calibrate_lab(folder)
+
+
+def test_clipped_captures_are_refused_and_a_clipped_or_stacked_shot_is_told(lab, tmp_path):
+    """A capture at the ADC's top made a wrong flat field and scale (67 % clipped: 11.1 dB) with nothing
+    said; a clipped shot and a stack taken as one shot were not mentioned either."""
+    from optics_sim import io
+    from optics_sim.lab.files import read_raw
+
+    folder = tmp_path / "lab"
+    shutil.copytree(lab["root"] / "lab", folder)
+    manifest = read_manifest(folder)
+    top = 2**manifest.camera.adc_bits - 1
+    open_file = folder / next(c for c in manifest.captures if c.kind == "open").files[0]
+    raw = read_raw(open_file, manifest.camera, name="open")
+    io.write_png(open_file, np.minimum(raw * 6, top).astype(np.uint16))
+    with pytest.raises(ParameterError, match=rf"open capture=.*below the ADC's top \({top} DN\).*lit pixels reach it"):
+        calibrate_lab(folder)
+    cal = load_calibration(lab["root"] / "cal" / "calibration.npz")
+    shot = read_raw(lab["root"] / "lab" / "streak.png", manifest.camera, name="raw")
+    io.write_png(tmp_path / "clipped.png", np.minimum(shot * 3, top).astype(np.uint16))
+    said = []
+    lab_measurement(tmp_path / "clipped.png", cal, log=said.append)
+    assert any("at the ADC's top" in line for line in said)
+    said.clear()
+    lab_measurement(lab["root"] / "lab" / "streak.png", cal, log=said.append)
+    assert said == []  # the exported shot is neither
+    import imageio.v3 as iio
+
+    iio.imwrite(tmp_path / "stack.tif", np.stack([shot, shot]).astype(np.uint16), extension=".tiff")
+    lab_measurement(tmp_path / "stack.tif", cal, log=said.append)
+    assert said == ["raw: the mean of its 2 frames"]
