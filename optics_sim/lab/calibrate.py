@@ -41,6 +41,29 @@ from .manifest import LabCamera, LabManifest, MaskFrame, Shot, read_manifest
 #: clipped dots widened the fitted blur, with nothing said.
 MAX_CLIPPED_SHARE = 0.001
 
+#: The most the four pixels of a 2 x 2 cell may differ in their mean over the lit pixels,
+#: as a ratio, where they should agree: a monochrome sensor's open capture, or a colour
+#: frame white-balanced by its calibration (the LED's one spectrum reaches every colour).
+CELL_CONTRAST = 1.5
+
+
+def _cell_means(image: np.ndarray) -> np.ndarray:
+    """The mean of ``image`` over its lit pixels at each of the four places of a 2 x 2 cell, row-major.
+
+    Lit: where the sum over the 2 x 2 cell around a pixel is above half its 99th percentile,
+    the same for every place of the cell (a channel's own level would pick its pixels).
+    """
+    from scipy.ndimage import uniform_filter
+
+    cells = uniform_filter(np.asarray(image, np.float64), size=2, mode="nearest")
+    lit = cells > 0.5 * np.percentile(cells, 99)
+    rows, cols = np.indices(image.shape)
+    return np.array([image[lit & (rows % 2 == i) & (cols % 2 == j)].mean() for i in (0, 1) for j in (0, 1)])
+
+
+def _uneven(means: np.ndarray) -> bool:
+    return bool(np.all(np.isfinite(means)) and means.max() > CELL_CONTRAST * max(means.min(), 1e-12))
+
 
 def lab_config_hash(manifest: LabManifest) -> str:
     """Hash of what a lab calibration depends on: camera, DMD, design values, the calibration captures."""
@@ -117,6 +140,10 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         pixel_response = flat / np.array([flat[channels == c].mean() if np.any(channels == c) else 1.0
                                           for c in range(int(channels.max()) + 1)])[channels]
     dot_frames = sorted(frame for kind, frame in captures if kind == "dots")
+    if ("open", 0) in captures and camera.cfa == "none" and _uneven(means := _cell_means(captures["open", 0][1])):
+        raise ParameterError("camera.cfa", camera.cfa, f"the sensor's mosaic: the open capture's 2 x 2 cell "
+                             f"averages {' / '.join(f'{m:.0f}' for m in means)} DN over its lit pixels, a colour "
+                             "sensor's (cfa = 'GBRG', 'RGGB', 'GRBG' or 'BGGR')")
     if ("open", 0) not in captures or 0 not in dot_frames:
         raise ParameterError("lab.toml captures", [f"{k}@{f}" for k, f in captures],
                              "an 'open' and a 'dots' capture at frame 0")
@@ -277,6 +304,13 @@ def lab_measurement(raw: str | Path, calibration: Calibration, *, dark: list[Pat
     if dark and np.median(dark_dn) > np.median(image):
         raise ParameterError("dark", str(dark[0]), f"dark frames (no light): these are brighter than the shot "
                              f"(median {np.median(dark_dn):.1f} DN against its {np.median(image):.1f})")
+    if calibration.colour_response is not None:
+        balanced = (image - dark_dn) / calibration.colour_response
+        if _uneven(means := _cell_means(balanced)):
+            raise ParameterError("raw", str(raw), f"a frame of the calibration's colour mosaic: white-balanced, "
+                                 f"its 2 x 2 cell averages {' / '.join(f'{m:.3g}' for m in means)} over its lit "
+                                 "pixels where they should agree (the sensor region moved by a pixel, or another "
+                                 "cfa)")
     if log is not None:
         if stats.frames > 1:
             log(f"raw: the mean of its {stats.frames} frames")

@@ -297,6 +297,19 @@ def test_a_bayer_camera_round_trips_through_the_lab_files(tmp_path):
     video = load_scene_video(config.scene, config.mask.T)
     psnr = reconstruct.video_metrics(video, _reconstruction(tmp_path / "rec"))["psnr_db"]
     assert psnr == pytest.approx(metrics["psnr_db"], abs=0.1)
+    # A shot one column off the calibration's mosaic (3.4 dB, silently) and Bayer data called
+    # monochrome (-1.2 dB) are refused.
+    from optics_sim import io
+    from optics_sim.lab.files import read_raw
+
+    shot = read_raw(tmp_path / "lab" / "streak.png", camera, name="raw")
+    io.write_png(tmp_path / "moved.png", np.concatenate([shot[:, 1:], shot[:, -1:]], axis=1).astype(np.uint16))
+    with pytest.raises(ParameterError, match=r"raw=.*moved.png.*white-balanced, its 2 x 2 cell averages"):
+        lab_measurement(tmp_path / "moved.png", cal)
+    toml = (tmp_path / "lab" / "lab.toml").read_text()
+    (tmp_path / "lab" / "lab.toml").write_text(toml.replace(f'cfa = "{camera.cfa}"', 'cfa = "none"'))
+    with pytest.raises(ParameterError, match=r"camera.cfa='none' .*the sensor's mosaic"):
+        calibrate_lab(tmp_path / "lab")
 
 
 def test_calibrate_refuses_a_shot_whose_T_contradicts_the_dots(lab, tmp_path):
