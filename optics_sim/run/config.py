@@ -188,8 +188,9 @@ class RunConfig:
         for name in (("spp", "sampler", "max_depth") if forward else ("rays_per_mirror",)):
             unused[f"render.{name}"] = (f"the {self.render.engine!r} engine does not use it"
                                         + (" (render.engine = 'mitsuba' does)" if forward else ""))
-        if self.camera.render_noise == "add":
-            unused["camera.max_render_passes"] = "one render pass is taken (camera.render_noise = 'match' takes more)"
+        if self.camera.render_noise == "add" or not forward:
+            unused["camera.max_render_passes"] = ("one render pass is taken (camera.render_noise = 'match' with a "
+                                                  "forward engine takes more)")
         return unused
 
     @property

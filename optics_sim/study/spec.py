@@ -295,7 +295,7 @@ def _parse_axis(key: str, spec) -> Axis:
         return Axis((key,), tuple(tuple(v) if isinstance(v, list) else v for v in spec))
     if not isinstance(spec, dict):
         raise ParameterError(name, spec, "a list of values or a table {start, stop, step|num} or {values}")
-    if not set(spec) & {"start", "stop", "step", "num", "values", "keys", "log"}:
+    if spec and not set(spec) & {"start", "stop", "step", "num", "values", "keys", "log"}:
         # TOML reads an unquoted noise.sigma = [...] as the table noise = {sigma = [...]}
         inner = next(iter(spec))
         raise ParameterError(name, spec, f'a list or a range; a dotted name is quoted: "{key}.{inner}" = ... '

@@ -531,6 +531,8 @@ def test_an_unquoted_dotted_axis_and_a_plot_folder_are_named_as_written(tmp_path
 
     with pytest.raises(ParameterError, match=r'axes.noise=.*dotted name is quoted: "noise.sigma" = '):
         load_study(write(tmp_path, study_text(axes="noise.sigma = [0.0, 0.02]")))
+    with pytest.raises(ParameterError, match=r"axes.noise.sigma.start=None .*needs start and stop"):
+        load_study(write(tmp_path, study_text(axes='"noise.sigma" = {}'), "empty.toml"))
     assert main(["plot", str(tmp_path)]) == 2
     assert "optics-sim plot: error: DIR=" in capsys.readouterr().err  # a positional argument, not --out
 
