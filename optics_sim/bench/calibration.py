@@ -84,6 +84,10 @@ class Calibration:
     dark_dn : (rows, cols) ndarray or None
         A lab calibration's mean dark frame (DN, offset included), subtracted from its
         raw shots; None for a simulated calibration (whose shots are corrected exactly).
+    dark_noise_dn : float or None
+        A lab calibration's temporal noise of one dark frame (DN rms, the median over the
+        pixels of the dark frames' scatter), by which a shot's dark level is judged; None
+        for a simulated one, or with a single dark frame.
     camera : dict or None
         A lab calibration's camera description (:class:`~optics_sim.lab.manifest.LabCamera`
         fields), how its raw shots are read; ``throughput`` is then in DN.
@@ -120,6 +124,7 @@ class Calibration:
     residual_px: float = 0.0
     footprint_samples: np.ndarray | None = None
     dark_dn: np.ndarray | None = None
+    dark_noise_dn: float | None = None
     camera: dict | None = None
     colour_response: np.ndarray | None = None
     dot_spacing: int | None = None

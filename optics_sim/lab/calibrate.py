@@ -65,6 +65,23 @@ def _uneven(means: np.ndarray) -> bool:
     return bool(np.all(np.isfinite(means)) and means.max() > CELL_CONTRAST * max(means.min(), 1e-12))
 
 
+#: How far below 0, in units of one dark frame's noise, a dark-corrected frame's 5th
+#: percentile may sit: its unlit pixels are noise about 0 (-1.6 for pure noise), and a
+#: dark frame 100 DN too bright put a fifth of a shot's pixels 100 DN below it (-0.8 dB).
+DARK_FLOOR_SIGMAS = 4.0
+
+
+def check_dark_level(signal: np.ndarray, noise_dn: float | None, *, name: str, where) -> None:
+    """Refuse dark frames brighter than the frame ``signal`` (DN, dark-corrected) was taken at."""
+    if noise_dn is None or noise_dn <= 0:
+        return
+    floor = float(np.percentile(signal, 5))
+    if floor < -DARK_FLOOR_SIGMAS * noise_dn:
+        raise ParameterError(name, str(where), f"dark frames at its own dark level: after them its 5th percentile "
+                             f"is {floor:.1f} DN, below what their noise ({noise_dn:.2f} DN) explains "
+                             f"(-{DARK_FLOOR_SIGMAS:g} times it): darks of another offset, exposure or temperature")
+
+
 def lab_config_hash(manifest: LabManifest) -> str:
     """Hash of what a lab calibration depends on: camera, DMD, design values, the calibration captures."""
     key = {"method_version": METHOD_VERSION, "camera": to_dict(manifest.camera), "dmd": to_dict(manifest.dmd),
@@ -107,7 +124,9 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
     folder = Path(folder)
     manifest = read_manifest(folder)
     camera, dmd = manifest.camera, manifest.dmd
-    dark, dark_variance = frame_statistics([folder / f for f in manifest.dark], camera, name="dark")[:2]
+    darks = frame_statistics([folder / f for f in manifest.dark], camera, name="dark")
+    dark, dark_variance = darks.mean, darks.variance
+    dark_noise = None if dark_variance is None else float(np.sqrt(np.median(dark_variance) * darks.frames))
     captures = {}
     for capture in manifest.captures:
         pattern = read_pattern(folder / capture.pattern, dmd.shape, name=f"{capture.kind} pattern")
@@ -118,6 +137,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         if image.shape != dark.shape:
             raise ParameterError(f"{capture.kind} capture", capture.files[0],
                                  f"frames of the dark frames' {dark.shape[0]} x {dark.shape[1]} pixels")
+        check_dark_level(image - dark, dark_noise, name=f"{capture.kind} capture", where=capture.files[0])
         clipped, share = clipped_share(stats, dark)
         if share > MAX_CLIPPED_SHARE:
             # a clipped flat is a wrong flat field and scale, clipped dots wrong centroids and blur
@@ -196,7 +216,8 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         if not 0.5 < measured / design.sweep_px_per_frame < 2:
             raise ParameterError("design.sweep_px_per_frame", design.sweep_px_per_frame,
                                  f"within a factor 2 of the measured sweep ({measured:.3f} px per frame)")
-    calibration = dataclasses.replace(calibration, dark_dn=dark.astype(np.float32), camera=to_dict(camera))
+    calibration = dataclasses.replace(calibration, dark_dn=dark.astype(np.float32), dark_noise_dn=dark_noise,
+                                      camera=to_dict(camera))
     errors = {m.mask_sha256: mask_frame_errors(folder, m, calibration, manifest,
                                                0.0 if dark_variance is None else dark_variance)
               for m in manifest.mask_frames}
@@ -304,6 +325,8 @@ def lab_measurement(raw: str | Path, calibration: Calibration, *, dark: list[Pat
     if dark and np.median(dark_dn) > np.median(image):
         raise ParameterError("dark", str(dark[0]), f"dark frames (no light): these are brighter than the shot "
                              f"(median {np.median(dark_dn):.1f} DN against its {np.median(image):.1f})")
+    check_dark_level(image - dark_dn, calibration.dark_noise_dn, name="dark" if dark else "raw",
+                     where=dark[0] if dark else raw)
     if calibration.colour_response is not None:
         balanced = (image - dark_dn) / calibration.colour_response
         if _uneven(means := _cell_means(balanced)):

@@ -425,3 +425,24 @@ def test_clipped_captures_are_refused_and_a_clipped_or_stacked_shot_is_told(lab,
     iio.imwrite(tmp_path / "stack.tif", np.stack([shot, shot]).astype(np.uint16), extension=".tiff")
     lab_measurement(tmp_path / "stack.tif", cal, log=said.append)
     assert said == ["raw: the mean of its 2 frames"]
+
+
+def test_dark_frames_brighter_than_the_frames_own_dark_level_are_refused(lab, tmp_path):
+    """A dark 100 DN too bright passed (only one above the shot's median was caught): a fifth of the
+    shot's pixels then sat 100 DN below zero (-0.8 dB), and its captures -0.44 dB."""
+    import imageio.v3 as iio
+
+    from optics_sim.lab.files import read_raw
+
+    cal = load_calibration(lab["root"] / "cal" / "calibration.npz")
+    assert 0 < cal.dark_noise_dn < 20
+    manifest = read_manifest(lab["root"] / "lab")
+    darks = read_raw(lab["root"] / "lab" / "dark" / "dark.tif", manifest.camera, name="dark")
+    iio.imwrite(tmp_path / "bright.tif", (darks + 100).astype(np.uint16), extension=".tiff")
+    with pytest.raises(ParameterError, match=r"dark=.*bright.tif.*5th percentile is -\d+.* DN, below what their noise"):
+        lab_measurement(lab["root"] / "lab" / "streak.png", cal, dark=[tmp_path / "bright.tif"])
+    folder = tmp_path / "lab"
+    shutil.copytree(lab["root"] / "lab", folder)
+    iio.imwrite(folder / "dark" / "dark.tif", (darks + 100).astype(np.uint16), extension=".tiff")
+    with pytest.raises(ParameterError, match=r"capture=.*dark frames at its own dark level"):
+        calibrate_lab(folder)
