@@ -236,8 +236,9 @@ def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:
         peak = check_scene_units(y, operator)
         if 0 < peak < DIM_LEVEL:
             scale = DIM_LEVEL / peak
-    result = get_method(method)(y * np.float32(scale) if scale != 1 else y, operator, **options)
     if scale == 1:
+        result = get_method(method)(y, operator, **options)
         return dataclasses.replace(result, info={**result.info, "scene_scale": 1.0})
-    return Reconstruction(video=(result.video / np.float32(scale)).astype(np.float32),
-                          info={**_unscale(result.info, scale), "scene_scale": scale})
+    result = get_method(method)(y * np.float32(scale), operator, **options)
+    return dataclasses.replace(result, video=(result.video / np.float32(scale)).astype(np.float32),
+                               info={**_unscale(result.info, scale), "scene_scale": scale})
