@@ -33,6 +33,7 @@ from ..bench.calibration import (
 from ..coded_aperture import mask_identity
 from ..config import to_dict
 from ..optics.dmd import footprint_samples
+from ..sensor.model import SATURATION_NOTE
 from .files import clipped_share, frame_statistics, mean_frame, read_pattern
 from .manifest import LabCamera, LabManifest, MaskFrame, Shot, read_manifest
 
@@ -133,19 +134,19 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         if capture.kind == "open" and not np.all(pattern > 0):
             raise ParameterError("open pattern", capture.pattern, "every mirror on")
         stats = frame_statistics([folder / f for f in capture.files], camera, name=f"{capture.kind} capture")
-        image = stats.mean
-        if image.shape != dark.shape:
+        if stats.mean.shape != dark.shape:
             raise ParameterError(f"{capture.kind} capture", capture.files[0],
                                  f"frames of the dark frames' {dark.shape[0]} x {dark.shape[1]} pixels")
-        check_dark_level(image - dark, dark_noise, name=f"{capture.kind} capture", where=capture.files[0])
-        clipped, share = clipped_share(stats, dark)
+        signal = stats.mean - dark
+        check_dark_level(signal, dark_noise, name=f"{capture.kind} capture", where=capture.files[0])
+        clipped, share = clipped_share(stats.clipped, signal)
         if share > MAX_CLIPPED_SHARE:
             # a clipped flat is a wrong flat field and scale, clipped dots wrong centroids and blur
             raise ParameterError(f"{capture.kind} capture", capture.files[0],
                                  f"frames below the ADC's top ({2**camera.adc_bits - 1} DN): {clipped} of its lit "
                                  f"pixels reach it ({share:.1%}; at most {MAX_CLIPPED_SHARE:.1%}); take it at a "
                                  "lower LED power (and state it: led_relative_power) or exposure")
-        captures[capture.kind, capture.frame] = (pattern, (image - dark) / capture.led_relative_power)
+        captures[capture.kind, capture.frame] = (pattern, signal / capture.led_relative_power)
     pixel_response = None
     if manifest.pixel_flat:
         flat = mean_frame([folder / f for f in manifest.pixel_flat], camera, name="pixel flat")
@@ -325,11 +326,11 @@ def lab_measurement(raw: str | Path, calibration: Calibration, *, dark: list[Pat
     if dark and np.median(dark_dn) > np.median(image):
         raise ParameterError("dark", str(dark[0]), f"dark frames (no light): these are brighter than the shot "
                              f"(median {np.median(dark_dn):.1f} DN against its {np.median(image):.1f})")
-    check_dark_level(image - dark_dn, calibration.dark_noise_dn, name="dark" if dark else "raw",
+    signal = image - dark_dn
+    check_dark_level(signal, calibration.dark_noise_dn, name="dark" if dark else "raw",
                      where=dark[0] if dark else raw)
     if calibration.colour_response is not None:
-        balanced = (image - dark_dn) / calibration.colour_response
-        if _uneven(means := _cell_means(balanced)):
+        if _uneven(means := _cell_means(signal / calibration.colour_response)):
             raise ParameterError("raw", str(raw), f"a frame of the calibration's colour mosaic: white-balanced, "
                                  f"its 2 x 2 cell averages {' / '.join(f'{m:.3g}' for m in means)} over its lit "
                                  "pixels where they should agree (the sensor region moved by a pixel, or another "
@@ -337,11 +338,11 @@ def lab_measurement(raw: str | Path, calibration: Calibration, *, dark: list[Pat
     if log is not None:
         if stats.frames > 1:
             log(f"raw: the mean of its {stats.frames} frames")
-        clipped, share = clipped_share(stats, dark_dn)
-        if share > MAX_CLIPPED_SHARE:
+        clipped, share = clipped_share(stats.clipped, signal)
+        if share > SATURATION_NOTE:
             log(f"raw: {clipped} of its lit pixels ({share:.1%}) at the ADC's top ({2**camera.adc_bits - 1} DN): "
                 "their light is lost and the video there too dark (a lower LED power or exposure keeps it)")
-    return calibration.to_scene_units(image - dark_dn, scale=led_relative_power)
+    return calibration.to_scene_units(signal, scale=led_relative_power)
 
 
 def manifest_beside(raw: str | Path) -> LabManifest | None:

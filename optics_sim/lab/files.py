@@ -107,12 +107,11 @@ def frame_statistics(paths: Sequence[str | Path], camera: LabCamera, *, name: st
     return FrameStatistics(mean, variance, clipped, count)
 
 
-def clipped_share(stats: FrameStatistics, dark: np.ndarray) -> tuple[int, float]:
-    """How many of the pixels that ``stats`` shows lit (above a tenth of its brightest, over ``dark``)
-    are clipped, and their share of them."""
-    signal = stats.mean - dark
+def clipped_share(clipped: np.ndarray, signal: np.ndarray) -> tuple[int, float]:
+    """How many of the pixels that ``signal`` (dark-corrected DN) shows lit, above a tenth of its
+    brightest, are ``clipped`` (:attr:`FrameStatistics.clipped`), and their share of them."""
     lit = signal > 0.1 * max(float(signal.max()), 1e-12)
-    count = int(np.count_nonzero(stats.clipped & lit))
+    count = int(np.count_nonzero(clipped & lit))
     return count, count / max(int(np.count_nonzero(lit)), 1)
 
 

@@ -21,6 +21,7 @@ from ..bench.setup import effective_setup
 from ..bench.shot import BenchShot
 from ..coded_aperture import make_mask
 from ..config import config_hash
+from ..sensor.model import SATURATION_NOTE
 from .config import ReconConfig, RunConfig, SceneConfig
 
 
@@ -81,10 +82,6 @@ def run_reconstruction(y: np.ndarray, operator: ForwardOperator, recon: ReconCon
     import reconstruct
 
     return reconstruct.reconstruct(y, operator, recon.method, **recon.options)
-
-
-#: A shot with more than this share of its pixels saturated says so (:func:`run`).
-SATURATION_NOTE = 0.001
 
 
 def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool = False,

@@ -36,6 +36,10 @@ from physics._validate import (
 CFA_PATTERNS = ("none", "GBRG", "RGGB", "GRBG", "BGGR")
 CHANNELS = ("R", "G", "B")
 
+#: A shot with more than this share of its pixels at the full well or the ADC's top says so
+#: (a bench run over all its pixels, a lab's raw shot over its lit ones): their light is lost.
+SATURATION_NOTE = 0.001
+
 # Independent random streams of the fixed patterns (mixed with the seed and the row).
 _PRNU_STREAM = 1
 _DSNU_STREAM = 2
