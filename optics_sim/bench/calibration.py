@@ -608,6 +608,7 @@ def calibrate(
     # design values (off by 0.3 % in magnification: 1.6 px at the 714 x 574 edge) no longer
     # bias the result.
     guess, model = nominal, distortion
+    design_sweep = float(np.hypot(*nominal.shear_per_frame))  # sensor px per frame
     for _ in range(1 + refinements):
         first, variances, edges = centroids_at(0, guess)
         if distortion == "auto":
@@ -618,8 +619,7 @@ def calibrate(
         if T > 1 and not both.any():
             raise ParameterError("calibration", f"no dot found in both frame 0 and frame {T - 1}",
                                  f"dots whose spots fit their windows ({2 * radius:.0f} sensor px wide), to measure "
-                                 f"the sweep; in a frame the design's sweep smears a dot over "
-                                 f"{float(np.hypot(*nominal.shear_per_frame)):.3g} px")
+                                 f"the sweep; in a frame the design's sweep smears a dot over {design_sweep:.3g} px")
         shear = (np.median((last[both] - first[both]) / max(T - 1, 1), axis=0) if T > 1
                  else np.asarray(nominal.shear_per_frame))
         # A dot's centroid during frame 0 sits half a frame of sweep past the frame's start.
@@ -634,8 +634,8 @@ def calibrate(
     seen = int(np.isfinite(first).all(axis=1).sum())
     if T > 1 and seen - int(both.sum()) > max(1, 0.1 * seen):
         raise ParameterError("calibration", f"{seen - int(both.sum())} of the {seen} dots of frame 0 not found in "
-                             f"frame {T - 1}", "each dot in both frames: the design's sweep "
-                             f"({float(np.hypot(*nominal.shear_per_frame)):.4g} px per frame) puts the last frame's "
+                             f"frame {T - 1}", f"each dot in both frames: the design's sweep ({design_sweep:.4g} px "
+                             "per frame) puts the last frame's "
                              "windows beside its dots (and a fit then matches them to their neighbours), or the "
                              "streak leaves the sensor")
     edge = float(np.nanpercentile(edges, 90))
