@@ -155,16 +155,19 @@ def _line_figure(rows, axis: dict, plot: dict, others: list[str], stem: Path, mi
     if numeric:  # a line joins its points in the order of x, whatever the file's order
         values = sorted(values)
     order = [_hashable(v) for v in values]
+
+    def positions(series: Series) -> np.ndarray:
+        return np.array(series.x if numeric else [order.index(v) for v in series.x], float)
+
+    # the floor: a still photograph of the scene (its time mean), the same for every method
+    still = [{**r, **dict.fromkeys(GROUP_KEYS, "")} for r in rows]
     for ax, metric in zip(axes[0], metrics, strict=True):
         for series in line_series(rows, name, values, metric, spread=plot["spread"]):
-            pos = np.array(series.x if numeric else [order.index(v) for v in series.x], float)
-            ax.plot(pos, series.mean, "o-", ms=3.5, label=series.label)
-            ax.fill_between(pos, series.low, series.high, alpha=0.2)
-        # the floor: a still photograph of the scene (its time mean), the same for every method
-        still = [{**r, **dict.fromkeys(GROUP_KEYS, "")} for r in rows]
+            ax.plot(positions(series), series.mean, "o-", ms=3.5, label=series.label)
+            ax.fill_between(positions(series), series.low, series.high, alpha=0.2)
         for series in line_series(still, name, values, f"metrics.still.{metric}"):
-            pos = np.array(series.x if numeric else [order.index(v) for v in series.x], float)
-            ax.plot(pos, series.mean, "--", color="0.45", lw=1.2, label="a still of the scene (its time mean)")
+            ax.plot(positions(series), series.mean, "--", color="0.45", lw=1.2,
+                    label="a still of the scene (its time mean)")
         if numeric and axis.get("log"):
             ax.set_xscale("log")
         if not numeric:
