@@ -7,7 +7,8 @@ they cannot disagree:
 
 - ``bench.dmd.rows``, ``bench.dmd.cols`` from the scene size (``scene.rows``, ``scene.cols``);
 - ``exposure.n_frames`` from T (``mask.T``);
-- ``bench.galvo.duration_s`` from the exposure's duration, ``bench.galvo.span_rad`` from
+- ``bench.galvo.start_s`` and ``bench.galvo.duration_s`` from the exposure's start and
+  duration (the sweep spans the exposure), ``bench.galvo.span_rad`` from
   ``camera.shear_dmd_px_per_frame`` over the exposure, with the traced magnification and
   image motion per radian (not the paraxial ones);
 - ``bench.sensor_pitch_um``, ``bench.sensor_rows``, ``bench.sensor_cols`` from
@@ -228,6 +229,8 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
         bench.galvo,
         duration_s=_derived("bench.galvo.duration_s", bench.galvo.duration_s, exposure.exposure_s,
                             "the exposure (exposure.exposure_start_s, exposure_end_s, mask.T)", rel=1e-9),
+        start_s=_derived("bench.galvo.start_s", bench.galvo.start_s, float(exposure.exposure_start_s),
+                         "exposure.exposure_start_s"),
         span_rad=_derived("bench.galvo.span_rad", bench.galvo.span_rad, speed * exposure.exposure_s, sweep, rel=1e-9),
     )
     diamond = 0.5 if bench.dmd.native().layout == "diamond" else 0.0

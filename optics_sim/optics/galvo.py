@@ -51,6 +51,10 @@ class GalvoConfig:
         (:func:`optics_sim.bench.setup.effective_setup`).
     duration_s : float or None
         Duration of the sweep (s). None: the exposure's duration.
+    start_s : float or None
+        Time the sweep starts (s), relative to the animation start like every time of the
+        exposure (:mod:`optics_sim.exposure`). None: the exposure's start, so the sweep
+        spans the exposure whenever it begins.
     sine_duty : float
         Fraction of the sine half-period used by the sinusoidal drive, in (0, 1].
     nonlinearity : float
@@ -82,6 +86,7 @@ class GalvoConfig:
     drive: Literal["linear", "sinusoidal"] = "linear"
     span_rad: float | None = None
     duration_s: float | None = None
+    start_s: float | None = None
     sine_duty: float = 0.5
     nonlinearity: float = 0.0
     jitter_rad: float = 0.0
@@ -98,6 +103,8 @@ class GalvoConfig:
             check_range("galvo.span_rad", self.span_rad, 0.0, 0.2)
         if self.duration_s is not None:
             check_positive("galvo.duration_s", self.duration_s)
+        if self.start_s is not None and not (isinstance(self.start_s, (int, float)) and math.isfinite(self.start_s)):
+            raise ParameterError("galvo.start_s", self.start_s, "a finite time in seconds")
         check_range("galvo.sine_duty", self.sine_duty, 1e-3, 1.0)
         if not -0.5 <= self.nonlinearity <= 0.5:
             # The angle's rate is proportional to 1 - 2 nonlinearity x: beyond 0.5 it changes sign.
@@ -116,6 +123,11 @@ class GalvoConfig:
                 require_derived("galvo.duration_s", self.duration_s, "the exposure"))
 
     @property
+    def start(self) -> float:
+        """``start_s``, which a drive needs set (the bench setup derives it from the exposure)."""
+        return require_derived("galvo.start_s", self.start_s, "exposure.exposure_start_s")
+
+    @property
     def speed_rad_per_s(self) -> float:
         """Mean angular speed of the sweep (rad/s)."""
         span, duration = self._sweep()
@@ -130,12 +142,13 @@ class GalvoConfig:
         return freq, phase, amp
 
     def angle_at(self, t_s):
-        """Drive angle (rad) at time ``t_s`` (s) after the start of the sweep.
+        """Drive angle (rad) at time ``t_s`` (s).
 
         Parameters
         ----------
         t_s : float, numpy array or Dr.Jit Float
-            Time in seconds, nominally in ``[0, duration_s]``.
+            Time in seconds relative to the animation start (the exposure's time base),
+            nominally in ``[start_s, start_s + duration_s]``.
 
         Returns
         -------
@@ -144,6 +157,7 @@ class GalvoConfig:
         span, duration = self._sweep()
         if not type(t_s).__module__.startswith("drjit"):
             t_s = np.asarray(t_s, dtype=float)
+        t_s = t_s - self.start  # the drive's own time, 0 at the sweep's start
         half = 0.5 * span
         x = t_s * (2.0 / duration) - 1.0
         if self.drive == "linear":

@@ -17,8 +17,8 @@ renders an exposure's timeline with any engine. Wavelengths are drawn from the L
 photoelectron spectrum (:func:`optics_sim.radiometry.wavelength_sampler`); the
 diffraction PSF is convolved afterwards.
 
-Time base: step times are passed unchanged to the galvo drive
-(``GalvoConfig.angle_at``), i.e. t = 0 is the start of the sweep.
+Time base: step times are the exposure's (0 at the animation start) and go unchanged to
+the galvo drive (``GalvoConfig.angle_at``), which starts its sweep at ``galvo.start_s``.
 """
 
 from __future__ import annotations

@@ -201,6 +201,7 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
         metrics["derived"] = {
             "bench.galvo.span_rad": float(bench.galvo.span_rad),
             "bench.galvo.duration_s": float(bench.galvo.duration_s),
+            "bench.galvo.start_s": float(bench.galvo.start_s),
             "bench.roi_rows": int(bench.roi_rows), "bench.roi_cols": int(bench.roi_cols),
             "bench.sensor_pitch_um": float(bench.sensor_pitch_um), "bench.dmd.rows": int(bench.dmd.rows),
             "bench.dmd.cols": int(bench.dmd.cols), "exposure.n_frames": int(setup.exposure.n_frames),

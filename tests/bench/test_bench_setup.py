@@ -13,8 +13,8 @@ from physics import ParameterError
 
 SMALL = RunConfig(scene=dataclasses.replace(RunConfig().scene, rows=32, cols=40))
 DERIVED = ("exposure.n_frames", "bench.dmd.rows", "bench.dmd.cols", "bench.galvo.span_rad", "bench.galvo.duration_s",
-           "bench.roi_rows", "bench.roi_cols", "bench.sensor_pitch_um", "bench.sensor_rows", "bench.sensor_cols",
-           "render.spp", "render.rays_per_mirror")
+           "bench.galvo.start_s", "bench.roi_rows", "bench.roi_cols", "bench.sensor_pitch_um", "bench.sensor_rows",
+           "bench.sensor_cols", "render.spp", "render.rays_per_mirror")
 
 
 def _effective(config: RunConfig):

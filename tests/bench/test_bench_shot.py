@@ -7,6 +7,7 @@ import pytest
 
 from optics_sim.bench import BenchSetup, CameraConfig, effective_setup, nominal_geometry, take_shot
 from optics_sim.coded_aperture import MaskConfig, make_mask
+from optics_sim.exposure import ExposureConfig
 from optics_sim.optics.analysis import galvo_shear_mm_per_rad, spot
 from optics_sim.optics.bench import BenchConfig, build_layout
 from optics_sim.optics.dmd import DMDConfig
@@ -45,6 +46,19 @@ def test_ideal_optics_integer_ratio_recovers_equation_one_samples():
     err = samples.values[samples.known] - video[samples.known]
     # Monte Carlo noise of 144 spp plus shot noise at 12 ke- full scale: a few percent of full scale.
     assert np.sqrt(np.mean(err**2)) < 0.05
+
+
+@pytest.mark.parametrize("start_frames", [-2.0, 1.0])
+def test_the_sweep_starts_with_the_exposure(start_frames):
+    """An exposure that starts before or after the animation: the galvo starts with it, so the
+    image of frame 0 lands where the design puts it (it started with the animation: 2 px off)."""
+    setup, video, mask = _integer_ratio_case(rays=256, T=8)
+    end = None if start_frames > 0 else 9e-4
+    exposure = ExposureConfig(exposure_start_s=start_frames * 1e-4, exposure_end_s=end)
+    setup = dataclasses.replace(setup, exposure=exposure)
+    shot = take_shot(setup, video, mask, seed=0, log=lambda *_: None)
+    nominal = nominal_geometry(effective_setup(setup, video.shape[1:], 8))
+    assert shot.calibration.geometry.offset == pytest.approx(nominal.offset, abs=0.1)
 
 
 @pytest.mark.parametrize("layout", ["diamond"])

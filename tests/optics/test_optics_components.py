@@ -105,7 +105,7 @@ def test_dmd_centres_follow_the_architecture_convention():
 
 
 def test_linear_drive_sweeps_the_span():
-    g = GalvoConfig(span_rad=2e-3, duration_s=1e-3)
+    g = GalvoConfig(span_rad=2e-3, duration_s=1e-3, start_s=0.0)
     t = np.linspace(0, 1e-3, 5)
     np.testing.assert_allclose(g.angle_at(t), [-1e-3, -5e-4, 0, 5e-4, 1e-3])
     assert g.speed_rad_per_s == pytest.approx(2.0)
@@ -113,16 +113,16 @@ def test_linear_drive_sweeps_the_span():
 
 def test_sinusoidal_drive_nonlinearity_and_jitter():
     t = np.linspace(0, 1e-3, 101)
-    sine = GalvoConfig(drive="sinusoidal", span_rad=2e-3, duration_s=1e-3, sine_duty=0.8)
+    sine = GalvoConfig(drive="sinusoidal", span_rad=2e-3, duration_s=1e-3, start_s=0.0, sine_duty=0.8)
     a = sine.angle_at(t)
     assert a[0] == pytest.approx(-1e-3) and a[-1] == pytest.approx(1e-3)
     speed = np.diff(a)
     assert speed[50] > speed[0]  # fastest in the middle
-    bow = GalvoConfig(span_rad=2e-3, duration_s=1e-3, nonlinearity=0.1).angle_at(t)
+    bow = GalvoConfig(span_rad=2e-3, duration_s=1e-3, start_s=0.0, nonlinearity=0.1).angle_at(t)
     assert bow[0] == pytest.approx(-1e-3) and bow[50] == pytest.approx(1e-4)
-    jit = GalvoConfig(span_rad=2e-3, duration_s=1e-3, jitter_rad=1e-5, jitter_seed=3)
+    jit = GalvoConfig(span_rad=2e-3, duration_s=1e-3, start_s=0.0, jitter_rad=1e-5, jitter_seed=3)
     err = jit.angle_at(np.linspace(0, 1e-3, 20001)) - GalvoConfig(
-        span_rad=2e-3, duration_s=1e-3).angle_at(np.linspace(0, 1e-3, 20001))
+        span_rad=2e-3, duration_s=1e-3, start_s=0.0).angle_at(np.linspace(0, 1e-3, 20001))
     assert 0.3e-5 < err.std() < 3e-5
     again = dataclasses.replace(jit).angle_at(t)
     np.testing.assert_array_equal(again, jit.angle_at(t))
@@ -135,14 +135,15 @@ def test_a_drive_that_turns_back_or_jitters_past_any_span_is_refused(kwargs, nam
         GalvoConfig(**kwargs)
     assert err.value.name == name
     # at the limit the sweep still runs one way: its speed falls to 0 at the end and no further
-    angle = GalvoConfig(span_rad=2e-3, duration_s=1e-3, nonlinearity=0.5).angle_at(np.linspace(0, 1e-3, 1001))
+    galvo = GalvoConfig(span_rad=2e-3, duration_s=1e-3, start_s=0.0, nonlinearity=0.5)
+    angle = galvo.angle_at(np.linspace(0, 1e-3, 1001))
     assert np.all(np.diff(angle) >= -1e-15)
 
 
 def test_drive_evaluates_in_drjit_too():
     from optics_sim.optics.tracer import Float
 
-    g = GalvoConfig(drive="sinusoidal", jitter_rad=1e-5, span_rad=1e-3, duration_s=1.6e-3)
+    g = GalvoConfig(drive="sinusoidal", jitter_rad=1e-5, span_rad=1e-3, duration_s=1.6e-3, start_s=0.0)
     t = np.linspace(0, g.duration_s, 7)
     np.testing.assert_allclose(np.asarray(g.angle_at(Float(t))), g.angle_at(t), atol=1e-8)
 
