@@ -14,6 +14,8 @@ they cannot disagree:
 - ``bench.sensor_pitch_um``, ``bench.sensor_rows``, ``bench.sensor_cols`` from
   ``sensor.pitch_um``, ``sensor.array_rows_px``, ``sensor.array_cols_px``;
 - ``bench.roi_rows``, ``bench.roi_cols`` from the streak on the sensor plus ``camera.margin_px``;
+- ``exposure.substeps = "auto"`` from the shear per frame in sensor pixels
+  (:func:`optics_sim.exposure.substeps_for_shear`);
 - ``render.spp``, ``render.rays_per_mirror``, ``camera.max_render_passes`` from
   ``camera.quality`` (unless set).
 
@@ -35,7 +37,7 @@ from typing import Literal
 from physics._validate import ParameterError, check_choice, check_int, check_positive, check_range
 from physics.sensor_grid import Geometry
 
-from ..exposure import ExposureConfig
+from ..exposure import ExposureConfig, substeps_for_shear
 from ..optics.bench import BenchConfig, build_layout
 from ..optics.galvo import GalvoConfig
 from ..render.config import RenderConfig, texel_rows_per_period
@@ -218,6 +220,9 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
     )
     layout = build_layout(bench)
     scale = abs(layout.magnification_px)
+    if exposure.substeps == "auto":  # resolved here, so the saved effective setup holds the count used
+        exposure = dataclasses.replace(exposure, substeps=substeps_for_shear(
+            camera.shear_dmd_px_per_frame * scale, exposure.max_step_px))
     if validate_only and bench.galvo.span_rad is None:
         magnification, shift_mm_per_rad = abs(layout.magnification), layout.image_shift_mm_per_rad
     else:

@@ -1,6 +1,7 @@
 """The bench's derived settings: computed from one source, stored once, contradictions refused."""
 
 import dataclasses
+import math
 import tomllib
 
 import pytest
@@ -8,6 +9,7 @@ import pytest
 from optics_sim.bench import QUALITIES, effective_setup
 from optics_sim.cli import main
 from optics_sim.config import dump_toml, replace_dotted
+from optics_sim.optics.bench import build_layout
 from optics_sim.run.config import RunConfig
 from physics import ParameterError
 
@@ -50,6 +52,10 @@ def test_derived_settings_follow_their_sources():
     fast = _effective(replace_dotted(config, "camera.shear_dmd_px_per_frame", 2.0))
     assert fast.bench.galvo.span_rad == pytest.approx(2 * setup.bench.galvo.span_rad)
     assert fast.bench.roi_cols > setup.bench.roi_cols and fast.bench.roi_rows == setup.bench.roi_rows
+    # "auto" sub-steps become the count used, 0.25 px of image motion each (6 for 1.31 px per frame)
+    auto = _effective(replace_dotted(config, "exposure.substeps", "auto"))
+    shear_px = abs(build_layout(auto.bench).magnification_px)
+    assert auto.exposure.substeps == math.ceil(shear_px / 0.25) and isinstance(auto.exposure.substeps, int)
 
 
 @pytest.mark.parametrize(
