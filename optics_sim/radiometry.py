@@ -14,8 +14,9 @@ Two ways to set the signal level:
 * physical: from the LED power through the rendered irradiance (this module's
   conversions);
 * prescribed: :func:`signal_scale` scales an image of expected photoelectrons so
-  that the mean of its brightest ``top_fraction`` of pixels is a target number of
-  photoelectrons (e.g. half the full well); the same factor applies to the LED power.
+  that the mean of its brightest ``top_fraction`` of pixels (chosen on the image smoothed
+  over 2 pixels) is a target number of photoelectrons (e.g. half the full well); the same factor applies
+  to the LED power.
 """
 
 from __future__ import annotations
@@ -257,15 +258,33 @@ def wavelength_sampler(config: LEDConfig, qe=None) -> WavelengthSampler:
     return WavelengthSampler(wl, cdf / cdf[-1], float(cdf[-1] / HC_J_NM))
 
 
-def brightest_mean(image, *, top_fraction: float = 0.01) -> float:
-    """Mean of the brightest ``top_fraction`` of the pixels (at least one pixel)."""
-    values = check_array("image", image, ndim=(1, 2, 3)).astype(float).ravel()
+def brightest_mean(image, *, top_fraction: float = 0.01, choose_sigma_px: float = 0.0) -> float:
+    """Mean of the brightest ``top_fraction`` of the pixels (at least one pixel).
+
+    Parameters
+    ----------
+    image : array_like
+        Pixel values; (rows, cols) when ``choose_sigma_px > 0``.
+    top_fraction : float
+        Fraction of the pixels averaged.
+    choose_sigma_px : float
+        Choose the brightest on the image smoothed by a Gaussian of this standard deviation
+        (pixels), then average their own values; 0: choose on the image itself.
+    """
+    values = check_array("image", image, ndim=(1, 2, 3)).astype(float)
     top_fraction = check_range("top_fraction", top_fraction, 1e-9, 1.0)
+    choose_sigma_px = check_range("choose_sigma_px", choose_sigma_px, 0.0, 1e3)
+    chooser = values
+    if choose_sigma_px > 0:
+        from scipy import ndimage
+
+        chooser = ndimage.gaussian_filter(check_array("image", values, ndim=2), choose_sigma_px, mode="nearest")
+    values, chooser = values.ravel(), chooser.ravel()
     count = max(1, int(round(top_fraction * values.size)))
-    return float(np.partition(values, values.size - count)[values.size - count :].mean())
+    return float(values[np.argpartition(chooser, values.size - count)[values.size - count :]].mean())
 
 
-def signal_scale(mean_e, target_e: float, *, top_fraction: float = 0.01) -> float:
+def signal_scale(mean_e, target_e: float, *, top_fraction: float = 0.01, choose_sigma_px: float = 2.0) -> float:
     """Factor that makes the brightest ``top_fraction`` of pixels average ``target_e``.
 
     Parameters
@@ -277,6 +296,10 @@ def signal_scale(mean_e, target_e: float, *, top_fraction: float = 0.01) -> floa
         Wanted mean of the brightest pixels, in photoelectrons.
     top_fraction : float
         Fraction of pixels that count as the brightest (default the top 1 %).
+    choose_sigma_px : float
+        The brightest pixels are chosen on ``mean_e`` smoothed by a Gaussian of this many
+        pixels (:func:`brightest_mean`): a noisy render's brightest pixels are those whose
+        noise is high, which overstate the level (``benchmarks/signal_level.py``).
 
     Returns
     -------
@@ -284,7 +307,7 @@ def signal_scale(mean_e, target_e: float, *, top_fraction: float = 0.01) -> floa
         Multiply the photon (or electron) image, or equivalently the LED power, by it.
     """
     target_e = check_positive("target_e", target_e)
-    bright = brightest_mean(mean_e, top_fraction=top_fraction)
+    bright = brightest_mean(mean_e, top_fraction=top_fraction, choose_sigma_px=choose_sigma_px)
     if bright <= 0:
         raise ParameterError("mean_e", mean_e, "the image has no signal to scale")
     return target_e / bright

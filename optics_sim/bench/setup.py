@@ -67,7 +67,8 @@ class CameraConfig:
     shear_dmd_px_per_frame : float
         Galvo sweep per DMD frame, in DMD pixel images (1: the non-multiplexed design).
     signal_e : float
-        Mean photoelectrons of the brightest 1 % of pixels; the LED power is scaled to
+        Mean photoelectrons of the brightest 1 % of pixels (chosen on the image smoothed
+        over 2 px, :func:`optics_sim.radiometry.signal_scale`); the LED power is scaled to
         give it (at most 1e9; the full well saturates far below). 0 uses the LED's
         configured radiometry as is.
     margin_px : int

@@ -88,10 +88,25 @@ def test_sampler_electrons_match_the_spectral_photon_path():
 def test_signal_scale_sets_the_brightest_pixels():
     image = np.random.default_rng(1).gamma(2.0, 10.0, (100, 100))
     scale = signal_scale(image, 6750.0)
-    assert brightest_mean(image * scale) == pytest.approx(6750.0)
+    assert brightest_mean(image * scale, choose_sigma_px=2.0) == pytest.approx(6750.0)
     assert brightest_mean(np.arange(1000.0), top_fraction=0.01) == pytest.approx(994.5)
     with pytest.raises(ParameterError, match="mean_e"):
         signal_scale(np.zeros((4, 4)), 100.0)
+
+
+def test_the_signal_level_of_a_noisy_render_is_its_expected_images():
+    """Monte-Carlo noise must not choose the brightest pixels: chosen on the image smoothed
+    over 2 px, 10 % noise per pixel moves their mean by under 5 % even on a flat ridge, the
+    worst case (chosen on the noisy image itself they overstate it by about a fifth)."""
+    rows, cols = np.mgrid[:120, :160]
+    expected = np.exp(-((rows - 60.0) ** 2) / (2 * 25.0**2)) * (cols > 20) * (cols < 140) + 0.05
+    level = brightest_mean(expected)
+    for seed in range(3):
+        noisy = expected * (1 + 0.1 * np.random.default_rng(seed).standard_normal(expected.shape))
+        assert signal_scale(noisy, 1.0) * level == pytest.approx(1.0, abs=0.05)
+        assert signal_scale(noisy, 1.0, choose_sigma_px=0.0) * level < 0.9
+    with pytest.raises(ParameterError, match="choose_sigma_px"):
+        brightest_mean(expected, choose_sigma_px=-1.0)
 
 
 @pytest.mark.parametrize(
