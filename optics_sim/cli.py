@@ -96,7 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="scene -> measurement -> reconstruction, with metrics and figures")
     p.add_argument("--config", type=Path, help="a config.toml (e.g. from an earlier run); flags override it")
-    p.add_argument("--scene", help="procedural scene name or video path (default: fan)")
+    p.add_argument("--scene", help="procedural scene (fan, spinner, photo, ...), dataset video (cacti:drop40) or "
+                   "video path: .npy, .mat, multi-page .tif, a folder of frames, .gif/.mp4 (default: fan; "
+                   "optics-sim data list)")
     p.add_argument("--T", type=int, help="number of frames (default 31)")
     p.add_argument("--size", help="DMD region as ROWSxCOLS (default 256x256)")
     p.add_argument("--ca", choices=KINDS, help="coded aperture (default spca)")
@@ -175,7 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mask .npy or .png (with --calibration, default: the one lab.toml records for the frame)")
     p.add_argument("--T", type=int, help="number of frames (default: from the shapes)")
     p.add_argument("--truth", type=Path,
-                   help="ground-truth video to score against, or a run's config.toml (its scene)")
+                   help="ground-truth video (a file, or a dataset video such as cacti:drop40) to score against, "
+                   "or a run's config.toml (its scene)")
     p.add_argument("--calibration", type=Path,
                    help="a lab calibration.npz (optics-sim calibrate), the measurement a raw camera frame; or a "
                         "bench run's own calibration.npz, the measurement that run's")
@@ -192,9 +195,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _run_config(args):
     """The run configuration: ``--config`` (or the defaults), then the flags, then ``--set``."""
+    import scenes
+
     from .run.config import ReconConfig, RunConfig
 
     config = load_toml(RunConfig, args.config) if args.config else RunConfig()
+    if args.config:  # a video path saved relative to the configuration's folder, or to where it ran
+        config = replace_dotted(config, "scene.name", scenes.absolute_scene(config.scene.name, args.config.parent))
     model = getattr(args, "model", None) or config.model
     for flag in ("camera", "dmd"):
         if getattr(args, flag, None) and model != "bench":
@@ -202,6 +209,7 @@ def _run_config(args):
             raise ParameterError(f"--{flag}", getattr(args, flag), f"only with --model bench (the run's model is "
                                  f"{model!r})")
     scene = getattr(args, "scene", None)
+    scene = None if scene is None else scenes.absolute_scene(scene)  # saved so that it reruns from anywhere
     if scene is not None and scene != config.scene.name:
         # Another scene starts from its own defaults: the saved options belong to the saved scene.
         config = replace_dotted(config, "scene", dataclasses.replace(config.scene, name=scene, options={}))

@@ -68,7 +68,9 @@ def check_range(name: str, value, low: float = -math.inf, high: float = math.inf
     """Return ``value`` as a finite float within the closed interval ``[low, high]``."""
     number = _number(name, value)
     if not (math.isfinite(number) and low <= number <= high):
-        raise ParameterError(name, value, f"must be in [{low}, {high}]")
+        if math.isinf(low) and math.isinf(high):
+            raise ParameterError(name, value, "must be a finite number")
+        raise ParameterError(name, value, f"must be a finite number in [{low}, {high}]")
     return number
 
 

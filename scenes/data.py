@@ -82,6 +82,16 @@ def data_path(name: str) -> Path:
                          f"{dataset}' or set {DATA_ENV} to a folder that holds {dataset}/{files[video][0]}")
 
 
+def check_data_file(name: str, path: Path) -> str:
+    """Why a dataset video's file could not be read: its SHA-256 differs from the pinned one
+    (a truncated or other file; fetch it again), or an empty string when it is the pinned file."""
+    dataset, _, video = name.partition(":")
+    if _sha256(path) == DATASETS[dataset].files[video][1]:
+        return ""
+    return (f"{path} is not the pinned file (its SHA-256 differs: truncated or another file); replace it, or "
+            f"delete it and run 'optics-sim data fetch {dataset}'")
+
+
 def _sha256(path: Path) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -129,8 +139,10 @@ def fetch(dataset: str, *, log=print) -> list[Path]:
                     for block in iter(lambda: response.read(1 << 20), b""):
                         fh.write(block)
             except OSError as err:
-                raise ParameterError("dataset", dataset, f"a reachable source: {url} failed ({err}); copy the "
-                                     f"files into a folder and set {DATA_ENV}") from None
+                layout = ", ".join(f"{dataset}/{name} (from {source.rsplit('/', 1)[-1]})"
+                                   for name, _, source in DATASETS[dataset].files.values())
+                raise ParameterError("dataset", dataset, f"a reachable source: {url} failed ({err}); download the "
+                                     f"files elsewhere and set {DATA_ENV} to a folder holding {layout}") from None
             found = _sha256(Path(tmp))
             if found != sha256:
                 raise ParameterError("dataset", dataset, f"files with the pinned SHA-256: {url} gave {found}, "
@@ -146,11 +158,11 @@ def verify(dataset: str) -> dict[str, str]:
     """The state of each file of ``dataset``: ``'ok'``, ``'missing'`` or ``'hash differs'`` (with its path)."""
     check_choice("dataset", dataset, tuple(DATASETS))
     states = {}
-    for video, (_, sha256, _) in DATASETS[dataset].files.items():
+    for video, (file, sha256, _) in DATASETS[dataset].files.items():
         try:
             path = data_path(f"{dataset}:{video}")
         except ParameterError:
-            states[video] = "missing (looked in " + ", ".join(str(f) for f in _folders(dataset)) + ")"
+            states[video] = f"missing: no {file} in " + " or ".join(str(f) for f in _folders(dataset))
             continue
         states[video] = f"ok ({path})" if _sha256(path) == sha256 else f"hash differs ({path})"
     return states

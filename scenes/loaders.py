@@ -2,25 +2,32 @@
 
 Supported inputs (chosen by suffix, or a folder):
 
-- ``.mat``: MATLAB v4-v7.2 file with an ``orig`` array of shape ``(H, W, T)`` (the
-  layout of the shared CACTI benchmark videos), read with :func:`scipy.io.loadmat`.
+- ``.mat``: MATLAB v4-v7.2 file with an array of shape ``(H, W, T)`` or ``(H, W, 3, T)``
+  (RGB): ``variable``, else ``orig`` (the layout of the CACTI benchmark videos), else the
+  file's only 3- or 4-dimensional array; read with :func:`scipy.io.loadmat`.
 - ``.npy``: an array ``(T, H, W)``, or ``(T, H, W, C)`` with ``C`` = 3 (RGB) or
   4 (RGBA, alpha ignored), reduced to luminance.
+- ``.tif`` / ``.tiff``: a multi-page TIFF, one frame per page (grey or RGB), read with
+  ``tifffile``.
 - a folder of ``.png`` / ``.tif`` / ``.tiff`` / ``.exr`` frames, one frame per file,
   taken in natural name order (``f2`` before ``f10``); EXR frames use their ``Y``
   channel, else the luminance of ``R``, ``G``, ``B``, else their only channel.
 - a video file (``.gif`` through Pillow; ``.mp4``, ``.avi``, ``.mov``, ``.mkv``,
   ``.webm`` through imageio's ffmpeg or pyav plugin, which must be installed).
 
-Normalisation: integer data is divided by the maximum of its dtype (uint8 by 255,
-uint16 by 65535), so a dark video stays dark; float data is checked for NaN/Inf and then
-clipped to [0, 1], with a warning when values lay outside. Colour is reduced with the
-Rec. 709 luma weights applied to the stored values (no gamma decoding).
+Normalisation: ``white_level``, when given, is the stored value that maps to 1 (4095 for
+12-bit data in 16-bit containers, 255 for float data on a 0-255 scale); without it integer
+data is divided by the maximum of its dtype (uint8 by 255, uint16 by 65535), so a dark
+video stays dark (a warning names the white level of uint16 data that fits in 10, 12 or
+14 bits), and float data must lie in [0, 1]: values up to 2 are clipped with a warning,
+larger ones refused. Colour is reduced with the Rec. 709 luma weights applied to the
+stored values (no gamma decoding).
 
 Size rule: the frames are centre-cropped to the aspect ratio of the requested size, and
 then resized with :func:`skimage.transform.resize` (bilinear, Gaussian anti-aliasing
-when shrinking) only if the crop is not already the requested size; so requesting a size
-no larger than the source, with the same aspect ratio or a pure crop, never interpolates.
+when shrinking) only if the crop is not already the requested size; so only a pure crop
+(a size no larger than the source that needs no resize) keeps the source's pixels.
+:func:`describe_fit` says which of these a size does.
 """
 
 from __future__ import annotations
@@ -33,14 +40,17 @@ from pathlib import Path
 
 import numpy as np
 
-from physics._validate import ParameterError, check_int, parse_size
+from physics._validate import ParameterError, check_int, check_positive, parse_size
 
 #: Rec. 709 luma weights for R, G, B.
 LUMA_WEIGHTS = (0.2126, 0.7152, 0.0722)
 FRAME_SUFFIXES = (".png", ".tif", ".tiff", ".exr")
 VIDEO_SUFFIXES = (".gif", ".mp4", ".avi", ".mov", ".mkv", ".webm")
+STACK_SUFFIXES = (".tif", ".tiff")
+#: Float data above this is on another scale (0-255, 0-65535), not [0, 1] with overshoot.
+FLOAT_MAX = 2.0
 SUPPORTED = (
-    ".mat, .npy, "
+    ".mat, .npy, multi-page .tif/.tiff, "
     + ", ".join(VIDEO_SUFFIXES)
     + ", or a folder of "
     + "/".join(FRAME_SUFFIXES)
@@ -48,7 +58,8 @@ SUPPORTED = (
 )
 
 
-def load_video(path, *, size=None, frames: int | None = None, start: int = 0) -> np.ndarray:
+def load_video(path, *, size=None, frames: int | None = None, start: int = 0, white_level: float | None = None,
+               variable: str | None = None) -> np.ndarray:
     """Load a video as float32 ``(T, H, W)`` in [0, 1].
 
     Parameters
@@ -63,6 +74,12 @@ def load_video(path, *, size=None, frames: int | None = None, start: int = 0) ->
         Number of frames T to return, starting at ``start``; ``None`` takes all the rest.
     start : int
         Index of the first frame to return.
+    white_level : float, optional
+        The stored value that maps to 1 (4095 for 12-bit data in 16-bit containers, 255
+        for float data on a 0-255 scale); None: the dtype's maximum for integers, 1 for
+        floats (module docstring).
+    variable : str, optional
+        The array of a ``.mat`` file; None: ``orig``, else its only 3- or 4-D array.
 
     Returns
     -------
@@ -75,16 +92,22 @@ def load_video(path, *, size=None, frames: int | None = None, start: int = 0) ->
         ``path`` does not exist; unsupported or unreadable file, missing ``orig`` key, wrong dimensionality,
         NaN/Inf values, fewer frames than requested, or a bad ``size``/``frames``/``start``.
     """
+    if isinstance(path, str) and not path.strip():
+        raise ParameterError("path", path, "a video file or frame folder, not an empty name")
     path = Path(path)
     start = check_int("start", start, low=0)
     if frames is not None:
         frames = check_int("frames", frames, low=1)
     target = None if size is None else parse_size("size", size)
+    if white_level is not None:
+        check_positive("white_level", white_level)
+    if variable is not None and (not isinstance(variable, str) or path.suffix.lower() != ".mat"):
+        raise ParameterError("variable", variable, "the name of an array in a .mat file (only .mat files take it)")
     check_video_path(path)
     stop = None if frames is None else start + frames
-    raw = _read(path, stop)
+    raw = _read(path, stop, variable)
     video = _select_frames(path, raw, start, frames)
-    video = normalise(video, name=str(path))
+    video = normalise(video, name=str(path), white_level=white_level)
     return video if target is None else fit_size(video, target)
 
 
@@ -97,46 +120,146 @@ def check_video_path(path) -> Path:
     if path.is_dir():
         if not any(p.is_file() and p.suffix.lower() in FRAME_SUFFIXES for p in path.iterdir()):
             raise ParameterError("path", path, f"folder holds no {'/'.join(FRAME_SUFFIXES)} frames")
-    elif path.suffix.lower() not in (".mat", ".npy", *VIDEO_SUFFIXES):
+    elif path.suffix.lower() in FRAME_SUFFIXES and path.suffix.lower() not in STACK_SUFFIXES:
+        raise ParameterError("path", path, "a video, not one image: a folder of frames, or the 'photo' scene with "
+                             "scene.options.image set to this file to move the image")
+    elif path.suffix.lower() not in (".mat", ".npy", *STACK_SUFFIXES, *VIDEO_SUFFIXES):
         raise ParameterError("path", path, f"unsupported file type {path.suffix.lower()!r}; supported: {SUPPORTED}")
     return path
 
 
-def _read(path: Path, stop: int | None) -> np.ndarray:
+def video_shape(path, *, variable: str | None = None) -> tuple[int, int, int] | None:
+    """``(T, H, W)`` of the video at ``path`` as stored, read from its header where that is
+    cheap (``.npy``, ``.mat``, TIFF stacks; a frame folder's count and first frame); None for
+    compressed video files and files :func:`load_video` would refuse (it says why)."""
+    path = check_video_path(path)
+    suffix = path.suffix.lower()
+    try:
+        if path.is_dir():
+            files = sorted((p for p in path.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES),
+                           key=_natural_key)
+            return (len(files), *_read_frame(files[0]).shape[:2])
+        if suffix == ".npy":
+            shape = np.load(path, allow_pickle=False, mmap_mode="r").shape
+            return tuple(int(n) for n in shape[:3]) if len(shape) in (3, 4) else None
+        if suffix == ".mat":
+            import scipy.io
+
+            shapes = {name: shape for name, shape, _ in scipy.io.whosmat(str(path))}
+            shape = shapes.get(variable or "orig")
+            if shape is None and variable is None:
+                videos = [s for s in shapes.values() if len(s) in (3, 4)]
+                shape = videos[0] if len(videos) == 1 else None
+            return None if shape is None or len(shape) not in (3, 4) else (int(shape[-1]), *map(int, shape[:2]))
+        if suffix in STACK_SUFFIXES:
+            import tifffile
+
+            with tifffile.TiffFile(path) as tif:
+                return (len(tif.pages), *map(int, tif.pages[0].shape[:2]))
+    except Exception:  # unreadable: load_video says why, with its own message
+        return None
+    return None
+
+
+def describe_fit(source_hw: tuple[int, int], size) -> str:
+    """What :func:`fit_size` does to frames of ``source_hw`` for ``size``, in words."""
+    rows, cols = source_hw
+    height, width = parse_size("size", size)
+    if cols * height > rows * width:
+        crop = (rows, max(1, round(rows * width / height)))
+    else:
+        crop = (max(1, round(cols * height / width)), cols)
+    cropped = f"centre crop to {crop[0]}x{crop[1]}" if crop != (rows, cols) else ""
+    if crop == (height, width):
+        return cropped or "as stored"
+    scaled = "shrunk" if crop[0] > height or crop[1] > width else "enlarged"
+    return f"{cropped + ', ' if cropped else ''}{scaled} to {height}x{width} (bilinear)"
+
+
+def video_fingerprint(path) -> str:
+    """SHA-256 of a video's content: the file's bytes, or a folder's frame names and bytes."""
+    import hashlib
+
+    path = check_video_path(path)
+    digest = hashlib.sha256()
+    files = sorted((p for p in path.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES),
+                   key=_natural_key) if path.is_dir() else [path]
+    for file in files:
+        digest.update(file.name.encode() if path.is_dir() else b"")
+        with open(file, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+def _read(path: Path, stop: int | None, variable: str | None) -> np.ndarray:
     """Read the raw frames ``(T', H, W)`` (at least the first ``stop`` when known)."""
     suffix = path.suffix.lower()
     if path.is_dir():
         return _read_folder(path, stop)
     if suffix == ".mat":
-        return _read_mat(path)
+        return _read_mat(path, variable)
     if suffix == ".npy":
         return _read_npy(path)
+    if suffix in STACK_SUFFIXES:
+        return _read_tiff_stack(path)
     return _read_video_file(path, stop)
 
 
-def _read_mat(path: Path) -> np.ndarray:
+def _read_mat(path: Path, variable: str | None) -> np.ndarray:
     import scipy.io
 
     try:
-        contents = scipy.io.loadmat(str(path), variable_names=["orig"])
+        arrays = {name: shape for name, shape, _ in scipy.io.whosmat(str(path))}
     except NotImplementedError:
         raise ParameterError(
             "path",
             path,
             "MATLAB v7.3 (HDF5) files are not supported; re-save with "
-            "save(..., '-v7') or convert 'orig' to a .npy file",
+            "save(..., '-v7') or convert the video to a .npy file",
         ) from None
     except Exception as exc:  # scipy raises several types for corrupt files
         raise ParameterError("path", path, f"could not be read as a MATLAB file ({exc})") from None
-    if "orig" not in contents:
-        found = ", ".join(sorted(name for name, _, _ in scipy.io.whosmat(str(path)))) or "none"
-        raise ParameterError(
-            "path", path, f"a .mat video needs an 'orig' (H, W, T) array; found: {found}"
-        )
-    orig = contents["orig"]
-    if orig.ndim != 3:
-        raise ParameterError("orig", orig, f"expected 3 dimensions (H, W, T), got {orig.ndim}")
-    return np.moveaxis(orig, -1, 0)
+    found = ", ".join(f"{name} {shape}" for name, shape in sorted(arrays.items())) or "none"
+    if variable is not None:
+        if variable not in arrays:
+            raise ParameterError("variable", variable, f"an array of {str(path)!r}: {found}")
+    elif "orig" in arrays:
+        variable = "orig"
+    else:
+        videos = [name for name, shape in arrays.items() if len(shape) in (3, 4)]
+        if len(videos) != 1:
+            raise ParameterError("path", path, f"a .mat video needs an 'orig' (H, W, T) array, or one 3- or 4-D "
+                                 f"array, or the option variable naming it; found: {found}")
+        variable = videos[0]
+    try:
+        array = scipy.io.loadmat(str(path), variable_names=[variable])[variable]
+    except Exception as exc:
+        raise ParameterError("path", path, f"could not be read as a MATLAB file ({exc})") from None
+    if array.ndim == 4:  # (H, W, C, T)
+        return np.moveaxis(_luminance(array, name=f"{path}:{variable}", channel_axis=2), -1, 0)
+    if array.ndim != 3:
+        raise ParameterError(variable, array.shape, "an (H, W, T) or (H, W, 3, T) array")
+    return np.moveaxis(array, -1, 0)
+
+
+def _read_tiff_stack(path: Path) -> np.ndarray:
+    import tifffile
+
+    try:
+        with tifffile.TiffFile(path) as tif:
+            pages = len(tif.pages)
+            array = tif.asarray()
+    except Exception as exc:
+        raise ParameterError("path", path, f"could not be read as a TIFF ({exc})") from None
+    if pages < 2:
+        raise ParameterError("path", path, "a multi-page TIFF (one frame per page); this one holds one image: a "
+                             "folder of frames, or the 'photo' scene with scene.options.image set to it")
+    if array.ndim == 4:
+        return _luminance(array, name=str(path), channel_axis=-1)
+    if array.ndim != 3:
+        raise ParameterError("path", path, f"a stack of grey or RGB pages, got shape {array.shape}")
+    return array
 
 
 def _read_npy(path: Path) -> np.ndarray:
@@ -185,7 +308,8 @@ def _read_frame(path: Path) -> np.ndarray:
     if image.ndim == 3 and image.shape[-1] in (3, 4):
         return _luminance(image, name=str(path), channel_axis=-1)
     if image.ndim != 2:
-        raise ParameterError("path", path, f"expected a grey or RGB(A) image, got shape {image.shape}")
+        hint = " (a multi-page TIFF is a video by itself: give its path)" if image.ndim == 3 else ""
+        raise ParameterError("path", path, f"expected a grey or RGB(A) image, got shape {image.shape}{hint}")
     return image
 
 
@@ -243,9 +367,8 @@ def _luminance(array: np.ndarray, *, name: str, channel_axis: int) -> np.ndarray
     """Rec. 709 luma of RGB or RGBA data (integer data first scaled to [0, 1])."""
     array = np.moveaxis(np.asarray(array), channel_axis, -1)
     if array.shape[-1] not in (3, 4):
-        raise ParameterError(
-            name, array, f"expected 3 (RGB) or 4 (RGBA) channels, got {array.shape[-1]}"
-        )
+        raise ParameterError(name, f"shape {np.asarray(array).shape}", "colour frames with 3 (RGB) or 4 (RGBA) "
+                             "channels last: (T, H, W, 3) for a .npy, (H, W, 3, T) for a .mat")
     return _unit_scale(array[..., :3]) @ np.asarray(LUMA_WEIGHTS)
 
 
@@ -270,14 +393,18 @@ def _select_frames(path: Path, video: np.ndarray, start: int, frames: int | None
     return np.asarray(video[start:stop])
 
 
-def normalise(video: np.ndarray, *, name: str = "video") -> np.ndarray:
+def normalise(video: np.ndarray, *, name: str = "video", white_level: float | None = None) -> np.ndarray:
     """Map a ``(T, H, W)`` array to float32 in [0, 1].
 
-    8- and 16-bit unsigned arrays (images' pixels) are divided by their dtype's maximum;
-    other integer arrays (``np.save`` of plain integers gives int64) must be >= 0 and are
-    divided by 255 or 65535, the first that holds their maximum, with a warning that says
-    so; boolean arrays map to 0 and 1; float arrays must be finite and are clipped to
-    [0, 1] (with a warning when any value lay outside).
+    With ``white_level`` the values are divided by it and clipped to [0, 1] (with a
+    warning when any value lay outside). Without it, 8- and 16-bit unsigned arrays
+    (images' pixels) are divided by their dtype's maximum, with a warning when uint16 data
+    fits in 10, 12 or 14 bits (a camera's data in a 16-bit container: the video is dark,
+    and a PSNR against data range 1 is inflated); other integer arrays (``np.save`` of
+    plain integers gives int64) must be >= 0 and are divided by 255 or 65535, the first
+    that holds their maximum, with a warning that says so; boolean arrays map to 0 and 1;
+    float arrays must be finite and at most :data:`FLOAT_MAX`, and are clipped to [0, 1]
+    (with a warning when any value lay outside).
 
     Parameters
     ----------
@@ -285,6 +412,8 @@ def normalise(video: np.ndarray, *, name: str = "video") -> np.ndarray:
         Raw frames.
     name : str
         How errors and warnings refer to the data (a file name).
+    white_level : float, optional
+        The stored value that maps to 1.
 
     Returns
     -------
@@ -292,38 +421,52 @@ def normalise(video: np.ndarray, *, name: str = "video") -> np.ndarray:
     """
     video = np.asarray(video)
     if video.ndim != 3:
-        raise ParameterError(name, video, f"expected 3 dimensions (T, H, W), got {video.ndim}")
+        raise ParameterError(name, f"shape {video.shape}", "3 dimensions (T, H, W)")
     if video.size == 0:
-        raise ParameterError(name, video, f"expected at least one frame of at least 1 x 1 pixels, got shape "
-                             f"{video.shape}")
+        raise ParameterError(name, f"shape {video.shape}", "at least one frame of at least 1 x 1 pixels")
     kind = video.dtype.kind
+    if kind not in "buif":
+        raise ParameterError(name, f"dtype {video.dtype}", "integer, boolean or float data")
+    if kind == "f" and not np.all(np.isfinite(video)):
+        bad = int(np.count_nonzero(~np.isfinite(video)))
+        raise ParameterError(name, f"{bad} NaN or Inf values", "finite values")
+    if white_level is not None:
+        return _clipped(video.astype(np.float64) / check_positive("white_level", white_level), name,
+                        f"divided by white_level = {white_level:g}")
     if kind == "b":
         return video.astype(np.float32)
     if video.dtype in (np.uint8, np.uint16):
-        return (video.astype(np.float64) / np.iinfo(video.dtype).max).astype(np.float32)
+        top = np.iinfo(video.dtype).max
+        high = int(video.max())
+        bits = next((b for b in (10, 12, 14) if high < 2**b), None)
+        if video.dtype == np.uint16 and high > 255 and bits is not None:
+            warnings.warn(f"{name}: uint16 data up to {high} fits in {bits} bits, divided by 65535 (a dark video); "
+                          f"for {bits}-bit data set the scene option white_level = {2**bits - 1}", stacklevel=3)
+        return (video.astype(np.float64) / top).astype(np.float32)
     if kind in "ui":
         low, high = int(video.min()), int(video.max())
         if low < 0:
             raise ParameterError(name, f"{video.dtype} values down to {low}", "integers >= 0 (or float data in "
                                  "[0, 1])")
         if high > 65535:
-            raise ParameterError(name, f"{video.dtype} values up to {high}", "integers up to 65535 (16 bits), or "
-                                 "float data in [0, 1]")
+            raise ParameterError(name, f"{video.dtype} values up to {high}", "integers up to 65535 (16 bits), "
+                                 "float data in [0, 1], or the scene option white_level")
         top = 255 if high <= 255 else 65535
         warnings.warn(f"{name}: {video.dtype} data (up to {high}) divided by {top}; save uint8, uint16 or float "
-                      "data in [0, 1] to state the scale", stacklevel=3)
+                      "data in [0, 1], or set the scene option white_level, to state the scale", stacklevel=3)
         return (video.astype(np.float64) / top).astype(np.float32)
-    if kind != "f":
-        raise ParameterError(name, video, f"expected integer or float data, got dtype {video.dtype}")
-    if not np.all(np.isfinite(video)):
-        bad = int(np.count_nonzero(~np.isfinite(video)))
-        raise ParameterError(name, video, f"contains {bad} NaN or Inf values")
+    high = float(video.max())
+    if high > FLOAT_MAX:
+        raise ParameterError(name, f"float values up to {high:.4g}", "float data in [0, 1]; for data on another "
+                             "scale set the scene option white_level (255 for 0-255 data)")
+    return _clipped(video, name, "float values")
+
+
+def _clipped(video: np.ndarray, name: str, what: str) -> np.ndarray:
+    """``video`` clipped to [0, 1] as float32, with a warning when any value lay outside."""
     low, high = float(video.min()), float(video.max())
     if low < 0.0 or high > 1.0:
-        warnings.warn(
-            f"{name}: float values span [{low:.4g}, {high:.4g}]; clipped to [0, 1]",
-            stacklevel=3,
-        )
+        warnings.warn(f"{name}: {what} span [{low:.4g}, {high:.4g}]; clipped to [0, 1]", stacklevel=4)
     return np.clip(video, 0.0, 1.0).astype(np.float32)
 
 

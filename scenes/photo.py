@@ -1,8 +1,9 @@
-"""Dynamic scenes from photographs that scikit-image ships: motions a COSUP camera meets.
+"""Dynamic scenes from photographs: motions a COSUP camera meets.
 
-``photo(size, frames, *, image, motion, speed)`` moves a grey photograph
-(``skimage.data``: ``camera``, ``astronaut``, ``coffee``, ``brick``, ``grass``, ``moon``,
-``coins``, ...) through one kind of motion, frame k at time k:
+``photo(size, frames, *, image, motion, speed)`` moves a grey photograph (one that
+scikit-image ships, ``skimage.data``: ``camera``, ``astronaut``, ``coffee``, ``brick``,
+``grass``, ``moon``, ``coins``, ...; or an image file of your own) through one kind of
+motion, frame k at time k:
 
 - ``pan``: translation by ``speed`` pixels per frame along a fixed diagonal direction;
 - ``rotate``: rotation about the centre by ``speed`` degrees per frame;
@@ -21,10 +22,13 @@ so motion and edges stay anti-aliased. Values are in [0, 1].
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
 from physics._validate import ParameterError, check_choice, check_int, check_range, parse_size
+
+from .loaders import FRAME_SUFFIXES, LUMA_WEIGHTS, _read_frame, _unit_scale
 
 MOTIONS = ("pan", "rotate", "zoom", "deform", "flash", "occlusion")
 _OVERSAMPLE = 2
@@ -37,11 +41,21 @@ IMAGES = ("astronaut", "brick", "camera", "cat", "chelsea", "checkerboard", "clo
 
 
 def _grey_image(name: str) -> np.ndarray:
+    """A photograph of ``skimage.data`` scaled to a maximum of 1, or an image file scaled like
+    a video frame (:mod:`scenes.loaders`: by its dtype, colour to Rec. 709 luma)."""
+    if name not in IMAGES and isinstance(name, str) and Path(name).suffix.lower() in FRAME_SUFFIXES:
+        if not Path(name).is_file():
+            raise ParameterError("image", name, f"an existing image file, or a photograph of skimage.data: "
+                                 f"{', '.join(IMAGES)}")
+        return np.clip(_unit_scale(_read_frame(Path(name))), 0.0, 1.0)
     import skimage.data
 
-    image = np.asarray(getattr(skimage.data, check_choice("image", name, IMAGES))(), dtype=np.float64)
+    if not isinstance(name, str) or name not in IMAGES:
+        raise ParameterError("image", name, f"a photograph of skimage.data ({', '.join(IMAGES)}) or the path of a "
+                             f"{'/'.join(FRAME_SUFFIXES)} image file")
+    image = np.asarray(getattr(skimage.data, name)(), dtype=np.float64)
     if image.ndim == 3:
-        image = image[..., :3] @ np.array([0.2126, 0.7152, 0.0722])
+        image = image[..., :3] @ np.array(LUMA_WEIGHTS)
     return image / (image.max() or 1.0)
 
 
@@ -66,7 +80,8 @@ def photo(
         0: the central crop of the photograph; another seed: a random window of 90 % of
         that crop's size (the motions themselves are deterministic).
     image : str
-        A photograph of ``skimage.data`` (:data:`IMAGES`).
+        A photograph of ``skimage.data`` (:data:`IMAGES`), or the path of a ``.png``,
+        ``.tif`` or ``.exr`` image file (grey or colour, scaled by its dtype).
     motion : {'pan', 'rotate', 'zoom', 'deform', 'flash', 'occlusion'}
     speed : float
         Pixels per frame (``pan``, ``occlusion``), degrees per frame (``rotate``), the

@@ -100,7 +100,7 @@ def fan(
     size, frames, supersample = _check_common(size, frames, supersample)
     blades = check_int("blades", blades, low=1)
     speed = check_range("speed_rad_per_frame", speed_rad_per_frame)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_int("seed", seed, low=0))
     angle0 = rng.uniform(0, 2 * np.pi)
     grain_phase = rng.uniform(0, 2 * np.pi, blades).astype(np.float32)
     ceiling = 0.18 + 0.12 * _smooth_noise(
@@ -187,7 +187,7 @@ def spinner(
     lobes = check_int("lobes", lobes, low=2, high=5)
     speed = check_range("speed_rad_per_frame", speed_rad_per_frame)
     decay = check_range("spin_down_per_frame", spin_down_per_frame, 0.0, 0.999)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_int("seed", seed, low=0))
     angle0 = rng.uniform(0, 2 * np.pi)
     background = 0.08 + 0.1 * _smooth_noise(
         (size[0] * supersample, size[1] * supersample), rng, 6.0 * supersample
@@ -315,7 +315,7 @@ def lightning(
     growth = check_range("growth_fraction", growth_fraction, 1e-6, 1.0)
     if fade_frames is not None:
         fade_frames = check_range("fade_frames", fade_frames, 1e-6)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_int("seed", seed, low=0))
     height, width = size
     scale = 2.0 / min(height, width)  # scene units per output pixel
     starts, ends, start_length, weight = _lightning_tree(
@@ -412,7 +412,7 @@ def bars(
     period = check_range("period_px", period_px, 1e-6)
     speed = check_range("speed_px_per_frame", speed_px_per_frame)
     duty = check_range("duty", duty, 0.0, 1.0)
-    phase = np.random.default_rng(seed).uniform(0, period)
+    phase = np.random.default_rng(check_int("seed", seed, low=0)).uniform(0, period)
     # The bars vary along columns only: one row of samples, in output pixels.
     x_px = (np.arange(size[1] * supersample) + 0.5) / supersample - size[1] / 2
 
@@ -455,7 +455,7 @@ def moving_disc(
     """
     size, frames, supersample = _check_common(size, frames, supersample)
     radius = check_range("radius", radius, 1e-6, 1.0)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_int("seed", seed, low=0))
     half = np.array(size, float) / min(size)  # half extents (y, x) in scene units
     room = np.maximum(half - radius, 0.0)
     start = rng.uniform(-room, room)
@@ -512,7 +512,7 @@ def static_blocks(
     (height, width), frames = parse_size("size", size), check_int("frames", frames, low=1)
     block = check_int("block_px", block_px, low=1)
     levels = check_int("levels", levels, low=2)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_int("seed", seed, low=0))
     grid = rng.integers(0, levels, (-(-height // block), -(-width // block)))
     values = 0.1 + 0.8 * grid / (levels - 1)
     image = np.kron(values, np.ones((block, block)))[:height, :width].astype(np.float32)

@@ -11,7 +11,7 @@ import numpy as np
 from physics._validate import ParameterError, check_choice, check_int, check_known_options, keyword_options
 
 from . import photo, procedural
-from .data import DATASETS, data_path, is_data_name
+from .data import DATASETS, check_data_file, data_path, is_data_name
 from .loaders import FRAME_SUFFIXES, VIDEO_SUFFIXES, load_video
 
 #: Name -> generator ``(size, frames, *, seed=0, **options) -> (T, H, W) float32``.
@@ -26,6 +26,26 @@ SCENES: dict[str, Callable[..., np.ndarray]] = {
 }
 
 _PATH_SUFFIXES = {".mat", ".npy", *VIDEO_SUFFIXES, *FRAME_SUFFIXES}
+
+#: The options of a video file or dataset video in a run's ``scene.options`` or a study's
+#: scene table (:func:`scenes.load_video`'s, but the size and frames the run sets and
+#: ``start``, which is ``scene.start``), with their defaults.
+VIDEO_OPTIONS = keyword_options(load_video, exclude=("size", "frames", "start"))
+
+
+def check_video_options(name: str, options: dict, *, prefix: str = "options") -> dict:
+    """Return ``options`` if video ``name`` takes them (:data:`VIDEO_OPTIONS`) with allowed values,
+    else a ParameterError naming the first other as ``prefix.key``; the file is not read."""
+    check_known_options(f"the video {name!r}", options, VIDEO_OPTIONS, prefix=prefix)
+    level = options.get("white_level")
+    if level is not None and (isinstance(level, bool) or not isinstance(level, (int, float)) or not level > 0
+                              or level == float("inf")):
+        raise ParameterError(f"{prefix}.white_level", level, "a positive finite number: the stored value that "
+                             "maps to 1")
+    variable = options.get("variable")
+    if variable is not None and (not isinstance(variable, str) or not str(name).lower().endswith(".mat")):
+        raise ParameterError(f"{prefix}.variable", variable, "the name of an array of a .mat video")
+    return options
 
 
 def list_scenes() -> list[str]:
@@ -82,6 +102,19 @@ def _looks_like_path(text: str) -> bool:
     return path.exists() or path.suffix.lower() in _PATH_SUFFIXES or len(path.parts) > 1
 
 
+def absolute_scene(name: str, base=None) -> str:
+    """``name`` as a configuration should save it: a procedural or dataset name as is, a video
+    path absolute, so that the configuration reruns from any folder. A relative path is taken
+    from ``base`` (a configuration file's folder) where it exists there, else from the working
+    folder."""
+    if not name.strip() or name in SCENES or is_data_name(name) or not _looks_like_path(name):
+        return name
+    path = Path(name).expanduser()
+    if not path.is_absolute() and base is not None and (Path(base) / path).exists():
+        path = Path(base) / path
+    return str(path.resolve())
+
+
 def load_scene(
     name_or_path, *, size=None, frames: int | None = None, seed: int = 0, **options
 ) -> np.ndarray:
@@ -107,6 +140,8 @@ def load_scene(
     -------
     video : (T, H, W) ndarray of float32 in [0, 1]
     """
+    if isinstance(name_or_path, str) and not name_or_path.strip():
+        raise ParameterError("scene", name_or_path, "a scene name or a video path, not an empty name")
     if isinstance(name_or_path, str) and name_or_path in SCENES:
         if size is None:
             raise ParameterError("size", size, f"procedural scene {name_or_path!r} needs a size (H, W)")
@@ -121,7 +156,14 @@ def load_scene(
     check_known_options("a video file", options, keyword_options(load_video, exclude=("size", "frames")),
                         prefix="options")
     if is_data_name(name_or_path):
-        return load_video(data_path(name_or_path), size=size, frames=frames, **options)
+        path = data_path(name_or_path)
+        try:
+            return load_video(path, size=size, frames=frames, **options)
+        except ParameterError as err:
+            wrong = check_data_file(name_or_path, path) if err.name in ("path", "orig", "variable") else ""
+            if wrong:
+                raise ParameterError("scene", name_or_path, wrong) from None
+            raise
     if not _looks_like_path(str(name_or_path)):
         raise ParameterError(
             "scene",

@@ -147,6 +147,25 @@ def test_another_scene_starts_from_its_own_options(tmp_path):
     assert other.scene.name == "fan" and other.scene.options == {}
 
 
+def test_a_video_path_is_saved_so_that_the_configuration_reruns_from_any_folder(tmp_path, monkeypatch):
+    """config.toml held the path as typed: rerun from another folder, the video was not found."""
+    from optics_sim.cli import _run_config, build_parser
+    from optics_sim.config import dump_toml
+
+    (tmp_path / "data").mkdir()
+    np.save(tmp_path / "data" / "v.npy", np.zeros((4, 16, 16), np.float32))
+    monkeypatch.chdir(tmp_path)
+    config = _run_config(build_parser().parse_args(["run", "--scene", "data/v.npy"]))
+    assert config.scene.name == str(tmp_path / "data" / "v.npy")
+    # a saved configuration whose path is relative to its own folder
+    (tmp_path / "runs").mkdir()
+    saved = tmp_path / "runs" / "config.toml"
+    saved.write_text(dump_toml(config).replace(str(tmp_path / "data" / "v.npy"), "../data/v.npy"))
+    monkeypatch.chdir(tmp_path / "data")
+    assert _run_config(build_parser().parse_args(["run", "--config", str(saved)])).scene.name == config.scene.name
+    assert _run_config(build_parser().parse_args(["run", "--scene", "cacti:drop40"])).scene.name == "cacti:drop40"
+
+
 def test_a_constant_scene_is_noted_and_its_metrics_stay_strict_json(tmp_path, capsys):
     np.save(tmp_path / "blank.npy", np.zeros((4, 24, 24), np.float32))
     out = tmp_path / "run"

@@ -29,7 +29,7 @@ def files(tmp_path_factory):
     np.save(root / "empty.npy", np.zeros((0, 8, 8), np.float32))
     np.save(root / "nan.npy", np.full((4, 8, 8), np.nan, np.float32))
     np.save(root / "flat.npy", np.zeros((8, 8), np.float32))
-    scipy.io.savemat(root / "noorig.mat", {"video": np.zeros((8, 8, 4))})
+    scipy.io.savemat(root / "noorig.mat", {"video": np.zeros((8, 8, 4)), "other": np.zeros((8, 8, 4))})
     scipy.io.savemat(root / "good.mat", {"orig": np.random.default_rng(0).random((16, 16, 8))})
     good = (root / "good.mat").read_bytes()
     put("truncated.mat", good[: len(good) // 3])

@@ -38,7 +38,7 @@ def test_unknown_and_bad_keys_are_named():
 
 
 def test_a_run_sets_a_procedural_scenes_options():
-    """The suite's photographs in motion, from a run's configuration; videos take none."""
+    """The suite's photographs in motion, from a run's configuration; videos take their own options only."""
     config = replace_dotted(RunConfig(scene=SceneConfig("photo", 32, 32)), "scene.options.motion", "rotate")
     assert load_toml(RunConfig, dump_toml(config)) == config
     video = load_scene_video(config.scene, 4)
@@ -48,5 +48,19 @@ def test_a_run_sets_a_procedural_scenes_options():
         SceneConfig("photo", options={"spin": 1})
     with pytest.raises(ParameterError, match="scene.options.motion='spin'.*'rotate'"):
         load_scene_video(SceneConfig("photo", 32, 32, options={"motion": "spin"}), 4)
-    with pytest.raises(ParameterError, match="scene.options.*only procedural scenes"):
+    with pytest.raises(ParameterError, match="scene.options.motion.*the video 'cacti:drop40'.*white_level"):
         SceneConfig("cacti:drop40", options={"motion": "pan"})
+    with pytest.raises(ParameterError, match="scene.options.white_level=-1"):
+        SceneConfig("v.npy", options={"white_level": -1})
+    with pytest.raises(ParameterError, match="scene.options.variable='x'.*.mat"):
+        SceneConfig("v.npy", options={"variable": "x"})
+    with pytest.raises(ParameterError, match="scene.name=''"):
+        SceneConfig("")
+
+
+def test_a_runs_video_takes_its_white_level(tmp_path):
+    """12-bit data in 16-bit containers: white_level = 4095 reads it at its own scale."""
+    data = (np.arange(4 * 16 * 16).reshape(4, 16, 16) % 4096).astype(np.uint16)
+    np.save(tmp_path / "v.npy", data)
+    config = SceneConfig(str(tmp_path / "v.npy"), 16, 16, options={"white_level": 4095})
+    np.testing.assert_allclose(load_scene_video(config, 4), data / 4095.0, atol=1e-6)

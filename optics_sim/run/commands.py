@@ -226,12 +226,15 @@ def reconstruct_command(
 
 
 def _truth_video(path: Path, size: tuple[int, int], T: int) -> np.ndarray:
-    """The ground truth to score against: a video file, or a run's ``config.toml`` (its scene, as the run loaded it)."""
+    """The ground truth to score against: a video file or dataset video (``cacti:drop40``), or a run's
+    ``config.toml`` (its scene, as the run loaded it)."""
     if path.suffix.lower() != ".toml":
         import scenes
 
         # at its own size: a truth cropped and resized to the mask's scores another video
-        video = scenes.load_video(path, frames=T)
+        name = str(path)
+        video = scenes.load_scene(name, frames=T) if scenes.data.is_data_name(name) else scenes.load_video(path,
+                                                                                                         frames=T)
         if video.shape[1:] != tuple(size):
             raise ParameterError("truth", str(path), f"a video of {size[0]} x {size[1]} frames (the mask's shape), "
                                  f"not {video.shape[1]} x {video.shape[2]}; a run's config.toml gives its scene as "

@@ -43,8 +43,10 @@ class SceneConfig:
     options : dict
         A procedural scene's own options (:func:`scenes.scene_options`), e.g. for
         ``photo`` ``{image = "astronaut", motion = "rotate", speed = 1.0}``, for ``fan``
-        ``{blades = 5}``; checked against its generator's keyword parameters. Videos take
-        none.
+        ``{blades = 5}``; checked against its generator's keyword parameters. A video's:
+        ``white_level`` (the stored value that maps to 1, e.g. 4095 for 12-bit data in
+        16-bit files) and ``variable`` (the array of a ``.mat`` file)
+        (:data:`scenes.VIDEO_OPTIONS`).
     """
 
     name: str = "fan"
@@ -61,11 +63,12 @@ class SceneConfig:
         check_int("scene.cols", self.cols, low=SSIM_MIN_SIDE, high=MAX_SIDE)
         check_int("scene.start", self.start, low=0)
         check_int("scene.seed", self.seed, low=0)
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ParameterError("scene.name", self.name, "a scene name or a video path")
         if self.name in scenes.SCENES:
             scenes.check_scene_options(self.name, self.options, prefix="scene.options")
-        elif self.options:
-            raise ParameterError("scene.options", self.options, f"none for the video {self.name!r} (only "
-                                 "procedural scenes take options; scene.start picks its first frame)")
+        else:
+            scenes.check_video_options(self.name, self.options, prefix="scene.options")
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,7 @@ def load_scene_video(config: SceneConfig, T: int) -> np.ndarray:
     """The ``(T, rows, cols)`` video of a scene configuration."""
     import scenes
 
-    options = dict(config.options) if config.name in scenes.SCENES else {"start": config.start}
+    options = dict(config.options) if config.name in scenes.SCENES else {**config.options, "start": config.start}
     try:
         return scenes.load_scene(config.name, size=(config.rows, config.cols), frames=T, seed=config.seed, **options)
     except ParameterError as err:
@@ -54,14 +54,36 @@ def check_config(config: RunConfig) -> None:
     """Raise a ParameterError for what would fail later, before any computation.
 
     T against the scene's width (every row of the mask must hold one sample of each
-    frame) and, for the bench model, its derived settings
-    (:func:`~optics_sim.bench.setup.effective_setup`).
+    frame), a video's length against ``scene.start + T`` (from its header) and, for the
+    bench model, its derived settings (:func:`~optics_sim.bench.setup.effective_setup`).
     """
     if config.mask.T > config.scene.cols:
         raise ParameterError("mask.T", config.mask.T, f"at most scene.cols = {config.scene.cols}: every row of "
                              "the mask holds one sample of each frame")
+    _check_video_length(config)
     if config.model == "bench":
         effective_setup(config.bench_setup, (config.scene.rows, config.scene.cols), config.mask.T, validate_only=True)
+
+
+def _check_video_length(config: RunConfig) -> None:
+    """A video scene's frames against ``scene.start + mask.T``, from its header (none read)."""
+    scene = config.scene
+    shape = _stored_shape(scene)
+    available = None if shape is None else shape[0]
+    if available is not None and scene.start + config.mask.T > available:
+        name, value = ("scene.start", scene.start) if scene.start else ("mask.T", config.mask.T)
+        raise ParameterError(name, value, f"too few frames: {scene.name!r} has {available}, frames {scene.start}.."
+                             f"{scene.start + config.mask.T - 1} requested")
+
+
+def _stored_shape(scene: SceneConfig) -> tuple[int, int, int] | None:
+    """``(T, H, W)`` of a video scene as stored (:func:`scenes.video_shape`); None for a procedural one."""
+    import scenes
+
+    if scene.name in scenes.SCENES:
+        return None
+    path = scenes.data.data_path(scene.name) if scenes.data.is_data_name(scene.name) else scene.name
+    return scenes.video_shape(path, variable=scene.options.get("variable"))
 
 
 def simulate(config: RunConfig, video: np.ndarray, mask: np.ndarray, *, log=print) -> Simulation:
@@ -126,6 +148,15 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
     video = load_scene_video(config.scene, config.mask.T)
     seconds["scene"] = time.perf_counter() - tic
     log(f"scene {config.scene.name!r}: {video.shape[0]} frames of {video.shape[1]}x{video.shape[2]}")
+    stored = _stored_shape(config.scene)
+    if stored is not None:
+        import scenes
+
+        log(f"scene {config.scene.name!r}: stored as {stored[0]} frames of {stored[1]}x{stored[2]}; "
+            f"{scenes.describe_fit(stored[1:], video.shape[1:])}")
+        if stored[0] > max(stored[1:]):
+            log(f"scene {config.scene.name!r}: more frames than rows or columns: was an (H, W, T) array saved as a "
+                ".npy, which is read as (T, H, W)?")
     if video.min() == video.max():
         log(f"scene {config.scene.name!r}: every pixel of its {video.shape[0]} frames holds {float(video.min()):.3g}, "
             "so its scores measure nothing (a video file's array is read as (T, H, W))")
@@ -157,7 +188,7 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
     metrics["still"] = reconstruct.still_metrics(video)
     below = [f"{label} {metrics[key]:.{digits}f} against {metrics['still'][key]:.{digits}f}"
              for key, label, digits in (("psnr_db", "PSNR", 2), ("ssim", "SSIM", 3))
-             if metrics[key] <= metrics["still"][key]]
+             if metrics[key] < metrics["still"][key]]
     if below:
         log(f"the reconstruction scores below a still photograph of the scene (its time mean) in "
             f"{' and '.join(below)}")

@@ -147,7 +147,7 @@ class Study:
             dims.append([({"recon": self._with_base_options(r)}, {"recon.method": r.method}) for r in self.methods])
         for axis in self.axes:
             dims.append([({k: v for k in axis.keys}, {axis.name: v}) for v in axis.values])
-        points, seen, unused = [], {}, None
+        points, seen, unused, fingerprints = [], {}, None, {}
         for combo in itertools.product(*dims, range(self.repeats)):
             config, params = self.base, {}
             for updates, labels in combo[:-1]:
@@ -163,7 +163,7 @@ class Study:
             for key in self.seed_keys:
                 config = _replace(config, key, get_dotted(config, key) + repeat, params)
             params["repeat"] = repeat
-            key = config_hash(config)
+            key = self._point_key(config, fingerprints)
             if key in seen:
                 raise ParameterError("study grid", "two points of one run",
                                      f"points that differ: {seen[key]} and {params} are the same run (a value "
@@ -183,6 +183,21 @@ class Study:
                                      f"a setting these runs use; at every point it changes nothing: {unused[left[0]]}")
         return points
 
+
+    @staticmethod
+    def _point_key(config: RunConfig, fingerprints: dict) -> str:
+        """The configuration's hash, and a video file's content (``fingerprints`` caches them by
+        path): a resumed study reran no point after the video was replaced under its name."""
+        import hashlib
+
+        import scenes
+
+        key, name = config_hash(config), config.scene.name
+        if name in scenes.SCENES or scenes.data.is_data_name(name):  # code, or files pinned by hash
+            return key
+        if name not in fingerprints:
+            fingerprints[name] = scenes.video_fingerprint(name)
+        return hashlib.sha256(f"{key}:{fingerprints[name]}".encode()).hexdigest()[:16]
 
     def _scene(self, name: str, options: dict | None) -> tuple[dict, dict]:
         """A ``scenes`` entry's update (the whole scene: another scene does not take the base's
@@ -351,9 +366,7 @@ def _parse_scenes(entries, root: Path) -> tuple[tuple[str, dict | None], ...]:
             scenes.check_scene_options(entry, options or {}, prefix=f"scenes[{k}].options")
             out.append((entry, options))
             continue
-        if options:
-            raise ParameterError(f"scenes[{k}].options", options, f"none for the video {entry!r} (only procedural "
-                                 "scenes take options)")
+        scenes.check_video_options(entry, options or {}, prefix=f"scenes[{k}].options")
         if scenes.data.is_data_name(entry):
             scenes.data.data_path(entry)  # fetched or copied: else an error saying how to get it
             out.append((entry, options))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import imageio.v3 as iio
@@ -9,6 +10,7 @@ import numpy as np
 import OpenEXR
 import pytest
 import scipy.io
+import tifffile
 
 from scenes import SceneError, fit_size, load_video, loaders
 
@@ -49,18 +51,74 @@ def test_plain_integer_arrays_are_scaled_by_the_bits_they_fill_and_said_so(tmp_p
         load_video(path)
 
 
-def test_mat_without_orig_names_the_keys(tmp_path, video_u8):
+def test_mat_without_orig_takes_its_only_video_or_the_named_one(tmp_path, video_u8):
     path = tmp_path / "v.mat"
-    scipy.io.savemat(path, {"frames": video_u8})
-    with pytest.raises(SceneError, match="'orig'.*frames"):
+    hwt = np.moveaxis(video_u8, 0, -1)
+    scipy.io.savemat(path, {"frames": hwt, "mask": np.ones((2, 2))})
+    np.testing.assert_allclose(load_video(path), video_u8 / 255.0, atol=1e-6)
+    scipy.io.savemat(path, {"frames": hwt, "other": hwt[::-1]})
+    with pytest.raises(SceneError, match="'orig'.*variable.*frames .*other"):
         load_video(path)
+    np.testing.assert_allclose(load_video(path, variable="other"), video_u8[:, ::-1] / 255.0, atol=1e-6)
+    with pytest.raises(SceneError, match="variable='missing'.*frames"):
+        load_video(path, variable="missing")
+    with pytest.raises(SceneError, match="variable=.*only .mat"):
+        load_video(tmp_path / "v.npy", variable="frames")
+
+
+def test_mat_rgb_video_is_reduced_to_luminance(tmp_path, video_u8):
+    rgb = np.stack([video_u8, video_u8 // 2, video_u8 // 4], axis=-1)  # (T, H, W, 3)
+    scipy.io.savemat(tmp_path / "v.mat", {"orig": np.moveaxis(rgb, 0, -1)})  # (H, W, 3, T)
+    expected = (rgb / 255.0) @ np.asarray(loaders.LUMA_WEIGHTS)
+    np.testing.assert_allclose(load_video(tmp_path / "v.mat"), expected, atol=1e-6)
 
 
 def test_mat_with_2d_orig_is_rejected(tmp_path):
     path = tmp_path / "v.mat"
     scipy.io.savemat(path, {"orig": np.zeros((4, 4))})
-    with pytest.raises(SceneError, match="3 dimensions"):
+    with pytest.raises(SceneError, match=r"\(H, W, T\) or \(H, W, 3, T\)"):
         load_video(path)
+
+
+def test_float_video_on_another_scale_is_refused_and_white_level_states_it(tmp_path, video_u8):
+    """A MATLAB double video of 0-255 was clipped to a white video that scored 100 dB."""
+    np.save(tmp_path / "v.npy", video_u8.astype(np.float64))
+    with pytest.raises(SceneError, match="float values up to 2.*white_level"):
+        load_video(tmp_path / "v.npy")
+    np.testing.assert_allclose(load_video(tmp_path / "v.npy", white_level=255), video_u8 / 255.0, atol=1e-6)
+    with pytest.raises(SceneError, match="white_level=0"):
+        load_video(tmp_path / "v.npy", white_level=0)
+
+
+def test_twelve_bit_data_in_uint16_warns_and_white_level_scales_it(tmp_path, video_u8):
+    data = video_u8.astype(np.uint16) * 16  # up to 4080: 12-bit
+    np.save(tmp_path / "v.npy", data)
+    with pytest.warns(UserWarning, match="fits in 12 bits.*white_level = 4095"):
+        load_video(tmp_path / "v.npy")
+    np.testing.assert_allclose(load_video(tmp_path / "v.npy", white_level=4095), data / 4095.0, atol=1e-6)
+    np.save(tmp_path / "v.npy", data * 16)  # 16-bit data: no warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_video(tmp_path / "v.npy")
+
+
+def test_multi_page_tiff_is_a_video_and_one_image_is_refused(tmp_path, video_u8):
+    tifffile.imwrite(tmp_path / "v.tif", video_u8)
+    np.testing.assert_allclose(load_video(tmp_path / "v.tif"), video_u8 / 255.0, atol=1e-6)
+    tifffile.imwrite(tmp_path / "one.tif", video_u8[0])
+    with pytest.raises(SceneError, match="multi-page TIFF.*'photo'"):
+        load_video(tmp_path / "one.tif")
+    iio.imwrite(tmp_path / "one.png", video_u8[0])
+    with pytest.raises(SceneError, match="not one image.*'photo'"):
+        load_video(tmp_path / "one.png")
+
+
+def test_an_empty_name_is_refused(tmp_path, monkeypatch):
+    """Path("") is the working folder: a stray image there was read as a video."""
+    monkeypatch.chdir(tmp_path)
+    iio.imwrite(tmp_path / "stray.png", np.zeros((4, 4), np.uint8))
+    with pytest.raises(SceneError, match="path=''.*empty"):
+        load_video("")
 
 
 def test_npy_round_trip_uint16_and_rgb(tmp_path, video_u8):
@@ -186,6 +244,21 @@ def test_bad_arguments(tmp_path, video_u8, kwargs, match):
     np.save(tmp_path / "v.npy", video_u8)
     with pytest.raises(SceneError, match=match):
         load_video(tmp_path / "v.npy", **kwargs)
+
+
+def test_a_videos_stored_shape_and_what_fitting_does_to_it(tmp_path, video_u8):
+    np.save(tmp_path / "v.npy", video_u8)
+    scipy.io.savemat(tmp_path / "v.mat", {"orig": np.moveaxis(video_u8, 0, -1)})
+    tifffile.imwrite(tmp_path / "v.tif", video_u8)
+    (tmp_path / "frames").mkdir()
+    for k, frame in enumerate(video_u8):
+        iio.imwrite(tmp_path / "frames" / f"f{k}.png", frame)
+    for name in ("v.npy", "v.mat", "v.tif", "frames"):
+        assert loaders.video_shape(tmp_path / name) == (5, 12, 14), name
+    assert loaders.describe_fit((12, 14), (12, 14)) == "as stored"
+    assert loaders.describe_fit((12, 14), (12, 12)) == "centre crop to 12x12"
+    assert loaders.describe_fit((12, 14), (6, 6)) == "centre crop to 12x12, shrunk to 6x6 (bilinear)"
+    assert loaders.describe_fit((12, 14), (24, 28)) == "enlarged to 24x28 (bilinear)"
 
 
 def test_fit_size_is_an_exact_centre_crop_when_possible():

@@ -97,6 +97,21 @@ def test_photo_motions_move_and_stay_in_range(motion):
     np.testing.assert_allclose(still[1], still[0], atol=1e-6)
 
 
+def test_photo_moves_an_image_file_of_ones_own(tmp_path):
+    """One image is not a video: the photo scene moves it (a single .png path was refused)."""
+    import imageio.v3 as iio
+
+    from scenes.photo import photo
+
+    image = np.tile(np.linspace(0, 255, 64).astype(np.uint8), (48, 1))
+    iio.imwrite(tmp_path / "ramp.png", image)
+    video = photo((24, 32), 3, image=str(tmp_path / "ramp.png"), motion="flash", speed=0.0)
+    # the ramp's crop to 3:4, box-filtered: dark left, bright right, scaled by the dtype
+    assert video.shape == (3, 24, 32) and video[0, :, 0].max() < 0.05 and video[0, :, -1].min() > 0.95
+    with pytest.raises(SceneError, match="image=.*missing.png.*existing image file"):
+        photo((24, 32), 2, image=str(tmp_path / "missing.png"))
+
+
 def test_photo_pan_is_a_translation():
     from scenes.photo import photo
 

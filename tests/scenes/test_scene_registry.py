@@ -97,6 +97,19 @@ def test_a_missing_dataset_says_how_to_get_it(tmp_path, monkeypatch):
         load_scene("cacti:nothing", size=8, frames=2)
 
 
+def test_a_truncated_dataset_file_is_named_as_such(tmp_path, monkeypatch, cacti_dir):
+    """It read as a .mat without its 'orig' array: a wrong file, not a truncated one."""
+    from scenes import data
+
+    (tmp_path / "cacti").mkdir()
+    (tmp_path / "cacti" / "drop40.mat").write_bytes((cacti_dir / "drop40.mat").read_bytes()[:100_000])
+    monkeypatch.setenv("COSUP_DATA", str(tmp_path))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    with pytest.raises(SceneError, match="scene='cacti:drop40'.*SHA-256 differs.*data fetch cacti"):
+        load_scene("cacti:drop40", size=8, frames=2)
+    assert "no runner40.mat in" in data.verify("cacti")["runner40"]
+
+
 def test_fetch_checks_the_pinned_hash(tmp_path, monkeypatch):
     """A download whose bytes differ from the pinned SHA-256 is refused and not kept."""
     import io

@@ -202,10 +202,26 @@ def test_scenes_take_their_own_options_and_another_scene_not_the_bases(tmp_path)
     assert summary["ok"] == 3 and [r["grid.scene.options"] for r in rows] == [
         '{"motion": "rotate"}', None, '{"motion": "zoom", "speed": 0.02}']
     for bad, key in ([{"name": "fan", "options": {"blade": 3}}], "scenes[0].options.blade"), \
-                    ([{"name": "cacti:drop40", "options": {"speed": 1}}], "scenes[0].options"):
+                    ([{"name": "cacti:drop40", "options": {"speed": 1}}], "scenes[0].options.speed"):
         with pytest.raises(ParameterError) as info:
             parse_study({"base": BASE, "scenes": bad})
         assert info.value.name == key
+
+
+def test_a_video_scene_takes_its_options_its_length_is_checked_and_its_content_keys_the_point(tmp_path):
+    """A replaced video file reran no point of a resumed study; a video too short for T failed mid-study."""
+    video = (np.arange(6 * 32 * 32).reshape(6, 32, 32) % 4096).astype(np.uint16)
+    np.save(tmp_path / "v.npy", video)
+    entry = [{"name": "v.npy", "options": {"white_level": 4095}}]
+    study = parse_study({"base": BASE, "scenes": entry, "axes": {"mask.T": [4, 6]}}, root=tmp_path)
+    first = [p.key for p in study.points()]
+    np.save(tmp_path / "v.npy", video[::-1])
+    assert not set(first) & {p.key for p in study.points()}
+    with pytest.raises(ParameterError, match="mask.T=8.*too few frames.*has 6"):
+        parse_study({"base": BASE, "scenes": entry, "axes": {"mask.T": [4, 8]}}, root=tmp_path).points()
+    with pytest.raises(ParameterError) as info:
+        parse_study({"base": BASE, "scenes": [{"name": "v.npy", "options": {"white_level": "x"}}]}, root=tmp_path)
+    assert info.value.name == "scenes[0].options.white_level"
 
 
 def test_base_from_a_config_file(tmp_path):
