@@ -9,9 +9,18 @@ the same one:
   passed twice (``bench.dmd.window_transmission``): :func:`~optics_sim.render.config.dmd_reflectance`;
 - the DMD as a grating: diffraction over ray optics for the rendered LED, which fills
   the relay's acceptance from an extended rectangle
-  (:func:`~optics_sim.optics.grating.extended_source_share`, at the bench's design
-  wavelength, for the DMD centre; 24 samples across the acceptance give it to 1e-4);
+  (:func:`~optics_sim.optics.grating.extended_source_share`, for the DMD centre; 24
+  samples across the acceptance give it to 1e-4);
 - the relay's surfaces, its glass and its galvo mirror (:func:`~optics_sim.optics.coatings.relay_transmission`).
+
+The grating's share and the relay's transmission depend on the wavelength: over the
+default LED's band the share swings between 0.88 and 1.01 as the diffraction orders move
+across the pupil (standard deviation 0.047 over the spectrum), the transmission rises from
+0.916 at 470 nm to 0.943 at 580 nm. Both are the means over the photoelectrons' spectrum
+(:func:`~optics_sim.radiometry.wavelength_sampler`, the LED x the sensor's QE), at
+:data:`SPECTRAL_SAMPLES` of its quantiles: for the default bench the share's mean is 0.9407
+at 8 (0.9361 at 40, 0.9359 at 80), where the design wavelength alone gave 0.9028; and a
+470 nm LED rendered 2.3 % too bright, a 450 nm one about 22 %.
 """
 
 from __future__ import annotations
@@ -23,7 +32,7 @@ import math
 from ..optics.bench import BenchConfig
 from ..optics.coatings import relay_transmission
 from ..optics.grating import extended_source_share
-from ..radiometry import LEDConfig, led_radiance_w_per_mm2_sr
+from ..radiometry import LEDConfig, led_radiance_w_per_mm2_sr, wavelength_sampler
 from .config import RenderConfig, dmd_reflectance
 from .scene import from_led, led_azimuth_rad
 
@@ -66,19 +75,32 @@ class Throughput:
         return float(led_radiance_w_per_mm2_sr(led) * self.total)
 
 
-def throughput(bench: BenchConfig, cfg: RenderConfig, tracer) -> Throughput:
-    """The :class:`Throughput` of ``bench`` rendered with ``cfg``; ``tracer`` (its relay) gives the acceptance."""
+#: Quantiles of the photoelectrons' spectrum that the wavelength-dependent factors are averaged at.
+SPECTRAL_SAMPLES = 8
+
+
+def throughput(bench: BenchConfig, cfg: RenderConfig, tracer, *, qe=None) -> Throughput:
+    """The :class:`Throughput` of ``bench`` rendered with ``cfg``; ``tracer`` (its relay) gives the acceptance.
+
+    ``qe``: the sensor's effective QE, as :func:`~optics_sim.radiometry.wavelength_sampler`
+    takes it, which weights the spectral means (None: photon number).
+    """
+    import numpy as np
     from drjit.llvm.ad import Array2f, Float
 
-    relay = relay_transmission(bench, bench.design_wavelength_nm)
+    sampler = wavelength_sampler(cfg.led, qe)
+    wavelengths = sampler.sample((np.arange(SPECTRAL_SAMPLES) + 0.5) / SPECTRAL_SAMPLES)
+    relay = [relay_transmission(bench, float(wl)) for wl in wavelengths]
     _, _, area = tracer.source_slopes(Array2f(Float(0.0), Float(0.0)), Array2f(Float(0.5), Float(0.5)), Float(0.0))
-    grating = _grating_share(bench, cfg, math.sqrt(float(area) / math.pi))
-    return Throughput(dmd_reflectance(cfg, bench.dmd), grating, relay["lenses"], relay["galvo"])
+    slope = math.sqrt(float(area) / math.pi)
+    grating = float(np.mean([_grating_share(bench, cfg, slope, round(float(wl), 6)) for wl in wavelengths]))
+    return Throughput(dmd_reflectance(cfg, bench.dmd), grating, float(np.mean([r["lenses"] for r in relay])),
+                      float(np.mean([r["galvo"] for r in relay])))
 
 
-@functools.lru_cache(maxsize=32)
-def _grating_share(bench: BenchConfig, cfg: RenderConfig, acceptance_slope: float) -> float:
+@functools.lru_cache(maxsize=128)
+def _grating_share(bench: BenchConfig, cfg: RenderConfig, acceptance_slope: float, wavelength_nm: float) -> float:
     mirrors = bench.dmd.native()
-    share = extended_source_share(mirrors, bench.design_wavelength_nm, lambda d: from_led(bench, cfg, d),
+    share = extended_source_share(mirrors, wavelength_nm, lambda d: from_led(bench, cfg, d),
                                   led_azimuth_rad(mirrors.layout), acceptance_slope, pupil_samples=24)
     return share["ratio"]

@@ -31,12 +31,28 @@ def test_open_dmd_irradiance_on_axis_is_the_hand_calculation(engine, ideal):
     passed = engine.throughput
     relay = relay_transmission(bench, bench.design_wavelength_nm)
     assert passed.dmd == pytest.approx(cfg.mirror_reflectance * bench.dmd.window_transmission**2)
-    assert (passed.lenses, passed.galvo) == (relay["lenses"], relay["galvo"])
+    # the relay's surfaces and glass over the LED's spectrum: near their value at its peak
+    assert passed.lenses == pytest.approx(relay["lenses"], abs=0.01) and passed.galvo == relay["galvo"]
     # The grating's share: near 1 for an LED this wide, to the thin element's 5 % (tests/optics/test_grating.py).
     assert (passed.lenses == 1.0) == ideal and 0.8 < passed.grating < 1.05
     hand = (cfg.led.radiance_w_per_mm2_sr * passed.dmd * bench.dmd.fill_factor * math.pi * tracer.working_na**2
-            * passed.grating * relay["total"])
+            * passed.grating * passed.lenses * passed.galvo)
     assert centre == pytest.approx(hand, rel=0.02)
+
+
+@pytest.mark.parametrize("peak_nm", [470.0, 600.0])
+def test_the_relays_transmission_is_the_leds_spectrums(peak_nm):
+    """Taken at the design wavelength, a 470 nm LED rendered 2.3 % too bright."""
+    import dataclasses
+
+    from optics_sim.radiometry import LEDConfig
+    from optics_sim.render.throughput import throughput
+
+    bench = small_bench(rows=16, cols=16, roi=(40, 40), ideal=False)
+    cfg = dataclasses.replace(render_cfg(engine="light_trace", budget=16), led=LEDConfig(peak_nm=peak_nm, fwhm_nm=10.0))
+    passed = throughput(bench, cfg, cached_tracer(bench))
+    at_peak, at_design = (relay_transmission(bench, wl)["lenses"] for wl in (peak_nm, bench.design_wavelength_nm))
+    assert passed.lenses == pytest.approx(at_peak, abs=1e-3) and abs(at_peak - at_design) > 5e-3
 
 
 def test_led_power_to_electrons_per_pixel_is_the_hand_calculation():
