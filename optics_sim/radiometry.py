@@ -78,11 +78,12 @@ class LEDConfig:
     def __post_init__(self):
         check_positive("peak_nm", self.peak_nm)
         check_positive("fwhm_nm", self.fwhm_nm)
-        check_positive("radiant_power_w", self.radiant_power_w, allow_zero=True)
+        # 0 W failed inside the render (as an unknown Mitsuba plugin); a dark frame is the sensor's, not the LED's
+        check_positive("radiant_power_w", self.radiant_power_w)
         check_positive("beam_area_mm2", self.beam_area_mm2)
         check_range("cone_half_angle_deg", self.cone_half_angle_deg, 0.1, 45.0)
         if self.radiance_w_per_mm2_sr is not None:
-            check_positive("radiance_w_per_mm2_sr", self.radiance_w_per_mm2_sr, allow_zero=True)
+            check_positive("radiance_w_per_mm2_sr", self.radiance_w_per_mm2_sr)
         check_range("incidence_deg", self.incidence_deg, 0.0, 89.9)
         check_positive("wavelength_min_nm", self.wavelength_min_nm)
         check_positive("wavelength_step_nm", self.wavelength_step_nm)

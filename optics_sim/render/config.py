@@ -105,6 +105,9 @@ class RenderConfig:
 
     def __post_init__(self):
         check_choice("render.variant", self.variant, VARIANTS)
+        for name in ("diffraction", "emissive_dmd"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(f"render.{name}", getattr(self, name), "true or false")
         if self.spp is not None:
             check_int("render.spp", self.spp, low=1, high=1 << 16)
         check_choice("render.sampler", self.sampler, SAMPLERS)

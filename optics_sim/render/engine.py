@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import math
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -79,6 +80,20 @@ class RenderEngine(Protocol):
         (W/mm^2)^2, or None where the engine cannot estimate it."""
 
 
+def _check_band(bench: BenchConfig, cfg: RenderConfig, band_nm: tuple[float, float]) -> None:
+    """The LED's band against the glass data and the band the relay is focused for."""
+    lo, hi = bench.band_nm
+    if not lo <= cfg.led.peak_nm <= hi:
+        raise ParameterError("render.led.peak_nm", cfg.led.peak_nm, f"inside bench.band_nm = ({lo:g}, {hi:g}), the "
+                             "band the relay is focused and calibrated for (set it around the LED)")
+    if not bench.ideal:
+        from ..optics.bench import ROLES
+        from ..optics.lenses import CATALOGUE
+
+        for role in ROLES:  # the dispersion formulas would be extrapolated
+            CATALOGUE[getattr(bench, role)].check_wavelength(list(band_nm), "the LED's 1-99 % band (render.led)")
+
+
 class EngineBase:
     """What every engine shares: the Mitsuba variant, the relay tracer, the galvo drive, the wavelengths.
 
@@ -110,17 +125,23 @@ class EngineBase:
 
             tracer = cached_tracer(bench, ideal=bench.ideal)
         self.bench, self.cfg, self.tracer = bench, cfg, tracer
-        self.throughput = throughput(bench, cfg, tracer)
-        if not self.throughput.grating > 0:
-            raise ParameterError("bench.dmd.pitch_um", bench.dmd.pitch_um,
-                                 f"a pitch whose diffraction orders reach the relay's pupil: at "
-                                 f"{bench.design_wavelength_nm:g} nm and a {bench.dmd.tilt_deg:g} deg tilt none "
-                                 "of them does (no light enters the relay)")
-        self.angle_at = angle_at if angle_at is not None else bench.galvo.angle_at
         sampler = wavelength_sampler(cfg.led, qe)
         self.wavelength_quantiles_nm = sampler.sample(np.linspace(0.0, 1.0, cfg.wavelength_table_size))
         lo, hi = sampler.sample([0.01, 0.99])
         self.wavelength_band_nm = (float(lo), float(hi))
+        _check_band(bench, cfg, self.wavelength_band_nm)
+        self.throughput = throughput(bench, cfg, tracer, qe=qe)
+        if not self.throughput.grating > 0:
+            led, tilt = cfg.led, bench.dmd.tilt_deg
+            if abs(led.incidence_deg - 2 * abs(tilt)) > led.cone_half_angle_deg:
+                raise ParameterError("render.led.incidence_deg", led.incidence_deg,
+                                     f"about twice the mirrors' tilt ({2 * abs(tilt):g} deg, within the "
+                                     f"{led.cone_half_angle_deg:g} deg cone), so that the on-state light leaves "
+                                     "along the DMD normal: none reaches the relay")
+            raise ParameterError("bench.dmd.pitch_um", bench.dmd.pitch_um,
+                                 f"a pitch whose diffraction orders reach the relay's pupil: in the LED's band and "
+                                 f"with a {tilt:g} deg tilt none of them does (no light enters the relay)")
+        self.angle_at = angle_at if angle_at is not None else bench.galvo.angle_at
         self.wavelength_mean_nm = float(np.mean(sampler.sample((np.arange(4096) + 0.5) / 4096)))
 
     @property
@@ -128,10 +149,29 @@ class EngineBase:
         """``(rows, cols)`` of the rendered images."""
         return self.bench.roi_rows, self.bench.roi_cols
 
-    @staticmethod
-    def _check_window(t_start_s: float, t_end_s: float) -> None:
+    def _prepare(self, t_start_s: float, t_end_s: float) -> None:
+        """Before a render: the engine's Mitsuba variant (a caller may have set another since;
+        the kernels failed with unrelated type errors) and the step's window."""
+        import mitsuba as mi
+
+        if mi.variant() != self.cfg.variant:
+            mi.set_variant(self.cfg.variant)
+        self._check_window(t_start_s, t_end_s)
+
+    def _check_window(self, t_start_s: float, t_end_s: float) -> None:
+        """A finite step inside the galvo's sweep (outside it the drive's angle is extrapolated)."""
+        for name, value in (("t_start_s", t_start_s), ("t_end_s", t_end_s)):
+            if not math.isfinite(value):
+                raise ParameterError(name, value, "a finite time in seconds")
         if not t_end_s >= t_start_s:
             raise ParameterError("t_end_s", t_end_s, f"a step end >= t_start_s={t_start_s}")
+        galvo = self.bench.galvo
+        if galvo.start_s is not None and galvo.duration_s is not None:
+            start, end = galvo.start_s, galvo.start_s + galvo.duration_s
+            slack = 1e-9 * galvo.duration_s
+            if t_start_s < start - slack or t_end_s > end + slack:
+                raise ParameterError("t_start_s, t_end_s", (t_start_s, t_end_s),
+                                     f"a step inside the galvo's sweep [{start:g}, {end:g}] s")
 
 
 def make_engine(bench: BenchConfig, cfg: RenderConfig, *, tracer=None, angle_at: Callable | None = None,

@@ -82,8 +82,8 @@ class LightTraceEngine(EngineBase):
         from drjit.llvm.ad import Float
 
         pattern = self.bench.dmd.check_pattern(pattern)
-        self._check_window(t_start_s, t_end_s)
-        seed = check_int("seed", seed, low=0)
+        self._prepare(t_start_s, t_end_s)
+        seed = check_int("seed", seed, low=0, high=2**32 - 1)  # the samplers' seeds are 32-bit
         table = self.mirrors.allocate(pattern, self.rays_per_mirror if budget is None else budget, seed)
         if table is None:
             image = np.zeros(self.shape, np.float32)

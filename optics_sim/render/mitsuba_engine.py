@@ -114,8 +114,8 @@ class MitsubaEngine(EngineBase):
             keep it).
         """
         dr, mi = self._dr, self._mi
-        self._check_window(t_start_s, t_end_s)
-        seed = check_int("seed", seed, low=0)
+        self._prepare(t_start_s, t_end_s)
+        seed = check_int("seed", seed, low=0, high=2**32 - 1)  # the samplers' seeds are 32-bit
         budget = self.budget if budget is None else budget
         if not (isinstance(budget, int | float) and budget > 0):
             raise ParameterError(self._budget_name, budget, "a number > 0")

@@ -143,8 +143,46 @@ def test_bad_input_names_the_parameter(bench_and_tracer, engine):
         renderer.render(_pattern(bench), 1e-6, 0.0)
     with pytest.raises(ParameterError, match="seed"):
         renderer.render(_pattern(bench), 0.0, 1e-6, seed=-1)
+    with pytest.raises(ParameterError, match="seed=1099511627776"):  # the samplers' seeds are 32-bit
+        renderer.render(_pattern(bench), 0.0, 1e-6, seed=2**40)
+    with pytest.raises(ParameterError, match="t_start_s=nan"):
+        renderer.render(_pattern(bench), float("nan"), 1e-6)
+    # outside the sweep the drive's angle is extrapolated: the image left the sensor, silently black
+    with pytest.raises(ParameterError, match="inside the galvo's sweep"):
+        renderer.render(_pattern(bench), 1.0, 1.0001)
     with pytest.raises(ParameterError, match="render.engine"):
         render_cfg(engine="photon_map")
+
+
+def test_an_engine_renders_in_its_own_variant_whatever_the_caller_set_since(bench_and_tracer):
+    import mitsuba as mi
+
+    bench, tracer = bench_and_tracer
+    renderer = make_engine(bench, render_cfg(engine="light_trace", rays_per_mirror=16), tracer=tracer)
+    before = renderer.render(_pattern(bench), 0.0, 1e-6, seed=2)
+    mi.set_variant("scalar_rgb")
+    np.testing.assert_array_equal(renderer.render(_pattern(bench), 0.0, 1e-6, seed=2), before)
+
+
+def test_an_led_the_relay_is_not_made_or_focused_for_is_refused(bench_and_tracer):
+    from optics_sim.radiometry import LEDConfig
+
+    bench, tracer = bench_and_tracer
+
+    def engine(**led):
+        return make_engine(bench, render_cfg(engine="light_trace", rays_per_mirror=16,
+                                             led=LEDConfig(**led)), tracer=tracer)
+
+    with pytest.raises(ParameterError, match="render.led.peak_nm=650.*bench.band_nm"):
+        engine(peak_nm=650.0)
+    wide = dataclasses.replace(bench, band_nm=(500.0, 700.0))
+    with pytest.raises(ParameterError, match="LED's 1-99 % band.*400-700 nm"):
+        make_engine(wide, render_cfg(engine="light_trace", led=LEDConfig(peak_nm=690.0, fwhm_nm=60.0,
+                                                                          wavelength_max_nm=800.0)))
+    with pytest.raises(ParameterError, match="render.led.incidence_deg=0.*twice the mirrors' tilt"):
+        engine(incidence_deg=0.0)
+    with pytest.raises(ParameterError, match="radiant_power_w=0"):
+        LEDConfig(radiant_power_w=0.0)
 
 
 def test_the_forward_integrator_lights_the_mirrors_with_the_scenes_led(bench_and_tracer):

@@ -117,7 +117,7 @@ def test_an_led_that_would_shadow_the_relay_is_refused():
 @pytest.mark.parametrize(
     ("field", "value"),
     [("spp", 0), ("sampler", "sobol"), ("variant", "scalar_rgb"), ("rays_per_mirror", 0), ("mirror_reflectance", 1.5),
-     ("max_depth", 0)],
+     ("max_depth", 0), ("diffraction", "yes")],
 )
 def test_render_config_rejects_bad_values(field, value):
     with pytest.raises(ParameterError, match=f"render.{field}"):
