@@ -45,7 +45,7 @@ def photon_transfer_figure(path: Path) -> None:
     ax.plot(ptc.mean_dn[~ptc.fitted], ptc.variance_dn2[~ptc.fitted], "o", mfc="none", color="0.5", label="not fitted")
     ax.plot(ptc.mean_dn[ptc.fitted], ptc.variance_dn2[ptc.fitted], "o", label="fitted (up to 70 % of saturation)")
     x = np.linspace(0, ptc.mean_dn.max(), 50)
-    ax.plot(x, ptc.conversion_gain_dn_per_e * x, "-", label=f"K = {ptc.conversion_gain_dn_per_e:.4f} DN/e-")
+    ax.plot(x, ptc.system_gain_dn_per_e * x, "-", label=f"K = {ptc.system_gain_dn_per_e:.4f} DN/e-")
     ax.set_xlabel("mean - dark mean (DN)")
     ax.set_ylabel("temporal variance - dark variance (DN$^2$)")
     ax.set_title(f"photon transfer (EMVA 1288) of the CMV4000 model\nread noise {ptc.read_noise_e:.1f} e-, "

@@ -42,6 +42,7 @@ from ..optics.bench import BenchConfig, build_layout
 from ..optics.galvo import GalvoConfig
 from ..render.config import RenderConfig, texel_rows_per_period
 from ..sensor import SensorConfig
+from ..sensor.model import CFA_QE_NM, CFA_QE_TOLERANCE_NM
 
 QUALITIES = {
     # spp per time step (Mitsuba engine) or light-tracing rays per lit mirror; footprint
@@ -198,6 +199,10 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
                              "'wavefront' (its PSFs assume a coaxial relay), or the 'airy' PSF")
     if setup.render.engine == "mitsuba":
         texel_rows_per_period(bench.dmd.native(), setup.render.texels_per_pitch)
+    peak = setup.render.led.peak_nm
+    if sensor.cfa != "none" and not sensor.qe_curve and abs(peak - CFA_QE_NM) > CFA_QE_TOLERANCE_NM:
+        raise ParameterError("sensor.cfa_qe", sensor.cfa_qe, f"the channels' QE at the {CFA_QE_NM:g} nm LED it "
+                             f"holds for; with render.led.peak_nm = {peak:g} give sensor.qe_curve (per channel)")
     exposure = dataclasses.replace(
         setup.exposure, n_frames=_derived("exposure.n_frames", setup.exposure.n_frames, T, "mask.T")
     )

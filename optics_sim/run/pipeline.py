@@ -7,6 +7,7 @@ Every output folder receives the ``config.toml`` that reproduces it.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -225,7 +226,10 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
         saturated = float(np.mean((frame.electrons >= setup.sensor.full_well_e) | (frame.dn >= setup.sensor.dn_max)))
         # led_scale: the shot's LED power over the configured one (camera.signal_e sets it), which
         # the render's steps (at the configured power) and the raw frame differ by
-        metrics["exposure"] = {"led_scale": float(sim.shot.led_scale), "saturated_fraction": saturated}
+        # dark pixels clipped at 0 DN: a black level too low for the read noise (a fixed offset_dn at 16 bits)
+        black = float(np.mean(frame.dn <= 0))
+        metrics["exposure"] = {"led_scale": float(sim.shot.led_scale), "saturated_fraction": saturated,
+                               "black_clipped_fraction": black}
         # what the bench derived from other settings (None in the configuration, so a study's
         # table would otherwise not hold the sweep or the ROI it ran)
         bench = setup.bench
@@ -240,6 +244,11 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
         if saturated > SATURATION_NOTE:
             log(f"sensor: {saturated:.1%} of the pixels at the full well or the ADC's top "
                 f"(lower camera.signal_e or sensor.offset_dn / the gain)")
+        if black > SATURATION_NOTE:
+            noise_dn = max(setup.sensor.read_noise_e * setup.sensor.system_gain_dn_per_e, 0.5)
+            log(f"sensor: {black:.1%} of the pixels at 0 DN, their noise clipped: sensor.offset_dn = "
+                f"{setup.sensor.offset_dn:g} DN at adc_bits = {setup.sensor.adc_bits} is too low for a read noise "
+                f"of {noise_dn:.3g} DN (raise it to {math.ceil(3 * noise_dn)} DN or more)")
         if setup.render.engine != "light_trace" and not setup.render.emissive_dmd:
             from ..optics.tracer import cached_tracer
             from ..render.stray import stray_light

@@ -1,7 +1,8 @@
 """The camera sensor: photons per pixel -> photoelectrons -> digital numbers (DN).
 
-The defaults are the CMOSIS CMV4000 in the FLIR Grasshopper3 GS3-U3-41C6C of the
-paper (the FLIR Grasshopper3 GS3-U3-41C6C datasheet); the parameter set follows ISETCam's sensor
+The defaults are the CMOSIS CMV4000 of the FLIR Grasshopper3 cameras (the GS3-U3-41C6C/M
+datasheet) as the monochrome GS3-U3-41C6M; the paper's colour GS3-U3-41C6C is the
+``cmv4000-colour`` preset (a GBRG mosaic). The parameter set follows ISETCam's sensor
 model and the EMVA 1288 standard's linear camera model:
 
 1. expected photoelectrons ``mu_e = QE(lambda) * fill_factor * photons`` (per CFA
@@ -39,6 +40,10 @@ CHANNELS = ("R", "G", "B")
 #: A shot with more than this share of its pixels at the full well or the ADC's top says so
 #: (a bench run over all its pixels, a lab's raw shot over its lit ones): their light is lost.
 SATURATION_NOTE = 0.001
+
+#: The flat per-channel QE (``cfa_qe``) holds at the bench's green LED only: a red pixel's QE
+#: at 650 nm is 0.4-0.5, not 0.06. Beyond this distance from it (nm) a Bayer sensor needs ``qe_curve``.
+CFA_QE_NM, CFA_QE_TOLERANCE_NM = 525.0, 20.0
 
 # Independent random streams of the fixed patterns (mixed with the seed and the row).
 _PRNU_STREAM = 1
@@ -137,7 +142,7 @@ class SensorConfig:
                                 ("adc_bits", 8, 16), ("seed", 0, None)):
             object.__setattr__(self, name, check_int(name, getattr(self, name), low=low, high=high))
         check_range("qe", self.qe, 0.0, 1.0)
-        if len(self.cfa_qe) != 3:
+        if not isinstance(self.cfa_qe, (tuple, list)) or len(self.cfa_qe) != 3:
             raise ParameterError("cfa_qe", self.cfa_qe, "expected three values (R, G, B)")
         for value in self.cfa_qe:
             check_range("cfa_qe", value, 0.0, 1.0)
@@ -313,15 +318,17 @@ class Sensor:
             ``(C, B)`` for wavelengths, or ``(C, 1)`` for flat QE; C is 1 or 3.
         """
         cfg = self.config
+        if wavelengths_nm is not None:
+            wavelengths_nm = np.atleast_1d(np.asarray(wavelengths_nm, dtype=float))
+            if not np.all(np.isfinite(wavelengths_nm) & (wavelengths_nm > 0)):
+                raise ParameterError("wavelengths_nm", wavelengths_nm, "finite positive wavelengths in nm")
         if not cfg.qe_curve:
             flat = np.array([cfg.qe] if cfg.cfa == "none" else cfg.cfa_qe, dtype=float)[:, None]
             if wavelengths_nm is None:
                 return flat * cfg.fill_factor
-            wavelengths_nm = np.atleast_1d(np.asarray(wavelengths_nm, dtype=float))
             return np.broadcast_to(flat, (flat.shape[0], wavelengths_nm.size)) * cfg.fill_factor
         if wavelengths_nm is None:
             raise ParameterError("wavelengths_nm", None, "required when SensorConfig.qe_curve is set")
-        wavelengths_nm = np.atleast_1d(np.asarray(wavelengths_nm, dtype=float))
         curve = np.array([np.interp(wavelengths_nm, cfg.qe_curve_nm, row, left=0.0, right=0.0) for row in cfg.qe_curve])
         return curve * cfg.fill_factor
 
@@ -532,7 +539,8 @@ def poisson_quantile(u, mean, *, max_steps: int = 64) -> np.ndarray:
     """
     from scipy import special
 
-    u = np.asarray(u, np.float64)
+    # a generator's 0.0 (one draw in 2^53) gave NaN electrons: the quantiles of the 53-bit grid's ends
+    u = np.clip(np.asarray(u, np.float64), 2.0**-53, 1.0 - 2.0**-53)
     mean = np.broadcast_to(np.asarray(mean, np.float64), u.shape).reshape(-1)
     z = special.ndtri(u).reshape(-1)
     k = np.maximum(np.floor(mean + np.sqrt(mean) * z + (z * z - 1) / 6), 0.0)
@@ -549,6 +557,8 @@ def poisson_quantile(u, mean, *, max_steps: int = 64) -> np.ndarray:
         k[down] -= 1
         down = down[k[down] > 0]
         down = down[special.pdtr(k[down] - 1, mean[down]) >= uf[down]]
+    if up.size or down.size:
+        raise RuntimeError(f"poisson_quantile: {up.size + down.size} counts not settled in {max_steps} steps")
     return k.reshape(u.shape)
 
 

@@ -42,8 +42,9 @@ class PhotonTransfer:
         Levels used in the gain fit.
     dark_mean_dn, dark_variance_dn2 : float
         Mean and temporal variance of the dark pair.
-    conversion_gain_dn_per_e : float
-        System gain K.
+    system_gain_dn_per_e : float
+        System gain K (``SensorConfig.system_gain_dn_per_e``, not its datasheet
+        ``conversion_gain_dn_per_e`` at 10 bit and unity gain).
     read_noise_e : float
         Dark temporal noise sigma_d in electrons (quantisation removed).
     saturation_mean_dn : float
@@ -52,6 +53,12 @@ class PhotonTransfer:
         ``saturation_mean_dn / K``.
     quantum_efficiency : float or None
         ``mu_e / mu_p`` from the fitted levels when photon counts were given.
+    violations : tuple of str
+        The EMVA 1288 conditions these data break, each with what it biases (empty when
+        none): the series does not reach saturation (its last level is then taken for
+        it); dark pixels clip at 0 DN (more than 0.5 %: the black level is too low for the
+        read noise, which reads low, and K with it); the dark noise is under 0.49 DN
+        (quantisation, not the read noise, sets it).
     """
 
     mean_dn: np.ndarray
@@ -59,11 +66,17 @@ class PhotonTransfer:
     fitted: np.ndarray
     dark_mean_dn: float
     dark_variance_dn2: float
-    conversion_gain_dn_per_e: float
+    system_gain_dn_per_e: float
     read_noise_e: float
     saturation_mean_dn: float
     saturation_capacity_e: float
     quantum_efficiency: float | None
+    violations: tuple[str, ...] = ()
+
+
+#: EMVA 1288's conditions: at most this share of dark pixels clipped, at least this dark noise (DN).
+MAX_CLIPPED_DARK = 0.005
+MIN_DARK_NOISE_DN = 0.49
 
 
 @dataclass(frozen=True)
@@ -143,6 +156,17 @@ def analyse_photon_transfer(bright_pairs, dark_pair, *, photons=None, fit_fracti
     dark_mean, dark_variance = pair_statistics(*check_array("dark_pair", dark_pair, ndim=3))
     mean, variance = mean - dark_mean, variance - dark_variance
     peak = int(np.argmax(variance))
+    violations = []
+    if peak == mean.size - 1:
+        violations.append("saturation not reached: the variance peaks at the last level, taken for the saturation "
+                          "point (add brighter levels)")
+    clipped = float(np.mean(np.asarray(dark_pair) <= 0))
+    if clipped > MAX_CLIPPED_DARK:
+        violations.append(f"{clipped:.1%} of the dark pixels at 0 DN: the black level (offset_dn) is too low for "
+                          "the dark noise, which reads low (and K with it)")
+    if np.sqrt(max(dark_variance, 0.0)) < MIN_DARK_NOISE_DN:
+        violations.append(f"dark noise {np.sqrt(max(dark_variance, 0.0)):.2f} DN under {MIN_DARK_NOISE_DN} DN: "
+                          "quantisation, not the read noise, sets it")
     saturation = float(mean[peak])
     fitted = (mean > 0) & (mean <= fit_fraction * saturation)
     if fitted.sum() < 2:
@@ -171,10 +195,11 @@ def analyse_photon_transfer(bright_pairs, dark_pair, *, photons=None, fit_fracti
         saturation,
         saturation / gain,
         qe,
+        tuple(violations),
     )
 
 
-def analyse_dark_current(dark_pairs, exposure_s, *, conversion_gain_dn_per_e: float) -> DarkCurrent:
+def analyse_dark_current(dark_pairs, exposure_s, *, system_gain_dn_per_e: float) -> DarkCurrent:
     """Estimate the dark current from dark pairs at several exposure times.
 
     Parameters
@@ -183,14 +208,14 @@ def analyse_dark_current(dark_pairs, exposure_s, *, conversion_gain_dn_per_e: fl
         Two dark frames (DN) per exposure time.
     exposure_s : (L,) array_like
         Exposure times in seconds.
-    conversion_gain_dn_per_e : float
-        System gain K (from :func:`analyse_photon_transfer`).
+    system_gain_dn_per_e : float
+        System gain K (from :func:`analyse_photon_transfer`, or ``SensorConfig.system_gain_dn_per_e``).
 
     Returns
     -------
     DarkCurrent
     """
-    gain = check_positive("conversion_gain_dn_per_e", conversion_gain_dn_per_e)
+    gain = check_positive("system_gain_dn_per_e", system_gain_dn_per_e)
     times = np.asarray(exposure_s, dtype=float)
     mean, variance = _pairs_statistics("dark_pairs", dark_pairs)
     if times.shape != mean.shape or np.unique(times).size < 2:
@@ -238,6 +263,10 @@ def simulate_flat_pairs(
     (L, 2, H, W) uint16 ndarray
         DN frames.
     """
+    if sensor.config.cfa != "none":
+        # its channels mixed, the analysis gave a QE of 0.31 and a meaningless saturation
+        raise ParameterError("sensor.cfa", sensor.config.cfa, "'none': analyse a Bayer sensor one channel at a "
+                             "time, as a monochrome sensor with that channel's QE")
     generator, _ = as_generator(rng)
     levels = np.atleast_1d(np.asarray(photons, dtype=float))
     return np.stack(

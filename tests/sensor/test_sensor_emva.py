@@ -1,5 +1,7 @@
 """EMVA 1288 photon transfer on simulated flat fields recovers the configured sensor."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -35,9 +37,32 @@ def photon_transfer(cfg, seed=1):
 def test_gain_read_noise_and_qe_within_5_percent(changes):
     cfg = SensorConfig(**changes)
     result, _ = photon_transfer(cfg)
-    assert result.conversion_gain_dn_per_e == pytest.approx(cfg.system_gain_dn_per_e, rel=0.05)
+    assert result.system_gain_dn_per_e == pytest.approx(cfg.system_gain_dn_per_e, rel=0.05)
     assert result.read_noise_e == pytest.approx(cfg.read_noise_e, rel=0.05)
     assert result.quantum_efficiency == pytest.approx(cfg.qe, rel=0.05)
+    assert result.violations == ()
+
+
+@pytest.mark.parametrize(
+    ("changes", "levels", "violation"),
+    [
+        ({}, PHOTONS[:8], "saturation not reached"),
+        ({"adc_bits": 10, "offset_dn": 0.0}, PHOTONS, "dark pixels at 0 DN"),
+        ({"adc_bits": 8, "read_noise_e": 2.0, "offset_dn": 10.0}, PHOTONS, "dark noise .* under 0.49 DN"),
+    ],
+)
+def test_data_that_break_emvas_conditions_say_which(changes, levels, violation):
+    """They gave wrong numbers silently: a saturation of 3411 e-, read noise 7.2 e- for 13, 0 e- at 8 bit."""
+    sensor = Sensor(SensorConfig(**changes))
+    bright = simulate_flat_pairs(sensor, levels, exposure_s=1e-3, rng=1)
+    dark = simulate_flat_pairs(sensor, [0.0], exposure_s=1e-3, rng=101)[0]
+    violations = analyse_photon_transfer(bright, dark).violations
+    assert len(violations) == 1 and re.search(violation, violations[0])
+
+
+def test_a_bayer_sensor_is_analysed_one_channel_at_a_time():
+    with pytest.raises(ParameterError, match="sensor.cfa='GBRG'.*one channel at a time"):
+        simulate_flat_pairs(Sensor(SensorConfig(cfa="GBRG")), PHOTONS, exposure_s=1e-3, rng=1)
 
 
 def test_saturation_is_the_full_well_at_12_bit_and_the_adc_at_10_bit():
@@ -59,7 +84,7 @@ def test_dark_signal_slope_is_the_dark_current(temperature_c, factor):
     cfg = SensorConfig(temperature_c=temperature_c)
     times = np.array([0.01, 0.5, 1.0, 2.0])
     dark = simulate_dark_pairs(Sensor(cfg), times, rng=3)
-    result = analyse_dark_current(dark, times, conversion_gain_dn_per_e=cfg.system_gain_dn_per_e)
+    result = analyse_dark_current(dark, times, system_gain_dn_per_e=cfg.system_gain_dn_per_e)
     expected = cfg.dark_current_e_per_s * factor
     assert result.dark_current_e_per_s == pytest.approx(expected, rel=0.03)
     assert result.dark_current_from_variance_e_per_s == pytest.approx(expected, rel=0.05)

@@ -222,6 +222,9 @@ def test_poisson_quantile_is_scipys_inverse_cdf():
     mean = np.concatenate([np.zeros(50), rng.random(200) * 2, rng.random(200) * 40, rng.random(200) * 5e4, [1e9] * 50])
     u = rng.random(mean.shape)
     np.testing.assert_array_equal(poisson_quantile(u, mean), poisson.ppf(u, mean))
+    # a generator's 0.0 gave NaN electrons; the ends of the 53-bit grid are finite counts
+    ends = poisson_quantile(np.array([0.0, 1.0 - 2.0**-53]), np.array([5.0, 5.0]))
+    assert np.all(np.isfinite(ends)) and ends[0] == 0.0
 
 
 def test_a_last_digit_change_of_one_mean_changes_at_most_that_pixel():
@@ -250,3 +253,29 @@ def test_bayer_channels_follow_the_pattern_and_the_roi_origin():
     assert set(SENSOR_PRESETS) == {"cmv4000-mono", "cmv4000-colour"}
     with pytest.raises(ParameterError, match="camera preset"):
         sensor_preset("cmv4000")
+
+
+def test_bad_wavelengths_and_a_scalar_cfa_qe_are_refused_by_name():
+    """NaN wavelengths were ignored by a flat QE (or named mean_e after interpolating a curve);
+    a scalar cfa_qe raised a bare TypeError."""
+    with pytest.raises(ParameterError, match="wavelengths_nm"):
+        Sensor(SensorConfig()).quantum_efficiency([float("nan")])
+    with pytest.raises(ParameterError, match="wavelengths_nm"):
+        Sensor(SensorConfig()).quantum_efficiency([-5.0])
+    with pytest.raises(ParameterError, match="cfa_qe=0.5"):
+        SensorConfig(cfa_qe=0.5)
+
+
+def test_a_bayer_sensors_flat_qe_holds_for_the_green_led_only():
+    """At 630 nm the flat cfa_qe gave red pixels 0.06 of their light; a real one takes 0.4-0.5."""
+    from optics_sim.bench import BenchSetup, effective_setup
+    from optics_sim.optics.bench import BenchConfig
+    from optics_sim.radiometry import LEDConfig
+    from optics_sim.render.config import RenderConfig
+
+    red = BenchSetup(sensor=SensorConfig(cfa="GBRG"), render=RenderConfig(led=LEDConfig(peak_nm=630.0)),
+                     bench=BenchConfig(band_nm=(600.0, 660.0), design_wavelength_nm=630.0))
+    with pytest.raises(ParameterError, match="sensor.cfa_qe.*render.led.peak_nm = 630.*qe_curve"):
+        effective_setup(red, (32, 32), 4, validate_only=True)
+    mono = BenchSetup(render=red.render, bench=red.bench)
+    assert effective_setup(mono, (32, 32), 4, validate_only=True).sensor.cfa == "none"
