@@ -19,6 +19,7 @@ cells, not the DLP4500's addressing.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -184,7 +185,12 @@ class DMDConfig:
         """Corners of one mirror around its centre, in mm, counter-clockwise.
 
         The mirror's area is ``fill_factor`` times the pixel cell (pitch x row pitch);
-        square layout: axis-aligned square; diamond: the square rotated by 45 degrees.
+        square layout: axis-aligned square; diamond: the square rotated by 45 degrees. Where
+        diamonds of that area overlap their neighbours (rows more than half a pitch apart),
+        the outline is enlarged until the part nearer its own centre than to a neighbour's,
+        which every model of the array keeps (:meth:`neighbour_offsets_mm`), has that area:
+        unenlarged, the default lattice's mirrors reflected 0.845 of a cell for a fill
+        factor of 0.92.
 
         Returns
         -------
@@ -196,8 +202,58 @@ class DMDConfig:
         square = np.array([[half, half], [-half, half], [-half, -half], [half, -half]])
         if self.layout == "square":
             return square
-        return np.array([[half * math.sqrt(2), 0.0], [0.0, half * math.sqrt(2)],
-                         [-half * math.sqrt(2), 0.0], [0.0, -half * math.sqrt(2)]])
+        diamond = np.array([[half * math.sqrt(2), 0.0], [0.0, half * math.sqrt(2)],
+                            [-half * math.sqrt(2), 0.0], [0.0, -half * math.sqrt(2)]])
+        return diamond * _diamond_scale(self.pitch_mm, self.row_pitch_mm, self.fill_factor)
+
+
+def clip_polygon(polygon: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
+    """The part of a convex polygon (K, 2) where ``r . normal <= offset`` (Sutherland-Hodgman, one plane)."""
+    out = []
+    for a, b in zip(polygon, np.roll(polygon, -1, axis=0), strict=True):
+        da, db = a @ normal - offset, b @ normal - offset
+        if da <= 0:
+            out.append(a)
+        if da * db < 0:
+            out.append(a + (b - a) * da / (da - db))
+    return np.array(out)
+
+
+def polygon_area(polygon: np.ndarray) -> float:
+    """Area of a counter-clockwise polygon (K, 2) (the shoelace formula)."""
+    e = np.roll(polygon, -1, axis=0) - polygon
+    return 0.5 * float(np.sum(polygon[:, 0] * e[:, 1] - polygon[:, 1] * e[:, 0]))
+
+
+def clip_to_cell(polygon: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+    """The part of ``polygon`` nearer its centre (the origin) than to each of ``neighbours`` (N, 2)."""
+    for c in neighbours:
+        polygon = clip_polygon(polygon, c, 0.5 * c @ c)
+    return polygon
+
+
+@functools.lru_cache(maxsize=64)
+def _diamond_scale(pitch_mm: float, row_pitch_mm: float, fill: float) -> float:
+    """Factor on a diamond of ``fill`` x the cell's area whose part within its cell has that area."""
+    lattice = DMDConfig(pitch_um=pitch_mm * 1e3, layout="diamond", row_spacing=row_pitch_mm / pitch_mm,
+                        fill_factor=fill, rows=1, cols=1)
+    neighbours = lattice.neighbour_offsets_mm()
+    r = math.sqrt(0.5 * pitch_mm * row_pitch_mm * fill)  # the diamond's half-diagonal
+    diamond = np.array([[r, 0.0], [0.0, r], [-r, 0.0], [0.0, -r]])
+    target = fill * pitch_mm * row_pitch_mm * (1 - 1e-12)
+
+    def area(scale: float) -> float:
+        return polygon_area(clip_to_cell(diamond * scale, neighbours))
+
+    if area(1.0) >= target:
+        return 1.0
+    low, high = 1.0, 2.0
+    while area(high) < target and high < 64.0:  # a large enough diamond covers the whole cell
+        low, high = high, 2.0 * high
+    for _ in range(60):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if area(mid) < target else (low, mid)
+    return high
 
 
 # TI DLP4500 (the paper's AJD-4500): 912 x 1140 mirrors of 7.6 um pitch on a 45-degree grid.

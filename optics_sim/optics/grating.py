@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dmd import DMDConfig
+from .dmd import DMDConfig, clip_to_cell, polygon_area
 
 
 @dataclass(frozen=True)
@@ -60,22 +60,7 @@ def mirror_polygon_mm(dmd: DMDConfig) -> np.ndarray:
     of the native array for paired pixels.
     """
     dmd = dmd.native()
-    polygon = dmd.mirror_outline_mm()
-    for c in dmd.neighbour_offsets_mm():
-        polygon = _clip(polygon, c, 0.5 * c @ c)
-    return polygon
-
-
-def _clip(polygon: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
-    """The part of a convex polygon where ``r . normal <= offset`` (Sutherland-Hodgman, one plane)."""
-    out = []
-    for a, b in zip(polygon, np.roll(polygon, -1, axis=0), strict=True):
-        da, db = a @ normal - offset, b @ normal - offset
-        if da <= 0:
-            out.append(a)
-        if da * db < 0:
-            out.append(a + (b - a) * da / (da - db))
-    return np.array(out)
+    return clip_to_cell(dmd.mirror_outline_mm(), dmd.neighbour_offsets_mm())
 
 
 def mirror_transform(q: np.ndarray, dmd: DMDConfig) -> np.ndarray:
@@ -92,23 +77,17 @@ def mirror_transform(q: np.ndarray, dmd: DMDConfig) -> np.ndarray:
     cross = q[:, :1] * e[None, :, 1] - q[:, 1:] * e[None, :, 0]
     q2 = (q**2).sum(axis=1)
     total = (cross * np.exp(1j * (q @ a.T)) * edge).sum(axis=1) / (1j * np.where(q2 > 0, q2, 1.0))
-    return np.where(q2 > 1e-12, total, _area(a))
+    return np.where(q2 > 1e-12, total, polygon_area(a))
 
 
 def coverage(dmd: DMDConfig) -> float:
     """The reflecting share of a lattice cell: the mirror polygon's area over the cell's."""
-    return _area(mirror_polygon_mm(dmd)) / _cell_area_mm2(dmd)
+    return polygon_area(mirror_polygon_mm(dmd)) / _cell_area_mm2(dmd)
 
 
 def _cell_area_mm2(dmd: DMDConfig) -> float:
     """Area of one cell of the mirror lattice (mm^2), of the native array for paired pixels."""
     return abs(float(np.linalg.det(dmd.native().lattice_vectors_mm())))
-
-
-def _area(polygon: np.ndarray) -> float:
-    """Area of a counter-clockwise polygon (K, 2) (the shoelace formula)."""
-    e = np.roll(polygon, -1, axis=0) - polygon
-    return 0.5 * float(np.sum(polygon[:, 0] * e[:, 1] - polygon[:, 1] * e[:, 0]))
 
 
 def tilt_normal(dmd: DMDConfig, azimuth_rad: float) -> np.ndarray:

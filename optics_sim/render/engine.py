@@ -159,7 +159,9 @@ class EngineBase:
         self._check_window(t_start_s, t_end_s)
 
     def _check_window(self, t_start_s: float, t_end_s: float) -> None:
-        """A finite step inside the galvo's sweep (outside it the drive's angle is extrapolated)."""
+        """A finite step near the galvo's sweep: within one sweep's duration of it, where the
+        drive's ramp is extended (a calibration's frames outside an exposure that starts late);
+        a second away, the image had left the sensor and the render was silently black."""
         for name, value in (("t_start_s", t_start_s), ("t_end_s", t_end_s)):
             if not math.isfinite(value):
                 raise ParameterError(name, value, "a finite time in seconds")
@@ -167,11 +169,11 @@ class EngineBase:
             raise ParameterError("t_end_s", t_end_s, f"a step end >= t_start_s={t_start_s}")
         galvo = self.bench.galvo
         if galvo.start_s is not None and galvo.duration_s is not None:
-            start, end = galvo.start_s, galvo.start_s + galvo.duration_s
-            slack = 1e-9 * galvo.duration_s
-            if t_start_s < start - slack or t_end_s > end + slack:
+            start, duration = galvo.start_s, galvo.duration_s
+            if t_start_s < start - duration * (1 + 1e-9) or t_end_s > start + 2 * duration * (1 + 1e-9):
                 raise ParameterError("t_start_s, t_end_s", (t_start_s, t_end_s),
-                                     f"a step inside the galvo's sweep [{start:g}, {end:g}] s")
+                                     f"a step within one sweep's duration of the galvo's sweep [{start:g}, "
+                                     f"{start + duration:g}] s")
 
 
 def make_engine(bench: BenchConfig, cfg: RenderConfig, *, tracer=None, angle_at: Callable | None = None,

@@ -40,7 +40,7 @@ class MitsubaEngine(EngineBase):
         import drjit as dr
         import mitsuba as mi
 
-        from .plugins import hold_relay, register_plugins
+        from .plugins import hold_relay, register_plugins, release
         from .scene import DMD_ID, SENSOR_ID, build_scene, mirror_raster
 
         self.forward = cfg.engine == "mitsuba_forward"
@@ -50,9 +50,17 @@ class MitsubaEngine(EngineBase):
         self._dr, self._mi = dr, mi
         quantiles = self.wavelength_quantiles_nm
         self.raster = None if self.forward else mirror_raster(bench.dmd, cfg.texels_per_pitch)
-        self._relay_key = hold_relay(self.tracer, self.angle_at)
-        self.scene = mi.load_dict(build_scene(cfg, bench, self.raster, self._relay_key, self.throughput,
-                                              wavelength_nm=float(quantiles[quantiles.size // 2])))
+        relay_key = hold_relay(self.tracer, self.angle_at)
+        scene = build_scene(cfg, bench, self.raster, relay_key, self.throughput,
+                            wavelength_nm=float(quantiles[quantiles.size // 2]))
+        try:
+            self.scene = mi.load_dict(scene)
+        finally:
+            # the plugins took what they name when they were built: held on, every bench of a
+            # study kept its tracer for the life of the process
+            release(relay_key)
+            if "dmd_key" in scene["integrator"]:
+                release(scene["integrator"]["dmd_key"])
         self.params = mi.traverse(self.scene)
         if self.forward:
             self._pattern_key = "integrator.pattern"

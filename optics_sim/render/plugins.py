@@ -18,7 +18,8 @@
 
 Mitsuba cannot hold arbitrary Python objects in a scene dictionary, so the tracer, the
 drive and the DMD geometry are kept in a small registry (:func:`hold_relay`,
-:func:`hold_dmd`) and the scene names them by key.
+:func:`hold_dmd`) and the scene names them by key; the plugins take them when they are
+built, and the engine then releases the keys (:func:`release`).
 
 What changes between time steps (the time window, the pattern) lives in ``dr.opaque``
 leaves or input arrays exposed through ``traverse``, so one compiled kernel serves every

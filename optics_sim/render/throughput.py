@@ -14,13 +14,13 @@ the same one:
 - the relay's surfaces, its glass and its galvo mirror (:func:`~optics_sim.optics.coatings.relay_transmission`).
 
 The grating's share and the relay's transmission depend on the wavelength: over the
-default LED's band the share swings between 0.88 and 1.01 as the diffraction orders move
-across the pupil (standard deviation 0.047 over the spectrum), the transmission rises from
+default LED's band the share swings between 0.86 and 1.04 as the diffraction orders move
+across the pupil (standard deviation 0.060 over the spectrum), the transmission rises from
 0.916 at 470 nm to 0.943 at 580 nm. Both are the means over the photoelectrons' spectrum
 (:func:`~optics_sim.radiometry.wavelength_sampler`, the LED x the sensor's QE), at
-:data:`SPECTRAL_SAMPLES` of its quantiles: for the default bench the share's mean is 0.9407
-at 8 (0.9361 at 40, 0.9359 at 80), where the design wavelength alone gave 0.9028; and a
-470 nm LED rendered 2.3 % too bright, a 450 nm one about 22 %.
+:data:`SPECTRAL_SAMPLES` of its quantiles: for the default bench (a 32 x 32 region) the
+share's mean is 0.9436 at 8 (0.9383 at 40), where the design wavelength alone gave 0.8994;
+and a 470 nm LED rendered 2.3 % too bright, a 450 nm one about 22 %.
 """
 
 from __future__ import annotations

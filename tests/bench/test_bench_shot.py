@@ -161,10 +161,12 @@ def test_a_bayer_sensor_is_white_balanced_and_costs_little():
 @pytest.mark.parametrize("mode", ["match", "add"])
 def test_the_frames_photon_noise_is_the_physical_one_when_the_render_noise_is_matched(mode):
     """Photon transfer of two shots with their own render and sensor seeds: the electrons'
-    variance over their mean is 1 (Poisson) with 'match', 1 plus the render's share with 'add'."""
+    variance over their mean is 1 (Poisson) with 'match', 1 plus the render's share with 'add'.
+    A uniform scene lights 4 000 pixels: on a moving disc's few hundred the ratio scattered
+    from 0.93 to 1.10 between seed pairs, on these from 0.98 to 1.03."""
     T, shape = 4, (48, 48)
     setup = _setup(ideal=False, rays=256, dmd=DMDConfig(layout="diamond"))
-    video, mask = load_scene("moving_disc", size=shape, frames=T), make_mask(MaskConfig("spca", T), shape).mask
+    video, mask = np.ones((T, *shape), np.float32), make_mask(MaskConfig("spca", T), shape).mask
     frames = []
     for seed in (0, 1):
         shot_setup = dataclasses.replace(
@@ -253,7 +255,8 @@ def test_crowded_dots_are_spread_at_a_glance(monkeypatch):
     assert "a glance at dots 4 mirrors apart" in logs[0] and calibration.dot_spacing >= 8
     crowded = int(calibration_dots(setup, 4).sum())
     assert (crowded, None) in budgets and (crowded, 64 * DOT_BUDGET_FACTOR) not in budgets
-    assert calibration.residual_px < 0.2
+    # 64 rays per mirror: 0.19 px while the diamonds were not enlarged to their fill (and lost fewer rays)
+    assert calibration.residual_px < 0.25
 
 
 def test_the_mask_frame_error_is_of_the_operator_it_is_given():
@@ -293,8 +296,14 @@ def test_a_run_reports_its_led_scale_and_its_saturated_pixels(tmp_path):
     assert derived["bench.galvo.span_rad"] > 0 and derived["bench.roi_cols"] > derived["bench.roi_rows"]
     # and the still photograph's scores, and a line where the reconstruction is below them
     still = metrics["still"]
-    below = metrics["psnr_db"] <= still["psnr_db"] or metrics["ssim"] <= still["ssim"]
+    below = metrics["psnr_db"] < still["psnr_db"] or metrics["ssim"] < still["ssim"]
     assert still["psnr_db"] > 0 and any("below a still photograph" in line for line in logs) == below
+    # the default black level holds the read noise; at 16 bits the same 40 DN is 0.6 sigma of it
+    assert metrics["exposure"]["black_clipped_fraction"] == 0.0
+    logs = []
+    deep = run(replace_dotted(config, "sensor.adc_bits", 16), log=logs.append)
+    assert deep["exposure"]["black_clipped_fraction"] > 0.05
+    assert any("at 0 DN" in line and "sensor.offset_dn = 40 DN at adc_bits = 16" in line for line in logs)
 
 
 def test_a_run_at_signal_e_0_says_the_leds_radiometry_sets_the_signal():

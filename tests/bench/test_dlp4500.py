@@ -51,11 +51,12 @@ def test_a_shot_calibrates_rows_at_half_the_column_scale_and_renders_the_mirror_
     # (at this size as well as on the lattice of whole-pitch rows; 1.5-2 dB less at 256 x 256).
     assert errors["dlp4500"] < 1.25 * errors["lattice"]
     # An open DMD reflects in proportion to the mirrors' area: 0.840 x 10.8 x 5.4 um^2 against the
-    # lattice's clipped diamonds, 0.845 (not its nominal 0.92) x 10.8^2.
+    # lattice's 0.92 x 10.8^2, each through its own grating share (the mirrors' shapes differ)
     power = {}
     for name, setup in setups.items():
         camera = BenchCamera(effective_setup(setup, shape, T))
-        power[name] = camera.exposure_image(np.ones(shape, np.float32), 0.0, 1e-4, seed=1).sum()
+        image = camera.exposure_image(np.ones(shape, np.float32), 0.0, 1e-4, seed=1)
+        power[name] = image.sum() / camera.engine.throughput.grating
     dlp, lattice = dmd_preset("dlp4500", rows=8, cols=8), DMDConfig(rows=8, cols=8)
     expected = coverage(dlp) * dlp.row_pitch_mm / (coverage(lattice) * lattice.pitch_mm)
     assert power["dlp4500"] / power["lattice"] == pytest.approx(expected, rel=0.02)

@@ -1,5 +1,6 @@
 """The DMD as a grating: the mirror transform, the orders' efficiencies against an FFT of a phase screen."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -38,10 +39,15 @@ def test_mirror_transform_is_the_sinc_of_an_unclipped_square(layout, fill):
     assert coverage(dmd) == pytest.approx(fill, rel=1e-9)
 
 
-def test_diamond_mirrors_are_clipped_at_their_neighbours():
+def test_diamond_mirrors_are_clipped_at_their_neighbours_and_still_reflect_their_fill():
     dmd = DMDConfig(layout="diamond", rows=4, cols=4)
-    # 10.36 um diamonds on rows 10.8 um apart overlap; clipped, they cover 0.845 of a cell.
-    assert coverage(dmd) == pytest.approx(0.845, abs=2e-3)
+    # 10.36 um diamonds on rows 10.8 um apart overlap; clipped as they were, they covered 0.845 of
+    # a cell; enlarged until their part within the cell is the fill factor's, they cover 0.92
+    assert coverage(dmd) == pytest.approx(0.92, rel=1e-9)
+    outline = dmd.mirror_outline_mm()
+    assert abs(outline[0, 0]) > 0.5 * dmd.pitch_mm  # reaching past the cell, clipped there
+    for fill in (0.5, 0.75, 1.0):
+        assert coverage(dataclasses.replace(dmd, fill_factor=fill)) == pytest.approx(fill, rel=1e-6)
     a = dmd.lattice_vectors_mm()
     np.testing.assert_allclose(a @ reciprocal_vectors(dmd).T, np.eye(2), atol=1e-12)
 
@@ -62,7 +68,7 @@ def _phase_screen_coefficients(dmd, incident, azimuth, orders, n=256):
     points = np.stack([X.ravel(), Y.ravel()], axis=1)
     nearest = np.argmin(((points[:, None] - centres[None]) ** 2).sum(-1), axis=1)
     rel = points - centres[nearest]
-    half = 0.5 * p * math.sqrt(dmd.fill_factor)
+    half = dmd.mirror_outline_mm()[0, 0] / math.sqrt(2)  # the diamond's half side (enlarged to fill its cell)
     ru = (rel[:, 0] + rel[:, 1]) / math.sqrt(2)
     rv = (-rel[:, 0] + rel[:, 1]) / math.sqrt(2)
     inside = (np.abs(ru) <= half) & (np.abs(rv) <= half)

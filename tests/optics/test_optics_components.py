@@ -11,7 +11,7 @@ from benches import STANDALONE, standalone_bench
 
 from optics_sim.config import from_dict, to_dict
 from optics_sim.optics.bench import BenchConfig, build_layout
-from optics_sim.optics.dmd import DMDConfig
+from optics_sim.optics.dmd import DMDConfig, clip_to_cell, polygon_area
 from optics_sim.optics.galvo import GalvoConfig
 from optics_sim.optics.glass import GLASSES
 from optics_sim.optics.lenses import CATALOGUE, Lens, Surface, get_lens
@@ -97,10 +97,9 @@ def test_dmd_centres_follow_the_architecture_convention():
     xd, _ = dia.pixel_centres_mm()
     np.testing.assert_allclose(xd[1] - x[1], 0.5 * dia.pitch_mm)
     np.testing.assert_allclose(xd[0], x[0])
+    # the mirror's reflecting area, its outline within its cell, is the fill factor's share of the cell
     for cfg in (sq, dia):
-        outline = cfg.mirror_outline_mm()
-        area = 0.5 * abs(np.dot(outline[:, 0], np.roll(outline[:, 1], 1))
-                         - np.dot(outline[:, 1], np.roll(outline[:, 0], 1)))
+        area = polygon_area(clip_to_cell(cfg.mirror_outline_mm(), cfg.neighbour_offsets_mm()))
         assert area == pytest.approx(cfg.fill_factor * cfg.pitch_mm ** 2)
 
 

@@ -148,7 +148,7 @@ def test_bad_input_names_the_parameter(bench_and_tracer, engine):
     with pytest.raises(ParameterError, match="t_start_s=nan"):
         renderer.render(_pattern(bench), float("nan"), 1e-6)
     # outside the sweep the drive's angle is extrapolated: the image left the sensor, silently black
-    with pytest.raises(ParameterError, match="inside the galvo's sweep"):
+    with pytest.raises(ParameterError, match="of the galvo's sweep"):
         renderer.render(_pattern(bench), 1.0, 1.0001)
     with pytest.raises(ParameterError, match="render.engine"):
         render_cfg(engine="photon_map")
@@ -161,7 +161,10 @@ def test_an_engine_renders_in_its_own_variant_whatever_the_caller_set_since(benc
     renderer = make_engine(bench, render_cfg(engine="light_trace", rays_per_mirror=16), tracer=tracer)
     before = renderer.render(_pattern(bench), 0.0, 1e-6, seed=2)
     mi.set_variant("scalar_rgb")
-    np.testing.assert_array_equal(renderer.render(_pattern(bench), 0.0, 1e-6, seed=2), before)
+    try:
+        np.testing.assert_array_equal(renderer.render(_pattern(bench), 0.0, 1e-6, seed=2), before)
+    finally:
+        mi.set_variant(renderer.cfg.variant)
 
 
 def test_an_led_the_relay_is_not_made_or_focused_for_is_refused(bench_and_tracer):
@@ -304,3 +307,15 @@ def test_the_reported_variance_is_the_renders_noise(bench_and_tracer, engine):
     np.testing.assert_allclose(merged.images[0], (one.images[0] + 2 * two.images[0]) / 3, rtol=1e-5, atol=1e-12)
     assert not np.array_equal(one.images, two.images)  # the passes have their own seeds
     np.testing.assert_array_equal(one.pass_exposures[0], eight.pass_exposures[0])  # pass 0: the same seeds
+
+
+@pytest.mark.parametrize("engine", ["mitsuba_forward", "mitsuba"])
+def test_an_engine_leaves_nothing_held_once_its_scene_is_built(bench_and_tracer, engine):
+    """Held on, every bench of a long study kept its tracer for the life of the process."""
+    from optics_sim.render import plugins
+
+    bench, tracer = bench_and_tracer
+    before = dict(plugins._HELD)
+    renderer = make_engine(bench, render_cfg(engine=engine, budget=4), tracer=tracer)
+    assert plugins._HELD == before
+    assert renderer.render(_pattern(bench), 0.0, 1e-6, seed=1).sum() > 0

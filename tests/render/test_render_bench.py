@@ -94,7 +94,10 @@ def test_open_dmd_irradiance_is_radiance_times_path_transmission(renderer):
     wl = renderer.wavelength_mean_nm
     _, _, w = renderer_tracer(renderer).trace_from_sensor(uv, Array2f(*rng.random((2, n))), Float(wl), Float(0.0))
     reflectance = bench.dmd.window_transmission**2 * renderer.cfg.mirror_reflectance
-    assert rendered == pytest.approx(1.0 * reflectance * np.mean(np.asarray(w)), rel=0.02)
+    # the factors the geometry leaves out: the grating's share, the relay's surfaces and glass, the galvo
+    # (left out here, the test passed while the share at the design wavelength, 1.08, made up for the rest)
+    after = renderer.throughput.after_dmd
+    assert rendered == pytest.approx(1.0 * reflectance * after * np.mean(np.asarray(w)), rel=0.02)
 
 
 def renderer_tracer(renderer):

@@ -25,11 +25,9 @@ def test_raster_coverage_per_mirror_is_the_fill_factor(layout, fill):
     area = np.bincount(raster.index[raster.index >= 0], raster.coverage[raster.index >= 0], minlength=30)
     # Interior mirrors only: edge mirrors of the diamond lattice have no neighbours to share with.
     inner = area.reshape(6, 5)[1:-1, 1:-1] * texel_area / dmd.pitch_mm**2
-    expected = fill if layout == "square" or fill <= 0.5 else None
-    if expected is None:  # diamond outlines overlap their row neighbours beyond f = 0.5
-        assert np.all(inner < fill) and np.all(inner > 0.5)
-    else:
-        np.testing.assert_allclose(inner, expected, rtol=2e-3)
+    # beyond f = 0.5 diamond outlines overlap their row neighbours: enlarged and clipped at them,
+    # they still cover their fill (they covered 0.845 for 0.92)
+    np.testing.assert_allclose(inner, fill, rtol=2e-3)
 
 
 @pytest.mark.parametrize(("texels", "rtol"), [(16, 3e-3), (8, 0.025)])
