@@ -237,9 +237,9 @@ class ForwardOperator:
         Raises
         ------
         ParameterError
-            ``y`` with NaN/Inf or the wrong number of dimensions; ``T`` when the
-            measurement is narrower than the operator's T frames need; ``mask`` when the
-            rows (or the width) of the measurement do not match the operator's mask.
+            ``y`` with NaN/Inf or the wrong number of dimensions, or rows (or a width) that do
+            not match the operator's mask; ``T`` when the measurement is narrower than the
+            operator's T frames need.
         """
         y = check_array("y", y, ndim=2).astype(np.float32)
         want = tuple(self.measurement_shape)
@@ -248,7 +248,8 @@ class ForwardOperator:
             return y
         if y.shape[0] != want[0]:
             raise ParameterError(
-                "mask", (H, W), f"its {want[0]} sensor rows do not match the measurement's {y.shape[0]} rows"
+                "y", f"shape {y.shape}", f"{want[0]} rows, the sensor rows of the operator's {H}x{W} mask "
+                f"(a {want} measurement)"
             )
         if y.shape[1] < want[1]:
             raise ParameterError(
@@ -257,7 +258,8 @@ class ForwardOperator:
                 f"too large: {T} frames of a {H}x{W} mask need a measurement "
                 f"{want[1]} columns wide, this one has {y.shape[1]}",
             )
-        raise ParameterError("mask", (H, W), f"with T={T} it gives a {want} measurement, not {y.shape}")
+        raise ParameterError("y", f"shape {y.shape}", f"the {want} measurement of the operator's {H}x{W} mask "
+                             f"with T={T}")
 
     def adjointness_error(self, *, seed: int = 0, backend: str = "numpy") -> float:
         """``|<A x, y> - <x, A^T y>| / (|A x| |y|)`` for random ``x``, ``y`` (0 for an exact adjoint).

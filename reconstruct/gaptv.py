@@ -87,8 +87,9 @@ def gaptv(
     iterations : int
         Most iterations (``'fista'``: it usually stops on ``tol`` first; ``'gap'``: exactly these).
     tol : float
-        ``'fista'`` stops once two iterations in a row lower ``F`` by less than ``tol``
-        times ``F`` (a rejected step lowers it by 0), >= 0; 0: run ``iterations``.
+        ``'fista'`` stops once two accepted steps in a row lower ``F`` by less than ``tol``
+        times ``F``, or :data:`MAX_REJECTED` steps in a row are refused, >= 0; 0: run
+        ``iterations``.
     time_budget_s : float or None
         Stop after this many seconds of iterating (> 0); None: no wall-clock budget, so
         the result does not depend on the machine's load.
@@ -169,6 +170,10 @@ def gaptv(
     return Reconstruction(x.numpy().astype(np.float32), info)
 
 
+#: Steps in a row that F refuses before the fit counts as converged (:func:`_fista`).
+MAX_REJECTED = 4
+
+
 def _fista(x, operator, target, inverse, centre, anchor_weight, tv_weight, tv, tol, loop):
     """Monotone FISTA on F; returns the minimiser found, the residual norms, F after each iteration, the stop."""
     lipschitz = 1.0 + anchor_weight
@@ -185,7 +190,7 @@ def _fista(x, operator, target, inverse, centre, anchor_weight, tv_weight, tv, t
     best, _ = objective(x, Ax)
     t, v, Av = 1.0, x, Ax
     dual = tv_dual(x, space_time=tv["space_time"])
-    residuals, objectives, converged, small = [], [], False, 0
+    residuals, objectives, converged, small, rejected = [], [], False, 0, 0
     for _ in loop:
         gradient = operator.adjoint((Av - target) * inverse)
         if centre is not None:
@@ -199,16 +204,19 @@ def _fista(x, operator, target, inverse, centre, anchor_weight, tv_weight, tv, t
             v = z + ((t - 1.0) / t_next) * (z - x)
             Av = Az + ((t - 1.0) / t_next) * (Az - Ax)
             x, Ax, t, best = z, Az, t_next, value
+            small, rejected = (small + 1 if previous - best < tol * abs(previous) else 0), 0
         else:  # monotone: keep x and restart the momentum from it (O'Donoghue & Candes, 2015)
             t, v, Av = 1.0, x, Ax
             residual = float(torch.linalg.vector_norm(target - Ax))
+            rejected += 1
         residuals.append(residual)
         objectives.append(best)
         loop.report(best)
-        # Two iterations in a row that lower F by less than tol (a rejected step lowers it by 0):
-        # converged to the accuracy of the TV step.
-        small = small + 1 if previous - best < tol * abs(previous) else 0
-        if tol > 0 and small == 2:
+        # Converged to the accuracy of the TV step: two accepted steps in a row that lower F by
+        # less than tol, or MAX_REJECTED steps in a row that do not lower it (the TV step's warm
+        # dual sharpens from one to the next). Rejected steps counted as no progress stopped a
+        # fit at F = 5.55 that went on to 4.88.
+        if tol > 0 and (small == 2 or rejected == MAX_REJECTED):
             converged = True
             break
     return x, residuals, objectives, "tolerance" if converged else loop.stopped_by

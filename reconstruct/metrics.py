@@ -63,7 +63,11 @@ def video_metrics(truth, estimate, *, data_range: float = 1.0) -> dict:
     """Mean and per-frame PSNR (dB, at most :data:`PSNR_CAP_DB`) and SSIM of ``(T, H, W)`` videos.
 
     The truth must lie in [0, ``data_range``] (a 0-255 truth needs ``data_range=255``); the
-    estimate is clipped to that range first.
+    estimate is clipped to that range first. ``psnr_db`` is the mean of the frames' PSNR (the
+    CACTI benchmarks' and the paper's figure); ``psnr_video_db`` is the PSNR of the whole
+    video's mean squared error, which a few frames reproduced almost exactly (blank ones)
+    cannot dominate: with 5 blank frames of 16, cubic interpolation read 49.41 dB per frame
+    and 27.88 over the video, GAP-TV 33.84 and 27.20.
     """
     data_range = check_positive("data_range", data_range)
     truth, estimate = _pair(truth, estimate)
@@ -74,8 +78,11 @@ def video_metrics(truth, estimate, *, data_range: float = 1.0) -> dict:
                              f"values in [0, data_range = {data_range:g}]: pass the truth's own data_range")
     estimate = np.clip(estimate, 0.0, data_range)
     psnr, ssim = _psnr(truth, estimate, data_range), _ssim(truth, estimate, data_range)
+    mse = float(np.mean((truth - estimate) ** 2))
+    video = 10 * np.log10(data_range**2 / max(mse, data_range**2 * 10 ** (-PSNR_CAP_DB / 10)))
     return {
         "psnr_db": float(psnr.mean()),
+        "psnr_video_db": float(video),
         "ssim": float(ssim.mean()),
         "psnr_per_frame": [float(v) for v in psnr],
         "ssim_per_frame": [float(v) for v in ssim],

@@ -230,7 +230,10 @@ def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:
     if not all(hasattr(operator, name) for name in ("forward", "adjoint", "measurement_shape", "video_shape")):
         raise ParameterError("operator", type(operator).__name__, "a forward operator (physics.ForwardOperator: "
                              "forward, adjoint, measurement_shape, video_shape)")
-    y = np.asarray(y.detach().cpu() if hasattr(y, "detach") else y, dtype=np.float32)
+    y = np.asarray(y.detach().cpu() if hasattr(y, "detach") else y)
+    if y.dtype.kind not in "biuf":  # a complex y lost its imaginary part with only a warning
+        raise ParameterError("y", f"dtype {y.dtype}", "a real measurement (integer or float)")
+    y = y.astype(np.float32)
     if not np.all(np.isfinite(y)):
         raise ParameterError("y", y, "must be finite: the measurement contains NaN or Inf values")
     check_known_options(f"method {method!r}", options, method_options(method), prefix="options")

@@ -199,6 +199,8 @@ def check_training(*, lr: float, lr_final: float | None, batch_size: int | None,
     check_positive("lr", lr)
     if lr_final is not None:
         check_positive("lr_final", lr_final)
+        if lr_final > lr:  # the decay became a 2000-fold increase, silently
+            raise ParameterError("lr_final", lr_final, f"at most lr = {lr:g}: the rate decays to it")
     if batch_size is not None:
         check_int("batch_size", batch_size, low=1)
     check_int("seed", seed, low=0)

@@ -6,13 +6,19 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from physics._validate import check_int, check_positive
+from physics._validate import ParameterError, check_int, check_positive
+
+#: The most candidate velocities a block is matched against (a 161 x 161 grid).
+MAX_CANDIDATES = 161**2
 
 
 def candidate_velocities(max_speed: float, step: float) -> torch.Tensor:
     """All velocities ``(v_r, v_c)`` on a grid of ``step`` within +-``max_speed`` px/frame, (C, 2)."""
     max_speed = check_positive("max_speed", max_speed)
     step = check_positive("step", step)
+    if (2 * max_speed / step + 1) ** 2 > MAX_CANDIDATES:  # it tried to allocate 128 TB
+        raise ParameterError("max_speed", max_speed, f"at most {MAX_CANDIDATES} candidate velocities: "
+                             f"(2 max_speed / step + 1)^2 with step = {step:g}")
     axis = torch.arange(-max_speed, max_speed + step / 2, step, dtype=torch.float32)
     return torch.stack(torch.meshgrid(axis, axis, indexing="ij"), dim=-1).reshape(-1, 2)
 

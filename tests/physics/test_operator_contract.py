@@ -110,7 +110,7 @@ def test_check_measurement_names_what_does_not_fit(case):
     op = case.build()
     rows, cols = op.measurement_shape
     assert op.check_measurement(np.zeros((rows, cols))).dtype == np.float32
-    with pytest.raises(ParameterError, match="^mask="):
+    with pytest.raises(ParameterError, match=r"^y=.*\(\d+, \d+\) measurement"):  # the measurement does not fit
         op.check_measurement(np.zeros((rows + 1, cols)))
     with pytest.raises(ParameterError, match="^T="):
         op.check_measurement(np.zeros((rows, cols - 1)))

@@ -21,9 +21,10 @@ def fails_naming(name, fn):
 
 @pytest.mark.parametrize("method", ITERATIVE)
 def test_mask_rows_must_match(method):
+    """The measurement is what does not fit the operator: the error named the mask."""
     _, _, y = setup(T=4, size=16)
     other = StreakOperator(make_mask(MaskConfig("spca", 4), (12, 16)).mask, 4)
-    fails_naming("mask", lambda: get_method(method)(y, other))
+    fails_naming("y", lambda: get_method(method)(y, other))
 
 
 @pytest.mark.parametrize("method", ITERATIVE)
@@ -178,6 +179,9 @@ def test_video_metrics_are_finite_for_exact_frames_and_refuse_a_truth_out_of_ran
     scores = video_metrics(video, estimate)
     assert scores["psnr_per_frame"][:3] == [PSNR_CAP_DB] * 3 and scores["psnr_per_frame"][3] < 30
     assert np.isfinite(scores["psnr_db"]) and json.dumps(scores, allow_nan=False)
+    # the exact frames hold the mean per frame up; over the whole video the error is one frame's in four
+    whole = 10 * np.log10(1.0 / np.mean((video - np.clip(estimate, 0, 1)) ** 2))
+    assert scores["psnr_video_db"] == pytest.approx(whole) and scores["psnr_video_db"] < 40 < scores["psnr_db"]
     fails_naming("truth", lambda: video_metrics(255 * video, 255 * video))  # 0-255 without data_range
     assert video_metrics(255 * video, 255 * video, data_range=255)["psnr_db"] == PSNR_CAP_DB
 
@@ -309,3 +313,13 @@ def test_a_mask_too_sparse_to_triangulate_is_named(method):
     operator = StreakOperator(mask, 4)
     y = operator.forward(np.full(operator.video_shape, 0.5, np.float32))
     fails_naming("operator", lambda: reconstruct(y, operator, method))
+
+
+def test_options_and_measurements_found_by_a_reconstruction_probe_are_refused_by_name():
+    """A velocity grid of 128 TB, a learning rate that grew 2000-fold, a complex y that lost its
+    imaginary part: each ran (or failed inside torch) instead."""
+    _, operator, y = setup(T=4, size=16)
+    fails_naming("max_speed", lambda: reconstruct(y, operator, "motion", max_speed=1e6))
+    fails_naming("lr_final", lambda: reconstruct(y, operator, "inr", lr_final=1.0))
+    fails_naming("y", lambda: reconstruct(y.astype(np.complex64), operator, "nni"))
+    fails_naming("y", lambda: reconstruct(y.T.copy(), operator, "gaptv", progress=False))
