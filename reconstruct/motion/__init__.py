@@ -8,7 +8,9 @@ moving at ``v`` pixels per frame shows the same content at ``p + v (t - s)`` in 
 samples of each frame against a dense estimate of its neighbouring frames, and each
 frame is then interpolated (normalised convolution) from its own samples plus the
 samples of the ``reach`` frames on either side moved along that motion. Static content
-(``v = 0``) gains nothing and loses nothing.
+of constant brightness (``v = 0``) gains nothing and loses nothing; a brightness change
+is taken for motion and averaged across frames (docs/reconstruction.md), which the held-out
+error of ``auto`` sees.
 
 Velocities are in pixels per frame, ``(rows, columns)``.
 """
