@@ -112,8 +112,9 @@ def inr_physics(
         model's error, where further steps move the video along what the operator does
         not see: on bench shots (calibrated sensor-grid operator) the measurement fit lost
         up to 2 dB over its steps while its residual stayed within 1 % of where it began;
-        on the ideal model, noisy or not, the residual keeps falling and the rule has not
-        stopped a fit (docs/benchmarks.md).
+        on the ideal model, noisy or not, the residual keeps falling and the rule had not
+        stopped a fit on the shared videos or the suite (docs/benchmarks.md; it did stop a
+        small scene's, docs/reconstruction.md).
     motion, time_scale, motion_passes
         The network's input, as for ``'inr'``: motion-compensated coordinates from the
         expanded samples where the motion helps them predict each other
