@@ -14,10 +14,13 @@ most backward rays end on dark mirrors. The forward engines (the Mitsuba integra
 2. **Point, pupil, time, wavelength** per ray (:meth:`MirrorSampler.starts`): the
    ``j``-th ray of a mirror takes the ``j``-th point of a 6-D Kronecker (R_d) lattice,
    shifted by a per-mirror random Cranley-Patterson rotation (unbiased, stratified
-   within each mirror). The point is uniform on the mirror outline of
-   :meth:`DMDConfig.mirror_outline_mm`; points nearer to a neighbour's centre
-   (:meth:`DMDConfig.neighbour_offsets_mm`) get weight 0, which is the nearest-centre
-   clipping of the diamond outlines in :func:`optics_sim.render.scene.mirror_raster`.
+   within each mirror). The point is uniform on the mirror's reflecting polygon: the
+   outline of :meth:`DMDConfig.mirror_outline_mm` clipped where it is nearer to a
+   neighbour's centre (:func:`~optics_sim.optics.dmd.clip_to_cell`, the nearest-centre
+   clipping of :func:`optics_sim.render.scene.mirror_raster`), reached through a fan of
+   triangles from the mirror's centre (the first uniform picks the triangle by area and
+   is rescaled within it), so no ray is spent outside it (on the outline with the clipped
+   part weighted 0, the default lattice's enlarged diamonds lost 15 % of their rays).
    The time is uniform in the step window and the wavelength is drawn from the LED x QE
    photoelectron spectrum.
 3. **Relay** (:func:`relay_rays`): the pupil sample is spread over the tracer's
@@ -36,9 +39,8 @@ most backward rays end on dark mirrors. The forward engines (the Mitsuba integra
 Radiometry: a point of an on-mirror that sends radiance ``L`` towards the relay, with
 slopes ``a = (a_x, a_y)`` uniform over a disc of area ``A_s``, ``d omega = cos^3(theta)
 da`` and emitted power ``L cos(theta) dA d omega``, makes a ray carry ``L A_mirror A_s
-cos^4(theta) / n`` for ``n`` rays per mirror, with ``A_mirror`` the outline's area
-(``fill_factor * pitch^2``, or more for a diamond enlarged to fill its cell, whose rays
-beyond the cell weigh 0). Divided by the pixel area, the splatted image is the sensor
+cos^4(theta) / n`` for ``n`` rays per mirror, with ``A_mirror = fill_factor * pitch^2``
+the reflecting polygon's area. Divided by the pixel area, the splatted image is the sensor
 irradiance in W/mm^2 averaged over the pixel and the step window, before diffraction:
 the quantity of the backward render (with the same diffraction).
 """
@@ -53,7 +55,7 @@ import numpy as np
 
 from physics._validate import ParameterError
 
-from ..optics.dmd import DMDConfig
+from ..optics.dmd import DMDConfig, clip_to_cell
 
 _DIMENSIONS = 6  # point (2), pupil (2), time, wavelength
 _DIFFRACTION_SALTS = (0x5BD1E995, 0x27D4EB2F, 0x165667B1, 0x9E3779B9, 0x85EBCA77)
@@ -133,8 +135,6 @@ class RayStarts:
     """Time in the galvo time base (Float, s)."""
     wavelength_nm: object
     """Wavelength (Float, nm)."""
-    inside: object
-    """False where the point belongs to a neighbour's outline (Bool)."""
     diffraction: object
     """Five uniforms in [0, 1) hashed from the ray's index, for the diffraction samplers of
     :mod:`optics_sim.render.psf_offsets` (a list of Float; the Airy offsets use two)."""
@@ -165,10 +165,12 @@ class MirrorSampler:
 
     def __init__(self, dmd: DMDConfig):
         self.dmd = dmd
-        outline = dmd.mirror_outline_mm()
-        self._corner, self._edge1, self._edge2 = outline[0], outline[1] - outline[0], outline[3] - outline[0]
-        self.mirror_area_mm2 = float(abs(self._edge1[0] * self._edge2[1] - self._edge1[1] * self._edge2[0]))
-        self._neighbours = dmd.neighbour_offsets_mm()
+        polygon = clip_to_cell(dmd.mirror_outline_mm(), dmd.neighbour_offsets_mm())
+        corners = list(zip(polygon, np.roll(polygon, -1, axis=0), strict=True))
+        areas = np.array([0.5 * (a[0] * b[1] - a[1] * b[0]) for a, b in corners])
+        self._fan = [(a, b) for (a, b), area in zip(corners, areas, strict=True) if area > 0]
+        self._fan_cdf = np.concatenate([[0.0], np.cumsum(areas[areas > 0])]) / areas[areas > 0].sum()
+        self.mirror_area_mm2 = float(areas[areas > 0].sum())
         x, y = dmd.pixel_centres_mm()
         self._centres = (x.ravel().astype(np.float32), y.ravel().astype(np.float32))
         self._generators = kronecker_generators()
@@ -217,7 +219,7 @@ class MirrorSampler:
         """
         import drjit as dr
         import mitsuba as mi
-        from drjit.llvm.ad import PCG32, Array2f, Bool, Float, UInt32, UInt64
+        from drjit.llvm.ad import PCG32, Array2f, Float, UInt32, UInt64
 
         k = dr.arange(UInt32, table.ray_mirror.size)
         mirror = UInt32(table.ray_mirror)
@@ -227,12 +229,14 @@ class MirrorSampler:
         rng = PCG32(dr.width(k))
         rng.seed(UInt64(dr.opaque(UInt32, table.seed32)), UInt64(flat))
         u = [Float((j * alpha + rng.next_uint32()) >> 8) * _TWO_POW_M24 for alpha in self._generators]
-        c0, e1, e2 = self._corner, self._edge1, self._edge2
-        dx = float(c0[0]) + u[0] * float(e1[0]) + u[1] * float(e2[0])
-        dy = float(c0[1]) + u[0] * float(e1[1]) + u[1] * float(e2[1])
-        inside = dr.full(Bool, True, dr.width(k))
-        for cx, cy in self._neighbours:
-            inside &= dx * float(cx) + dy * float(cy) <= 0.5 * float(cx * cx + cy * cy)
+        dx, dy = dr.zeros(Float, dr.width(k)), dr.zeros(Float, dr.width(k))
+        for (a, b), lo, hi in zip(self._fan, self._fan_cdf[:-1], self._fan_cdf[1:], strict=True):
+            # the triangle (centre, a, b) by its share of the area; within it, the rescaled
+            # first uniform as the square of the distance from the centre (uniform in area)
+            chosen = u[0] >= float(lo) if hi >= self._fan_cdf[-1] else (u[0] >= float(lo)) & (u[0] < float(hi))
+            radial = dr.sqrt(dr.maximum((u[0] - float(lo)) * float(1.0 / (hi - lo)), 0.0))
+            dx = dr.select(chosen, radial * dr.fma(u[1], float(b[0] - a[0]), float(a[0])), dx)
+            dy = dr.select(chosen, radial * dr.fma(u[1], float(b[1] - a[1]), float(a[1])), dy)
         xy = Array2f(dr.gather(Float, Float(self._centres[0]), flat) + dx,
                      dr.gather(Float, Float(self._centres[1]), flat) + dy)
         t_s = dr.fma(u[4], _opaque(t_span_s), _opaque(t_start_s))
@@ -243,7 +247,7 @@ class MirrorSampler:
         # Kernels evaluate only the uniforms their model uses (the Airy offsets: the first two).
         diffraction = [mi.sample_tea_float32(k, seed ^ salt, 8) for salt in _DIFFRACTION_SALTS]
         return RayStarts(xy_mm=xy, pupil=Array2f(u[2], u[3]), t_s=t_s,
-                         wavelength_nm=Float(wavelength_at(u[5])), inside=inside, diffraction=diffraction)
+                         wavelength_nm=Float(wavelength_at(u[5])), diffraction=diffraction)
 
 
 def _opaque(value):
@@ -298,7 +302,7 @@ def relay_rays(tracer, angle_at, starts: RayStarts, diffraction=None):
     ax, ay, disc_area = tracer.source_slopes(starts.xy_mm, starts.pupil, angle)
     cos2 = 1.0 / (1.0 + ax * ax + ay * ay)
     direction = dr.normalize(Array3f(ax, ay, 1.0))
-    return RelayHits(uv, direction, float(disc_area) * cos2 * cos2, valid & starts.inside, float(disc_area))
+    return RelayHits(uv, direction, float(disc_area) * cos2 * cos2, valid, float(disc_area))
 
 
 FIXED_POINT_BITS = 40

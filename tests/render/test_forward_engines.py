@@ -319,3 +319,36 @@ def test_an_engine_leaves_nothing_held_once_its_scene_is_built(bench_and_tracer,
     renderer = make_engine(bench, render_cfg(engine=engine, budget=4), tracer=tracer)
     assert plugins._HELD == before
     assert renderer.render(_pattern(bench), 0.0, 1e-6, seed=1).sum() > 0
+
+
+@pytest.mark.parametrize("layout", ["diamond", "square"])
+def test_ray_starts_cover_the_reflecting_polygon_uniformly_and_waste_none(layout):
+    """Sampled on the outline with the clipped part weighted 0, the enlarged diamonds lost 15 %
+    of their rays; through the fan of triangles every ray lands on the mirror, at uniform density."""
+    import drjit as dr
+    import mitsuba as mi
+
+    from optics_sim.optics.dmd import DMDConfig, clip_to_cell
+    from optics_sim.render.mirror_sampling import MirrorSampler
+
+    mi.set_variant(render_cfg().variant)
+    dmd = DMDConfig(rows=3, cols=3, layout=layout)
+    sampler = MirrorSampler(dmd)
+    pattern = np.zeros((3, 3), np.float32)
+    pattern[1, 1] = 1.0
+    table = sampler.allocate(pattern, 20_000, seed=4)
+    starts = sampler.starts(table, 0.0, 1e-4, lambda u: 500.0 + 0.0 * u)
+    dr.eval(starts.xy_mm)
+    x, y = dmd.pixel_centres_mm()
+    points = np.stack([np.asarray(starts.xy_mm.x) - x[1, 1], np.asarray(starts.xy_mm.y) - y[1, 1]], axis=1)
+    polygon = clip_to_cell(dmd.mirror_outline_mm(), dmd.neighbour_offsets_mm())
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    inside = np.all(edges[:, 0] * (points[:, None, 1] - polygon[:, 1]) - edges[:, 1] * (points[:, None, 0]
+                                                                                        - polygon[:, 0]) >= -1e-7,
+                    axis=1)
+    assert inside.all() and sampler.mirror_area_mm2 == pytest.approx(0.92 * dmd.pitch_mm * dmd.row_pitch_mm)
+    # uniform: each quadrant about the centre holds its share of the polygon's area (a quarter, by symmetry)
+    quadrants = np.bincount((points[:, 0] > 0) * 2 + (points[:, 1] > 0), minlength=4) / len(points)
+    np.testing.assert_allclose(quadrants, 0.25, atol=0.01)
+    ring = np.mean(np.hypot(*points.T) < 0.25 * dmd.pitch_mm)  # a disc inside the mirror: its area share
+    assert ring == pytest.approx(np.pi * (0.25 * dmd.pitch_mm) ** 2 / sampler.mirror_area_mm2, rel=0.05)

@@ -18,7 +18,7 @@ RADII_UM = np.array([5.5, 8.25, 11.0, 16.5, 22.0])
 
 def _landing_energy(tracer, diffraction, xy, n=300_000, seed=0):
     """Encircled energy about the centroid (at RADII_UM) of ``n`` rays from DMD point ``xy`` at 525 nm."""
-    from drjit.llvm.ad import Array2f, Bool, Float
+    from drjit.llvm.ad import Array2f, Float
 
     rng = np.random.default_rng(seed)
 
@@ -29,7 +29,7 @@ def _landing_energy(tracer, diffraction, xy, n=300_000, seed=0):
         return Float(np.full(n, value, np.float32))
 
     starts = RayStarts(xy_mm=Array2f(constant(xy[0]), constant(xy[1])), pupil=Array2f(uniform(), uniform()),
-                       t_s=constant(0.0), wavelength_nm=constant(525.0), inside=Bool(np.ones(n, bool)),
+                       t_s=constant(0.0), wavelength_nm=constant(525.0),
                        diffraction=[uniform() for _ in range(5)])
     rays = relay_rays(tracer, lambda t: 0.0 * t, starts, diffraction)
     uv, keep = rays.uv, np.asarray(rays.valid)
