@@ -255,8 +255,7 @@ def test_crowded_dots_are_spread_at_a_glance(monkeypatch):
     assert "a glance at dots 4 mirrors apart" in logs[0] and calibration.dot_spacing >= 8
     crowded = int(calibration_dots(setup, 4).sum())
     assert (crowded, None) in budgets and (crowded, 64 * DOT_BUDGET_FACTOR) not in budgets
-    # 64 rays per mirror: 0.19 px while the diamonds were not enlarged to their fill (and lost fewer rays)
-    assert calibration.residual_px < 0.25
+    assert calibration.residual_px < 0.2
 
 
 def test_the_mask_frame_error_is_of_the_operator_it_is_given():
