@@ -19,6 +19,10 @@ from .config import load_toml, replace_dotted
 from .optics.dmd import DMD_PRESETS, dmd_preset
 from .sensor.model import SENSOR_PRESETS, sensor_preset
 
+LATTICE_HELP = ("the pixel lattice the SPCA measures its distances on (eq. 3): square (default) or diamond (odd rows "
+                "shifted half a pixel, as the DLP4500's); set apart from bench.dmd.layout, and for T = 16 and 31 "
+                "both give the same code")
+
 FLAGS = {"out_dir": "--out", "export_lab": "--export-lab", "workers": "--workers", "distortion": "--distortion"}
 """Python parameter names that the command line sets by a flag, as its messages name them."""
 POSITIONAL = {"plot": {"out_dir": "DIR"}}
@@ -89,8 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("mask", help="build a coded aperture and its coverage map")
     p.add_argument("--T", type=int, default=16, help="number of frames (default 16)")
     p.add_argument("--size", default="256x256", help="DMD region as ROWSxCOLS (default 256x256)")
-    p.add_argument("--lattice", default="square", choices=LATTICES)
-    p.add_argument("--kind", default="spca", choices=KINDS)
+    p.add_argument("--lattice", default="square", choices=LATTICES,
+                   help=LATTICE_HELP)
+    p.add_argument("--kind", default="spca", choices=KINDS, help="coded aperture (default spca)")
     p.add_argument("--seed", type=int, default=0)
     _add_out(p)
 
@@ -102,7 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--T", type=int, help="number of frames (default 31)")
     p.add_argument("--size", help="DMD region as ROWSxCOLS (default 256x256)")
     p.add_argument("--ca", choices=KINDS, help="coded aperture (default spca)")
-    p.add_argument("--lattice", choices=LATTICES)
+    p.add_argument("--lattice", choices=LATTICES,
+                   help=LATTICE_HELP)
     p.add_argument("--model", choices=("bench", "ideal"), help="forward model (default bench)")
     _add_presets(p)
     p.add_argument("--quality", choices=("draft", "default", "high"), help="bench render quality (default default)")

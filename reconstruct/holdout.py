@@ -66,16 +66,18 @@ def split(operator, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]
     T, H, W = operator.video_shape
     reach = operator.known().astype(np.float32)
     visible = reach.any(axis=0)
+    total = np.asarray(operator.forward(reach))
     for start in np.arange(0.0, 1.0 - fraction / 2, fraction):
         held_out = held_out_pixels((H, W), fraction, seed, 7_919, start)
-        if (held_out & visible).sum() >= 0.5 * held_out.sum() * visible.mean():  # half its share or more
-            break
-    total = np.asarray(operator.forward(reach))
-    share = np.asarray(operator.forward(reach * held_out)) / np.where(total > 0, total, 1.0)
-    scored = (total > 0) & (share >= SCORED_SHARE)
-    if not scored.any():
-        raise ParameterError("holdout", fraction, "a fraction that holds out at least one lit pixel")
-    return ~(share > TRACE_SHARE), scored
+        if (held_out & visible).sum() < 0.5 * held_out.sum() * visible.mean():  # under half its share
+            continue
+        share = np.asarray(operator.forward(reach * held_out)) / np.where(total > 0, total, 1.0)
+        scored = (total > 0) & (share >= SCORED_SHARE)
+        # Through a blur the outer split's pixels stay visible to the inner one, whose measurement
+        # pixels it withheld: nothing to score there (auto inside a held-out run failed so).
+        if scored.any():
+            return ~(share > TRACE_SHARE), scored
+    raise ParameterError("holdout", fraction, "a fraction that holds out at least one lit pixel")
 
 
 def holdout_error(y, operator, method: str, *, fraction: float = 0.1, seed: int = 0, **options) -> dict:

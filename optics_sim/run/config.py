@@ -18,6 +18,7 @@ from reconstruct.metrics import SSIM_MIN_SIDE
 
 from ..bench.setup import BenchSetup, CameraConfig
 from ..coded_aperture import MAX_SIDE, MaskConfig
+from ..config import get_dotted
 from ..exposure import ExposureConfig
 from ..optics.bench import BenchConfig
 from ..render.config import RenderConfig
@@ -162,8 +163,10 @@ class RunConfig:
             changed = _first_change(getattr(self, section), type(getattr(self, section))(), section)
             if changed is not None:
                 other = "ideal" if self.model == "bench" else "bench"
-                raise ParameterError(changed[0], changed[1], f"its default: a setting of the {other} model, which "
-                                     f"model = {self.model!r} does not use (it would change nothing)")
+                default = get_dotted(type(self)(model=self.model), changed[0])
+                raise ParameterError(changed[0], changed[1], f"only its default ({default!r}): a setting of the "
+                                     f"{other} model, which model = {self.model!r} does not use (it would change "
+                                     "nothing)")
 
     def unused_settings(self) -> dict[str, str]:
         """The settings this configuration leaves unused, by dotted name, each with why.

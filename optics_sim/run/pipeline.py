@@ -83,8 +83,11 @@ def _stored_shape(scene: SceneConfig) -> tuple[int, int, int] | None:
 
     if scene.name in scenes.SCENES:
         return None
-    path = scenes.data.data_path(scene.name) if scenes.data.is_data_name(scene.name) else scene.name
-    return scenes.video_shape(path, variable=scene.options.get("variable"))
+    try:
+        path = scenes.data.data_path(scene.name) if scenes.data.is_data_name(scene.name) else scene.name
+        return scenes.video_shape(path, variable=scene.options.get("variable"))
+    except ParameterError:  # not a video: loading the scene names it with the scenes there are
+        return None
 
 
 def simulate(config: RunConfig, video: np.ndarray, mask: np.ndarray, *, log=print) -> Simulation:

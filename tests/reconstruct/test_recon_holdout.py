@@ -127,3 +127,21 @@ def test_a_blend_refits_both_members_and_mixes_them_by_its_weight(monkeypatch):
     # Without blending (or where the blend gains less than BLEND_GAIN) the best one alone.
     single = reconstruct(y, operator, "auto", candidates=candidates, blend=False)
     assert single.info["choice"] == {"method": "linear", "options": {}}
+
+
+def test_auto_inside_a_held_out_run_through_a_blur_finds_pixels_to_score():
+    """Through a blur the outer split's scene pixels stay visible to auto's own split, which took
+    them and had no measurement pixel left to score: a bench run with recon.holdout failed so."""
+    import dataclasses
+
+    from operator_cases import MISMATCH, _sensor_grid
+
+    from optics_sim.coded_aperture import MaskConfig, make_mask
+    from scenes import load_scene
+
+    T = 8
+    operator = _sensor_grid(make_mask(MaskConfig("spca", T), (32, 32)).mask, T,
+                            dataclasses.replace(MISMATCH, psf_sigma_px=2.0), (48, 60))
+    y = np.asarray(operator.forward(load_scene("spinner", size=32, frames=T)))
+    held = holdout_error(y, operator, "auto", fraction=0.1, seed=0, candidates=["cubic", "nni"])
+    assert held["holdout_pixels"] > 0 and 0 < held["holdout_rmse"] < 0.2
