@@ -130,8 +130,8 @@ def check_video_path(path) -> Path:
 
 def video_shape(path, *, variable: str | None = None) -> tuple[int, int, int] | None:
     """``(T, H, W)`` of the video at ``path`` as stored, read from its header where that is
-    cheap (``.npy``, ``.mat``, TIFF stacks; a frame folder's count and first frame); None for
-    compressed video files and files :func:`load_video` would refuse (it says why)."""
+    cheap (``.npy``, ``.mat``, TIFF stacks; a frame folder's count and first frame; a video
+    file's container); None for files :func:`load_video` would refuse (it says why)."""
     path = check_video_path(path)
     suffix = path.suffix.lower()
     try:
@@ -156,6 +156,11 @@ def video_shape(path, *, variable: str | None = None) -> tuple[int, int, int] | 
 
             with tifffile.TiffFile(path) as tif:
                 return (len(tif.pages), *map(int, tif.pages[0].shape[:2]))
+        if suffix == ".gif" or _video_backend_available():
+            import imageio.v3 as iio
+
+            shape = iio.improps(path, index=None).shape  # the frames' count from the container
+            return (int(shape[0]), int(shape[1]), int(shape[2]))
     except Exception:  # unreadable: load_video says why, with its own message
         return None
     return None

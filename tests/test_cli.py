@@ -191,3 +191,19 @@ def test_a_setting_the_run_does_not_use_is_said(tmp_path, capsys):
     assert main(["run", "--model", "ideal", "--scene", "moving_disc", "--T", "4", "--size", "24x24", "--method", "nni",
                  "--seed", "3", "--out", str(out)]) == 0
     assert "seed = 3 is not used: the ideal model without noise draws nothing" in capsys.readouterr().out
+
+
+def test_the_loaders_warnings_and_an_hwt_array_are_in_the_runs_log(tmp_path):
+    """The dark-video warning went to stderr only, beside a study's progress bar, and not into its rows."""
+    from optics_sim.config import replace_dotted
+    from optics_sim.run.config import RunConfig
+    from optics_sim.run.pipeline import run
+
+    np.save(tmp_path / "u12.npy", (np.arange(16 * 16 * 16).reshape(16, 16, 16) % 4096).astype(np.uint16)[:, :, :8])
+    config = replace_dotted(RunConfig(model="ideal"), "scene.name", str(tmp_path / "u12.npy"))
+    for key, value in {"scene.rows": 16, "scene.cols": 16, "mask.T": 4, "recon.method": "nni"}.items():
+        config = replace_dotted(config, key, value)
+    logs = []
+    run(config, log=logs.append)
+    assert any("a dark video" in line and "white_level" in line for line in logs)
+    assert any("last axis is the shortest" in line for line in logs)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -149,7 +150,11 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
             log(f"{name} = {get_dotted(config, name)!r} is not used: {why}")
     seconds = {}
     tic = time.perf_counter()
-    video = load_scene_video(config.scene, config.mask.T)
+    with warnings.catch_warnings(record=True) as caught:  # the loader's (a dark 12-bit video): in the log
+        warnings.simplefilter("always")
+        video = load_scene_video(config.scene, config.mask.T)
+    for warning in caught:
+        log(f"scene {config.scene.name!r}: {warning.message}")
     seconds["scene"] = time.perf_counter() - tic
     log(f"scene {config.scene.name!r}: {video.shape[0]} frames of {video.shape[1]}x{video.shape[2]}")
     stored = _stored_shape(config.scene)
@@ -158,8 +163,8 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
 
         log(f"scene {config.scene.name!r}: stored as {stored[0]} frames of {stored[1]}x{stored[2]}; "
             f"{scenes.describe_fit(stored[1:], video.shape[1:])}")
-        if stored[0] > max(stored[1:]):
-            log(f"scene {config.scene.name!r}: more frames than rows or columns: was an (H, W, T) array saved as a "
+        if str(config.scene.name).lower().endswith(".npy") and stored[2] < min(stored[:2]) <= stored[0]:
+            log(f"scene {config.scene.name!r}: its last axis is the shortest: was an (H, W, T) array saved as a "
                 ".npy, which is read as (T, H, W)?")
     if video.min() == video.max():
         log(f"scene {config.scene.name!r}: every pixel of its {video.shape[0]} frames holds {float(video.min()):.3g}, "

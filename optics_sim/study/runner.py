@@ -181,6 +181,8 @@ def run_study(
                     and finished[key].get("versions.code") != code)
         if todo or relabelled or previous != keys:
             shutil.rmtree(out_dir / "plots", ignore_errors=True)  # figures of other rows than these
+            if finished:  # the table of this plan's rows from the start: a killed run's was stale until its next
+                consolidate(out_dir)
         keep = study.keep_outputs
         os.environ[ARTIFACT_DIR_ENV] = str((out_dir / "artifacts").resolve())
         if executor == "ray":

@@ -10,6 +10,7 @@ hash, so a point is the same point whichever study or order produced it.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import itertools
 import json
 import math
@@ -20,7 +21,7 @@ from pathlib import Path
 
 from physics._validate import ParameterError, check_choice, check_int
 
-from ..config import config_hash, from_dict, get_dotted, load_toml, replace_dotted
+from ..config import from_dict, get_dotted, load_toml, replace_dotted, to_dict
 from ..run.config import ReconConfig, RunConfig
 from ..run.pipeline import check_config
 
@@ -188,11 +189,9 @@ class Study:
     def _point_key(config: RunConfig, fingerprints: dict) -> str:
         """The configuration's hash, and a video file's content (``fingerprints`` caches them by
         path): a resumed study reran no point after the video was replaced under its name."""
-        import hashlib
-
         import scenes
 
-        key, name = config_hash(config), config.scene.name
+        key, name = _options_hash(config), config.scene.name
         if name in scenes.SCENES or scenes.data.is_data_name(name):  # code, or files pinned by hash
             return key
         if name not in fingerprints:
@@ -213,6 +212,23 @@ class Study:
         if recon.method != self.base.recon.method:
             return recon
         return ReconConfig(recon.method, {**self.base.recon.options, **recon.options})
+
+
+def _options_hash(config: RunConfig) -> str:
+    """:func:`~optics_sim.config.config_hash` with the option tables' whole floats as integers:
+    ``white_level = 4095`` and ``4095.0`` (or a TV weight of 1 and 1.0) are one run, which ran
+    twice under two keys (the typed fields are coerced before they are hashed)."""
+    def canonical(value, in_options=False):
+        if isinstance(value, dict):
+            return {k: canonical(v, in_options or k == "options") for k, v in value.items()}
+        if isinstance(value, list):
+            return [canonical(v, in_options) for v in value]
+        if in_options and isinstance(value, float) and value.is_integer():
+            return int(value)
+        return value
+
+    text = json.dumps(canonical(to_dict(config)), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def _check_point(config: RunConfig, where: dict) -> None:
@@ -376,9 +392,13 @@ def _parse_scenes(entries, root: Path) -> tuple[tuple[str, dict | None], ...]:
             allowed = ", ".join(scenes.list_scenes())
             raise ParameterError(f"scenes[{k}]", entry, f"a procedural scene ({allowed}) or an existing video path")
         try:
-            scenes.check_video_path(path)
+            # read once here: a video the loader refuses (an ambiguous .mat, 0-255 floats, NaN)
+            # failed every point of it at run time
+            scenes.load_video(path, **(options or {}))
         except ParameterError as err:
-            raise ParameterError(f"scenes[{k}]", entry, err.allowed) from None
+            if err.name in (options or {}):
+                raise ParameterError(f"scenes[{k}].options.{err.name}", err.value, err.allowed) from None
+            raise ParameterError(f"scenes[{k}]", entry, err.allowed if err.name == "path" else str(err)) from None
         out.append((str(path.resolve()), options))
     return tuple(out)
 

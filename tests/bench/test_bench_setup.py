@@ -79,3 +79,15 @@ def test_a_contradicting_derived_setting_names_both(tmp_path, capsys, key, value
     message = capsys.readouterr().err
     assert key in message and source in message and len(message.strip().splitlines()) == 1
     assert not out.exists()
+
+
+@pytest.mark.parametrize(("start", "end"), [(3e-4, None), (0.0, 1e-4)])
+def test_an_exposure_the_calibration_cannot_follow_is_refused_before_any_render(start, end):
+    """Starting late in a 4-frame animation (or ending early), its calibration's captures of the first
+    and last frames lay beyond the sweep, and every point of a study failed at run time."""
+    config = replace_dotted(replace_dotted(SMALL, "mask.T", 4), "exposure.exposure_start_s", start)
+    config = replace_dotted(config, "exposure.exposure_end_s", end)
+    with pytest.raises(ParameterError, match="exposure.exposure_start_s=.*calibration can follow"):
+        effective_setup(config.bench_setup, (32, 40), 4, validate_only=True)
+    fine = replace_dotted(replace_dotted(SMALL, "mask.T", 4), "exposure.exposure_start_s", 1e-4)
+    assert effective_setup(fine.bench_setup, (32, 40), 4, validate_only=True).bench.galvo.start_s == 1e-4

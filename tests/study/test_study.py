@@ -612,3 +612,29 @@ def test_rows_record_the_code_that_computed_them_and_a_resume_counts_the_others(
     (out / "parts" / f"{key}.json").write_text(json.dumps({**row, "versions.code": "0" * 16}))
     summary = run_study(path, out, workers=1, progress=False)
     assert (summary["ran"], summary["other_code"]) == (0, 1)
+
+
+def test_a_video_the_loader_refuses_is_refused_when_the_study_is_read(tmp_path):
+    """An ambiguous .mat, 0-255 floats, a short GIF: each failed every point of it at run time."""
+    import imageio.v3 as iio
+    import scipy.io
+
+    scipy.io.savemat(tmp_path / "two.mat", {"clip": np.zeros((32, 32, 8)), "bg": np.zeros((32, 32, 8))})
+    np.save(tmp_path / "f255.npy", np.full((8, 32, 32), 200.0))
+    iio.imwrite(tmp_path / "short.gif", (np.arange(3)[:, None, None] * 80 + np.zeros((3, 32, 32))).astype(np.uint8))
+    for entry, name in (("two.mat", "scenes[0]"), ({"name": "two.mat", "options": {"variable": "nope"}},
+                                                   "scenes[0].options.variable"), ("f255.npy", "scenes[0]")):
+        with pytest.raises(ParameterError) as info:
+            parse_study({"base": BASE, "scenes": [entry]}, root=tmp_path)
+        assert info.value.name == name
+    with pytest.raises(ParameterError, match="mask.T=4.*too few frames.*has 3"):
+        parse_study({"base": BASE, "scenes": ["short.gif"]}, root=tmp_path).points()
+
+
+def test_option_values_equal_as_numbers_are_one_point():
+    """A TV weight of 1 and 1.0 ran twice under two keys (typed fields were already coerced)."""
+    base = {**BASE, "recon": {"method": "gaptv", "options": {"iterations": 4}}}
+    with pytest.raises(ParameterError, match="same run"):
+        parse_study({"base": base, "axes": {"recon.options.tv_weight": [1, 1.0]}}).points()
+    keys = [p.key for p in parse_study({"base": base, "axes": {"recon.options.tv_weight": [1, 2.0]}}).points()]
+    assert len(set(keys)) == 2
