@@ -87,9 +87,9 @@ def gaptv(
     iterations : int
         Most iterations (``'fista'``: it usually stops on ``tol`` first; ``'gap'``: exactly these).
     tol : float
-        ``'fista'`` stops once two accepted steps in a row lower ``F`` by less than ``tol``
-        times ``F``, or :data:`MAX_REJECTED` steps in a row are refused, >= 0; 0: run
-        ``iterations``.
+        ``'fista'`` stops once two accepted steps in a row (refused ones between them not
+        counted) lower ``F`` by less than ``tol`` times ``F``, or :data:`MAX_REJECTED` steps
+        in a row are refused, >= 0; 0: run ``iterations``.
     time_budget_s : float or None
         Stop after this many seconds of iterating (> 0); None: no wall-clock budget, so
         the result does not depend on the machine's load.

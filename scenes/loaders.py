@@ -105,8 +105,8 @@ def load_video(path, *, size=None, frames: int | None = None, start: int = 0, wh
         raise ParameterError("variable", variable, "the name of an array in a .mat file (only .mat files take it)")
     check_video_path(path)
     stop = None if frames is None else start + frames
-    raw = _read(path, stop, variable)
-    video = _select_frames(path, raw, start, frames)
+    stored = _read(path, stop, variable, raw=white_level is not None)
+    video = _select_frames(path, stored, start, frames)
     video = normalise(video, name=str(path), white_level=white_level)
     return video if target is None else fit_size(video, target)
 
@@ -197,21 +197,23 @@ def video_fingerprint(path) -> str:
     return digest.hexdigest()
 
 
-def _read(path: Path, stop: int | None, variable: str | None) -> np.ndarray:
-    """Read the raw frames ``(T', H, W)`` (at least the first ``stop`` when known)."""
+def _read(path: Path, stop: int | None, variable: str | None, raw: bool) -> np.ndarray:
+    """Read the frames ``(T', H, W)`` (at least the first ``stop`` when known): grey data as stored,
+    colour and frame folders scaled to [0, 1] by their dtype as they are combined (``raw``: as stored,
+    for a ``white_level`` to scale)."""
     suffix = path.suffix.lower()
     if path.is_dir():
-        return _read_folder(path, stop)
+        return _read_folder(path, stop, raw)
     if suffix == ".mat":
-        return _read_mat(path, variable)
+        return _read_mat(path, variable, raw)
     if suffix == ".npy":
-        return _read_npy(path)
+        return _read_npy(path, raw)
     if suffix in STACK_SUFFIXES:
-        return _read_tiff_stack(path)
-    return _read_video_file(path, stop)
+        return _read_tiff_stack(path, raw)
+    return _read_video_file(path, stop, raw)
 
 
-def _read_mat(path: Path, variable: str | None) -> np.ndarray:
+def _read_mat(path: Path, variable: str | None, raw: bool) -> np.ndarray:
     import scipy.io
 
     try:
@@ -242,13 +244,13 @@ def _read_mat(path: Path, variable: str | None) -> np.ndarray:
     except Exception as exc:
         raise ParameterError("path", path, f"could not be read as a MATLAB file ({exc})") from None
     if array.ndim == 4:  # (H, W, C, T)
-        return np.moveaxis(_luminance(array, name=f"{path}:{variable}", channel_axis=2), -1, 0)
+        return np.moveaxis(_luminance(array, name=f"{path}:{variable}", channel_axis=2, raw=raw), -1, 0)
     if array.ndim != 3:
         raise ParameterError(variable, array.shape, "an (H, W, T) or (H, W, 3, T) array")
     return np.moveaxis(array, -1, 0)
 
 
-def _read_tiff_stack(path: Path) -> np.ndarray:
+def _read_tiff_stack(path: Path, raw: bool) -> np.ndarray:
     import tifffile
 
     try:
@@ -261,19 +263,19 @@ def _read_tiff_stack(path: Path) -> np.ndarray:
         raise ParameterError("path", path, "a multi-page TIFF (one frame per page); this one holds one image: a "
                              "folder of frames, or the 'photo' scene with scene.options.image set to it")
     if array.ndim == 4:
-        return _luminance(array, name=str(path), channel_axis=-1)
+        return _luminance(array, name=str(path), channel_axis=-1, raw=raw)
     if array.ndim != 3:
         raise ParameterError("path", path, f"a stack of grey or RGB pages, got shape {array.shape}")
     return array
 
 
-def _read_npy(path: Path) -> np.ndarray:
+def _read_npy(path: Path, raw: bool) -> np.ndarray:
     try:
         array = np.load(path, allow_pickle=False, mmap_mode="r")
     except Exception as exc:
         raise ParameterError("path", path, f"could not be read as a .npy array ({exc})") from None
     if array.ndim == 4:
-        return _luminance(array, name=str(path), channel_axis=-1)
+        return _luminance(array, name=str(path), channel_axis=-1, raw=raw)
     if array.ndim != 3:
         raise ParameterError(
             "path", path, f"a .npy video must be (T, H, W) or (T, H, W, 3), got shape {array.shape}"
@@ -285,21 +287,25 @@ def _natural_key(path: Path):
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", path.name)]
 
 
-def _read_folder(path: Path, stop: int | None) -> np.ndarray:
+def _read_folder(path: Path, stop: int | None, raw: bool) -> np.ndarray:
     files = sorted(
         (p for p in path.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES),
         key=_natural_key,
     )
-    # Scaled per frame, so that frames of different dtypes stack consistently.
-    frames = [_unit_scale(_read_frame(f)) for f in files[:stop]]
+    # Scaled per frame, so that frames of different dtypes stack consistently (unless raw).
+    images = [_read_frame(f, raw) for f in files[:stop]]
+    deep = [int(image.max()) for image in images if image.dtype == np.uint16 and image.size]
+    if deep and not raw:
+        _warn_if_few_bits(np.array([max(deep)], np.uint16), str(path))
+    frames = [_unit_scale(image, raw) for image in images]
     shapes = {f.shape for f in frames}
     if len(shapes) != 1:
         raise ParameterError("path", path, f"all frames must have one size, found {sorted(shapes)}")
     return np.stack(frames)
 
 
-def _read_frame(path: Path) -> np.ndarray:
-    """One image file -> ``(H, W)`` in its stored dtype."""
+def _read_frame(path: Path, raw: bool = False) -> np.ndarray:
+    """One image file -> ``(H, W)``: grey in its stored dtype, colour as luma (:func:`_luminance`)."""
     try:
         if path.suffix.lower() == ".exr":
             return _read_exr_frame(path)
@@ -311,7 +317,7 @@ def _read_frame(path: Path) -> np.ndarray:
     except Exception as exc:
         raise ParameterError("path", path, f"could not be read as an image ({exc})") from None
     if image.ndim == 3 and image.shape[-1] in (3, 4):
-        return _luminance(image, name=str(path), channel_axis=-1)
+        return _luminance(image, name=str(path), channel_axis=-1, raw=raw)
     if image.ndim != 2:
         hint = " (a multi-page TIFF is a video by itself: give its path)" if image.ndim == 3 else ""
         raise ParameterError("path", path, f"expected a grey or RGB(A) image, got shape {image.shape}{hint}")
@@ -339,7 +345,7 @@ def _video_backend_available() -> bool:
     return any(importlib.util.find_spec(m) is not None for m in ("imageio_ffmpeg", "av"))
 
 
-def _read_video_file(path: Path, stop: int | None) -> np.ndarray:
+def _read_video_file(path: Path, stop: int | None, raw: bool) -> np.ndarray:
     import imageio.v3 as iio
 
     if path.suffix.lower() != ".gif" and not _video_backend_available():
@@ -350,7 +356,7 @@ def _read_video_file(path: Path, stop: int | None) -> np.ndarray:
             "pip install imageio-ffmpeg (or: pip install av)",
         )
     try:
-        frames = [_frame_to_grey(f, path) for f in islice(iio.imiter(path), stop)]
+        frames = [_frame_to_grey(f, path, raw) for f in islice(iio.imiter(path), stop)]
     except ParameterError:
         raise
     except Exception as exc:
@@ -360,28 +366,43 @@ def _read_video_file(path: Path, stop: int | None) -> np.ndarray:
     return np.stack(frames)
 
 
-def _frame_to_grey(frame: np.ndarray, path: Path) -> np.ndarray:
+def _frame_to_grey(frame: np.ndarray, path: Path, raw: bool) -> np.ndarray:
     if frame.ndim == 3 and frame.shape[-1] in (3, 4):
-        return _luminance(frame, name=str(path), channel_axis=-1)
+        return _luminance(frame, name=str(path), channel_axis=-1, raw=raw)
     if frame.ndim != 2:
         raise ParameterError("path", path, f"expected grey or RGB(A) frames, got shape {frame.shape}")
     return frame
 
 
-def _luminance(array: np.ndarray, *, name: str, channel_axis: int) -> np.ndarray:
-    """Rec. 709 luma of RGB or RGBA data (integer data first scaled to [0, 1])."""
+def _luminance(array: np.ndarray, *, name: str, channel_axis: int, raw: bool = False) -> np.ndarray:
+    """Rec. 709 luma of RGB or RGBA data (integer data first scaled to [0, 1], unless ``raw``)."""
     array = np.moveaxis(np.asarray(array), channel_axis, -1)
     if array.shape[-1] not in (3, 4):
         raise ParameterError(name, f"shape {np.asarray(array).shape}", "colour frames with 3 (RGB) or 4 (RGBA) "
                              "channels last: (T, H, W, 3) for a .npy, (H, W, 3, T) for a .mat")
-    return _unit_scale(array[..., :3]) @ np.asarray(LUMA_WEIGHTS)
+    if not raw:
+        _warn_if_few_bits(array[..., :3], name)
+    return _unit_scale(array[..., :3], raw) @ np.asarray(LUMA_WEIGHTS)
 
 
-def _unit_scale(array: np.ndarray) -> np.ndarray:
-    """Integer data divided by its dtype's maximum, float data as is (float64)."""
-    if array.dtype.kind in "ui":
+def _unit_scale(array: np.ndarray, raw: bool = False) -> np.ndarray:
+    """Integer data divided by its dtype's maximum, float data as is (float64); ``raw``: all as
+    stored, for a ``white_level`` to scale."""
+    if array.dtype.kind in "ui" and not raw:
         return array.astype(np.float64) / np.iinfo(array.dtype).max
     return array.astype(np.float64)
+
+
+def _warn_if_few_bits(array: np.ndarray, name: str) -> None:
+    """A warning where uint16 data fits in 8, 10, 12 or 14 bits: a camera's data in a 16-bit
+    container reads dark (and a PSNR against data range 1 inflated) unless white_level says so."""
+    if array.dtype != np.uint16 or not array.size:
+        return
+    high = int(array.max())
+    bits = next((b for b in (8, 10, 12, 14) if high < 2**b), None)
+    if bits is not None:
+        warnings.warn(f"{name}: uint16 data up to {high} fits in {bits} bits, divided by 65535 (a dark video); "
+                      f"for {bits}-bit data set the scene option white_level = {2**bits - 1}", stacklevel=4)
 
 
 def _select_frames(path: Path, video: np.ndarray, start: int, frames: int | None) -> np.ndarray:
@@ -441,13 +462,8 @@ def normalise(video: np.ndarray, *, name: str = "video", white_level: float | No
     if kind == "b":
         return video.astype(np.float32)
     if video.dtype in (np.uint8, np.uint16):
-        top = np.iinfo(video.dtype).max
-        high = int(video.max())
-        bits = next((b for b in (10, 12, 14) if high < 2**b), None)
-        if video.dtype == np.uint16 and high > 255 and bits is not None:
-            warnings.warn(f"{name}: uint16 data up to {high} fits in {bits} bits, divided by 65535 (a dark video); "
-                          f"for {bits}-bit data set the scene option white_level = {2**bits - 1}", stacklevel=3)
-        return (video.astype(np.float64) / top).astype(np.float32)
+        _warn_if_few_bits(video, name)
+        return (video.astype(np.float64) / np.iinfo(video.dtype).max).astype(np.float32)
     if kind in "ui":
         low, high = int(video.min()), int(video.max())
         if low < 0:

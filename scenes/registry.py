@@ -43,7 +43,8 @@ def check_video_options(name: str, options: dict, *, prefix: str = "options") ->
         raise ParameterError(f"{prefix}.white_level", level, "a positive finite number: the stored value that "
                              "maps to 1")
     variable = options.get("variable")
-    if variable is not None and (not isinstance(variable, str) or not str(name).lower().endswith(".mat")):
+    if variable is not None and (not isinstance(variable, str)
+                                 or not (str(name).lower().endswith(".mat") or is_data_name(name))):
         raise ParameterError(f"{prefix}.variable", variable, "the name of an array of a .mat video")
     return options
 

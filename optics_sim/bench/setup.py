@@ -210,7 +210,8 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
     if start - duration > 0 or start + 2 * duration < exposure.animation_s:
         # the calibration captures the animation's first and last frames, on the sweep extended by
         # its duration either side (engine steps beyond it are refused): every point of a study failed
-        raise ParameterError("exposure.exposure_start_s", (start, exposure.end_s),
+        name = "exposure.exposure_start_s" if start - duration > 0 else "exposure.exposure_end_s"
+        raise ParameterError(name, (start, exposure.end_s),
                              f"an exposure the calibration can follow: a sweep that, extended by its duration "
                              f"either side, spans the animation [0, {exposure.animation_s:g}] s (start at most "
                              f"half the end, end at least half of the animation's end plus the start)")

@@ -164,8 +164,14 @@ def _render(camera: BenchCamera, video: np.ndarray, mask: np.ndarray, *, match: 
 
     cfg = camera.setup.camera
 
+    # A Bayer frame's level is its green pixels' (docs/sensor.md): the other channels at the green
+    # ones' yield, so that the smoothing that chooses the brightest does not mix the channels in
+    # (it read 1.58 times the level on a GBRG mosaic)
+    yields = np.broadcast_to(camera.electrons_per_j_mm2, camera.channels.shape)
+    main = yields[camera.channels == (1 if camera.setup.sensor.cfa != "none" else 0)].mean()
+
     def level(mean_e):
-        return signal_scale(mean_e, cfg.signal_e) if cfg.signal_e > 0 else 1.0
+        return signal_scale(mean_e * (main / yields), cfg.signal_e) if cfg.signal_e > 0 else 1.0
 
     # 'match' first renders two passes: their scatter scales the rays' variance estimate,
     # which the stratified rays can make far too high (10 times for ideal optics).

@@ -39,8 +39,8 @@ most backward rays end on dark mirrors. The forward engines (the Mitsuba integra
 Radiometry: a point of an on-mirror that sends radiance ``L`` towards the relay, with
 slopes ``a = (a_x, a_y)`` uniform over a disc of area ``A_s``, ``d omega = cos^3(theta)
 da`` and emitted power ``L cos(theta) dA d omega``, makes a ray carry ``L A_mirror A_s
-cos^4(theta) / n`` for ``n`` rays per mirror, with ``A_mirror = fill_factor * pitch^2``
-the reflecting polygon's area. Divided by the pixel area, the splatted image is the sensor
+cos^4(theta) / n`` for ``n`` rays per mirror, with ``A_mirror`` the reflecting polygon's
+area, ``fill_factor`` times the cell's (pitch x row pitch). Divided by the pixel area, the splatted image is the sensor
 irradiance in W/mm^2 averaged over the pixel and the step window, before diffraction:
 the quantity of the backward render (with the same diffraction).
 """

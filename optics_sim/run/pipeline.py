@@ -154,7 +154,10 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
         warnings.simplefilter("always")
         video = load_scene_video(config.scene, config.mask.T)
     for warning in caught:
-        log(f"scene {config.scene.name!r}: {warning.message}")
+        if issubclass(warning.category, UserWarning):  # the loader's; a library's deprecation goes on
+            log(f"scene {config.scene.name!r}: {warning.message}")
+        else:
+            warnings.warn_explicit(warning.message, warning.category, warning.filename, warning.lineno)
     seconds["scene"] = time.perf_counter() - tic
     log(f"scene {config.scene.name!r}: {video.shape[0]} frames of {video.shape[1]}x{video.shape[2]}")
     stored = _stored_shape(config.scene)
@@ -163,7 +166,7 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
 
         log(f"scene {config.scene.name!r}: stored as {stored[0]} frames of {stored[1]}x{stored[2]}; "
             f"{scenes.describe_fit(stored[1:], video.shape[1:])}")
-        if str(config.scene.name).lower().endswith(".npy") and stored[2] < min(stored[:2]) <= stored[0]:
+        if str(config.scene.name).lower().endswith(".npy") and stored[2] < stored[1] <= stored[0]:
             log(f"scene {config.scene.name!r}: its last axis is the shortest: was an (H, W, T) array saved as a "
                 ".npy, which is read as (T, H, W)?")
     if video.min() == video.max():

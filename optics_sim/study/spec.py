@@ -3,8 +3,9 @@
 A study file names a base :class:`~optics_sim.run.config.RunConfig`, the axes to vary
 (any configuration field by its dotted name), the scenes, coded apertures,
 reconstruction methods and noise repeats, and what to plot; see ``docs/studies.md``.
-Every point of the grid is a complete ``RunConfig``; its key is the configuration
-hash, so a point is the same point whichever study or order produced it.
+Every point of the grid is a complete ``RunConfig``; its key is the configuration's hash
+(option values equal as numbers hashed alike) and, for a video file, its content's, so a
+point is the same point whichever study or order produced it.
 """
 
 from __future__ import annotations
@@ -81,7 +82,7 @@ class PlotSpec:
 
 @dataclass(frozen=True)
 class Point:
-    """One run of the grid: its key (the configuration hash), configuration and grid coordinates."""
+    """One run of the grid: its key (:meth:`Study._point_key`), configuration and grid coordinates."""
 
     key: str
     index: int
@@ -464,12 +465,22 @@ def _parse_plot(spec, axes: tuple[Axis, ...]) -> PlotSpec:
 
 
 def _parse_base(spec, root: Path) -> RunConfig:
+    """The base configuration; a video path of its scene taken from its file's folder, else the
+    study's (it resolved against the working folder at run time, fingerprint included)."""
+    import scenes
+
     if isinstance(spec, str):
         path = Path(spec) if Path(spec).is_absolute() else root / spec
         if not path.is_file():
             raise ParameterError("base", spec, "an inline table or the path of an existing config.toml")
-        return load_toml(RunConfig, str(path))
-    return from_dict(RunConfig, _expect("base", spec, dict, "an inline table or a config.toml path"))
+        base, folder = load_toml(RunConfig, str(path)), path.parent
+    else:
+        base = from_dict(RunConfig, _expect("base", spec, dict, "an inline table or a config.toml path"))
+        folder = root
+    name = scenes.absolute_scene(base.scene.name, folder)
+    if name == base.scene.name:
+        return base
+    return replace_dotted(base, "scene.name", name)
 
 
 def _check_leaf(name: str, base: RunConfig, key: str) -> None:

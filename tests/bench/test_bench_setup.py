@@ -87,7 +87,8 @@ def test_an_exposure_the_calibration_cannot_follow_is_refused_before_any_render(
     and last frames lay beyond the sweep, and every point of a study failed at run time."""
     config = replace_dotted(replace_dotted(SMALL, "mask.T", 4), "exposure.exposure_start_s", start)
     config = replace_dotted(config, "exposure.exposure_end_s", end)
-    with pytest.raises(ParameterError, match="exposure.exposure_start_s=.*calibration can follow"):
+    name = "exposure.exposure_start_s" if start else "exposure.exposure_end_s"
+    with pytest.raises(ParameterError, match=f"{name}=.*calibration can follow"):
         effective_setup(config.bench_setup, (32, 40), 4, validate_only=True)
     fine = replace_dotted(replace_dotted(SMALL, "mask.T", 4), "exposure.exposure_start_s", 1e-4)
     assert effective_setup(fine.bench_setup, (32, 40), 4, validate_only=True).bench.galvo.start_s == 1e-4

@@ -358,3 +358,19 @@ def test_a_mask_frame_is_another_sweep_than_the_shot():
     assert np.abs(frames[True] - frames[False]).max() > 0.05 * frames[True].max()
     assert BenchCamera(effective_setup(setup, video.shape[1:], video.shape[0])).other_sweep(2).setup.bench.galvo \
         == effective_setup(setup, video.shape[1:], video.shape[0]).bench.galvo
+
+
+def test_a_bayer_shots_signal_level_is_its_green_pixels():
+    """camera.signal_e is the green pixels' level: chosen on the smoothed mosaic, the weak red and
+    blue pixels pulled the brightest down and the LED up 1.58-fold."""
+    from optics_sim.sensor import Sensor, sensor_preset
+
+    setup = dataclasses.replace(_setup(ideal=True, rays=256, sensor=sensor_preset("cmv4000-colour")),
+                                camera=CameraConfig(signal_e=6000.0, quality="draft"))
+    T, shape = 4, (32, 32)
+    shot = take_shot(setup, np.ones((T, *shape), np.float32), make_mask(MaskConfig("spca", T), shape).mask,
+                     seed=0, log=lambda *_: None)
+    green = Sensor(shot.setup.sensor).channel_map(shot.frame.electrons.shape) == 1
+    values = np.sort(shot.frame.electrons[green].astype(float))
+    top = values[-max(1, round(0.01 * green.size)):]  # the brightest 1 % of the frame's pixel count
+    assert top.mean() == pytest.approx(6000.0, rel=0.15)

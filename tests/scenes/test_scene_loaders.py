@@ -283,3 +283,17 @@ def test_cacti_benchmark_video(cacti_dir):
     raw = scipy.io.loadmat(path)["orig"]
     np.testing.assert_allclose(video, np.moveaxis(raw[:, :, 4:12], -1, 0) / 255.0, atol=1e-6)
     assert load_video(path, size=(64, 96), frames=2).shape == (2, 64, 96)
+
+
+def test_white_level_scales_colour_videos_and_frame_folders_once(tmp_path):
+    """Their integer data was scaled by its dtype as the luma or the stack was formed, then by
+    white_level again: 12-bit frames of 4095 loaded at 1.5e-5. Without it a 12-bit folder warns."""
+    frames = np.full((3, 8, 10), 4095, np.uint16)
+    (tmp_path / "folder").mkdir()
+    for k, frame in enumerate(frames):
+        iio.imwrite(tmp_path / "folder" / f"f{k}.png", frame)
+    np.save(tmp_path / "rgb.npy", np.repeat(frames[..., None], 3, axis=-1))
+    for name in ("folder", "rgb.npy"):
+        np.testing.assert_allclose(load_video(tmp_path / name, white_level=4095), 1.0, atol=1e-6)
+        with pytest.warns(UserWarning, match="fits in 12 bits.*white_level = 4095"):
+            assert load_video(tmp_path / name).max() == pytest.approx(4095 / 65535, rel=1e-5)

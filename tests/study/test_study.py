@@ -638,3 +638,14 @@ def test_option_values_equal_as_numbers_are_one_point():
         parse_study({"base": base, "axes": {"recon.options.tv_weight": [1, 1.0]}}).points()
     keys = [p.key for p in parse_study({"base": base, "axes": {"recon.options.tv_weight": [1, 2.0]}}).points()]
     assert len(set(keys)) == 2
+
+
+def test_a_base_scenes_video_path_is_the_study_files(tmp_path, monkeypatch):
+    """It resolved against the working folder at run time, fingerprint included."""
+    (tmp_path / "vids").mkdir()
+    np.save(tmp_path / "vids" / "v.npy", np.random.default_rng(0).random((6, 32, 32)).astype(np.float32))
+    monkeypatch.chdir(tmp_path.parent)
+    base = {**BASE, "scene": {"name": "vids/v.npy", "rows": 32, "cols": 32}}
+    study = parse_study({"base": base}, root=tmp_path)
+    assert study.base.scene.name == str((tmp_path / "vids" / "v.npy").resolve())
+    assert len(study.points()) == 1
