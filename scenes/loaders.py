@@ -399,6 +399,8 @@ def _warn_if_few_bits(array: np.ndarray, name: str) -> None:
     if array.dtype != np.uint16 or not array.size:
         return
     high = int(array.max())
+    if high == 0:  # black: no bit depth to tell
+        return
     bits = next((b for b in (8, 10, 12, 14) if high < 2**b), None)
     if bits is not None:
         warnings.warn(f"{name}: uint16 data up to {high} fits in {bits} bits, divided by 65535 (a dark video); "
