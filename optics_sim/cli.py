@@ -206,8 +206,8 @@ def _run_config(args):
     from .run.config import ReconConfig, RunConfig
 
     config = load_toml(RunConfig, args.config) if args.config else RunConfig()
-    if args.config:  # a video path saved relative to the configuration's folder, or to where it ran
-        config = replace_dotted(config, "scene.name", scenes.absolute_scene(config.scene.name, args.config.parent))
+    if args.config:  # a video or image path saved relative to the configuration's folder, or to where it ran
+        config = _absolute_scene(config, args.config.parent)
     model = getattr(args, "model", None) or config.model
     for flag in ("camera", "dmd"):
         if getattr(args, flag, None) and model != "bench":
@@ -215,7 +215,7 @@ def _run_config(args):
             raise ParameterError(f"--{flag}", getattr(args, flag), f"only with --model bench (the run's model is "
                                  f"{model!r})")
     scene = getattr(args, "scene", None)
-    scene = None if scene is None else scenes.absolute_scene(scene)  # saved so that it reruns from anywhere
+    scene = None if scene is None else scenes.absolute_scene(scene)  # as saved, to compare with the config's
     if scene is not None and scene != config.scene.name:
         # Another scene starts from its own defaults: the saved options belong to the saved scene.
         config = replace_dotted(config, "scene", dataclasses.replace(config.scene, name=scene, options={}))
@@ -253,7 +253,17 @@ def _run_config(args):
     for pair in args.set or []:
         key, value = next(iter(_parse_options([pair], "--set").items()))
         config = replace_dotted(config, key, value)
-    return config
+    return _absolute_scene(config, None)  # files named by --scene or --set: saved to rerun from anywhere
+
+
+def _absolute_scene(config, base):
+    """``config`` with its scene's files absolute (:func:`scenes.absolute_files`), from ``base`` where they are."""
+    import scenes
+
+    name, options = scenes.absolute_files(config.scene.name, dict(config.scene.options), base)
+    if (name, options) == (config.scene.name, config.scene.options):
+        return config
+    return dataclasses.replace(config, scene=dataclasses.replace(config.scene, name=name, options=options))
 
 
 def _mask(args) -> None:

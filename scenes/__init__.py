@@ -27,11 +27,13 @@ from .loaders import (
 from .registry import (
     SCENES,
     VIDEO_OPTIONS,
+    absolute_files,
     absolute_scene,
     check_scene_options,
     check_video_options,
     list_scenes,
     load_scene,
+    scene_files,
     scene_options,
 )
 
@@ -43,6 +45,7 @@ __all__ = [
     "SCENES",
     "SceneError",
     "VIDEO_OPTIONS",
+    "absolute_files",
     "absolute_scene",
     "check_scene_options",
     "check_video_options",
@@ -54,6 +57,7 @@ __all__ = [
     "load_scene",
     "load_video",
     "normalise",
+    "scene_files",
     "scene_options",
     "video_fingerprint",
     "video_shape",

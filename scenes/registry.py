@@ -116,6 +116,28 @@ def absolute_scene(name: str, base=None) -> str:
     return str(path.resolve())
 
 
+def absolute_files(name: str, options: dict, base=None) -> tuple[str, dict]:
+    """A scene's name and options as a configuration should save them: its video path and the
+    ``photo`` scene's image file absolute (:func:`absolute_scene`), so that it reruns from any folder."""
+    name = absolute_scene(name, base)
+    image = options.get("image") if name == "photo" else None
+    if isinstance(image, str) and image not in photo.IMAGES and Path(image).suffix.lower() in FRAME_SUFFIXES:
+        path = Path(image).expanduser()
+        if not path.is_absolute() and base is not None and (Path(base) / path).exists():
+            path = Path(base) / path
+        options = {**options, "image": str(path.resolve())}
+    return name, options
+
+
+def scene_files(name: str, options: dict) -> list[Path]:
+    """The files a scene reads, whose content a result depends on: a video's (not a dataset's,
+    pinned by its hash), the ``photo`` scene's image file; none for a procedural scene."""
+    if name in SCENES:
+        image = options.get("image") if name == "photo" else None
+        return [Path(image)] if isinstance(image, str) and image not in photo.IMAGES else []
+    return [] if is_data_name(name) else [Path(name)]
+
+
 def load_scene(
     name_or_path, *, size=None, frames: int | None = None, seed: int = 0, **options
 ) -> np.ndarray:

@@ -207,3 +207,14 @@ def test_the_loaders_warnings_and_an_hwt_array_are_in_the_runs_log(tmp_path):
     run(config, log=logs.append)
     assert any("a dark video" in line and "white_level" in line for line in logs)
     assert any("last axis is the shortest" in line for line in logs)
+
+
+def test_an_image_file_of_the_photo_scene_is_saved_absolute(tmp_path, monkeypatch):
+    import imageio.v3 as iio
+
+    from optics_sim.cli import _run_config, build_parser
+
+    iio.imwrite(tmp_path / "img.png", np.zeros((20, 20), np.uint8))
+    monkeypatch.chdir(tmp_path)
+    config = _run_config(build_parser().parse_args(["run", "--scene", "photo", "--set", "scene.options.image=img.png"]))
+    assert config.scene.options["image"] == str(tmp_path / "img.png")

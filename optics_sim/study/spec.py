@@ -188,16 +188,22 @@ class Study:
 
     @staticmethod
     def _point_key(config: RunConfig, fingerprints: dict) -> str:
-        """The configuration's hash, and a video file's content (``fingerprints`` caches them by
-        path): a resumed study reran no point after the video was replaced under its name."""
+        """The configuration's hash, and the content of the files its scene reads (a video, the
+        photo scene's image; ``fingerprints`` caches them by path): a resumed study reran no
+        point after a video was replaced under its name."""
         import scenes
 
-        key, name = _options_hash(config), config.scene.name
-        if name in scenes.SCENES or scenes.data.is_data_name(name):  # code, or files pinned by hash
+        key = _options_hash(config)
+        files = scenes.scene_files(config.scene.name, config.scene.options)  # code or pinned data: none
+        for path in files:
+            if path not in fingerprints:
+                try:
+                    fingerprints[path] = scenes.video_fingerprint(path)
+                except ParameterError:  # one image (the photo scene's), not a video
+                    fingerprints[path] = hashlib.sha256(path.read_bytes()).hexdigest()
+        if not files:
             return key
-        if name not in fingerprints:
-            fingerprints[name] = scenes.video_fingerprint(name)
-        return hashlib.sha256(f"{key}:{fingerprints[name]}".encode()).hexdigest()[:16]
+        return hashlib.sha256(":".join([key, *(fingerprints[p] for p in files)]).encode()).hexdigest()[:16]
 
     def _scene(self, name: str, options: dict | None) -> tuple[dict, dict]:
         """A ``scenes`` entry's update (the whole scene: another scene does not take the base's
@@ -380,6 +386,7 @@ def _parse_scenes(entries, root: Path) -> tuple[tuple[str, dict | None], ...]:
             entry = entry.get("name")
         _expect(f"scenes[{k}]", entry, str, "a scene name, a video path or a table {name, options}")
         if entry in scenes.SCENES:
+            options = None if options is None else scenes.absolute_files(entry, options, root)[1]
             scenes.check_scene_options(entry, options or {}, prefix=f"scenes[{k}].options")
             out.append((entry, options))
             continue
@@ -477,10 +484,10 @@ def _parse_base(spec, root: Path) -> RunConfig:
     else:
         base = from_dict(RunConfig, _expect("base", spec, dict, "an inline table or a config.toml path"))
         folder = root
-    name = scenes.absolute_scene(base.scene.name, folder)
-    if name == base.scene.name:
+    name, options = scenes.absolute_files(base.scene.name, dict(base.scene.options), folder)
+    if (name, options) == (base.scene.name, base.scene.options):
         return base
-    return replace_dotted(base, "scene.name", name)
+    return dataclasses.replace(base, scene=dataclasses.replace(base.scene, name=name, options=options))
 
 
 def _check_leaf(name: str, base: RunConfig, key: str) -> None:

@@ -649,3 +649,16 @@ def test_a_base_scenes_video_path_is_the_study_files(tmp_path, monkeypatch):
     study = parse_study({"base": base}, root=tmp_path)
     assert study.base.scene.name == str((tmp_path / "vids" / "v.npy").resolve())
     assert len(study.points()) == 1
+
+
+def test_the_photo_scenes_image_file_is_kept_absolute_and_keys_its_points(tmp_path):
+    """Relative, it resolved against the working folder; replaced, the study reused its points."""
+    import imageio.v3 as iio
+
+    iio.imwrite(tmp_path / "img.png", (np.random.default_rng(0).random((40, 40)) * 255).astype(np.uint8))
+    entry = [{"name": "photo", "options": {"image": "img.png", "motion": "pan"}}]
+    study = parse_study({"base": BASE, "scenes": entry}, root=tmp_path)
+    point = study.points()[0]
+    assert point.config.scene.options["image"] == str((tmp_path / "img.png").resolve())
+    iio.imwrite(tmp_path / "img.png", (np.random.default_rng(1).random((40, 40)) * 255).astype(np.uint8))
+    assert study.points()[0].key != point.key
