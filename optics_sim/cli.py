@@ -207,7 +207,7 @@ def _run_config(args):
 
     config = load_toml(RunConfig, args.config) if args.config else RunConfig()
     if args.config:  # a video or image path saved relative to the configuration's folder, or to where it ran
-        config = _absolute_scene(config, args.config.parent)
+        config = dataclasses.replace(config, scene=config.scene.with_absolute_files(args.config.parent))
     model = getattr(args, "model", None) or config.model
     for flag in ("camera", "dmd"):
         if getattr(args, flag, None) and model != "bench":
@@ -253,17 +253,8 @@ def _run_config(args):
     for pair in args.set or []:
         key, value = next(iter(_parse_options([pair], "--set").items()))
         config = replace_dotted(config, key, value)
-    return _absolute_scene(config, None)  # files named by --scene or --set: saved to rerun from anywhere
-
-
-def _absolute_scene(config, base):
-    """``config`` with its scene's files absolute (:func:`scenes.absolute_files`), from ``base`` where they are."""
-    import scenes
-
-    name, options = scenes.absolute_files(config.scene.name, dict(config.scene.options), base)
-    if (name, options) == (config.scene.name, config.scene.options):
-        return config
-    return dataclasses.replace(config, scene=dataclasses.replace(config.scene, name=name, options=options))
+    # files named by --scene or --set: saved to rerun from anywhere
+    return dataclasses.replace(config, scene=config.scene.with_absolute_files())
 
 
 def _mask(args) -> None:

@@ -176,7 +176,12 @@ def require_derived(name: str, value, source: str):
 
 def config_hash(config) -> str:
     """Return a short stable hash of a configuration (sorted JSON of its dict form)."""
-    text = json.dumps(to_dict(config), sort_keys=True, separators=(",", ":"))
+    return dict_hash(to_dict(config))
+
+
+def dict_hash(data: dict) -> str:
+    """The short stable hash of a configuration's dict form (:func:`config_hash`)."""
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -78,8 +78,7 @@ def video_metrics(truth, estimate, *, data_range: float = 1.0) -> dict:
                              f"values in [0, data_range = {data_range:g}]: pass the truth's own data_range")
     estimate = np.clip(estimate, 0.0, data_range)
     psnr, ssim = _psnr(truth, estimate, data_range), _ssim(truth, estimate, data_range)
-    mse = float(np.mean((truth - estimate) ** 2))
-    video = 10 * np.log10(data_range**2 / max(mse, data_range**2 * 10 ** (-PSNR_CAP_DB / 10)))
+    video = _psnr(truth.reshape(1, -1, truth.shape[-1]), estimate.reshape(1, -1, truth.shape[-1]), data_range)[0]
     return {
         "psnr_db": float(psnr.mean()),
         "psnr_video_db": float(video),

@@ -17,11 +17,11 @@ from physics._validate import ParameterError
 from .data import DATASETS, fetch
 from .loaders import (
     check_video_path,
+    content_fingerprint,
     describe_fit,
     fit_size,
     load_video,
     normalise,
-    video_fingerprint,
     video_shape,
 )
 from .registry import (
@@ -50,6 +50,7 @@ __all__ = [
     "check_scene_options",
     "check_video_options",
     "check_video_path",
+    "content_fingerprint",
     "describe_fit",
     "fetch",
     "fit_size",
@@ -59,6 +60,5 @@ __all__ = [
     "normalise",
     "scene_files",
     "scene_options",
-    "video_fingerprint",
     "video_shape",
 ]

@@ -14,7 +14,6 @@ Yuan et al. (https://github.com/liuyang12/PnP-SCI_python, folder
 
 from __future__ import annotations
 
-import hashlib
 import os
 import tempfile
 import urllib.request
@@ -22,6 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from physics._validate import ParameterError, check_choice
+
+from .loaders import content_fingerprint
 
 DATA_ENV = "COSUP_DATA"
 """A folder holding ``<dataset>/<file>`` copies; used before the cache."""
@@ -86,18 +87,10 @@ def check_data_file(name: str, path: Path) -> str:
     """Why a dataset video's file could not be read: its SHA-256 differs from the pinned one
     (a truncated or other file; fetch it again), or an empty string when it is the pinned file."""
     dataset, _, video = name.partition(":")
-    if _sha256(path) == DATASETS[dataset].files[video][1]:
+    if content_fingerprint(path) == DATASETS[dataset].files[video][1]:
         return ""
     return (f"{path} is not the pinned file (its SHA-256 differs: truncated or another file); replace it, or "
             f"delete it and run 'optics-sim data fetch {dataset}'")
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def fetch(dataset: str, *, log=print) -> list[Path]:
@@ -122,7 +115,7 @@ def fetch(dataset: str, *, log=print) -> list[Path]:
         except ParameterError:
             present = None
         if present is not None:
-            if _sha256(present) == sha256:
+            if content_fingerprint(present) == sha256:
                 out.append(present)
                 continue
             if present != target:
@@ -143,7 +136,7 @@ def fetch(dataset: str, *, log=print) -> list[Path]:
                                    for name, _, source in DATASETS[dataset].files.values())
                 raise ParameterError("dataset", dataset, f"a reachable source: {url} failed ({err}); download the "
                                      f"files elsewhere and set {DATA_ENV} to a folder holding {layout}") from None
-            found = _sha256(Path(tmp))
+            found = content_fingerprint(Path(tmp))
             if found != sha256:
                 raise ParameterError("dataset", dataset, f"files with the pinned SHA-256: {url} gave {found}, "
                                      f"expected {sha256}")
@@ -164,5 +157,5 @@ def verify(dataset: str) -> dict[str, str]:
         except ParameterError:
             states[video] = f"missing: no {file} in " + " or ".join(str(f) for f in _folders(dataset))
             continue
-        states[video] = f"ok ({path})" if _sha256(path) == sha256 else f"hash differs ({path})"
+        states[video] = f"ok ({path})" if content_fingerprint(path) == sha256 else f"hash differs ({path})"
     return states

@@ -18,8 +18,8 @@ Supported inputs (chosen by suffix, or a folder):
 Normalisation: ``white_level``, when given, is the stored value that maps to 1 (4095 for
 12-bit data in 16-bit containers, 255 for float data on a 0-255 scale); without it integer
 data is divided by the maximum of its dtype (uint8 by 255, uint16 by 65535), so a dark
-video stays dark (a warning names the white level of uint16 data that fits in 10, 12 or
-14 bits), and float data must lie in [0, 1]: values up to 2 are clipped with a warning,
+video stays dark (a warning names the white level of uint16 data that fits in 8, 10, 12
+or 14 bits), and float data must lie in [0, 1]: values up to 2 are clipped with a warning,
 larger ones refused. Colour is reduced with the Rec. 709 luma weights applied to the
 stored values (no gamma decoding).
 
@@ -136,8 +136,7 @@ def video_shape(path, *, variable: str | None = None) -> tuple[int, int, int] | 
     suffix = path.suffix.lower()
     try:
         if path.is_dir():
-            files = sorted((p for p in path.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES),
-                           key=_natural_key)
+            files = _frame_files(path)
             return (len(files), *_read_frame(files[0]).shape[:2])
         if suffix == ".npy":
             shape = np.load(path, allow_pickle=False, mmap_mode="r").shape
@@ -146,10 +145,7 @@ def video_shape(path, *, variable: str | None = None) -> tuple[int, int, int] | 
             import scipy.io
 
             shapes = {name: shape for name, shape, _ in scipy.io.whosmat(str(path))}
-            shape = shapes.get(variable or "orig")
-            if shape is None and variable is None:
-                videos = [s for s in shapes.values() if len(s) in (3, 4)]
-                shape = videos[0] if len(videos) == 1 else None
+            shape = shapes.get(_mat_variable(shapes, variable))
             return None if shape is None or len(shape) not in (3, 4) else (int(shape[-1]), *map(int, shape[:2]))
         if suffix in STACK_SUFFIXES:
             import tifffile
@@ -166,14 +162,19 @@ def video_shape(path, *, variable: str | None = None) -> tuple[int, int, int] | 
     return None
 
 
+def _crop_shape(rows: int, cols: int, height: int, width: int) -> tuple[int, int]:
+    """The centre crop of ``rows x cols`` frames that :func:`fit_size` keeps for ``height x width``:
+    as much of the source as the target's aspect ratio allows."""
+    if cols * height > rows * width:
+        return rows, max(1, round(rows * width / height))
+    return max(1, round(cols * height / width)), cols
+
+
 def describe_fit(source_hw: tuple[int, int], size) -> str:
     """What :func:`fit_size` does to frames of ``source_hw`` for ``size``, in words."""
     rows, cols = source_hw
     height, width = parse_size("size", size)
-    if cols * height > rows * width:
-        crop = (rows, max(1, round(rows * width / height)))
-    else:
-        crop = (max(1, round(cols * height / width)), cols)
+    crop = _crop_shape(rows, cols, height, width)
     cropped = f"centre crop to {crop[0]}x{crop[1]}" if crop != (rows, cols) else ""
     if crop == (height, width):
         return cropped or "as stored"
@@ -181,15 +182,14 @@ def describe_fit(source_hw: tuple[int, int], size) -> str:
     return f"{cropped + ', ' if cropped else ''}{scaled} to {height}x{width} (bilinear)"
 
 
-def video_fingerprint(path) -> str:
-    """SHA-256 of a video's content: the file's bytes, or a folder's frame names and bytes."""
+def content_fingerprint(path) -> str:
+    """SHA-256 of the content a scene reads from ``path``: a file's bytes (a video, an image), or
+    a frame folder's frame names and bytes."""
     import hashlib
 
-    path = check_video_path(path)
+    path = Path(path)
     digest = hashlib.sha256()
-    files = sorted((p for p in path.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES),
-                   key=_natural_key) if path.is_dir() else [path]
-    for file in files:
+    for file in _frame_files(path) if path.is_dir() else [path]:
         digest.update(file.name.encode() if path.is_dir() else b"")
         with open(file, "rb") as handle:
             for block in iter(lambda: handle.read(1 << 20), b""):
@@ -228,17 +228,13 @@ def _read_mat(path: Path, variable: str | None, raw: bool) -> np.ndarray:
     except Exception as exc:  # scipy raises several types for corrupt files
         raise ParameterError("path", path, f"could not be read as a MATLAB file ({exc})") from None
     found = ", ".join(f"{name} {shape}" for name, shape in sorted(arrays.items())) or "none"
-    if variable is not None:
-        if variable not in arrays:
-            raise ParameterError("variable", variable, f"an array of {str(path)!r}: {found}")
-    elif "orig" in arrays:
-        variable = "orig"
-    else:
-        videos = [name for name, shape in arrays.items() if len(shape) in (3, 4)]
-        if len(videos) != 1:
-            raise ParameterError("path", path, f"a .mat video needs an 'orig' (H, W, T) array, or one 3- or 4-D "
-                                 f"array, or the option variable naming it; found: {found}")
-        variable = videos[0]
+    chosen = _mat_variable(arrays, variable)
+    if chosen is None and variable is not None:
+        raise ParameterError("variable", variable, f"an array of {str(path)!r}: {found}")
+    if chosen is None:
+        raise ParameterError("path", path, f"a .mat video needs an 'orig' (H, W, T) array, or one 3- or 4-D "
+                             f"array, or the option variable naming it; found: {found}")
+    variable = chosen
     try:
         array = scipy.io.loadmat(str(path), variable_names=[variable])[variable]
     except Exception as exc:
@@ -248,6 +244,17 @@ def _read_mat(path: Path, variable: str | None, raw: bool) -> np.ndarray:
     if array.ndim != 3:
         raise ParameterError(variable, array.shape, "an (H, W, T) or (H, W, 3, T) array")
     return np.moveaxis(array, -1, 0)
+
+
+def _mat_variable(shapes: dict, variable: str | None) -> str | None:
+    """The array of a .mat file (``shapes``: name -> shape) a video is read from: ``variable``,
+    else ``orig``, else the only 3- or 4-D array; None where there is none to take."""
+    if variable is not None:
+        return variable if variable in shapes else None
+    if "orig" in shapes:
+        return "orig"
+    videos = [name for name, shape in shapes.items() if len(shape) in (3, 4)]
+    return videos[0] if len(videos) == 1 else None
 
 
 def _read_tiff_stack(path: Path, raw: bool) -> np.ndarray:
@@ -287,11 +294,14 @@ def _natural_key(path: Path):
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", path.name)]
 
 
+def _frame_files(path: Path) -> list[Path]:
+    """A folder's frame files, in natural name order (``f2`` before ``f10``)."""
+    return sorted((p for p in path.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES),
+                  key=_natural_key)
+
+
 def _read_folder(path: Path, stop: int | None, raw: bool) -> np.ndarray:
-    files = sorted(
-        (p for p in path.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES),
-        key=_natural_key,
-    )
+    files = _frame_files(path)
     # Scaled per frame, so that frames of different dtypes stack consistently (unless raw).
     images = [_read_frame(f, raw) for f in files[:stop]]
     deep = [int(image.max()) for image in images if image.dtype == np.uint16 and image.size]
@@ -427,7 +437,7 @@ def normalise(video: np.ndarray, *, name: str = "video", white_level: float | No
     With ``white_level`` the values are divided by it and clipped to [0, 1] (with a
     warning when any value lay outside). Without it, 8- and 16-bit unsigned arrays
     (images' pixels) are divided by their dtype's maximum, with a warning when uint16 data
-    fits in 10, 12 or 14 bits (a camera's data in a 16-bit container: the video is dark,
+    fits in 8, 10, 12 or 14 bits (a camera's data in a 16-bit container: the video is dark,
     and a PSNR against data range 1 is inflated); other integer arrays (``np.save`` of
     plain integers gives int64) must be >= 0 and are divided by 255 or 65535, the first
     that holds their maximum, with a warning that says so; boolean arrays map to 0 and 1;
@@ -514,11 +524,7 @@ def fit_size(video: np.ndarray, size) -> np.ndarray:
     if video.ndim != 3:
         raise ParameterError("video", video, f"expected 3 dimensions (T, H, W), got {video.ndim}")
     frames, rows, cols = video.shape
-    # Keep as much of the source as the target aspect ratio allows.
-    if cols * height > rows * width:
-        crop_rows, crop_cols = rows, max(1, round(rows * width / height))
-    else:
-        crop_rows, crop_cols = max(1, round(cols * height / width)), cols
+    crop_rows, crop_cols = _crop_shape(rows, cols, height, width)
     top, left = (rows - crop_rows) // 2, (cols - crop_cols) // 2
     video = video[:, top : top + crop_rows, left : left + crop_cols]
     if (crop_rows, crop_cols) == (height, width):

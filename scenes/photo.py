@@ -40,10 +40,17 @@ IMAGES = ("astronaut", "brick", "camera", "cat", "chelsea", "checkerboard", "clo
 """The photographs of ``skimage.data`` that scikit-image ships in its package (no download)."""
 
 
+def image_file(image) -> Path | None:
+    """The file the ``image`` option names, or None for a photograph of ``skimage.data``."""
+    if isinstance(image, str) and image not in IMAGES and Path(image).suffix.lower() in FRAME_SUFFIXES:
+        return Path(image)
+    return None
+
+
 def _grey_image(name: str) -> np.ndarray:
     """A photograph of ``skimage.data`` scaled to a maximum of 1, or an image file scaled like
     a video frame (:mod:`scenes.loaders`: by its dtype, colour to Rec. 709 luma)."""
-    if name not in IMAGES and isinstance(name, str) and Path(name).suffix.lower() in FRAME_SUFFIXES:
+    if image_file(name) is not None:
         if not Path(name).is_file():
             raise ParameterError("image", name, f"an existing image file, or a photograph of skimage.data: "
                                  f"{', '.join(IMAGES)}")

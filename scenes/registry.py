@@ -8,7 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
-from physics._validate import ParameterError, check_choice, check_int, check_known_options, keyword_options
+from physics._validate import (
+    ParameterError,
+    check_choice,
+    check_int,
+    check_known_options,
+    check_positive,
+    keyword_options,
+)
 
 from . import photo, procedural
 from .data import DATASETS, check_data_file, data_path, is_data_name
@@ -37,11 +44,8 @@ def check_video_options(name: str, options: dict, *, prefix: str = "options") ->
     """Return ``options`` if video ``name`` takes them (:data:`VIDEO_OPTIONS`) with allowed values,
     else a ParameterError naming the first other as ``prefix.key``; the file is not read."""
     check_known_options(f"the video {name!r}", options, VIDEO_OPTIONS, prefix=prefix)
-    level = options.get("white_level")
-    if level is not None and (isinstance(level, bool) or not isinstance(level, (int, float)) or not level > 0
-                              or level == float("inf")):
-        raise ParameterError(f"{prefix}.white_level", level, "a positive finite number: the stored value that "
-                             "maps to 1")
+    if options.get("white_level") is not None:
+        check_positive(f"{prefix}.white_level", options["white_level"])
     variable = options.get("variable")
     if variable is not None and (not isinstance(variable, str)
                                  or not (str(name).lower().endswith(".mat") or is_data_name(name))):
@@ -103,6 +107,14 @@ def _looks_like_path(text: str) -> bool:
     return path.exists() or path.suffix.lower() in _PATH_SUFFIXES or len(path.parts) > 1
 
 
+def _absolute(path, base) -> str:
+    """``path`` absolute: a relative one from ``base`` where it exists there, else from the working folder."""
+    path = Path(path).expanduser()
+    if not path.is_absolute() and base is not None and (Path(base) / path).exists():
+        path = Path(base) / path
+    return str(path.resolve())
+
+
 def absolute_scene(name: str, base=None) -> str:
     """``name`` as a configuration should save it: a procedural or dataset name as is, a video
     path absolute, so that the configuration reruns from any folder. A relative path is taken
@@ -110,22 +122,16 @@ def absolute_scene(name: str, base=None) -> str:
     folder."""
     if not name.strip() or name in SCENES or is_data_name(name) or not _looks_like_path(name):
         return name
-    path = Path(name).expanduser()
-    if not path.is_absolute() and base is not None and (Path(base) / path).exists():
-        path = Path(base) / path
-    return str(path.resolve())
+    return _absolute(name, base)
 
 
 def absolute_files(name: str, options: dict, base=None) -> tuple[str, dict]:
     """A scene's name and options as a configuration should save them: its video path and the
     ``photo`` scene's image file absolute (:func:`absolute_scene`), so that it reruns from any folder."""
     name = absolute_scene(name, base)
-    image = options.get("image") if name == "photo" else None
-    if isinstance(image, str) and image not in photo.IMAGES and Path(image).suffix.lower() in FRAME_SUFFIXES:
-        path = Path(image).expanduser()
-        if not path.is_absolute() and base is not None and (Path(base) / path).exists():
-            path = Path(base) / path
-        options = {**options, "image": str(path.resolve())}
+    image = photo.image_file(options.get("image")) if name == "photo" else None
+    if image is not None:
+        options = {**options, "image": _absolute(image, base)}
     return name, options
 
 
@@ -133,8 +139,8 @@ def scene_files(name: str, options: dict) -> list[Path]:
     """The files a scene reads, whose content a result depends on: a video's (not a dataset's,
     pinned by its hash), the ``photo`` scene's image file; none for a procedural scene."""
     if name in SCENES:
-        image = options.get("image") if name == "photo" else None
-        return [Path(image)] if isinstance(image, str) and image not in photo.IMAGES else []
+        image = photo.image_file(options.get("image")) if name == "photo" else None
+        return [] if image is None else [image]
     return [] if is_data_name(name) else [Path(name)]
 
 

@@ -130,7 +130,7 @@ class EngineBase:
         lo, hi = sampler.sample([0.01, 0.99])
         self.wavelength_band_nm = (float(lo), float(hi))
         _check_band(bench, cfg, self.wavelength_band_nm)
-        self.throughput = throughput(bench, cfg, tracer, qe=qe)
+        self.throughput = throughput(bench, cfg, tracer, sampler=sampler)
         if not self.throughput.grating > 0:
             led, tilt = cfg.led, bench.dmd.tilt_deg
             if abs(led.incidence_deg - 2 * abs(tilt)) > led.cone_half_angle_deg:

@@ -16,7 +16,7 @@ most backward rays end on dark mirrors. The forward engines (the Mitsuba integra
    shifted by a per-mirror random Cranley-Patterson rotation (unbiased, stratified
    within each mirror). The point is uniform on the mirror's reflecting polygon: the
    outline of :meth:`DMDConfig.mirror_outline_mm` clipped where it is nearer to a
-   neighbour's centre (:func:`~optics_sim.optics.dmd.clip_to_cell`, the nearest-centre
+   neighbour's centre (:func:`~optics_sim.optics.grating.mirror_polygon_mm`, the nearest-centre
    clipping of :func:`optics_sim.render.scene.mirror_raster`), reached through a fan of
    triangles from the mirror's centre (the first uniform picks the triangle by area and
    is rescaled within it), so no ray is spent outside it (on the outline with the clipped
@@ -55,7 +55,8 @@ import numpy as np
 
 from physics._validate import ParameterError
 
-from ..optics.dmd import DMDConfig, clip_to_cell
+from ..optics.dmd import DMDConfig
+from ..optics.grating import mirror_polygon_mm
 
 _DIMENSIONS = 6  # point (2), pupil (2), time, wavelength
 _DIFFRACTION_SALTS = (0x5BD1E995, 0x27D4EB2F, 0x165667B1, 0x9E3779B9, 0x85EBCA77)
@@ -165,12 +166,12 @@ class MirrorSampler:
 
     def __init__(self, dmd: DMDConfig):
         self.dmd = dmd
-        polygon = clip_to_cell(dmd.mirror_outline_mm(), dmd.neighbour_offsets_mm())
+        polygon = mirror_polygon_mm(dmd)
         corners = list(zip(polygon, np.roll(polygon, -1, axis=0), strict=True))
         areas = np.array([0.5 * (a[0] * b[1] - a[1] * b[0]) for a, b in corners])
         self._fan = [(a, b) for (a, b), area in zip(corners, areas, strict=True) if area > 0]
-        self._fan_cdf = np.concatenate([[0.0], np.cumsum(areas[areas > 0])]) / areas[areas > 0].sum()
         self.mirror_area_mm2 = float(areas[areas > 0].sum())
+        self._fan_cdf = np.concatenate([[0.0], np.cumsum(areas[areas > 0])]) / self.mirror_area_mm2
         x, y = dmd.pixel_centres_mm()
         self._centres = (x.ravel().astype(np.float32), y.ravel().astype(np.float32))
         self._generators = kronecker_generators()

@@ -79,16 +79,16 @@ class Throughput:
 SPECTRAL_SAMPLES = 8
 
 
-def throughput(bench: BenchConfig, cfg: RenderConfig, tracer, *, qe=None) -> Throughput:
+def throughput(bench: BenchConfig, cfg: RenderConfig, tracer, *, sampler=None) -> Throughput:
     """The :class:`Throughput` of ``bench`` rendered with ``cfg``; ``tracer`` (its relay) gives the acceptance.
 
-    ``qe``: the sensor's effective QE, as :func:`~optics_sim.radiometry.wavelength_sampler`
-    takes it, which weights the spectral means (None: photon number).
+    ``sampler``: the render's :func:`~optics_sim.radiometry.wavelength_sampler` (the LED x
+    the sensor's QE), which weights the spectral means; None: the LED's photon number.
     """
     import numpy as np
     from drjit.llvm.ad import Array2f, Float
 
-    sampler = wavelength_sampler(cfg.led, qe)
+    sampler = wavelength_sampler(cfg.led) if sampler is None else sampler
     wavelengths = sampler.sample((np.arange(SPECTRAL_SAMPLES) + 0.5) / SPECTRAL_SAMPLES)
     relay = [relay_transmission(bench, float(wl)) for wl in wavelengths]
     _, _, area = tracer.source_slopes(Array2f(Float(0.0), Float(0.0)), Array2f(Float(0.5), Float(0.5)), Float(0.0))

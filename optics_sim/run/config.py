@@ -71,6 +71,16 @@ class SceneConfig:
         else:
             scenes.check_video_options(self.name, self.options, prefix="scene.options")
 
+    def with_absolute_files(self, base=None) -> SceneConfig:
+        """This scene with the files it reads absolute (:func:`scenes.absolute_files`: a relative
+        path from ``base`` where it is there, else from the working folder), so that a saved
+        configuration reruns from any folder."""
+        import scenes
+
+        name, options = scenes.absolute_files(self.name, dict(self.options), base)
+        return self if (name, options) == (self.name, self.options) else dataclasses.replace(self, name=name,
+                                                                                            options=options)
+
 
 @dataclass(frozen=True)
 class ReconConfig:

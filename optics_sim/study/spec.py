@@ -22,7 +22,7 @@ from pathlib import Path
 
 from physics._validate import ParameterError, check_choice, check_int
 
-from ..config import from_dict, get_dotted, load_toml, replace_dotted, to_dict
+from ..config import dict_hash, from_dict, get_dotted, load_toml, replace_dotted, to_dict
 from ..run.config import ReconConfig, RunConfig
 from ..run.pipeline import check_config
 
@@ -197,10 +197,7 @@ class Study:
         files = scenes.scene_files(config.scene.name, config.scene.options)  # code or pinned data: none
         for path in files:
             if path not in fingerprints:
-                try:
-                    fingerprints[path] = scenes.video_fingerprint(path)
-                except ParameterError:  # one image (the photo scene's), not a video
-                    fingerprints[path] = hashlib.sha256(path.read_bytes()).hexdigest()
+                fingerprints[path] = scenes.content_fingerprint(path)
         if not files:
             return key
         return hashlib.sha256(":".join([key, *(fingerprints[p] for p in files)]).encode()).hexdigest()[:16]
@@ -234,8 +231,7 @@ def _options_hash(config: RunConfig) -> str:
             return int(value)
         return value
 
-    text = json.dumps(canonical(to_dict(config)), sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return dict_hash(canonical(to_dict(config)))
 
 
 def _check_point(config: RunConfig, where: dict) -> None:
@@ -474,8 +470,6 @@ def _parse_plot(spec, axes: tuple[Axis, ...]) -> PlotSpec:
 def _parse_base(spec, root: Path) -> RunConfig:
     """The base configuration; a video path of its scene taken from its file's folder, else the
     study's (it resolved against the working folder at run time, fingerprint included)."""
-    import scenes
-
     if isinstance(spec, str):
         path = Path(spec) if Path(spec).is_absolute() else root / spec
         if not path.is_file():
@@ -484,10 +478,7 @@ def _parse_base(spec, root: Path) -> RunConfig:
     else:
         base = from_dict(RunConfig, _expect("base", spec, dict, "an inline table or a config.toml path"))
         folder = root
-    name, options = scenes.absolute_files(base.scene.name, dict(base.scene.options), folder)
-    if (name, options) == (base.scene.name, base.scene.options):
-        return base
-    return dataclasses.replace(base, scene=dataclasses.replace(base.scene, name=name, options=options))
+    return dataclasses.replace(base, scene=base.scene.with_absolute_files(folder))
 
 
 def _check_leaf(name: str, base: RunConfig, key: str) -> None:

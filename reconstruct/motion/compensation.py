@@ -10,7 +10,7 @@ from physics._validate import check_int, check_positive
 
 from ..holdout import held_out_pixels, without_pixels
 from ..interpolation import scattered_interpolation
-from .matching import block_grid, block_index, candidate_velocities, estimate_motion, frame_samples
+from .matching import block_grid, block_index, check_velocity_grid, estimate_motion, frame_samples
 
 
 def _gaussian_blur(images: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -157,12 +157,12 @@ def iterated_motion(
 def check_motion_options(*, passes: int, block: int, max_speed: float, step: float, reach: int, window: int,
                          sigma: float | None) -> dict:
     """The options of :func:`motion_compensated_interpolation`, checked before any samples are needed."""
-    candidate_velocities(max_speed, step)  # a grid too fine or too wide is refused here, not allocated
+    max_speed, step = check_velocity_grid(max_speed, step)  # a grid too fine or too wide refused here
     return {
         "passes": check_int("passes", passes, low=1),
         "block": check_int("block", block, low=1),
-        "max_speed": check_positive("max_speed", max_speed),
-        "step": check_positive("step", step),
+        "max_speed": max_speed,
+        "step": step,
         "reach": check_int("reach", reach, low=1),
         "window": check_int("window", window, low=0),
         "sigma": None if sigma is None else check_positive("sigma", sigma),

@@ -12,13 +12,19 @@ from physics._validate import ParameterError, check_int, check_positive
 MAX_CANDIDATES = 161**2
 
 
-def candidate_velocities(max_speed: float, step: float) -> torch.Tensor:
-    """All velocities ``(v_r, v_c)`` on a grid of ``step`` within +-``max_speed`` px/frame, (C, 2)."""
+def check_velocity_grid(max_speed: float, step: float) -> tuple[float, float]:
+    """``(max_speed, step)`` if their grid of velocities holds at most :data:`MAX_CANDIDATES`."""
     max_speed = check_positive("max_speed", max_speed)
     step = check_positive("step", step)
     if (2 * max_speed / step + 1) ** 2 > MAX_CANDIDATES:  # it tried to allocate 128 TB
         raise ParameterError("max_speed", max_speed, f"at most {MAX_CANDIDATES} candidate velocities: "
                              f"(2 max_speed / step + 1)^2 with step = {step:g}")
+    return max_speed, step
+
+
+def candidate_velocities(max_speed: float, step: float) -> torch.Tensor:
+    """All velocities ``(v_r, v_c)`` on a grid of ``step`` within +-``max_speed`` px/frame, (C, 2)."""
+    max_speed, step = check_velocity_grid(max_speed, step)
     axis = torch.arange(-max_speed, max_speed + step / 2, step, dtype=torch.float32)
     return torch.stack(torch.meshgrid(axis, axis, indexing="ij"), dim=-1).reshape(-1, 2)
 
