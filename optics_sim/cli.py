@@ -302,7 +302,8 @@ def _study(args) -> None:
         workers=args.workers,
         retry_failed=args.retry_failed,
     )
-    moves = (("set_aside", "no longer in the grid set aside in aside/"), ("restored", "restored from aside/"))
+    moves = (("shared", "repeats given their run's row (their seeds change nothing)"),
+             ("set_aside", "no longer in the grid set aside in aside/"), ("restored", "restored from aside/"))
     moved = "".join(f", {summary[k]} {what}" for k, what in moves if summary[k])
     print(
         f"{summary['ok']} ok, {summary['failed']} failed of {summary['points']} points "

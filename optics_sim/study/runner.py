@@ -86,6 +86,19 @@ def _claim_folder(out_dir: Path, study: Study) -> list[str] | None:
     return previous
 
 
+def _write_shared(out_dir: Path, finished: dict, key: str, shared: dict) -> int:
+    """Write the rows of the repeats that share point ``key``'s run (its row, their grid
+    coordinates; ``repeat_of`` names it), if it has finished; returns how many."""
+    if key not in finished:
+        return 0
+    for point in shared.get(key, ()):
+        row = {**relabel(finished[key], point), "key": point.key, "repeat_of": key}
+        if finished.get(point.key) != row:
+            io.write_json(part_path(out_dir, point.key), row)
+            finished[point.key] = row
+    return len(shared.get(key, ()))
+
+
 def plan(study: Study, points: list[Point]) -> dict:
     """The JSON description of a study written to ``study.json`` (read by the plots)."""
     return {
@@ -100,7 +113,8 @@ def plan(study: Study, points: list[Point]) -> dict:
         "repeats": study.repeats,
         "seed_keys": list(study.seed_keys),
         "plot": to_dict(study.plot),
-        "points": [{"key": p.key, "index": p.index, "params": p.params} for p in points],
+        "points": [{"key": p.key, "index": p.index, "params": p.params, **({"repeat_of": p.repeat_of}
+                                                                          if p.repeat_of else {})} for p in points],
     }
 
 
@@ -136,7 +150,8 @@ def run_study(
     Returns
     -------
     dict
-        ``points`` (in the grid), ``skipped`` (already finished), ``ran``, ``ok``,
+        ``points`` (in the grid), ``skipped`` (already finished), ``ran``, ``shared``
+        (repeats whose seeds change nothing, given their run's row: :attr:`Point.repeat_of`), ``ok``,
         ``failed`` (over the whole grid), ``set_aside`` and ``restored`` (points an edit of
         the study took out of the grid or brought back, :func:`set_aside_points_not_in`),
         ``other_code`` (finished points kept whose rows another version of the toolkit's code
@@ -175,8 +190,15 @@ def run_study(
                 io.write_json(part_path(out_dir, point.key), row)
                 finished[point.key] = row
                 relabelled += 1
-        todo = [p for p in points if p.key not in finished or (retry_failed and finished[p.key]["status"] != "ok")]
+        todo = [p for p in points if p.repeat_of is None
+                and (p.key not in finished or (retry_failed and finished[p.key]["status"] != "ok"))]
         code, running = code_fingerprint(), {p.key for p in todo}
+        shared = {}
+        for point in points:
+            if point.repeat_of is not None:
+                shared.setdefault(point.repeat_of, []).append(point)
+        for key in shared.keys() - running:  # a resumed study whose repeats' run had finished
+            _write_shared(out_dir, finished, key, shared)
         stale = sum(1 for key in keys if key in finished and key not in running
                     and finished[key].get("versions.code") != code)
         if todo or relabelled or previous != keys:
@@ -193,12 +215,13 @@ def run_study(
 
         started = last = time.perf_counter()
         try:
-            with tqdm(total=len(points), initial=len(points) - len(todo), desc=study.name, unit="point",
-                      disable=not progress, dynamic_ncols=True) as bar:
+            with tqdm(total=len(points), initial=len(points) - len(todo) - sum(len(shared.get(p.key, ()))
+                                                                               for p in todo),
+                      desc=study.name, unit="point", disable=not progress, dynamic_ncols=True) as bar:
                 for row in rows:
                     io.write_json(part_path(out_dir, row["key"]), row)
                     finished[row["key"]] = row
-                    bar.update(1)
+                    bar.update(1 + _write_shared(out_dir, finished, row["key"], shared))
                     if row["status"] != "ok":
                         bar.write(f"point {row['point']} ({row['key']}) failed: {row['error']}")
                     if time.perf_counter() - last > CONSOLIDATE_EVERY_S:
@@ -211,8 +234,9 @@ def run_study(
             "study": study.name,
             "out_dir": str(out_dir),
             "points": len(points),
-            "skipped": len(points) - len(todo),
+            "skipped": len(points) - len(todo) - sum(len(v) for v in shared.values()),
             "ran": len(todo),
+            "shared": sum(len(v) for v in shared.values()),
             "ok": statuses.count("ok"),
             "failed": len(statuses) - statuses.count("ok"),
             "set_aside": len(aside),

@@ -88,6 +88,9 @@ class Point:
     index: int
     config: RunConfig
     params: dict
+    repeat_of: str | None = None
+    """The key of the run this repeat shares (None: a run of its own): at a point whose seeds
+    change nothing (a noise-free ideal model) the repeats are that one run, not run again."""
 
 
 @dataclass(frozen=True)
@@ -138,7 +141,8 @@ class Study:
         Every point's configuration is built and validated here (its values, its method's
         options, what its run checks first), so a bad value is an error before anything
         runs; two points that are the same run, or an axis over a setting that no point uses
-        (:meth:`~optics_sim.run.config.RunConfig.unused_settings`), are refused.
+        (:meth:`~optics_sim.run.config.RunConfig.unused_settings`), are refused. The repeats of
+        a point whose seeds change nothing share its run (:attr:`Point.repeat_of`).
         """
         dims: list[list[tuple[dict, dict]]] = []
         if self.scenes:
@@ -162,6 +166,12 @@ class Study:
             params = {k: json.dumps(v, sort_keys=True) if isinstance(v, dict) else v for k, v in params.items()}
             # A repeat offsets the seeds the point already has, so an axis over a seed still counts.
             repeat = combo[-1]
+            ignored = config.unused_settings()
+            if repeat and all(k in ignored for k in self.seed_keys):
+                first = points[-repeat]
+                points.append(Point(f"{first.key}-r{repeat}", len(points), first.config, {**params, "repeat": repeat},
+                                    repeat_of=first.key))
+                continue
             for key in self.seed_keys:
                 config = _replace(config, key, get_dotted(config, key) + repeat, params)
             params["repeat"] = repeat
@@ -173,7 +183,6 @@ class Study:
             seen[key] = params
             _check_point(config, params)
             points.append(Point(key, len(points), config, params))
-            ignored = config.unused_settings()
             unused = ignored if unused is None else {k: v for k, v in unused.items() if k in ignored}
         if self.repeats > 1 and all(k in (unused or {}) for k in self.seed_keys):
             raise ParameterError("repeats.seed_keys", list(self.seed_keys), f"seeds these runs use; at every point "

@@ -81,12 +81,15 @@ def test_outputs_come_back_through_ray_and_a_restart_resumes(tmp_path):
     path = _study(tmp_path, IDEAL, 'methods = ["nni"]', keep=True)
     out = tmp_path / "out"
     assert run_study(path, out, executor="ray", progress=False)["ok"] == 8
-    keys = sorted(read_parts(out))
+    rows = read_parts(out)
+    # the noise-free points' second repeat is their first's run (its outputs are that run's)
+    keys = sorted(k for k, r in rows.items() if "repeat_of" not in r)
+    assert len(keys) == 6 and all(rows[k]["repeat_of"] in keys for k in rows.keys() - set(keys))
     assert sorted(p.name for p in (out / "points").iterdir()) == keys
     assert all((out / "points" / k / "metrics.json").is_file() for k in keys)
     (out / "parts" / f"{keys[0]}.json").unlink()  # as if the driver had stopped before it
     again = run_study(path, out, executor="ray", progress=False)
-    assert (again["skipped"], again["ran"], again["ok"]) == (7, 1, 8)
+    assert (again["skipped"], again["ran"], again["shared"], again["ok"]) == (5, 1, 2, 8)
 
 
 def _wait_for(path: Path, timeout_s: float = 120.0) -> str:

@@ -60,8 +60,13 @@ def test_grid_is_the_product_with_the_last_dimension_fastest(tmp_path):
     # Each point's configuration carries its coordinates, the repeat its noise seed, the key its hash.
     last = points[-1].config
     assert (last.mask.kind, last.noise.sigma, last.mask.T, last.seed) == ("random", 0.02, 8, 1)
-    assert all(p.key == config_hash(p.config) for p in points)
+    runs = [p for p in points if p.repeat_of is None]
+    assert all(p.key == config_hash(p.config) for p in runs)
     assert len({p.key for p in points}) == len(points)
+    # Without noise the seed changes nothing: the second repeat is the first's run, not run again.
+    shared = [p for p in points if p.repeat_of is not None]
+    assert len(shared) == 2 * 3 and all(p.params["noise.sigma"] == 0.0 and p.params["repeat"] == 1 for p in shared)
+    assert points[1].repeat_of == points[0].key and points[1].config == points[0].config
 
 
 def test_two_points_that_are_the_same_run_are_refused(tmp_path):
@@ -312,6 +317,25 @@ def test_resume_after_a_kill_redoes_only_the_unfinished_point(tmp_path):
     assert {after[k]["pid"] for k in after if k not in parts} == {os.getpid()}
 
 
+def test_repeats_of_a_noise_free_point_share_its_run(tmp_path):
+    """They ran the same reconstruction again (an INR's minutes) for an identical row."""
+    path = write(tmp_path, study_text(extra='methods = ["nni"]', axes='"noise.sigma" = [0.0, 0.02]')
+                 .replace('masks = ["spca", "random"]', 'masks = ["spca"]'))
+    out = tmp_path / "out"
+    summary = run_study(path, out, workers=1, progress=False)
+    assert (summary["points"], summary["ran"], summary["shared"], summary["ok"]) == (4, 3, 1, 4)
+    rows = {r["point"]: r for r in read_parts(out).values()}
+    assert rows[1]["repeat_of"] == rows[0]["key"] and rows[1]["grid.repeat"] == 1 and rows[1]["seed"] == 0
+    assert rows[1]["psnr_db"] == rows[0]["psnr_db"] and rows[3]["psnr_db"] != rows[2]["psnr_db"]
+    # The run's row gone (a point that failed and is retried): its repeat follows its new row.
+    (out / "parts" / f"{rows[0]['key']}.json").unlink()
+    (out / "parts" / f"{rows[1]['key']}.json").write_text(json.dumps({**rows[1], "psnr_db": -1.0}))
+    again = run_study(path, out, workers=1, progress=False)
+    assert (again["ran"], again["skipped"], again["shared"]) == (1, 2, 1)
+    after = {r["point"]: r for r in read_parts(out).values()}
+    assert after[1] == {**after[0], "key": rows[1]["key"], "point": 1, "grid.repeat": 1, "repeat_of": rows[0]["key"]}
+
+
 def test_failed_points_are_kept_unless_retried(tmp_path):
     import reconstruct
 
@@ -442,7 +466,7 @@ def test_an_edited_study_relabels_the_runs_it_keeps_and_its_plots_are_redrawn_wh
     edited = study_text(axes='"noise.sigma" = [0.02, 0.0]\n"noise.photons" = [0.0]', extra="")
     edited += "[plot]\nx = [\"noise.photons\"]\nheatmaps = []\nformats = [\"svg\"]\n"
     summary = run_study(write(tmp_path, edited), out, workers=1, progress=False)
-    assert (summary["ran"], summary["skipped"]) == (0, 8) and not (out / "plots").exists()
+    assert (summary["ran"], summary["skipped"], summary["shared"]) == (0, 6, 2) and not (out / "plots").exists()
     rows = sorted(read_parts(out).values(), key=lambda r: r["point"])
     assert [r["point"] for r in rows] == list(range(8))
     assert all(r["grid.noise.photons"] == 0.0 for r in rows)
