@@ -130,7 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder whole")
 
     p = sub.add_parser("optics", help="lens report: EFL/BFL, magnification, spots, distortion, PSFs")
-    p.add_argument("--config", type=Path, help="a config.toml whose [bench] (and scene size) to analyse")
+    p.add_argument("--config", type=Path,
+                   help="a config.toml whose [bench], [render] (the LED, the mirrors) and scene size to analyse")
     p.add_argument("--size", help="DMD region as ROWSxCOLS")
     _add_presets(p)
     p.add_argument("--set", action="append", metavar="DOTTED=VALUE",

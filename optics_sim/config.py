@@ -112,7 +112,25 @@ def from_dict(cls: type[C], data: dict[str, Any], *, prefix: str = "") -> C:
         raise ParameterError(prefix + missing[0], None, f"required: {prefix.rstrip('.') or cls.__name__} needs "
                              + ", ".join(required))
     kwargs = {k: _coerce(prefix + k, hints[k], v) for k, v in data.items()}
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except ParameterError as err:
+        name = _under(prefix, err.name, names)
+        if name == err.name:
+            raise
+        # A dataclass validated itself by its own names: a file's [sensor] pitch_um read as
+        # "pitch_um", which [bench.dmd] has too; report the dotted one, as --set does.
+        raise ParameterError(name, err.value, err.allowed) from None
+
+
+def _under(prefix: str, name: str, fields: set[str]) -> str:
+    """The dotted name of ``name``, which a dataclass at ``prefix`` raised: its own field
+    (``pitch_um``), or its section's (``galvo.sine_duty`` under ``bench.galvo.``)."""
+    parts = prefix.rstrip(".").split(".") if prefix else []
+    for k in range(len(parts)):
+        if name.startswith(".".join(parts[k:]) + "."):
+            return ".".join([*parts[:k], name])
+    return prefix + name if name.partition(".")[0] in fields else name
 
 
 def replace_dotted(config: C, dotted: str, value, *, _prefix: str = "") -> C:

@@ -18,7 +18,7 @@ from physics._validate import (
 )
 
 from . import photo, procedural
-from .data import DATASETS, check_data_file, data_path, is_data_name
+from .data import DATASETS, is_data_name, pinned_data_path
 from .loaders import FRAME_SUFFIXES, VIDEO_SUFFIXES, load_video
 
 #: Name -> generator ``(size, frames, *, seed=0, **options) -> (T, H, W) float32``.
@@ -185,14 +185,7 @@ def load_scene(
     check_known_options("a video file", options, keyword_options(load_video, exclude=("size", "frames")),
                         prefix="options")
     if is_data_name(name_or_path):
-        path = data_path(name_or_path)
-        try:
-            return load_video(path, size=size, frames=frames, **options)
-        except ParameterError as err:
-            wrong = check_data_file(name_or_path, path) if err.name in ("path", "orig", "variable") else ""
-            if wrong:
-                raise ParameterError("scene", name_or_path, wrong) from None
-            raise
+        return load_video(pinned_data_path(name_or_path), size=size, frames=frames, **options)
     if not _looks_like_path(str(name_or_path)):
         raise ParameterError(
             "scene",

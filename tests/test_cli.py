@@ -3,8 +3,10 @@ import json
 import numpy as np
 import pytest
 
+import scenes
 from optics_sim.cli import main
 from optics_sim.io import read_exr
+from optics_sim.provenance import code_fingerprint
 
 
 def test_mask_command_writes_description(tmp_path):
@@ -28,6 +30,7 @@ def test_run_then_reconstruct_round_trip(tmp_path):
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert {"psnr_db", "ssim", "psnr_per_frame", "seconds"} <= set(metrics)
     assert len(metrics["psnr_per_frame"]) == 8
+    assert metrics["versions"]["code"] == code_fingerprint() and metrics["scene_files"] == {}
     for name in (
         "config.toml",
         "measurement.exr",
@@ -54,9 +57,27 @@ def test_run_then_reconstruct_round_trip(tmp_path):
     )
     again, _ = read_exr(rec_dir / "reconstruction.exr")
     np.testing.assert_allclose(again["frame003"], channels["frame003"], atol=1e-6)
+    # What reproduces it: the method's options, every input by path and content.
+    saved = json.loads((rec_dir / "metrics.json").read_text())
+    assert saved["recon"] == {"method": "nni", "options": {}, "holdout": 0.0}
+    assert saved["versions"]["code"] == code_fingerprint()
+    assert saved["inputs"]["mask"]["path"] == str((run_dir / "mask.npy").resolve())
+    assert saved["inputs"]["measurement"]["sha256"] == scenes.content_fingerprint(run_dir / "measurement.exr")
     # Rerunning from the saved configuration reproduces the metrics.
     assert main(["run", "--config", str(run_dir / "config.toml"), "--out", str(tmp_path / "again")]) == 0
     assert json.loads((tmp_path / "again" / "metrics.json").read_text())["psnr_db"] == metrics["psnr_db"]
+
+
+def test_a_run_records_the_content_of_the_video_it_read(tmp_path):
+    """Its configuration names the file, whose content can change under the name."""
+    import hashlib
+
+    video = tmp_path / "clip.npy"
+    np.save(video, np.random.default_rng(0).random((4, 16, 16), dtype=np.float32))
+    run_dir = tmp_path / "run"
+    assert main(["run", "--model", "ideal", "--scene", str(video), "--T", "4", "--out", str(run_dir)]) == 0
+    files = json.loads((run_dir / "metrics.json").read_text())["scene_files"]
+    assert files == {str(video.resolve()): hashlib.sha256(video.read_bytes()).hexdigest()}
 
 
 def test_cli_errors_name_the_parameter(tmp_path, capsys):

@@ -37,6 +37,22 @@ def test_unknown_and_bad_keys_are_named():
         replace_dotted(RunConfig(), "noise.sigma", -2.0)
 
 
+@pytest.mark.parametrize("text, name", [
+    ("[sensor]\npitch_um = -1.0\n", "sensor.pitch_um"),  # not "pitch_um", which [bench.dmd] has too
+    ("[exposure]\nframe_rate_hz = -1.0\n", "exposure.frame_rate_hz"),
+    ("[bench.galvo]\nsine_duty = 5.0\n", "bench.galvo.sine_duty"),  # not "galvo.sine_duty"
+    ("[mask]\nT = 0\n", "mask.T"),
+])
+def test_a_files_bad_value_is_named_as_set_names_it(text, name):
+    with pytest.raises(ParameterError) as info:
+        load_toml(RunConfig, text)
+    assert info.value.name == name
+    dotted, value = name, float(text.split("= ")[1])
+    with pytest.raises(ParameterError) as again:
+        replace_dotted(RunConfig(), dotted, value)
+    assert again.value.name == name
+
+
 def test_a_run_sets_a_procedural_scenes_options():
     """The suite's photographs in motion, from a run's configuration; videos take their own options only."""
     config = replace_dotted(RunConfig(scene=SceneConfig("photo", 32, 32)), "scene.options.motion", "rotate")

@@ -95,8 +95,8 @@ class CameraConfig:
         (:func:`~optics_sim.bench.shot.mask_frame_error`, a quarter of the passes) and
         the operator's expansion damps for it. ``'add'`` (the default,
         one pass): the full shot noise on top, which at the default signal level
-        (6000 e-) and budget makes the photon noise 4.4 times the physical (the README's
-        main job: the render's variance 18.7 times the shot noise's); every shot
+        (6000 e-) and budget makes the photon noise several times the physical (the
+        README's main job gives its measured factors); every shot
         reports its factor (``BenchShot.render_noise``, docs/sensor.md). The backward
         render reports no variance and always adds.
     max_render_passes : int or None

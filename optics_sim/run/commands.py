@@ -13,8 +13,9 @@ from physics._validate import ParameterError
 from .. import io
 from ..bench.setup import BenchSetup, effective_setup
 from ..coded_aperture import MaskConfig, make_mask
-from ..config import config_hash, dump_toml, load_toml
+from ..config import config_hash, dump_toml, load_toml, to_dict
 from ..lab.files import load_mask
+from ..provenance import software_versions
 from .config import ReconConfig, RunConfig
 from .outputs import write_config, write_mask, write_reconstruction
 from .pipeline import check_config, load_scene_video, run_reconstruction
@@ -37,7 +38,7 @@ def _bench_setup(config: RunConfig) -> BenchSetup:
 
 def optics_command(config: RunConfig, out_dir: Path, *, overwrite: bool = False) -> dict:
     """Write the lens report of the bench that ``config`` sets up (its DMD region is the scene's):
-    ``optics.json`` and its figures, ``dmd.json`` (lattice, coverage, grating share into the
+    ``config.toml``, ``optics.json`` and its figures, ``dmd.json`` (lattice, coverage, grating share into the
     relay, :func:`~optics_sim.optics.grating.dmd_report`; ``throughput``, the optical efficiency
     beyond the render's geometry, :func:`~optics_sim.render.throughput.throughput`), ``psf.json``."""
     import dataclasses
@@ -51,6 +52,7 @@ def optics_command(config: RunConfig, out_dir: Path, *, overwrite: bool = False)
 
     setup = _bench_setup(config)
     with io.output_folder(out_dir, overwrite=overwrite) as folder:
+        write_config(folder, config)  # the LED and the mirrors' reflectance ([render]) enter dmd.json
         summary = write_optics_report(setup.bench, folder)
         io.write_text(folder / "bench_effective.toml", dump_toml(setup.bench))
         # The DMD as a grating under the LED (5 x 5 points of its rectangle, towards the DMD centre).
@@ -202,7 +204,13 @@ def reconstruct_command(
     result = run_reconstruction(y, operator, recon)
     seconds = {"reconstruction": time.perf_counter() - tic}
     header = {"T": T, "method": recon.method, "source": str(measurement)}
-    summary = {"T": T, "method": recon.method, "seconds": seconds, "method_info": result.info}
+    # every input by path and content, the method's options: what reproduces it
+    inputs = {"measurement": measurement, "mask": mask_path, "calibration": calibration, "truth": truth}
+    inputs = {k: _file_record(v) for k, v in inputs.items() if v is not None}
+    if dark:
+        inputs["dark"] = [_file_record(d) for d in dark]
+    summary = {"T": T, "method": recon.method, "recon": to_dict(recon), "field_psf": field_psf, "inputs": inputs,
+               "versions": software_versions(), "seconds": seconds, "method_info": result.info}
     if calibration is not None:
         header["calibration"] = str(calibration)
         summary["model_error"] = operator.model_error
@@ -212,6 +220,7 @@ def reconstruct_command(
             from ..figures import comparison_figure
 
             summary.update(reconstruct.video_metrics(video, result.video))
+            summary["still"] = reconstruct.still_metrics(video)
             comparison_figure(
                 folder / "comparison.png",
                 video,
@@ -223,6 +232,16 @@ def reconstruct_command(
         io.write_json(folder / "metrics.json", summary)
     log(f"reconstruction written to {out_dir}")
     return summary
+
+
+def _file_record(path) -> dict:
+    """A file's absolute path and SHA-256 (a dataset video by its name and pinned hash)."""
+    import scenes
+
+    if scenes.data.is_data_name(str(path)):
+        path = scenes.data.data_path(str(path))
+    path = Path(path).resolve()
+    return {"path": str(path), "sha256": scenes.content_fingerprint(path)}
 
 
 def _truth_video(path: Path, size: tuple[int, int], T: int) -> np.ndarray:

@@ -23,6 +23,7 @@ from ..bench.setup import effective_setup
 from ..bench.shot import BenchShot
 from ..coded_aperture import make_mask
 from ..config import config_hash, get_dotted
+from ..provenance import software_versions
 from ..sensor.model import SATURATION_NOTE
 from .config import ReconConfig, RunConfig, SceneConfig
 
@@ -91,6 +92,18 @@ def _stored_shape(scene: SceneConfig) -> tuple[int, int, int] | None:
         return None
 
 
+def _scene_files(scene: SceneConfig) -> dict[str, str]:
+    """SHA-256 of each file the scene read (a video, a dataset's, the photo scene's image), by
+    path: the configuration names a file, whose content may change under its name."""
+    import scenes
+
+    if scenes.data.is_data_name(scene.name):
+        files = [scenes.data.data_path(scene.name)]
+    else:
+        files = scenes.scene_files(scene.name, scene.options)
+    return {str(Path(f).resolve()): scenes.content_fingerprint(f) for f in files}
+
+
 def simulate(config: RunConfig, video: np.ndarray, mask: np.ndarray, *, log=print) -> Simulation:
     """Measure ``video`` (T, H, W) through coded aperture ``mask`` (H, W) with the configured model."""
     if config.model == "bench":
@@ -128,7 +141,8 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
         The metrics (also written to ``metrics.json``): ``psnr_db``, ``ssim``,
         ``psnr_per_frame``, ``ssim_per_frame``, ``still`` (the scores of a still photograph
         of the scene, :func:`reconstruct.metrics.still_metrics`), ``seconds`` per stage,
-        ``config_hash``.
+        ``config_hash``, ``scene_files`` (the SHA-256 of each file the scene read, by path)
+        and ``versions`` (:func:`~optics_sim.provenance.software_versions`).
     """
     import reconstruct
 
@@ -218,6 +232,8 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
         {
             "seconds": seconds,
             "config_hash": config_hash(config),
+            "scene_files": _scene_files(config.scene),
+            "versions": software_versions(),
             "method_info": result.info,
             "mask": aperture.info,
         }

@@ -2,26 +2,22 @@
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import datetime
-import functools
-import hashlib
 import json
 import os
-import platform
 import socket
 import time
 import traceback
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 from .. import cache
 from ..cache import ARTIFACT_DIR_ENV
+from ..provenance import software_versions
 from .spec import Point
 
-VERSION_PACKAGES = ("cosup-toolkit", "numpy", "scipy", "scikit-image", "torch", "mitsuba", "drjit", "pyarrow")
+
 def flatten_config(config, prefix: str = "") -> dict[str, Any]:
     """Every field of a configuration by dotted name (tuples as lists, tables as JSON text)."""
     out = {}
@@ -49,42 +45,13 @@ def _scalars(data: dict, prefix: str) -> dict:
     return out
 
 
-@functools.cache
-def code_fingerprint() -> str:
-    """SHA-256 (16 hex digits) of the toolkit's own source files (``physics``, ``scenes``,
-    ``reconstruct``, ``optics_sim``): the package's version stays 0.1.0 between commits, and a
-    study resumed after a change of the code kept its rows without a way to tell them apart."""
-    import optics_sim
-    import physics
-    import reconstruct
-    import scenes
-
-    digest = hashlib.sha256()
-    for package in (physics, scenes, reconstruct, optics_sim):
-        root = Path(package.__file__).parent
-        for path in sorted(root.rglob("*.py")):
-            digest.update(f"{package.__name__}/{path.relative_to(root).as_posix()}\0".encode())
-            digest.update(path.read_bytes())
-    return digest.hexdigest()[:16]
-
-
-def software_versions() -> dict[str, str]:
-    """Versions of Python, the packages a result depends on and the toolkit's own code
-    (``versions.<name>`` columns; ``versions.code``: :func:`code_fingerprint`)."""
-    out = {"versions.python": platform.python_version(), "versions.code": code_fingerprint()}
-    for name in VERSION_PACKAGES:
-        with contextlib.suppress(metadata.PackageNotFoundError):
-            out[f"versions.{name}"] = metadata.version(name)
-    return out
-
-
 def metrics_row(metrics: dict) -> dict[str, Any]:
     """The result columns of a :func:`optics_sim.run.pipeline.run` metrics dict.
 
     ``psnr_db``, ``ssim``, the per-frame lists, ``seconds.<stage>`` and
     ``seconds.total``; every other scalar as ``metrics.<dotted name>``.
     """
-    known = ("psnr_db", "ssim", "psnr_per_frame", "ssim_per_frame", "seconds", "config_hash")
+    known = ("psnr_db", "ssim", "psnr_per_frame", "ssim_per_frame", "seconds", "config_hash", "versions")
     row = {key: metrics[key] for key in known[:4] if key in metrics}
     seconds = {f"seconds.{k}": float(v) for k, v in metrics.get("seconds", {}).items()}
     row.update(seconds)
@@ -145,7 +112,7 @@ def point_row(point: Point) -> dict[str, Any]:
     row = {"key": point.key, **grid_columns(point)}
     row.update(flatten_config(point.config))
     row.update({"host": socket.gethostname(), "pid": os.getpid()})
-    row.update(software_versions())
+    row.update({f"versions.{k}": v for k, v in software_versions().items()})
     return row
 
 

@@ -27,9 +27,10 @@ from physics._validate import ParameterError, check_choice, check_int
 from .. import io
 from ..cache import ARTIFACT_DIR_ENV
 from ..config import to_dict
+from ..provenance import code_fingerprint
 from .executors import EXECUTORS, default_workers, local_rows, ray_rows
 from .results import consolidate, part_path, read_parts, remove_stale_temporaries, set_aside_points_not_in
-from .rows import code_fingerprint, relabel
+from .rows import relabel
 from .spec import Point, Study, load_study
 
 CONSOLIDATE_EVERY_S = 10.0
@@ -155,7 +156,7 @@ def run_study(
         ``failed`` (over the whole grid), ``set_aside`` and ``restored`` (points an edit of
         the study took out of the grid or brought back, :func:`set_aside_points_not_in`),
         ``other_code`` (finished points kept whose rows another version of the toolkit's code
-        computed: ``versions.code``, :func:`~optics_sim.study.rows.code_fingerprint`; delete
+        computed: ``versions.code``, :func:`~optics_sim.provenance.code_fingerprint`; delete
         their part files to run them again), ``seconds``, ``results`` and ``csv`` paths.
     """
     study = path if isinstance(path, Study) else load_study(path)

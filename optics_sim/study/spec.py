@@ -397,7 +397,7 @@ def _parse_scenes(entries, root: Path) -> tuple[tuple[str, dict | None], ...]:
             continue
         scenes.check_video_options(entry, options or {}, prefix=f"scenes[{k}].options")
         if scenes.data.is_data_name(entry):
-            scenes.data.data_path(entry)  # fetched or copied: else an error saying how to get it
+            scenes.data.pinned_data_path(entry)  # fetched or copied: else an error saying how to get it
             out.append((entry, options))
             continue
         path = Path(entry) if Path(entry).is_absolute() else root / entry

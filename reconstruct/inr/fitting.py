@@ -374,6 +374,7 @@ def reconstruct_from_samples(
         "seconds": time.perf_counter() - start,
         "parameters": sum(p.numel() for p in net.parameters()),
         "bf16": model["bf16"],
+        "device": dev.type,
         "samples": int(flat.size),
         **residual_info,
     }

@@ -245,6 +245,7 @@ def inr_physics(
         "seconds": time.perf_counter() - start,
         "support": int(n),
         "bf16": bf16,
+        "device": dev.type,
     }
     if frame_gain:
         info["frame_gains"] = net.gains().detach().tolist()

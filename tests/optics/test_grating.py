@@ -123,6 +123,10 @@ def test_the_optics_command_writes_dmd_and_psf_files(tmp_path):
     passed = dmd["throughput"]
     assert passed["total"] == pytest.approx(passed["dmd"] * passed["grating"] * passed["lenses"] * passed["galvo"])
     assert 0.5 < passed["total"] < 1
+    # Its configuration is saved: the LED and the mirrors' reflectance ([render]) change dmd.json.
+    from optics_sim.config import load_toml
+
+    assert load_toml(RunConfig, tmp_path / "optics" / "config.toml") == config
     psf = json.loads((tmp_path / "optics" / "psf.json").read_text())
     # The Airy pattern at the image-side NA 0.115, integrated over a 5.5 um pixel: 0.84 in the centre pixel.
     assert psf["central_pixel_energy"]["ideal"] == pytest.approx(0.844, abs=0.01)

@@ -110,6 +110,21 @@ def test_a_truncated_dataset_file_is_named_as_such(tmp_path, monkeypatch, cacti_
     assert "no runner40.mat in" in data.verify("cacti")["runner40"]
 
 
+def test_another_readable_video_under_a_dataset_name_is_refused(tmp_path, monkeypatch):
+    """A random video saved as cacti/drop40.mat ran as drop40 (20.9 against 30.8 dB), its
+    configuration the same as the real one's."""
+    import scipy.io
+
+    (tmp_path / "cacti").mkdir()
+    orig = np.random.default_rng(0).integers(0, 256, (16, 16, 8), dtype=np.uint8)
+    scipy.io.savemat(tmp_path / "cacti" / "drop40.mat", {"orig": orig})
+    monkeypatch.setenv("COSUP_DATA", str(tmp_path))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    assert load_scene(str(tmp_path / "cacti" / "drop40.mat"), frames=2).shape == (2, 16, 16)  # as a path: fine
+    with pytest.raises(SceneError, match="scene='cacti:drop40'.*its pinned file.*SHA-256 differs"):
+        load_scene("cacti:drop40", size=8, frames=2)
+
+
 def test_fetch_checks_the_pinned_hash(tmp_path, monkeypatch):
     """A download whose bytes differ from the pinned SHA-256 is refused and not kept."""
     import io

@@ -626,7 +626,7 @@ def test_a_study_key_inside_a_table_is_told_where_it_belongs(tmp_path):
 
 
 def test_rows_record_the_code_that_computed_them_and_a_resume_counts_the_others(tmp_path):
-    from optics_sim.study.rows import code_fingerprint
+    from optics_sim.provenance import code_fingerprint
 
     path, out = write(tmp_path, study_text(axes='"noise.sigma" = [0.01]')), tmp_path / "out"
     assert run_study(path, out, workers=1, progress=False)["other_code"] == 0
