@@ -48,7 +48,25 @@ def machine_line() -> str:
     from reconstruct.inr.fitting import native_bf16
 
     bf16 = "native bfloat16" if native_bf16(torch.device("cpu")) else "no native bfloat16"
-    return f"{date.today().isoformat()}, {os.cpu_count()} CPU cores ({cpu_model()}, {bf16}), no GPU"
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
+    return f"{date.today().isoformat()}, {os.cpu_count()} CPU cores ({cpu_model()}, {bf16}), {gpu}"
+
+
+def machines(runs: dict) -> str:
+    """The machine lines of a results file's runs (each cell records its own: a table merged
+    from runs of several days or machines names them all), and how many cells each ran."""
+    from collections import Counter
+
+    counts = Counter(run.get("machine", "machine not recorded") for run in runs.values())
+    return "; ".join(f"{line} ({n} cells)" for line, n in sorted(counts.items()))
+
+
+def no_options(doc: str) -> None:
+    """The command line of a script without options: ``--help`` prints ``doc`` (and runs nothing)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.parse_args()
 
 
 def quiet(method: str) -> dict:

@@ -34,7 +34,7 @@ def reference_gaptv(y, operator, x0, *, iterations: int, tv_weight: float, tv_it
     """PnP-SCI's accelerated GAP-TV in numpy; returns (video, seconds of iterating)."""
     y = y.astype(dtype)
     x = x0.astype(dtype)
-    phi_sum = operator.diag_AAt().astype(dtype)
+    phi_sum = operator.row_sums_AAt().astype(dtype)
     phi_sum[phi_sum == 0] = 1
     y1 = np.zeros_like(y)
     start = time.perf_counter()

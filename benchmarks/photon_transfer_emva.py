@@ -12,7 +12,7 @@ Run: ``python benchmarks/photon_transfer_emva.py`` (about 10 s here).
 from __future__ import annotations
 
 import numpy as np
-from _common import machine_line
+from _common import machine_line, no_options
 
 from optics_sim.sensor import Sensor, SensorConfig
 from optics_sim.sensor.photon_transfer import (
@@ -34,6 +34,7 @@ def _percent(estimate: float, truth: float) -> str:
 
 
 def main() -> None:
+    no_options(__doc__)
     print(machine_line())
     print("| configuration | K set -> estimated | read noise set -> estimated | QE (set 0.60) | saturation capacity |"
           " EMVA conditions broken |")

@@ -1,6 +1,7 @@
 """Benchmark of the Mitsuba bench render next to the bare relay tracer.
 
-For the default bench (256 x 256 DMD, 400 x 400 sensor ROI): scene load, first-step
+For the default bench (256 x 256 DMD, the sensor ROI of its T = 31 shot) and the backward
+Mitsuba engine (``render.engine = 'mitsuba'``, whose budget is samples per pixel): scene load, first-step
 (compile) time, seconds per time step at 16 / 64 / 256 spp (LED-lit and emissive
 DMD), paths per second, whether later steps reuse the compiled kernel, the total for
 T = 31 frames x 4 sub-steps, peak memory, and the bare tracer's rays per second.
@@ -16,6 +17,7 @@ import resource
 import time
 
 import numpy as np
+from _common import machine_line
 
 import optics_sim  # noqa: F401  (libLLVM before drjit)
 from optics_sim.bench import BenchSetup, effective_setup
@@ -70,11 +72,14 @@ def main() -> None:
     video = rng.random((31, bench.dmd.rows, bench.dmd.cols)).astype(np.float32)
     mask = (rng.random((bench.dmd.rows, bench.dmd.cols)) < 0.5).astype(np.float32)
     pixels = bench.roi_rows * bench.roi_cols
-    print(f"\nROI {bench.roi_rows} x {bench.roi_cols}, DMD {bench.dmd.rows} x {bench.dmd.cols} {bench.dmd.layout}")
-    print(f"{'mode':<10}{'spp':>6}{'load s':>9}{'first s':>9}{'step s':>9}{'Mpaths/s':>10}{'cached':>8}")
+    print(f"{machine_line()}; ROI {bench.roi_rows} x {bench.roi_cols}, DMD {bench.dmd.rows} x {bench.dmd.cols} "
+          f"{bench.dmd.layout}, engine 'mitsuba'")
+    print()
+    print("| mode | spp | scene load s | first step s | later step s | M paths/s | later steps reuse the kernel |")
+    print("|---|---|---|---|---|---|---|")
     per_step_64 = {}
     for emissive in (False, True):
-        cfg = RenderConfig(emissive_dmd=emissive, diffraction=False, spp=64)
+        cfg = RenderConfig(engine="mitsuba", emissive_dmd=emissive, diffraction=False, spp=64)
         start = time.perf_counter()
         renderer = make_engine(bench, cfg, tracer=tracer)
         load = time.perf_counter() - start
@@ -83,8 +88,8 @@ def main() -> None:
             later = min(times[1:])
             if spp == 64:
                 per_step_64[emissive] = (renderer, later)
-            print(f"{'emissive' if emissive else 'LED-lit':<10}{spp:>6}{load:>9.2f}{times[0]:>9.2f}{later:>9.3f}"
-                  f"{pixels * spp / later / 1e6:>10.1f}{str(all(hits[1:])):>8}")
+            print(f"| {'emissive' if emissive else 'LED-lit'} | {spp} | {load:.2f} | {times[0]:.2f} | {later:.3f} | "
+                  f"{pixels * spp / later / 1e6:.1f} | {'yes' if all(hits[1:]) else 'no'} |")
             load = 0.0
     for spp in (16, 64, 256):
         print(f"bare tracer, {spp:>3} rays/pixel: {bare_tracer_rays_per_s(tracer, bench, spp) / 1e6:.1f} M rays/s")

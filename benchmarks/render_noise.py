@@ -20,7 +20,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from _common import machine_line
+from _common import machine_line, no_options
 
 import optics_sim  # noqa: F401  (libLLVM before drjit)
 from optics_sim.bench import BenchSetup, effective_setup
@@ -34,6 +34,7 @@ BUDGETS = {"mitsuba": [16, 64, 256], "mitsuba_forward": [256, 1024, 4096],
 
 
 def main() -> None:
+    no_options(__doc__)
     T = 31
     setup = effective_setup(BenchSetup(), (256, 256), T)
     bench = setup.bench

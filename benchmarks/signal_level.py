@@ -17,7 +17,7 @@ Run: ``python benchmarks/signal_level.py`` (about 20 s here).
 from __future__ import annotations
 
 import numpy as np
-from _common import machine_line
+from _common import machine_line, no_options
 
 import optics_sim  # noqa: F401  (libLLVM before drjit)
 from optics_sim.bench import BenchSetup, CameraConfig, effective_setup
@@ -41,6 +41,7 @@ def levels(engine: str, quality: str, video: np.ndarray, mask: np.ndarray, passe
 
 
 def main() -> None:
+    no_options(__doc__)
     print(machine_line())
     mask = make_mask(MaskConfig("spca", T), (SIZE, SIZE)).mask
     scenes = {"spinner": load_scene("spinner", size=SIZE, frames=T),

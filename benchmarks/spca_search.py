@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 
-from _common import machine_line
+from _common import machine_line, no_options
 
 from optics_sim import coded_aperture
 
@@ -16,6 +16,7 @@ TS = (16, 31, 64, 128, 256, 512)
 
 
 def main() -> None:
+    no_options(__doc__)
     print(machine_line())
     print("\n| T | lattice | seconds | alpha | beta | min sq. distance | ties |")
     print("|---|---|---|---|---|---|---|")

@@ -23,6 +23,8 @@ import contextlib
 import tempfile
 from pathlib import Path
 
+from _common import machine_line
+
 from optics_sim.bench import calibration as calibration_module
 from optics_sim.study import default_workers, parse_study, run_study
 
@@ -33,6 +35,8 @@ def _study(model: str, points: int) -> dict:
     base = {"model": model, "scene": {"rows": SIZE["rows"], "cols": SIZE["cols"]}, "mask": {"T": SIZE["T"]}}
     if model == "bench":
         base["camera"] = {"quality": "draft"}
+    else:  # noise for the repeats' seeds to draw (noise-free repeats are one run)
+        base["noise"] = {"sigma": 0.01}
     return {"study": {"name": f"{model}_throughput"}, "base": base, "repeats": points}
 
 
@@ -71,7 +75,7 @@ def main() -> None:
     rows = []
     for workers in sorted({1, cores}):
         s = _run("ideal", args.points, workers)
-        rows.append(("ideal", f"local, {workers} worker(s)", "-", s["ran"], s["seconds"]))
+        rows.append(("ideal", f"local, {workers} worker{'s' if workers > 1 else ''}", "-", s["ran"], s["seconds"]))
     try:
         _run("bench", 1, 1)  # warm-up: Mitsuba's kernels compile on first use, not part of either figure
     except RuntimeError as err:
@@ -81,14 +85,17 @@ def main() -> None:
             s = _run("bench", args.bench_points, 1)
         rows.append(("bench", "in-process", "rebuilt per point", s["ran"], s["seconds"]))
         s = _run("bench", args.bench_points, 1)
-        rows.append(("bench", "in-process", "artifact_cache", s["ran"], s["seconds"]))
+        rows.append(("bench", "in-process", "artifact cache", s["ran"], s["seconds"]))
 
     if not args.no_ray:
         rows += _ray_rows(args, cores)
 
-    print(f"{'model':<6} {'executor':<20} {'calibration':<18} {'points':>6} {'seconds':>8} {'points/min':>10}")
+    print(f"{machine_line()}; {args.size} x {args.size}, T = {args.T}")
+    print()
+    print("| model | executor | calibration | points | seconds | points/min |")
+    print("|---|---|---|---|---|---|")
     for model, executor, calibration, n, seconds in rows:
-        print(f"{model:<6} {executor:<20} {calibration:<18} {n:>6} {seconds:>8.2f} {60 * n / seconds:>10.1f}")
+        print(f"| {model} | {executor} | {calibration} | {n} | {seconds:.2f} | {60 * n / seconds:.1f} |")
     bench = [r for r in rows if r[0] == "bench"]
     if len(bench) == 2:
         speedup = bench[0][4] / bench[1][4]
@@ -108,10 +115,10 @@ def _ray_rows(args, cores: int) -> list[tuple]:
     try:
         _run("ideal", 2, 1, "ray")  # warm-up: the workers start and import the toolkit
         s = _run("ideal", args.points, 1, "ray")
-        rows.append(("ideal", f"ray, {cores} CPUs", "-", s["ran"], s["seconds"]))
+        rows.append(("ideal", f"Ray, {cores} CPUs", "-", s["ran"], s["seconds"]))
         _run("bench", 2, 1, "ray")  # warm-up: each worker imports Mitsuba and compiles its kernels once
         s = _run("bench", args.bench_points, 1, "ray")
-        rows.append(("bench", f"ray, {cores} CPUs", "store actor", s["ran"], s["seconds"]))
+        rows.append(("bench", f"Ray, {cores} CPUs", "store actor", s["ran"], s["seconds"]))
     finally:
         ray.shutdown()
     from optics_sim.bench import BenchSetup, effective_setup

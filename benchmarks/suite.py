@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import machine_line
+from _common import machine_line, machines
 
 import scenes
 from optics_sim.coded_aperture import MaskConfig, make_mask
@@ -145,16 +145,14 @@ def main(argv=None) -> None:
         for name in names:
             for T in Ts:
                 for method in methods:
-                    r = run_case(name, T, method)
+                    r = {**run_case(name, T, method), "machine": machine_line()}
                     results["runs"][f"{name}|{T}|{method}"] = r
                     tmp = args.results.with_suffix(".tmp")
                     tmp.write_text(json.dumps(results, indent=1))
                     os.replace(tmp, args.results)
                     print(f"{name} T={T} {method}: {r['psnr_db']:.2f} dB / {r['ssim']:.3f}, {r['seconds']:.1f} s",
                           flush=True)
-        results["machine"] = machine_line()
-        args.results.write_text(json.dumps(results, indent=1))
-    print(results.get("machine", ""))
+    print(machines(results["runs"]))
     print(table(results["runs"], methods, Ts, names))
     print(validation_report(results["runs"], Ts, names))
 

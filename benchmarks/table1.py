@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import load_cacti, machine_line, quiet
+from _common import load_cacti, machine_line, machines, quiet
 
 from optics_sim.coded_aperture import MaskConfig, make_mask
 from physics import StreakOperator
@@ -97,7 +97,8 @@ def method_options(method: str, args) -> dict:
     if method in ("inr", "inr-physics") and args.budget_s is not None:
         options["time_budget_s"] = args.budget_s
     if method == "inr-paper":
-        options["time_budget_s"] = args.paper_budget_s
+        if args.paper_budget_s is not None:
+            options["time_budget_s"] = args.paper_budget_s
         options["batch_size"] = args.paper_batch
     if method in ("gaptv", "gaptv-motion", "gaptv-published") and args.gaptv_budget_s is not None:
         options["time_budget_s"] = args.gaptv_budget_s
@@ -197,8 +198,8 @@ def main(argv=None) -> None:
     parser.add_argument(
         "--paper-budget-s",
         type=float,
-        default=120.0,
-        help="training budget of inr-paper (the published 1500 iterations take ~30 min here)",
+        default=None,
+        help="optional training budget of inr-paper (default: none, the published 1500 iterations, on minibatches)",
     )
     parser.add_argument("--paper-batch", type=int, default=8192, help="inr-paper minibatch (the paper: full batch)")
     parser.add_argument("--gaptv-budget-s", type=float, default=None)
@@ -225,7 +226,7 @@ def main(argv=None) -> None:
                 video = load_cacti(video_name, T)
                 for kind in masks:
                     for method in methods:
-                        r = run_case(video, kind, method, method_options(method, args))
+                        r = {**run_case(video, kind, method, method_options(method, args)), "machine": machine_line()}
                         results["runs"][key(method, kind, T, video_name)] = r
                         save_results(args.results, results)
                         print(
@@ -233,9 +234,7 @@ def main(argv=None) -> None:
                             f"{r['seconds']:.1f} s",
                             flush=True,
                         )
-        results["machine"] = machine_line()
-        save_results(args.results, results)
-    print(f"\nMean over {', '.join(VIDEOS)} ({results.get('machine', '')}):\n")
+    print(f"\nMean over {', '.join(VIDEOS)} ({machines(results['runs'])}):\n")
     print(table(results, VIDEOS))
 
 
