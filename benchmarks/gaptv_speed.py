@@ -4,8 +4,9 @@ The reference is PnP-SCI's ``gap_denoise`` with its TV denoiser as published (Yu
 al.): numpy arrays, the operator's ``forward``/``adjoint`` on them, the projection with
 the diagonal of ``A A^T``, the accelerated update and scikit-image's
 ``denoise_tv_chambolle`` on each frame (``channel_axis=0``, at most ``tv_iterations``
-iterations). Ours is ``reconstruct.gaptv`` with 2-D TV (the same algorithm, so the PSNR
-columns must agree) and with space-time TV (its default). Both start from the cubic
+iterations). Ours is ``reconstruct.gaptv`` as published (``solver="gap"``) with 2-D TV (the
+same algorithm, so the PSNR columns must agree) and with space-time TV (its default TV;
+its default solver, the converging one, takes other steps). Both start from the cubic
 interpolation of the expansion (eq. 6; GAP-TV's default start) and run the same number
 of iterations with the same TV weight; the time excludes the start; each cell is the
 best of ``--repeats`` runs.
@@ -62,10 +63,10 @@ def implementations(y, operator, x0, args) -> dict:
     for space_time in (False, True):
 
         def ours(space_time=space_time):
-            result = gaptv(y, operator, init="cubic", space_time=space_time, progress=False, **common)
+            result = gaptv(y, operator, init="cubic", solver="gap", space_time=space_time, progress=False, **common)
             return result.video, result.info["train_seconds"]
 
-        runs[f"ours (torch, {'space-time' if space_time else '2-D'} TV)"] = best_of(args.repeats, ours)
+        runs[f"ours (torch, solver gap, {'space-time' if space_time else '2-D'} TV)"] = best_of(args.repeats, ours)
     return runs
 
 

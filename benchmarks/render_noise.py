@@ -49,7 +49,6 @@ def main() -> None:
             cfg = RenderConfig(engine=engine, diffraction=False, **{key: budget})
             seconds, noise, power = _measure(make_engine(bench, cfg, tracer=tracer), pattern, t0, t1)
             rows.append((engine, key, budget, seconds, noise, 1.0 / (noise**2 * seconds), power))
-            print(rows[-1], flush=True)
     reference = rows[len(BUDGETS["mitsuba"]) - 1][-1]
     print(f"\nOne SPCA frame (T = {T}) of the default bench, {bench.roi_rows} x {bench.roi_cols} ROI; {machine_line()}")
     print("| engine | budget | s / step | relative noise (lit pixels) | efficiency 1/(noise^2 s) "

@@ -40,7 +40,7 @@ def _study(model: str, points: int) -> dict:
     return {"study": {"name": f"{model}_throughput"}, "base": base, "repeats": points}
 
 
-def _run(model: str, points: int, workers: int, executor: str = "local") -> dict:
+def _run(model: str, points: int, workers: int | None, executor: str = "local") -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         summary = run_study(parse_study(_study(model, points)), Path(tmp), workers=workers, executor=executor,
                             progress=False)
@@ -73,6 +73,7 @@ def main() -> None:
 
     cores = default_workers()
     rows = []
+    _run("ideal", 2, 1)  # warm-up: first calls (imports, the versions a row records), not part of a figure
     for workers in sorted({1, cores}):
         s = _run("ideal", args.points, workers)
         rows.append(("ideal", f"local, {workers} worker{'s' if workers > 1 else ''}", "-", s["ran"], s["seconds"]))
@@ -113,11 +114,11 @@ def _ray_rows(args, cores: int) -> list[tuple]:
     print(f"ray.init: {time.perf_counter() - tic:.1f} s ({cores} CPUs)")
     rows = []
     try:
-        _run("ideal", 2, 1, "ray")  # warm-up: the workers start and import the toolkit
-        s = _run("ideal", args.points, 1, "ray")
+        _run("ideal", 2, None, "ray")  # warm-up: the workers start and import the toolkit
+        s = _run("ideal", args.points, None, "ray")
         rows.append(("ideal", f"Ray, {cores} CPUs", "-", s["ran"], s["seconds"]))
-        _run("bench", 2, 1, "ray")  # warm-up: each worker imports Mitsuba and compiles its kernels once
-        s = _run("bench", args.bench_points, 1, "ray")
+        _run("bench", 2, None, "ray")  # warm-up: each worker imports Mitsuba and compiles its kernels once
+        s = _run("bench", args.bench_points, None, "ray")
         rows.append(("bench", f"Ray, {cores} CPUs", "store actor", s["ran"], s["seconds"]))
     finally:
         ray.shutdown()

@@ -90,13 +90,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show the traceback of an internal error")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
+    mask = MaskConfig()  # a run's defaults: one coded aperture by default
     p = sub.add_parser("mask", help="build a coded aperture and its coverage map")
-    p.add_argument("--T", type=int, default=16, help="number of frames (default 16)")
-    p.add_argument("--size", default="256x256", help="DMD region as ROWSxCOLS (default 256x256)")
-    p.add_argument("--lattice", default="square", choices=LATTICES,
+    p.add_argument("--T", type=int, default=mask.T, help=f"number of frames (default {mask.T})")
+    p.add_argument("--size", help="DMD region as ROWSxCOLS (default: a run's scene size, scene.rows x scene.cols)")
+    p.add_argument("--lattice", default=mask.lattice, choices=LATTICES,
                    help=LATTICE_HELP)
-    p.add_argument("--kind", default="spca", choices=KINDS, help="coded aperture (default spca)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--kind", default=mask.kind, choices=KINDS, help=f"coded aperture (default {mask.kind})")
+    p.add_argument("--seed", type=int, default=mask.seed, help=f"seed of the random kinds (default {mask.seed})")
     _add_out(p)
 
     p = sub.add_parser("run", help="scene -> measurement -> reconstruction, with metrics and figures")
@@ -260,8 +261,10 @@ def _run_config(args):
 
 def _mask(args) -> None:
     from .run.commands import mask_command
+    from .run.config import SceneConfig
 
-    rows, cols = parse_size("--size", args.size)
+    scene = SceneConfig()
+    rows, cols = parse_size("--size", args.size) if args.size is not None else (scene.rows, scene.cols)
     config = MaskConfig(args.kind, args.T, args.lattice, args.seed)
     info = mask_command(config, (rows, cols), args.out, overwrite=args.overwrite)
     shown = ("alpha", "beta", "permuted_alpha", "permuted_beta", "min_sq_distance", "density", "transmittance")

@@ -38,9 +38,14 @@ def code_fingerprint() -> str:
 
 def software_versions() -> dict[str, str]:
     """Versions of Python, the packages a result depends on and the toolkit's own code
-    (``code``: :func:`code_fingerprint`), by name."""
+    (``code``: :func:`code_fingerprint`), by name (read once per process)."""
+    return dict(_versions())
+
+
+@functools.cache
+def _versions() -> tuple[tuple[str, str], ...]:
     out = {"python": platform.python_version(), "code": code_fingerprint()}
     for name in VERSION_PACKAGES:
         with contextlib.suppress(metadata.PackageNotFoundError):
             out[name] = metadata.version(name)
-    return out
+    return tuple(out.items())

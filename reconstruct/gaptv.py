@@ -57,6 +57,10 @@ def initial_estimate(y: np.ndarray, operator, init: str) -> np.ndarray:
     return scattered_interpolation(samples, init)
 
 
+MAX_TV_ITERATIONS = 1000
+"""The most Chambolle steps per TV denoise (5 by default; 1e12 ran on for hours)."""
+
+
 def gaptv(
     y,
     operator,
@@ -136,7 +140,7 @@ def gaptv(
     loop = Iterations(iterations, time_budget_s, progress=progress, desc="gaptv")
     check_choice("anchor", anchor, INITS)
     init = (anchor if solver == "fista" else "cubic") if init is None else check_choice("init", init, INITS)
-    tv = {"n_iter": check_int("tv_iterations", tv_iterations, low=1), "space_time": space_time,
+    tv = {"n_iter": check_int("tv_iterations", tv_iterations, low=1, high=MAX_TV_ITERATIONS), "space_time": space_time,
           "temporal_weight": check_positive("temporal_weight", temporal_weight)}
     centre = None
     if solver == "fista" and anchor_weight > 0:

@@ -112,6 +112,24 @@ class Iterations:
             self._bar.set_postfix(loss=f"{self.loss:.3g}")
 
 
+THREADS_MAX = 1024
+"""The most torch CPU threads a method takes (more overflowed torch's own integer)."""
+
+
+@contextlib.contextmanager
+def torch_defaults():
+    """Run the block with torch's defaults that the methods compute in (float32 tensors, autograd
+    on), whatever the caller set, and restore the caller's after: a float64 default dtype or a
+    ``torch.no_grad()`` around the call made the fits fail."""
+    dtype = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float32)
+    try:
+        with torch.inference_mode(False), torch.enable_grad():
+            yield
+    finally:
+        torch.set_default_dtype(dtype)
+
+
 @contextlib.contextmanager
 def torch_session(threads: int | None):
     """Run the block with ``threads`` torch CPU threads (``None``: leave as is) and its own random
@@ -123,9 +141,9 @@ def torch_session(threads: int | None):
     """
     before = torch.get_num_threads()
     if threads is not None:
-        torch.set_num_threads(check_int("threads", threads, low=1))
+        torch.set_num_threads(check_int("threads", threads, low=1, high=THREADS_MAX))
     try:
-        with torch.random.fork_rng(devices=[]):
+        with torch.random.fork_rng(devices=[]), torch_defaults():
             yield
     finally:
         torch.set_num_threads(before)

@@ -161,6 +161,11 @@ class _Probe(ForwardOperator):
 #: photons per unit, whose pixels read several times their mean).
 SCENE_UNITS_MAX = 1.5
 
+#: The least that mean may be (:func:`check_scene_units`): a black scene's noise averages to
+#: about 0 over the lit pixels; a negative measurement (a sign error) was reconstructed as a
+#: negative video without a word.
+SCENE_UNITS_MIN = -0.05
+
 
 #: The 99th percentile of ``y / (A 1)`` over the lit pixels below which :func:`reconstruct`
 #: scales a measurement up to it (:func:`scene_level`): the methods' settings are absolute
@@ -194,9 +199,14 @@ def check_scene_units(y: np.ndarray, operator) -> float:
     The methods' settings (TV weights, the INRs' output range, the expansion's damping
     against a scene contrast) are for scene units; a measurement in DN or photoelectrons
     gave flat videos or diverging fits without an error. The mean of :func:`scene_level`
-    must be at most :data:`SCENE_UNITS_MAX`; its peak is returned.
+    must be within :data:`SCENE_UNITS_MIN` and :data:`SCENE_UNITS_MAX`; its peak is returned.
     """
     mean, peak = scene_level(y, operator)
+    if mean < SCENE_UNITS_MIN:
+        raise ParameterError("y", f"{mean:.3g} times what a white scene gives through the operator (mean where it "
+                             "is lit)", f"a measurement in scene units (of a video in [0, 1]: at least "
+                             f"{SCENE_UNITS_MIN:g} times, a black scene's noise); a negative one is of a sign "
+                             "error or a dark frame subtracted twice")
     if mean > SCENE_UNITS_MAX:
         raise ParameterError("y", f"{mean:.3g} times what a white scene gives through the operator (mean where it "
                              "is lit)", f"a measurement in scene units (of a video in [0, 1]: at most "
@@ -242,9 +252,14 @@ def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:
         peak = check_scene_units(y, operator)
         if 0 < peak < DIM_LEVEL:
             scale = DIM_LEVEL / peak
+    from .progress import torch_defaults
+
+    with torch_defaults():
+        result = get_method(method)(y * np.float32(scale) if scale != 1 else y, operator, **options)
+    if not np.all(np.isfinite(result.video)):
+        raise ParameterError("method", method, f"a method whose fit converges with these options ({options}): "
+                             "its video holds NaN or Inf values")
     if scale == 1:
-        result = get_method(method)(y, operator, **options)
         return dataclasses.replace(result, info={**result.info, "scene_scale": 1.0})
-    result = get_method(method)(y * np.float32(scale), operator, **options)
     return dataclasses.replace(result, video=(result.video / np.float32(scale)).astype(np.float32),
                                info={**_unscale(result.info, scale), "scene_scale": scale})

@@ -42,7 +42,8 @@ def test_every_benchmark_answers_help_without_running():
 
 
 @pytest.mark.parametrize("script, args, expect", [
-    ("gaptv_speed.py", ["--T", "4", "--iterations", "2", "--repeats", "1"], "| 4 | ours (torch, space-time TV) |"),
+    ("gaptv_speed.py", ["--T", "4", "--iterations", "2", "--repeats", "1"],
+     "| 4 | ours (torch, solver gap, space-time TV) |"),
     ("study_throughput.py", ["--points", "2", "--bench-points", "1", "--size", "16", "--no-ray"],
      "| ideal | local, 1 worker | - | 2 |"),
 ])

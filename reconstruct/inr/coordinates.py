@@ -19,7 +19,8 @@ import torch
 from physics._validate import check_int, check_positive
 
 from ..motion import iterated_motion, trajectories
-from ..motion.compensation import held_out_errors
+from ..motion.compensation import MAX_PASSES, held_out_errors
+from ..motion.matching import MOTION
 from .siren import axis_coordinates
 
 # Block matching for the trajectories: costs pooled over 5 frames on either side, the
@@ -28,7 +29,8 @@ MATCHING = {"window": 5, "refine_reach": 12, "subpixel": True}
 
 
 def motion_coordinates(
-    samples, *, time_scale: float = 0.1, passes: int = 2, block: int = 16, span: int = 32, check: bool = True
+    samples, *, time_scale: float = 0.1, passes: int = 2, block: int = MOTION["block"], span: int = 32,
+    check: bool = True,
 ) -> torch.Tensor | None:
     """The network's input for every voxel: scaled time and the position along the motion.
 
@@ -89,7 +91,7 @@ def motion_input(motion: bool, time_scale: float, motion_passes: int):
     if not motion:
         return None
     time_scale = check_positive("time_scale", time_scale)
-    motion_passes = check_int("motion_passes", motion_passes, low=1)
+    motion_passes = check_int("motion_passes", motion_passes, low=1, high=MAX_PASSES)
 
     def coordinates(samples) -> torch.Tensor:
         return motion_coordinates(samples, time_scale=time_scale, passes=motion_passes)

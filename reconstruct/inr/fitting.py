@@ -9,6 +9,7 @@ the machine's load).
 from __future__ import annotations
 
 import functools
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -20,7 +21,7 @@ from torch import nn
 from physics import Samples
 from physics._validate import ParameterError, check_choice, check_int, check_positive
 
-from ..progress import Iterations, check_budget, check_progress, torch_session
+from ..progress import THREADS_MAX, Iterations, check_budget, check_progress, torch_session
 from ..registry import Reconstruction
 from .residual import add_residual
 from .siren import network_input, space_time_network
@@ -126,7 +127,16 @@ def fit_samples(
         value.backward()
         optimiser.step()
         loop.report(value.item())
+        check_finite_loss("lr", lr, loop.loss, i)
     return loop
+
+
+def check_finite_loss(name: str, lr: float, loss: float, step: int) -> None:
+    """Stop a fit whose loss is no longer finite: it diverged at learning rate ``lr`` (a NaN
+    video was returned as a result, and written as one)."""
+    if not math.isfinite(loss):
+        raise ParameterError(name, lr, f"a learning rate the fit does not diverge at: its loss was {loss} at step "
+                             f"{step}; lower it")
 
 
 INFERENCE_CHUNK = {"cpu": 8192, "cuda": 65536}
@@ -192,6 +202,19 @@ def timed_coordinates(
     return voxels, time.perf_counter() - start
 
 
+SEED_MAX = 2**64 - 1
+"""The largest seed torch's generators take."""
+
+LR_FINAL = 5e-5
+"""The learning rate the INRs' decay ends at by default (:func:`final_rate`)."""
+
+
+def final_rate(lr: float, lr_final: float | None) -> float:
+    """``lr_final``, by default :data:`LR_FINAL` or ``lr`` where that is lower (no decay): a rate
+    set below the default's end failed on an option that was not set."""
+    return lr_final if lr_final is not None else min(LR_FINAL, check_positive("lr", lr))
+
+
 def check_training(*, lr: float, lr_final: float | None, batch_size: int | None, seed: int,
                    threads: int | None, progress: bool | None) -> None:
     """Refuse a bad training option by its name before any data is computed (each is used later)."""
@@ -203,14 +226,14 @@ def check_training(*, lr: float, lr_final: float | None, batch_size: int | None,
             raise ParameterError("lr_final", lr_final, f"at most lr = {lr:g}: the rate decays to it")
     if batch_size is not None:
         check_int("batch_size", batch_size, low=1)
-    check_int("seed", seed, low=0)
+    check_int("seed", seed, low=0, high=SEED_MAX)
     if threads is not None:
-        check_int("threads", threads, low=1)
+        check_int("threads", threads, low=1, high=THREADS_MAX)
 
 
 def seeded_generator(seed: int) -> torch.Generator:
     """Seed torch's global state (weight initialisation) and return a minibatch generator."""
-    seed = check_int("seed", seed, low=0)
+    seed = check_int("seed", seed, low=0, high=SEED_MAX)
     torch.manual_seed(seed)
     return torch.Generator().manual_seed(seed)
 

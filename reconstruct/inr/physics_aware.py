@@ -35,9 +35,11 @@ from ..registry import Reconstruction
 from .coordinates import motion_input
 from .fitting import (
     Minibatches,
+    check_finite_loss,
     check_training,
     decay_lr,
     evaluate,
+    final_rate,
     fit_samples,
     predict_video,
     resolve_bf16,
@@ -59,7 +61,7 @@ def inr_physics(
     time_budget_s: float | None = None,
     batch_size: int = 2048,
     lr: float = 5e-4,
-    lr_final: float = 5e-5,
+    lr_final: float | None = None,
     warm_start: float = 0.5,
     physics_lr: float = 1e-4,
     stall_sweeps: int = 5,
@@ -94,7 +96,9 @@ def inr_physics(
     batch_size : int
         Samples (warm start) or support voxels (measurement fit) per step.
     lr, lr_final : float
-        Initial and final learning rate of the warm start (geometric decay over it).
+        Initial and final learning rate of the warm start (geometric decay over it);
+        ``lr_final`` None: 5e-5, or ``lr`` where that is lower
+        (:func:`~reconstruct.inr.fitting.final_rate`).
     warm_start : float
         Share of the budget (time or iterations) spent first fitting the expanded
         samples (eq. 6), as ``'inr'`` does, in [0, 1). Through a blurred sensor-grid
@@ -149,6 +153,7 @@ def inr_physics(
     start = time.perf_counter()
     y = operator.check_measurement(y)
     iterations, time_budget_s = check_budget(iterations, time_budget_s)
+    lr_final = final_rate(lr, lr_final)
     check_training(lr=lr, lr_final=lr_final, batch_size=batch_size, seed=seed, threads=threads,
                    progress=progress)
     physics_lr = check_positive("physics_lr", physics_lr)
@@ -206,6 +211,7 @@ def inr_physics(
             step = operator.adjoint(residual * inverse).reshape(-1)[flat_t]
             return values + step, float(torch.linalg.vector_norm(residual)) / norm_y
 
+        rate = "physics_lr" if warm else "lr"  # the rate of this phase, which an error names
         optimiser = torch.optim.Adam(net.parameters(), lr=lr)
         batches = Minibatches(n, batch_size, generator, dev)
         sweep = max(1, n // batches.batch)
@@ -217,6 +223,7 @@ def inr_physics(
             decay_lr(optimiser, lr, lr_end, loop.fraction_done(i))
             if i and i % sweep == 0:
                 goal, residual_norm = project(cache)
+                check_finite_loss(rate, lr, residual_norm, i)
                 stalled = stalled + 1 if residual_norm >= (1.0 - STALL_TOLERANCE) * previous else 0
                 previous = residual_norm
                 if stall_sweeps and stalled >= stall_sweeps:
@@ -232,9 +239,14 @@ def inr_physics(
         net.eval()
         video, inference_seconds = predict_video(net, inputs, shape)
     residual = np.asarray(operator.forward(video)) - y
+    relative = float(np.linalg.norm(residual) / (np.linalg.norm(y) or 1.0))
+    if not relative <= 1.0:  # NaN too
+        raise ParameterError(rate, lr, f"a learning rate the fit does not diverge at: its video explains the "
+                             f"measurement worse than a black one (relative residual {relative:.3g}, a black "
+                             "video's 1); lower it")
     info = {
         "final_loss": loop.loss,
-        "relative_residual": float(np.linalg.norm(residual) / (np.linalg.norm(y) or 1.0)),
+        "relative_residual": relative,
         "iterations": loop.count + (warm.count if warm else 0),
         "stopped_by": stopped_by or loop.stopped_by,
         "warm_start_iterations": warm.count if warm else 0,

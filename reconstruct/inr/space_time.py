@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from ..registry import Reconstruction
 from .coordinates import motion_input
-from .fitting import reconstruct_from_samples
+from .fitting import final_rate, reconstruct_from_samples
 from .siren import SPACE_TIME_MODEL
 
 
@@ -36,7 +36,7 @@ def inr(
     residual: bool = True,
     batch_size: int = 2048,
     lr: float = 5e-4,
-    lr_final: float = 5e-5,
+    lr_final: float | None = None,
     bf16: bool | str = "auto",
     seed: int = 0,
     threads: int | None = None,
@@ -78,7 +78,8 @@ def inr(
     batch_size : int
         Samples per step.
     lr, lr_final : float
-        Initial and final learning rate (geometric decay).
+        Initial and final learning rate (geometric decay); ``lr_final`` None: 5e-5, or
+        ``lr`` where that is lower (:func:`~reconstruct.inr.fitting.final_rate`).
     bf16 : bool or 'auto'
         bfloat16 autocast on the hidden layers; ``'auto'`` (default): where the device
         computes it natively (:func:`reconstruct.inr.fitting.native_bf16`; elsewhere it
@@ -100,7 +101,7 @@ def inr(
         operator,
         model={**SPACE_TIME_MODEL, "bf16": bf16},
         lr=lr,
-        lr_final=lr_final,
+        lr_final=final_rate(lr, lr_final),
         iterations=iterations,
         time_budget_s=time_budget_s,
         batch_size=batch_size,

@@ -10,12 +10,16 @@ from physics._validate import check_int, check_positive
 
 from ..holdout import held_out_pixels, without_pixels
 from ..interpolation import scattered_interpolation
-from .matching import block_grid, block_index, check_velocity_grid, estimate_motion, frame_samples
+from .matching import MOTION, block_grid, block_index, check_velocity_grid, estimate_motion, frame_samples
+
+MAX_PASSES = 10
+"""The most rounds of motion estimation (each costs a whole estimate; 2 is the most any case here used)."""
 
 
 def _gaussian_blur(images: torch.Tensor, sigma: float) -> torch.Tensor:
     """Separable Gaussian blur of (F, H, W) images, zero outside."""
-    radius = max(1, int(3.0 * sigma + 0.5))
+    # beyond the image the kernel only meets zeros (a sigma of 1e12 ran out of memory)
+    radius = min(max(1, int(3.0 * sigma + 0.5)), max(images.shape[-2:]))
     x = torch.arange(-radius, radius + 1, dtype=torch.float32)
     kernel = torch.exp(-(x**2) / (2.0 * sigma**2))
     kernel = kernel / kernel.sum()
@@ -28,8 +32,8 @@ def compensated_frames(
     velocity: np.ndarray,
     fallback: np.ndarray,
     *,
-    block: int = 16,
-    reach: int = 3,
+    block: int = MOTION["block"],
+    reach: int = MOTION["reach"],
     sigma: float | None = None,
     support: float = 0.02,
 ) -> np.ndarray:
@@ -104,11 +108,11 @@ def iterated_motion(
     samples,
     *,
     passes: int = 1,
-    block: int = 16,
-    max_speed: float = 4.0,
-    step: float = 0.5,
-    reach: int = 3,
-    window: int = 3,
+    block: int = MOTION["block"],
+    max_speed: float = MOTION["max_speed"],
+    step: float = MOTION["step"],
+    reach: int = MOTION["reach"],
+    window: int = MOTION["window"],
     refine_reach: int | None = None,
     subpixel: bool = False,
     sigma: float | None = None,
@@ -136,7 +140,7 @@ def iterated_motion(
     cubic : (T, H, W) ndarray of float32
         The cubic interpolation of the samples (the first round's reference).
     """
-    passes = check_int("passes", passes, low=1)
+    passes = check_int("passes", passes, low=1, high=MAX_PASSES)
     cubic = scattered_interpolation(samples, "cubic")
     options = {
         "block": block,
@@ -159,7 +163,7 @@ def check_motion_options(*, passes: int, block: int, max_speed: float, step: flo
     """The options of :func:`motion_compensated_interpolation`, checked before any samples are needed."""
     max_speed, step = check_velocity_grid(max_speed, step)  # a grid too fine or too wide refused here
     return {
-        "passes": check_int("passes", passes, low=1),
+        "passes": check_int("passes", passes, low=1, high=MAX_PASSES),
         "block": check_int("block", block, low=1),
         "max_speed": max_speed,
         "step": step,
@@ -173,11 +177,11 @@ def motion_compensated_interpolation(
     samples,
     *,
     passes: int = 1,
-    block: int = 16,
-    max_speed: float = 4.0,
-    step: float = 0.5,
-    reach: int = 3,
-    window: int = 3,
+    block: int = MOTION["block"],
+    max_speed: float = MOTION["max_speed"],
+    step: float = MOTION["step"],
+    reach: int = MOTION["reach"],
+    window: int = MOTION["window"],
     sigma: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Alternate motion estimation and compensated interpolation, from the cubic interpolation.
@@ -205,8 +209,8 @@ def motion_compensated_interpolation(
     return compensated_frames(samples, velocity, cubic, **options), velocity
 
 
-def held_out_errors(samples, velocity: np.ndarray, *, block: int = 16, reach: int = 3, fraction: float = 0.1,
-                    seed: int = 0) -> dict:
+def held_out_errors(samples, velocity: np.ndarray, *, block: int = MOTION["block"], reach: int = MOTION["reach"],
+                    fraction: float = 0.1, seed: int = 0) -> dict:
     """How well the samples predict a seeded share of themselves, with and without ``velocity``.
 
     A ``fraction`` of the scene's pixels is held out, every frame of them (so the others'

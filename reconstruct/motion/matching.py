@@ -38,6 +38,11 @@ def frame_samples(samples) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
+MOTION = {"block": 16, "max_speed": 4.0, "step": 0.5, "reach": 3, "window": 3}
+"""The motion estimate's defaults, every function's and method's that takes them: block (px),
+max_speed and step (px/frame), reach and window (frames)."""
+
+
 def block_index(points: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
     """Block row and column (int64) of each pixel (row, column) of ``points`` (N, 2)."""
     blocks = points.astype(np.int64) // block
@@ -53,11 +58,11 @@ def estimate_motion(
     samples,
     estimate: np.ndarray,
     *,
-    block: int = 16,
-    max_speed: float = 4.0,
-    step: float = 0.5,
-    reach: int = 3,
-    window: int = 3,
+    block: int = MOTION["block"],
+    max_speed: float = MOTION["max_speed"],
+    step: float = MOTION["step"],
+    reach: int = MOTION["reach"],
+    window: int = MOTION["window"],
     refine_reach: int | None = None,
     subpixel: bool = False,
 ) -> np.ndarray:
@@ -170,8 +175,8 @@ def _matching_costs(frames, where, dense, moves, scale, distances, shape, needed
             valid = torch.arange(candidates.shape[0])[:, None] < count[blocks]
             shifts = moves[candidates]  # (K, N, 2)
         error = torch.zeros(shifts.shape[0], len(points))
-        for k in range(-hi, hi + 1):
-            if not lo < abs(k) or not 0 <= t - k < T:
+        for k in range(max(-hi, t - T + 1), min(hi, t) + 1):  # the frames there are: reach 1e12 looped on
+            if not lo < abs(k):
                 continue
             grid = torch.sub(base[None], shifts, alpha=k)[None]  # (1, C or K, N, 2)
             predicted = F.grid_sample(

@@ -6,6 +6,7 @@ import time
 
 from ..registry import Reconstruction
 from .compensation import check_motion_options, motion_compensated_interpolation
+from .matching import MOTION
 
 
 def motion(
@@ -13,11 +14,11 @@ def motion(
     operator,
     *,
     passes: int = 1,
-    block: int = 16,
-    max_speed: float = 4.0,
-    step: float = 0.5,
-    reach: int = 3,
-    window: int = 3,
+    block: int = MOTION["block"],
+    max_speed: float = MOTION["max_speed"],
+    step: float = MOTION["step"],
+    reach: int = MOTION["reach"],
+    window: int = MOTION["window"],
     sigma: float | None = None,
 ) -> Reconstruction:
     """Motion-compensated interpolation of the expanded samples.

@@ -8,8 +8,10 @@ from torch.nn import functional as F
 
 from physics._validate import check_int
 
+from .matching import MOTION
 
-def dense_velocity(velocity: np.ndarray, shape: tuple[int, int], *, block: int = 16) -> torch.Tensor:
+
+def dense_velocity(velocity: np.ndarray, shape: tuple[int, int], *, block: int = MOTION["block"]) -> torch.Tensor:
     """Block velocities interpolated bilinearly between the block centres to every pixel.
 
     Parameters
@@ -37,7 +39,8 @@ def dense_velocity(velocity: np.ndarray, shape: tuple[int, int], *, block: int =
     return F.grid_sample(blocks, grid, mode="bilinear", padding_mode="border", align_corners=True)
 
 
-def trajectories(velocity: np.ndarray, shape: tuple[int, int], *, block: int = 16, reference: int | None = None):
+def trajectories(velocity: np.ndarray, shape: tuple[int, int], *, block: int = MOTION["block"],
+                 reference: int | None = None):
     """Where the content seen at each pixel of each frame is in frame ``reference``.
 
     Content at pixel ``p`` of frame ``t`` was at ``p - v_t(p)`` in frame ``t - 1`` (and

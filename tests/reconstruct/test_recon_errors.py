@@ -210,6 +210,11 @@ def test_a_measurement_in_other_units_than_the_scenes_is_refused():
     # Poisson noise of 0.1 photons per unit: single pixels read ten times a white scene's
     shot = add_noise(y, NoiseConfig(photons=0.1), np.random.default_rng(0))
     assert reconstruct(shot, operator, "nni").video.shape == video.shape
+    # A sign error gave a negative video without a word; a black scene's noise is a scene.
+    with pytest.raises(ParameterError, match=r"y=.*times what a white scene gives.*sign error"):
+        reconstruct(-y, operator, "gaptv")
+    black = add_noise(0 * y, NoiseConfig(sigma=0.02), np.random.default_rng(0))
+    assert reconstruct(black, operator, "nni").video.shape == video.shape
 
 
 def test_a_dim_measurement_gives_the_same_video_at_any_dimness():

@@ -157,3 +157,47 @@ def test_inr_physics_takes_exactly_its_iterations(iterations):
     info = reconstruct(y, operator, "inr-physics", iterations=iterations, stall_sweeps=0, progress=False).info
     assert info["iterations"] == iterations
     assert info["warm_start_iterations"] == (0 if iterations == 1 else max(1, iterations // 2))
+
+
+@pytest.mark.parametrize("method", ["inr", "inr-physics", "motion"])
+def test_a_callers_torch_settings_neither_break_a_method_nor_change(method):
+    """A float64 default dtype or torch.no_grad() around the call made the fits fail."""
+    import torch
+
+    _, operator, y = setup(T=4, size=16)
+    options = {} if method == "motion" else {"iterations": 3, "progress": False}
+    expected = reconstruct(y, operator, method, **options).video
+    torch.set_default_dtype(torch.float64)
+    try:
+        with torch.no_grad():
+            video = reconstruct(y, operator, method, **options).video
+            assert not torch.is_grad_enabled()
+        assert torch.get_default_dtype() == torch.float64
+    finally:
+        torch.set_default_dtype(torch.float32)
+    np.testing.assert_array_equal(video, expected)
+
+
+@pytest.mark.parametrize("method, options, name", [
+    ("inr", {"lr": 1e12}, "lr"),
+    ("inr-physics", {"lr": 1e12, "warm_start": 0.0, "stall_sweeps": 0}, "lr"),
+    ("inr-physics", {"physics_lr": 1e3, "stall_sweeps": 0}, "physics_lr"),
+])
+def test_a_diverging_fit_is_an_error_naming_its_rate(method, options, name):
+    """Its NaN (or worse than black) video was returned as a result, and written as one."""
+    _, operator, y = setup(T=4, size=16)
+    with pytest.raises(ParameterError) as info:
+        reconstruct(y, operator, method, iterations=40, progress=False, **options)
+    assert info.value.name == name and "diverge" in str(info.value)
+
+
+def test_a_low_rate_needs_no_final_rate_and_big_integers_are_refused_by_name():
+    """lr = 1e-5 failed on lr_final, which was not set; seed = 2**64 and threads = 10**12 overflowed torch."""
+    from reconstruct.registry import check_options
+
+    _, operator, y = setup(T=4, size=16)
+    assert check_options("inr", {"lr": 1e-5}) == {"lr": 1e-5}
+    assert np.isfinite(reconstruct(y, operator, "inr", lr=1e-5, iterations=2, progress=False).video).all()
+    for options, name in (({"seed": 2**64}, "seed"), ({"threads": 10**12}, "threads")):
+        with pytest.raises(ParameterError, match=name):
+            check_options("inr", options)
