@@ -12,7 +12,7 @@ from _common import machine_line, no_options
 
 from optics_sim import coded_aperture
 
-TS = (16, 31, 64, 128, 256, 512)
+TS = (16, 31, 64, 128, 256, 509, 512)  # 509: a prime, whose beta may be any of 1..508
 
 
 def main() -> None:
