@@ -47,8 +47,9 @@ def main() -> None:
     scenes = {"spinner": load_scene("spinner", size=SIZE, frames=T),
               "drop40": load_scene("cacti:drop40", size=SIZE, frames=T),
               "moving_disc": load_scene("moving_disc", size=SIZE, frames=T)}
-    header = " | ".join(f"{s:g} px" for s in CHOICE_SIGMA_PX)
-    print(f"| scene | engine | quality | level - converged (%), chosen at {header} |")
+    header = " | ".join("chosen as is" if s == 0 else f"on {s:g} px smoothing" for s in CHOICE_SIGMA_PX)
+    print(f"| scene | engine | quality | level - converged (%), {header} |")
+    print("|---" * (3 + len(CHOICE_SIGMA_PX)) + "|")
     references = {}
     for name, video in scenes.items():
         reference = references[name] = levels("light_trace", "high", video, mask, passes=4)
@@ -57,6 +58,7 @@ def main() -> None:
                                                                        reference, strict=True))
             print(f"| {name} | {engine} | {quality} | {cells} |", flush=True)
     print("\n| scene | converged level chosen at 2 px / as is |")
+    print("|---|---|")
     for name, reference in references.items():
         print(f"| {name} | {reference[CHOICE_SIGMA_PX.index(2.0)] / reference[0]:.3f} |")
 

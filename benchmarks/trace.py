@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import platform
 import time
 
 import drjit as dr
 import numpy as np
+from _common import machine_line
 from drjit.llvm.ad import PCG32, Array2f, Array2f64, Float, Float64, UInt32, UInt64
 
 from optics_sim.bench import BenchSetup, effective_setup
@@ -82,7 +82,7 @@ def main(argv=None):
     bench = effective_setup(BenchSetup(), (256, 256), 31).bench
     tracer = RelayTracer(dataclasses.replace(bench, roi_rows=args.rows, roi_cols=args.cols, defocus_um=cold))
     print(f"tracer set-up (layout + best focus): {time.perf_counter() - t0:.2f} s")
-    print(f"machine: {platform.machine()}, {dr.thread_count()} Dr.Jit threads, LLVM backend")
+    print(f"{machine_line()}; {dr.thread_count()} Dr.Jit threads, LLVM backend")
     print(f"region {args.rows} x {args.cols}, chunks of {CHUNK} rays\n")
     header = (f"{'spp':>5} {'rays/step':>11} {'first step s':>13} {'later step s':>13} "
               f"{'Mrays/s later':>14} {'compile ms first/later':>23} {'new kernels later':>18}")
