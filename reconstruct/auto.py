@@ -15,6 +15,7 @@ the split at 256 x 256 x 31 on a 2-core CPU, and the refit.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -23,7 +24,7 @@ from physics._validate import ParameterError
 
 from .holdout import score_split, split
 from .progress import check_budget, check_progress
-from .registry import Reconstruction, check_options, method_names, method_options, reconstruct
+from .registry import DivergedError, Reconstruction, check_options, method_names, method_options, reconstruct
 
 BLEND_GAIN = 0.01
 """The share by which a blend of the two best candidates must lower the best one's held-out error."""
@@ -103,7 +104,8 @@ def auto(y, operator, *, candidates=None, holdout: float = 0.1, seed: int = 0, b
         The winner's video; ``info``: ``choice`` (``method``, ``options``; for a blend
         ``method`` is ``'blend'`` and ``members`` lists the two with their ``weight``),
         ``holdout`` (per candidate: ``method``, ``options``, ``holdout_rmse``,
-        ``seconds``), ``skipped`` (the candidates the time budget left unscored),
+        ``seconds``; a candidate whose fit diverged: ``holdout_rmse`` inf and its
+        ``error``), ``skipped`` (the candidates the time budget left unscored),
         ``holdout_rmse`` (the winner's), ``selection_seconds``, ``refit``
         (the winner's own ``info`` on all the data; a list of two for a blend),
         ``seconds``.
@@ -114,18 +116,26 @@ def auto(y, operator, *, candidates=None, holdout: float = 0.1, seed: int = 0, b
     pool = _candidates(CANDIDATES if candidates is None else candidates)
     _, budget = check_budget(1, time_budget_s)
     pixels = split(operator, holdout, seed)
-    scores, predictions, skipped = [], [], []
+    scores, predictions, skipped, diverged = [], [], [], []
     for k, (method, options) in enumerate(pool):
         if budget is not None and scores and time.perf_counter() - start >= budget:
             skipped = [{"method": m, "options": o} for m, o in pool[k:]]
             break
-        score = score_split(y, operator, method, pixels, **_with_common(method, options, seed, progress))
+        tic = time.perf_counter()
+        try:
+            score = score_split(y, operator, method, pixels, **_with_common(method, options, seed, progress))
+        except DivergedError as err:  # a candidate that diverges loses; the others still compete
+            diverged.append(err)
+            score = {"holdout_rmse": math.inf, "seconds": time.perf_counter() - tic, "prediction": None,
+                     "error": str(err)}
         predictions.append(score.pop("prediction"))
         scores.append({"method": method, "options": options, **score})
+    if len(diverged) == len(scores):
+        raise diverged[0]
     order = np.argsort([s["holdout_rmse"] for s in scores], kind="stable")
     members = [(scores[order[0]], 1.0)]
     rmse = scores[order[0]]["holdout_rmse"]
-    if blend and len(scores) > 1:
+    if blend and len(scores) > 1 and predictions[order[1]] is not None:
         target = y[pixels[1]]
         weight, mixed = _blend_weight(predictions[order[0]], predictions[order[1]], target)
         if mixed < (1 - BLEND_GAIN) * rmse:

@@ -166,6 +166,11 @@ SCENE_UNITS_MAX = 1.5
 #: negative video without a word.
 SCENE_UNITS_MIN = -0.05
 
+#: How many standard errors of that mean (the lit pixels' spread) below 0 a measurement must
+#: also be to be refused: a black scene's heavy noise on a small frame averaged below -0.05
+#: in a quarter of the draws.
+NEGATIVE_SIGMAS = 5.0
+
 
 #: The 99th percentile of ``y / (A 1)`` over the lit pixels below which :func:`reconstruct`
 #: scales a measurement up to it (:func:`scene_level`): the methods' settings are absolute
@@ -185,12 +190,26 @@ def scene_level(y: np.ndarray, operator) -> tuple[float, float]:
         expansion's noise estimate takes them): the sum of ``y`` over that of the white
         scene's, and the 99th percentile of their ratio; (0, 0) where nothing is lit.
     """
+    mean, peak, _ = _lit_level(y, operator)
+    return mean, peak
+
+
+def _lit_level(y: np.ndarray, operator) -> tuple[float, float, float]:
+    """:func:`scene_level`'s mean and peak, and the mean's standard error (from the spread of
+    the lit pixels' values)."""
     white = np.asarray(operator.forward(np.ones(operator.video_shape, np.float32)), np.float64)
     lit = lit_pixels(white)
     if not lit.any():
-        return 0.0, 0.0
-    mean = float(np.sum(y[lit], dtype=np.float64) / np.sum(white[lit]))
-    return mean, float(np.percentile(y[lit] / white[lit], 99))
+        return 0.0, 0.0, 0.0
+    values, weights = y[lit].astype(np.float64), white[lit]
+    mean = float(values.sum() / weights.sum())
+    error = float(values.std() * np.sqrt(values.size) / weights.sum())
+    return mean, float(np.percentile(values / weights, 99)), error
+
+
+class DivergedError(ParameterError):
+    """A method's fit diverged with the options it was given (a NaN video, a loss no longer
+    finite): ``auto`` scores such a candidate as losing, where any other error is the caller's."""
 
 
 def check_scene_units(y: np.ndarray, operator) -> float:
@@ -201,8 +220,8 @@ def check_scene_units(y: np.ndarray, operator) -> float:
     gave flat videos or diverging fits without an error. The mean of :func:`scene_level`
     must be within :data:`SCENE_UNITS_MIN` and :data:`SCENE_UNITS_MAX`; its peak is returned.
     """
-    mean, peak = scene_level(y, operator)
-    if mean < SCENE_UNITS_MIN:
+    mean, peak, error = _lit_level(y, operator)
+    if mean < min(SCENE_UNITS_MIN, -NEGATIVE_SIGMAS * error):  # beyond a black scene's noise
         raise ParameterError("y", f"{mean:.3g} times what a white scene gives through the operator (mean where it "
                              "is lit)", f"a measurement in scene units (of a video in [0, 1]: at least "
                              f"{SCENE_UNITS_MIN:g} times, a black scene's noise); a negative one is of a sign "
@@ -257,7 +276,7 @@ def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:
     with torch_defaults():
         result = get_method(method)(y * np.float32(scale) if scale != 1 else y, operator, **options)
     if not np.all(np.isfinite(result.video)):
-        raise ParameterError("method", method, f"a method whose fit converges with these options ({options}): "
+        raise DivergedError("method", method, f"a method whose fit converges with these options ({options}): "
                              "its video holds NaN or Inf values")
     if scale == 1:
         return dataclasses.replace(result, info={**result.info, "scene_scale": 1.0})

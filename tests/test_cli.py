@@ -196,6 +196,16 @@ def test_a_constant_scene_is_noted_and_its_metrics_stay_strict_json(tmp_path, ca
     json.loads((out / "metrics.json").read_text(), parse_constant=lambda name: pytest.fail(f"{name} in metrics.json"))
 
 
+def test_json_outputs_are_strict_with_non_finite_numbers_as_null(tmp_path):
+    """A diverged candidate's inf held-out error (or a NaN) was written as bare Infinity / NaN."""
+    from optics_sim.io import write_json
+
+    write_json(tmp_path / "m.json", {"a": float("inf"), "b": [np.float32("nan"), 1.0], "c": np.array([np.inf, 2])})
+    text = (tmp_path / "m.json").read_text()
+    assert json.loads(text, parse_constant=lambda name: pytest.fail(name)) == {"a": None, "b": [None, 1.0],
+                                                                               "c": [None, 2.0]}
+
+
 def test_seed_sets_every_draw_of_a_run():
     """On the bench the render's Monte-Carlo noise is most of a shot's: --seed kept render.seed at 0."""
     from optics_sim.cli import _run_config, build_parser

@@ -49,10 +49,14 @@ def metrics_row(metrics: dict) -> dict[str, Any]:
     """The result columns of a :func:`optics_sim.run.pipeline.run` metrics dict.
 
     ``psnr_db``, ``ssim``, the per-frame lists, ``seconds.<stage>`` and
-    ``seconds.total``; every other scalar as ``metrics.<dotted name>``.
+    ``seconds.total``, ``scene_files`` (JSON text: path -> SHA-256, where the scene read
+    files); every other scalar as ``metrics.<dotted name>``.
     """
-    known = ("psnr_db", "ssim", "psnr_per_frame", "ssim_per_frame", "seconds", "config_hash", "versions")
+    known = ("psnr_db", "ssim", "psnr_per_frame", "ssim_per_frame", "seconds", "config_hash", "versions",
+             "scene_files")
     row = {key: metrics[key] for key in known[:4] if key in metrics}
+    if metrics.get("scene_files"):  # one column (by path they made a column per file and host)
+        row["scene_files"] = json.dumps(metrics["scene_files"], sort_keys=True)
     seconds = {f"seconds.{k}": float(v) for k, v in metrics.get("seconds", {}).items()}
     row.update(seconds)
     row["seconds.total"] = sum(seconds.values())

@@ -22,7 +22,7 @@ from physics import Samples
 from physics._validate import ParameterError, check_choice, check_int, check_positive
 
 from ..progress import THREADS_MAX, Iterations, check_budget, check_progress, torch_session
-from ..registry import Reconstruction
+from ..registry import DivergedError, Reconstruction
 from .residual import add_residual
 from .siren import network_input, space_time_network
 
@@ -135,7 +135,7 @@ def check_finite_loss(name: str, lr: float, loss: float, step: int) -> None:
     """Stop a fit whose loss is no longer finite: it diverged at learning rate ``lr`` (a NaN
     video was returned as a result, and written as one)."""
     if not math.isfinite(loss):
-        raise ParameterError(name, lr, f"a learning rate the fit does not diverge at: its loss was {loss} at step "
+        raise DivergedError(name, lr, f"a learning rate the fit does not diverge at: its loss was {loss} at step "
                              f"{step}; lower it")
 
 

@@ -31,7 +31,7 @@ from torch import nn
 from physics._validate import ParameterError, check_int, check_positive, check_range
 
 from ..progress import Iterations, check_budget, torch_session
-from ..registry import Reconstruction
+from ..registry import DivergedError, Reconstruction
 from .coordinates import motion_input
 from .fitting import (
     Minibatches,
@@ -51,6 +51,11 @@ from .siren import SPACE_TIME_MODEL, network_input, space_time_network
 
 STALL_TOLERANCE = 1e-3
 """The relative fall of the residual that counts as progress for ``stall_sweeps``."""
+
+
+DIVERGED_GROWTH = 2.0
+"""How many times its starting relative residual a fit's final one may be before it counts as
+diverged (once it is also above a black video's, 1)."""
 
 
 def inr_physics(
@@ -218,7 +223,7 @@ def inr_physics(
         lr_end = 0.1 * lr if warm else lr_final
         loop = Iterations(iterations, time_budget_s, progress=progress, desc="inr-physics")
         goal, residual_norm = project(cache)
-        previous, stalled, stopped_by = residual_norm, 0, None
+        previous, stalled, stopped_by, first = residual_norm, 0, None, residual_norm
         for i in loop:
             decay_lr(optimiser, lr, lr_end, loop.fraction_done(i))
             if i and i % sweep == 0:
@@ -240,10 +245,12 @@ def inr_physics(
         video, inference_seconds = predict_video(net, inputs, shape)
     residual = np.asarray(operator.forward(video)) - y
     relative = float(np.linalg.norm(residual) / (np.linalg.norm(y) or 1.0))
-    if not relative <= 1.0:  # NaN too
-        raise ParameterError(rate, lr, f"a learning rate the fit does not diverge at: its video explains the "
-                             f"measurement worse than a black one (relative residual {relative:.3g}, a black "
-                             "video's 1); lower it")
+    # diverged: worse than a black video (residual 1) and than where the fit started; a short
+    # fit that has not yet got below 1 is a poor result, not a divergence
+    if not np.isfinite(relative) or (np.any(y) and relative > max(1.0, DIVERGED_GROWTH * first)):
+        raise DivergedError(rate, lr, f"a learning rate the fit does not diverge at: its residual grew from "
+                            f"{first:.3g} to {relative:.3g} of the measurement's norm (a black video's: 1); "
+                            "lower it")
     info = {
         "final_loss": loop.loss,
         "relative_residual": relative,

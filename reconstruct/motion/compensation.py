@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 from torch.nn import functional as F
@@ -18,11 +20,16 @@ MAX_PASSES = 10
 
 def _gaussian_blur(images: torch.Tensor, sigma: float) -> torch.Tensor:
     """Separable Gaussian blur of (F, H, W) images, zero outside."""
-    # beyond the image the kernel only meets zeros (a sigma of 1e12 ran out of memory)
-    radius = min(max(1, int(3.0 * sigma + 0.5)), max(images.shape[-2:]))
+    full = max(1, int(3.0 * sigma + 0.5))
+    # beyond the image the kernel only meets zeros (a sigma of 1e12 ran out of memory); cut
+    # there, it keeps the whole kernel's normalisation (the Gaussian integral over it)
+    radius = min(full, max(images.shape[-2:]))
     x = torch.arange(-radius, radius + 1, dtype=torch.float32)
     kernel = torch.exp(-(x**2) / (2.0 * sigma**2))
-    kernel = kernel / kernel.sum()
+    if radius == full:
+        kernel = kernel / kernel.sum()
+    else:
+        kernel = kernel / (math.sqrt(2.0 * math.pi) * sigma * math.erf((full + 0.5) / (math.sqrt(2.0) * sigma)))
     out = F.conv2d(images[:, None], kernel.view(1, 1, -1, 1), padding=(radius, 0))
     return F.conv2d(out, kernel.view(1, 1, 1, -1), padding=(0, radius))[:, 0]
 

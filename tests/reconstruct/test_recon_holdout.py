@@ -59,6 +59,20 @@ def test_auto_chooses_the_smallest_held_out_error_and_refits_it():
     np.testing.assert_array_equal(out.video, refit.video)
 
 
+def test_a_candidate_that_diverges_loses_and_auto_goes_on():
+    """Its divergence error stopped the whole selection."""
+    from reconstruct.registry import DivergedError
+
+    _, operator, y = setup("spca", T=4, size=16)
+    wild = {"method": "inr", "options": {"lr": 1e12, "iterations": 20}}
+    out = reconstruct(y, operator, "auto", candidates=["cubic", wild])
+    assert out.info["choice"]["method"] == "cubic"
+    lost = out.info["holdout"][1]
+    assert lost["holdout_rmse"] == np.inf and "lr=1000000000000.0" in lost["error"]
+    with pytest.raises(DivergedError, match="lr="):  # none left to choose
+        reconstruct(y, operator, "auto", candidates=[wild])
+
+
 def test_auto_scores_candidates_in_order_until_its_time_budget_is_spent():
     _, operator, y = setup("spca", T=4, size=24)
     pool = ["nni", "cubic", "gaptv"]

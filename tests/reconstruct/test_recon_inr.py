@@ -201,3 +201,15 @@ def test_a_low_rate_needs_no_final_rate_and_big_integers_are_refused_by_name():
     for options, name in (({"seed": 2**64}, "seed"), ({"threads": 10**12}, "threads")):
         with pytest.raises(ParameterError, match=name):
             check_options("inr", options)
+
+
+def test_a_short_fit_of_a_black_scene_is_a_result_not_a_divergence():
+    """Its residual above a black video's (a fit of 1-2 steps, a measurement of zeros) was refused as diverged."""
+    from physics import NoiseConfig, add_noise
+
+    _, operator, y = setup(T=8, size=24)
+    black = operator.forward(np.zeros(operator.video_shape, np.float32))
+    for measurement in (black, add_noise(black, NoiseConfig(sigma=0.01), np.random.default_rng(0))):
+        for iterations in (1, 2):
+            video = reconstruct(measurement, operator, "inr-physics", iterations=iterations, progress=False).video
+            assert np.isfinite(video).all()
