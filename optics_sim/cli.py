@@ -295,7 +295,7 @@ def _render(args) -> None:
     render_command(_run_config(args), args.out, overwrite=args.overwrite)
 
 
-def _study(args) -> None:
+def _study(args) -> int:
     from .study import run_study
 
     summary = run_study(
@@ -316,6 +316,7 @@ def _study(args) -> None:
     if summary["other_code"]:
         print(f"{summary['other_code']} of the points already done were computed by other code than this "
               "(their rows' versions.code differs): delete their parts/ files to run them again")
+    return 3 if summary["failed"] else 0
 
 
 def _plot(args) -> None:
@@ -380,13 +381,24 @@ def _interrupted(err: BaseException) -> bool:
     return False
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt  # SIGTERM (timeout, a scheduler) as Ctrl-C: outputs cleaned up, a study's table written
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code: 0, 2 for a bad input (one line on stderr), 1 for an
-    internal error (one line; ``--debug`` shows the traceback), 130 when interrupted."""
+    internal error (one line; ``--debug`` shows the traceback), 3 for a study that finished with failed
+    points, 130 when interrupted (SIGINT or SIGTERM)."""
+    import signal
+    import threading
+
     args = build_parser().parse_args(argv)
     prefix = f"optics-sim {args.command}"
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        COMMANDS[args.command](args)
+        return COMMANDS[args.command](args) or 0
     except ParameterError as err:
         names = {**FLAGS, **POSITIONAL.get(args.command, {})}
         if err.name in names:  # the Python name of a setting the command line gives as a flag
@@ -406,7 +418,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{prefix}: internal error: {type(err).__name__}: {_one_line(err)} (rerun with --debug for the "
               "traceback)", file=sys.stderr)
         return 1
-    return 0
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -188,6 +188,8 @@ class RunConfig:
         import scenes
 
         unused = {}
+        if self.mask.kind == "spca":
+            unused["mask.seed"] = "the SPCA is not drawn from a seed (mask.kind = 'random' or 'bernoulli' is)"
         if self.scene.name in scenes.SCENES:
             unused["scene.start"] = f"the procedural scene {self.scene.name!r} has no frames to skip"
         else:

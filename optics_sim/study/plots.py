@@ -69,7 +69,8 @@ def line_series(rows: list[dict], axis: str, values, metric: str, *, spread: str
     Parameters
     ----------
     rows : list of dict
-        Result rows (failed rows are left out).
+        Result rows (failed rows are left out, and so is a value with fewer rows than the
+        series' others: its mean would be over other scenes or seeds).
     axis : str
         The axis name (its rows carry it as ``grid.<axis>``).
     values : sequence
@@ -87,11 +88,14 @@ def line_series(rows: list[dict], axis: str, values, metric: str, *, spread: str
     out = []
     for label in sorted(by_group):
         samples = by_group[label]
-        xs = tuple(v for v in map(_hashable, values) if v in samples)
+        # a grid gives every value the same number of points; a mean short of some (failed or
+        # not run) is of other scenes or seeds than its neighbours', and drew a false step
+        full = max(len(v) for v in samples.values())
+        xs = tuple(v for v in map(_hashable, values) if len(samples.get(v, ())) == full)
         data = [np.asarray(samples[v]) for v in xs]
         mean = np.array([d.mean() for d in data])
-        if spread == "std":
-            std = np.array([d.std() for d in data])
+        if spread == "std":  # the sample's (n - 1): with 2-3 repeats the population's was 18-30 % narrower
+            std = np.array([d.std(ddof=1) if d.size > 1 else 0.0 for d in data])
             low, high = mean - std, mean + std
         else:
             low, high = np.array([d.min() for d in data]), np.array([d.max() for d in data])
@@ -103,7 +107,7 @@ def heatmap_grid(rows: list[dict], x_axis: str, x_values, y_axis: str, y_values,
                  ) -> dict[str, np.ndarray]:
     """Mean of ``metric`` over each (y value, x value) cell, one ``(len(y), len(x))`` array per (method, mask).
 
-    Cells without results are NaN.
+    Cells without results, or with fewer than the others (a point failed or not run), are NaN.
     """
     xs, ys = [_hashable(v) for v in x_values], [_hashable(v) for v in y_values]
     sums: dict[str, np.ndarray] = {}
@@ -117,8 +121,9 @@ def heatmap_grid(rows: list[dict], x_axis: str, x_values, y_axis: str, y_values,
         label = _group(row)
         sums.setdefault(label, np.zeros((len(ys), len(xs))))[i, j] += float(row[metric])
         counts.setdefault(label, np.zeros((len(ys), len(xs))))[i, j] += 1
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return {label: np.where(counts[label] > 0, sums[label] / counts[label], np.nan) for label in sorted(sums)}
+    with np.errstate(invalid="ignore", divide="ignore"):  # a cell short of points: NaN, as in line_series
+        return {label: np.where(counts[label] == counts[label].max(), sums[label] / counts[label], np.nan)
+                for label in sorted(sums)}
 
 
 def _numeric(values) -> bool:
@@ -243,8 +248,8 @@ def plot_study(out_dir: str | Path) -> list[Path]:
                              f"{len(plan['points'])} has finished without an error yet")
     numeric = sorted({k for r in ok for k, v in r.items() if isinstance(v, (int, float)) and not isinstance(v, bool)})
     failed, unfinished = len(rows) - len(ok), len(keys) - len(rows)
-    missing = "".join(f"\n{n} of {len(keys)} points {what}: not drawn" for n, what in
-                      ((failed, "failed"), (unfinished, "not run yet")) if n)
+    missing = "".join(f"\n{n} of {len(keys)} points {what}: not drawn, nor the means they belong to"
+                      for n, what in ((failed, "failed"), (unfinished, "not run yet")) if n)
     for metric in plot["metrics"]:
         check_choice("plot.metrics", metric, numeric)
     # drawn beside, then put in place whole: no figure of an earlier plan or [plot] table stays

@@ -93,7 +93,8 @@ def _write_shared(out_dir: Path, finished: dict, key: str, shared: dict) -> int:
     if key not in finished:
         return 0
     for point in shared.get(key, ()):
-        row = {**relabel(finished[key], point), "key": point.key, "repeat_of": key}
+        # its row, which cost nothing more: a sum of the table's wall_seconds counts each run once
+        row = {**relabel(finished[key], point), "key": point.key, "repeat_of": key, "wall_seconds": 0.0}
         if finished.get(point.key) != row:
             io.write_json(part_path(out_dir, point.key), row)
             finished[point.key] = row
@@ -200,8 +201,8 @@ def run_study(
                 shared.setdefault(point.repeat_of, []).append(point)
         for key in shared.keys() - running:  # a resumed study whose repeats' run had finished
             _write_shared(out_dir, finished, key, shared)
-        stale = sum(1 for key in keys if key in finished and key not in running
-                    and finished[key].get("versions.code") != code)
+        stale = sum(1 for p in points if p.repeat_of is None and p.key in finished and p.key not in running
+                    and finished[p.key].get("versions.code") != code)
         if todo or relabelled or previous != keys:
             shutil.rmtree(out_dir / "plots", ignore_errors=True)  # figures of other rows than these
             if finished:  # the table of this plan's rows from the start: a killed run's was stale until its next

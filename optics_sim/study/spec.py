@@ -177,6 +177,9 @@ class Study:
             params["repeat"] = repeat
             key = self._point_key(config, fingerprints)
             if key in seen:
+                if seen[key] == params:
+                    raise ParameterError("study grid", "two points of one run", f"each value once: {params} is "
+                                         "there twice (a value given twice, or two that coerce to one)")
                 raise ParameterError("study grid", "two points of one run",
                                      f"points that differ: {seen[key]} and {params} are the same run (a value "
                                      "twice, or a repeat offsetting a seed that an axis also sets)")
@@ -431,7 +434,11 @@ def _parse_repeats(spec, base: RunConfig) -> tuple[int, tuple[str, ...]]:
         raise ParameterError("repeats.seed_keys", keys, "at least one seed for repeats to differ (else the "
                              f"{count} repeats are one point)")
     for key in keys:
-        value = get_dotted(base, key)
+        try:
+            value = get_dotted(base, key)
+        except ParameterError as err:
+            raise ParameterError("repeats.seed_keys", key, f"a seed of the run's configuration ({err.allowed})") \
+                from None
         if not key.split(".")[-1].endswith("seed") or isinstance(value, bool) or not isinstance(value, int):
             raise ParameterError("repeats.seed_keys", key, f"an integer seed field such as seed or mask.seed (it "
                                  f"holds {value!r})")

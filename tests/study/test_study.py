@@ -71,7 +71,7 @@ def test_grid_is_the_product_with_the_last_dimension_fastest(tmp_path):
 
 def test_two_points_that_are_the_same_run_are_refused(tmp_path):
     """They were merged silently, which left grid cells without a row."""
-    with pytest.raises(ParameterError, match=r"study grid=.*noise.sigma.: 0.0, .repeat.: 0}.*the same run"):
+    with pytest.raises(ParameterError, match=r"study grid=.*noise.sigma.: 0.0, .repeat.: 0} is there twice"):
         load_study(write(tmp_path, study_text(axes='"noise.sigma" = [0.0, 0, 0.02]'))).points()
     # repeat 1 of seed 0 is repeat 0 of seed 1
     with pytest.raises(ParameterError, match=r"the same run.*repeat"):
@@ -333,7 +333,8 @@ def test_repeats_of_a_noise_free_point_share_its_run(tmp_path):
     again = run_study(path, out, workers=1, progress=False)
     assert (again["ran"], again["skipped"], again["shared"]) == (1, 2, 1)
     after = {r["point"]: r for r in read_parts(out).values()}
-    assert after[1] == {**after[0], "key": rows[1]["key"], "point": 1, "grid.repeat": 1, "repeat_of": rows[0]["key"]}
+    assert after[1] == {**after[0], "key": rows[1]["key"], "point": 1, "grid.repeat": 1, "repeat_of": rows[0]["key"],
+                        "wall_seconds": 0.0}
 
 
 def test_failed_points_are_kept_unless_retried(tmp_path):
@@ -352,6 +353,49 @@ def test_failed_points_are_kept_unless_retried(tmp_path):
     finally:
         del reconstruct.METHODS["test_flaky"]
     assert (summary["ran"], summary["ok"], summary["failed"]) == (4, 4, 0)
+
+
+TERMINATED = textwrap.dedent(
+    """
+    import os, signal, sys, time
+    import reconstruct
+    from optics_sim.cli import main
+
+    @reconstruct.register_method("test_slow")
+    def _slow(y, operator, **options):
+        if os.path.exists(sys.argv[3]):
+            os.kill(os.getpid(), signal.SIGTERM)  # as timeout or a scheduler sends it
+            time.sleep(30)
+        open(sys.argv[3], "w").close()
+        return reconstruct.METHODS["nni"](y, operator)
+
+    sys.exit(main(["study", sys.argv[1], "--out", sys.argv[2], "--workers", "1"]))
+    """
+)
+
+
+def test_a_study_stopped_by_sigterm_writes_its_table_and_one_with_failures_exits_3(tmp_path):
+    """SIGTERM left the table of a run's first rows (or none), and failed points exited with 0."""
+    import reconstruct
+    from optics_sim.cli import main
+
+    path = write(tmp_path, study_text(extra='methods = ["test_slow"]', axes='"noise.sigma" = [0.01]'))
+    script = write(tmp_path, TERMINATED, "terminated.py")
+    out = tmp_path / "out"
+    done = subprocess.run([sys.executable, str(script), str(path), str(out), str(tmp_path / "flag")],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 130 and "interrupted" in done.stderr, done.stderr
+    assert len(read_parts(out)) == 1 and (out / "results.csv").read_text().count("\n") == 2
+
+    @reconstruct.register_method("test_flaky")
+    def _flaky(y, operator, **options):
+        raise RuntimeError("transient")
+
+    try:
+        flaky = write(tmp_path, study_text(extra='methods = ["test_flaky"]', axes='"noise.sigma" = [0.01]'), "f.toml")
+        assert main(["study", str(flaky), "--out", str(tmp_path / "flaky"), "--workers", "1"]) == 3
+    finally:
+        del reconstruct.METHODS["test_flaky"]
 
 
 RESULT_COLUMNS = ("key", "status", "psnr_db", "ssim", "psnr_per_frame", "noise.sigma", "mask.kind", "seed")
@@ -453,6 +497,14 @@ def test_plots_show_the_mean_over_repeats(tmp_path):
     assert "vs_noise_sigma.png" in names and "vs_mask_T.pdf" in names
     assert "heatmap_psnr_db_noise_sigma_mask_T.png" in names
     assert all(f.stat().st_size > 1000 for f in files)
+    # A failed point leaves its value's mean out (the mean of the rest was of other points than
+    # its neighbours', a false step), in the lines and in the heat maps.
+    failed = next(r for r in rows if r["mask.kind"] == "spca" and r["noise.sigma"] == 0.05 and r["mask.T"] == 6)
+    rows = [{**r, "status": "error"} if r is failed else r for r in rows]
+    series = {s.label: s for s in line_series(rows, "noise.sigma", [0.0, 0.05], "psnr_db")}
+    assert series["nni / spca"].x == (0.0,) and series["nni / random"].x == (0.0, 0.05)
+    grid = heatmap_grid(rows, "mask.T", [4, 6], "noise.sigma", [0.0, 0.05], "ssim")["nni / spca"]
+    assert np.isnan(grid[1, 1]) and np.isfinite(grid).sum() == 3
 
 
 def test_an_edited_study_relabels_the_runs_it_keeps_and_its_plots_are_redrawn_whole(tmp_path):
@@ -658,7 +710,7 @@ def test_a_video_the_loader_refuses_is_refused_when_the_study_is_read(tmp_path):
 def test_option_values_equal_as_numbers_are_one_point():
     """A TV weight of 1 and 1.0 ran twice under two keys (typed fields were already coerced)."""
     base = {**BASE, "recon": {"method": "gaptv", "options": {"iterations": 4}}}
-    with pytest.raises(ParameterError, match="same run"):
+    with pytest.raises(ParameterError, match="there twice.*two that coerce to one"):
         parse_study({"base": base, "axes": {"recon.options.tv_weight": [1, 1.0]}}).points()
     keys = [p.key for p in parse_study({"base": base, "axes": {"recon.options.tv_weight": [1, 2.0]}}).points()]
     assert len(set(keys)) == 2
