@@ -56,7 +56,10 @@ def _hashable(value):
 
 
 def _group(row: dict) -> str:
-    return " / ".join(str(row.get(k)) for k in GROUP_KEYS)
+    """A line's label: method / mask, the method's options where the study lists it with several."""
+    method, mask = (str(row.get(k)) for k in GROUP_KEYS)
+    options = row.get("grid.recon.options")
+    return f"{method} {options} / {mask}" if options else f"{method} / {mask}"
 
 
 def _ok_rows(rows, metric: str) -> list[dict]:
@@ -165,7 +168,7 @@ def _line_figure(rows, axis: dict, plot: dict, others: list[str], stem: Path, mi
         return np.array(series.x if numeric else [order.index(v) for v in series.x], float)
 
     # the floor: a still photograph of the scene (its time mean), the same for every method
-    still = [{**r, **dict.fromkeys(GROUP_KEYS, "")} for r in rows]
+    still = [{**r, **dict.fromkeys(GROUP_KEYS, ""), "grid.recon.options": None} for r in rows]
     for ax, metric in zip(axes[0], metrics, strict=True):
         for series in line_series(rows, name, values, metric, spread=plot["spread"]):
             ax.plot(positions(series), series.mean, "o-", ms=3.5, label=series.label)

@@ -150,7 +150,11 @@ class Study:
         if self.masks:
             dims.append([({"mask.kind": m}, {"mask.kind": m}) for m in self.masks])
         if self.methods:
-            dims.append([({"recon": self._with_base_options(r)}, {"recon.method": r.method}) for r in self.methods])
+            # entries of one method apart by their options are told apart by them (one line each)
+            names = [r.method for r in self.methods]
+            dims.append([({"recon": self._with_base_options(r)},
+                          {"recon.method": r.method, **({"recon.options": r.options} if names.count(r.method) > 1
+                                                        else {})}) for r in self.methods])
         for axis in self.axes:
             dims.append([({k: v for k in axis.keys}, {axis.name: v}) for v in axis.values])
         points, seen, unused, fingerprints = [], {}, None, {}

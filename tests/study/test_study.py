@@ -507,6 +507,21 @@ def test_plots_show_the_mean_over_repeats(tmp_path):
     assert np.isnan(grid[1, 1]) and np.isfinite(grid).sum() == 3
 
 
+def test_one_method_listed_with_two_option_sets_draws_two_lines(tmp_path):
+    """Both variants carried the grid label 'gaptv': one line whose band was their difference."""
+    from optics_sim.study.plots import line_series
+
+    methods = 'methods = [{ method = "gaptv", options = { iterations = 2 } }, { method = "gaptv", options = ' \
+              '{ iterations = 6 } }, "nni"]'
+    path = write(tmp_path, study_text(extra=methods, axes='"noise.sigma" = [0.01, 0.05]')
+                 .replace('masks = ["spca", "random"]', 'masks = ["spca"]').replace("repeats = 2", "repeats = 1"))
+    run_study(path, tmp_path / "out", workers=1, progress=False)
+    rows = list(read_parts(tmp_path / "out").values())
+    labels = sorted(s.label for s in line_series(rows, "noise.sigma", [0.01, 0.05], "psnr_db"))
+    assert labels == ['gaptv {"iterations": 2} / spca', 'gaptv {"iterations": 6} / spca', "nni / spca"]
+    assert all(s.count.tolist() == [1, 1] for s in line_series(rows, "noise.sigma", [0.01, 0.05], "psnr_db"))
+
+
 def test_an_edited_study_relabels_the_runs_it_keeps_and_its_plots_are_redrawn_whole(tmp_path):
     from optics_sim.study.plots import plot_study
 
