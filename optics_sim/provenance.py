@@ -38,14 +38,36 @@ def code_fingerprint() -> str:
 
 def software_versions() -> dict[str, str]:
     """Versions of Python, the packages a result depends on and the toolkit's own code
-    (``code``: :func:`code_fingerprint`), by name (read once per process)."""
+    (``code``: :func:`code_fingerprint`; ``git``: :func:`git_commit`, in a checkout), by name
+    (read once per process)."""
     return dict(_versions())
 
 
 @functools.cache
 def _versions() -> tuple[tuple[str, str], ...]:
     out = {"python": platform.python_version(), "code": code_fingerprint()}
+    commit = git_commit()
+    if commit:
+        out["git"] = commit
     for name in VERSION_PACKAGES:
         with contextlib.suppress(metadata.PackageNotFoundError):
             out[name] = metadata.version(name)
     return tuple(out.items())
+
+
+def git_commit() -> str | None:
+    """The commit of the git checkout the toolkit runs from, ``+dirty`` with uncommitted changes
+    to its files; None for an installed copy (or without git): ``code`` then tells the code apart."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=10)
+        if head.returncode != 0 or not (root / ".git").exists():
+            return None
+        status = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                                capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head.stdout.strip() + ("+dirty" if status.stdout.strip() else "")

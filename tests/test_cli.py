@@ -196,6 +196,20 @@ def test_a_constant_scene_is_noted_and_its_metrics_stay_strict_json(tmp_path, ca
     json.loads((out / "metrics.json").read_text(), parse_constant=lambda name: pytest.fail(f"{name} in metrics.json"))
 
 
+def test_the_versions_name_the_checkouts_commit():
+    """A code fingerprint alone could not be traced back to a commit."""
+    import subprocess
+    from pathlib import Path
+
+    from optics_sim.provenance import git_commit, software_versions
+
+    root = Path(__file__).resolve().parents[1]
+    head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode != 0:
+        pytest.skip("not a git checkout")
+    assert git_commit().split("+")[0] == head.stdout.strip() == software_versions()["git"].split("+")[0]
+
+
 def test_json_outputs_are_strict_with_non_finite_numbers_as_null(tmp_path):
     """A diverged candidate's inf held-out error (or a NaN) was written as bare Infinity / NaN."""
     from optics_sim.io import write_json
