@@ -381,6 +381,7 @@ def _parse_methods(entries) -> tuple[ReconConfig, ...]:
         _check_keys(name, entry, ("method", "options"))
         method = check_choice(f"{name}.method", entry.get("method"), sorted(reconstruct.METHODS))
         options = _expect(f"{name}.options", entry.get("options", {}), dict, "a table of method options")
+        reconstruct.check_options(method, options, prefix=f"{name}.options")  # named where the file sets it
         out.append(ReconConfig(method, dict(options)))
     return tuple(out)
 

@@ -154,6 +154,8 @@ def test_ranges(spec, expected):
         ('"noise.sigma" = { start = 0, stop = 1 }', "", "axes.noise.sigma"),
         ('"noise.sigma" = { start = 0, stop = 1, step = -0.1 }', "", "axes.noise.sigma.step"),
         ('"noise.sigma" = [0.0]', 'methods = ["no_such_method"]', "methods[0].method"),
+        ('"noise.sigma" = [0.0]', 'methods = ["nni", { method = "gaptv", options = { iters = 3 } }]',
+         "methods[1].options.iters"),  # where the file sets it, not recon.options.iters
         ('"noise.sigma" = [0.0]', 'scenes = ["no_such_scene"]', "scenes[0]"),
         ('"noise.sigma" = [0.0]', 'scenes = ["study.toml"]', "scenes[0]"),  # exists, not a video
         ('"mask.lattice" = ["square", "hexagonal"]', "", "mask.lattice"),
