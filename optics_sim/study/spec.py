@@ -204,19 +204,25 @@ class Study:
 
     @staticmethod
     def _point_key(config: RunConfig, fingerprints: dict) -> str:
-        """The configuration's hash, and the content of the files its scene reads (a video, the
-        photo scene's image; ``fingerprints`` caches them by path): a resumed study reran no
-        point after a video was replaced under its name."""
+        """The configuration's hash, with the files its scene reads (a video, the photo scene's
+        image; ``fingerprints`` caches them by path) by their content, not their path: a
+        resumed study reran no point after a video was replaced under its name, and reran
+        every one after the study and its videos moved to another folder or machine."""
         import scenes
 
-        key = _options_hash(config)
         files = scenes.scene_files(config.scene.name, config.scene.options)  # code or pinned data: none
+        if not files:
+            return _options_hash(to_dict(config))
         for path in files:
             if path not in fingerprints:
                 fingerprints[path] = scenes.content_fingerprint(path)
-        if not files:
-            return key
-        return hashlib.sha256(":".join([key, *(fingerprints[p] for p in files)]).encode()).hexdigest()[:16]
+        data = to_dict(config)
+        scene = {**data["scene"], "name": config.scene.name if config.scene.name in scenes.SCENES else "<video>"}
+        if "image" in scene.get("options", {}):  # a copy: to_dict shares the configuration's tables
+            scene["options"] = {**scene["options"], "image": "<image>"}
+        data = {**data, "scene": scene}
+        return hashlib.sha256(":".join([_options_hash(data), *(fingerprints[p] for p in files)]).encode()
+                              ).hexdigest()[:16]
 
     def _scene(self, name: str, options: dict | None) -> tuple[dict, dict]:
         """A ``scenes`` entry's update (the whole scene: another scene does not take the base's
@@ -234,10 +240,11 @@ class Study:
         return ReconConfig(recon.method, {**self.base.recon.options, **recon.options})
 
 
-def _options_hash(config: RunConfig) -> str:
-    """:func:`~optics_sim.config.config_hash` with the option tables' whole floats as integers:
-    ``white_level = 4095`` and ``4095.0`` (or a TV weight of 1 and 1.0) are one run, which ran
-    twice under two keys (the typed fields are coerced before they are hashed)."""
+def _options_hash(data: dict) -> str:
+    """:func:`~optics_sim.config.config_hash` of a configuration's ``to_dict`` with the option
+    tables' whole floats as integers: ``white_level = 4095`` and ``4095.0`` (or a TV weight of
+    1 and 1.0) are one run, which ran twice under two keys (the typed fields are coerced
+    before they are hashed)."""
     def canonical(value, in_options=False):
         if isinstance(value, dict):
             return {k: canonical(v, in_options or k == "options") for k, v in value.items()}
@@ -247,7 +254,7 @@ def _options_hash(config: RunConfig) -> str:
             return int(value)
         return value
 
-    return dict_hash(canonical(to_dict(config)))
+    return dict_hash(canonical(data))
 
 
 def _check_point(config: RunConfig, where: dict) -> None:

@@ -222,6 +222,11 @@ def test_a_video_scene_takes_its_options_its_length_is_checked_and_its_content_k
     entry = [{"name": "v.npy", "options": {"white_level": 4095}}]
     study = parse_study({"base": BASE, "scenes": entry, "axes": {"mask.T": [4, 6]}}, root=tmp_path)
     first = [p.key for p in study.points()]
+    # The study and its video moved to another folder (or machine): the same runs.
+    (tmp_path / "moved").mkdir()
+    np.save(tmp_path / "moved" / "v.npy", video)
+    moved = parse_study({"base": BASE, "scenes": entry, "axes": {"mask.T": [4, 6]}}, root=tmp_path / "moved")
+    assert [p.key for p in moved.points()] == first
     np.save(tmp_path / "v.npy", video[::-1])
     assert not set(first) & {p.key for p in study.points()}
     with pytest.raises(ParameterError, match="mask.T=8.*too few frames.*has 6"):
