@@ -5,18 +5,24 @@ scikit-image ships, ``skimage.data``: ``camera``, ``astronaut``, ``coffee``, ``b
 ``grass``, ``moon``, ``coins``, ...; or an image file of your own) through one kind of
 motion, frame k at time k:
 
-- ``pan``: translation by ``speed`` pixels per frame along a fixed diagonal direction;
-- ``rotate``: rotation about the centre by ``speed`` degrees per frame;
+- ``pan``: translation by ``speed`` pixels per frame, 30 degrees below the +x axis (the
+  content moves right and down: (dx, dy) = speed (cos 30, sin 30));
+- ``rotate``: rotation about the centre by ``speed`` degrees per frame, clockwise on the
+  image (rows down);
 - ``zoom``: scaling about the centre by ``1 + speed`` per frame (``speed = 0.01``: 1 %);
 - ``deform``: a smooth sinusoidal displacement field of amplitude ``speed`` pixels,
   travelling one wavelength every 16 frames (non-rigid motion);
-- ``flash``: the static image with its brightness modulated by ``1 + speed sin(...)``
-  (a flashing source, no motion);
+- ``flash``: the static image times ``(1 + speed sin(2 pi k / 8)) / (1 + speed)`` (a source
+  flashing with a period of 8 frames, no motion; at most the static image's brightness);
 - ``occlusion``: the static image behind a dark bar sweeping across at ``speed`` px/frame.
 
 The photograph is first cropped to the frame's aspect ratio and resized to twice the
 frame size, the motion applied there (bilinear), then each frame is box-filtered down,
-so motion and edges stay anti-aliased. Values are in [0, 1].
+so motion and edges stay anti-aliased. Values are in [0, 1]. Where a motion brings in
+content from beyond the crop (a pan's leading edges, a rotation's corners, a zoom out) it
+is the crop mirrored at its edge, which moves against the motion: a pan of ``speed`` px
+per frame over T frames fills a band of ``speed T`` px so; score motion there with care
+(or take a seed's smaller window, whose margins are real content only along one axis).
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import numpy as np
 
 from physics._validate import ParameterError, check_choice, check_int, check_range, parse_size
 
-from .loaders import FRAME_SUFFIXES, LUMA_WEIGHTS, _read_frame, _unit_scale
+from .loaders import FRAME_SUFFIXES, LUMA_WEIGHTS, _read_frame, _unit_scale, _warn_if_few_bits
 
 MOTIONS = ("pan", "rotate", "zoom", "deform", "flash", "occlusion")
 _OVERSAMPLE = 2
@@ -47,14 +53,21 @@ def image_file(image) -> Path | None:
     return None
 
 
-def _grey_image(name: str) -> np.ndarray:
+def _grey_image(name: str, white_level: float | None = None) -> np.ndarray:
     """A photograph of ``skimage.data`` scaled to a maximum of 1, or an image file scaled like
-    a video frame (:mod:`scenes.loaders`: by its dtype, colour to Rec. 709 luma)."""
+    a video frame (:mod:`scenes.loaders`: by its dtype or ``white_level``, colour to Rec. 709 luma)."""
     if image_file(name) is not None:
         if not Path(name).is_file():
             raise ParameterError("image", name, f"an existing image file, or a photograph of skimage.data: "
                                  f"{', '.join(IMAGES)}")
-        return np.clip(_unit_scale(_read_frame(Path(name))), 0.0, 1.0)
+        stored = _read_frame(Path(name))
+        if white_level is not None:
+            return np.clip(_unit_scale(stored, raw=True) / white_level, 0.0, 1.0)
+        _warn_if_few_bits(stored, name)
+        return np.clip(_unit_scale(stored), 0.0, 1.0)
+    if white_level is not None:
+        raise ParameterError("white_level", white_level, "only with an image file of your own (a photograph of "
+                             "skimage.data is scaled to its maximum)")
     import skimage.data
 
     if not isinstance(name, str) or name not in IMAGES:
@@ -74,6 +87,7 @@ def photo(
     image: str = "camera",
     motion: str = "pan",
     speed: float = 1.0,
+    white_level: float | None = None,
 ) -> np.ndarray:
     """A photograph in motion (module docstring).
 
@@ -94,6 +108,10 @@ def photo(
         Pixels per frame (``pan``, ``occlusion``), degrees per frame (``rotate``), the
         relative scale change per frame (``zoom``, > -1), the amplitude in pixels
         (``deform``) or of the brightness modulation (``flash``, in [0, 1]).
+    white_level : float, optional
+        The stored value of an image file that maps to 1 (4095 for 12-bit data in a 16-bit
+        file); by default its dtype's maximum, with a warning where uint16 data fit in
+        fewer bits (as a video's, :func:`scenes.load_video`).
 
     Returns
     -------
@@ -111,7 +129,9 @@ def photo(
     if motion == "zoom" and frames > 1 and speed <= -1.0:
         # a scale of (1 + speed) per frame: at -1 the image vanishes, below it flips
         raise ParameterError("speed", speed, "a relative scale change per frame > -1 for motion 'zoom'")
-    source = _grey_image(image)
+    if white_level is not None:
+        check_range("white_level", white_level, 1e-12, math.inf)
+    source = _grey_image(image, white_level)
     rows, cols = source.shape
     # crop to the frame's aspect ratio, then the oversampled working size
     if cols * height > rows * width:

@@ -23,8 +23,12 @@ def _check_common(size, frames, supersample) -> tuple[tuple[int, int], int, int]
     return (
         parse_size("size", size),
         check_int("frames", frames, low=1),
-        check_int("supersample", supersample, low=1),
+        check_int("supersample", supersample, low=1, high=MAX_SUPERSAMPLE),
     )
+
+
+MAX_SUPERSAMPLE = 16
+"""The most samples per pixel side (16 x 16 per pixel; 10**6 ran out of memory)."""
 
 
 def _sample_grid(size: tuple[int, int], supersample: int) -> tuple[np.ndarray, np.ndarray]:
@@ -515,5 +519,6 @@ def static_blocks(
     rng = np.random.default_rng(check_int("seed", seed, low=0))
     grid = rng.integers(0, levels, (-(-height // block), -(-width // block)))
     values = 0.1 + 0.8 * grid / (levels - 1)
-    image = np.kron(values, np.ones((block, block)))[:height, :width].astype(np.float32)
+    # each pixel its block's value (a block larger than the frame: one value, no huge array)
+    image = values[np.arange(height)[:, None] // block, np.arange(width)[None, :] // block].astype(np.float32)
     return np.broadcast_to(image, (frames, height, width)).copy()

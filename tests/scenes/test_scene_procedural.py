@@ -110,6 +110,21 @@ def test_photo_moves_an_image_file_of_ones_own(tmp_path):
     assert video.shape == (3, 24, 32) and video[0, :, 0].max() < 0.05 and video[0, :, -1].min() > 0.95
     with pytest.raises(SceneError, match="image=.*missing.png.*existing image file"):
         photo((24, 32), 2, image=str(tmp_path / "missing.png"))
+    # 12-bit data in a 16-bit file read dark without a word; white_level scales it as a video's
+    iio.imwrite(tmp_path / "ramp12.png", (image.astype(np.uint16) * 16))
+    with pytest.warns(UserWarning, match="fits in 12 bits.*white_level = 4095"):
+        dark = photo((24, 32), 1, image=str(tmp_path / "ramp12.png"), motion="flash", speed=0.0)
+    bright = photo((24, 32), 1, image=str(tmp_path / "ramp12.png"), motion="flash", speed=0.0, white_level=4095)
+    assert dark.max() < 0.07 and bright[0, :, -1].min() > 0.9
+    with pytest.raises(SceneError, match="white_level=4095.*image file of your own"):
+        photo((24, 32), 1, white_level=4095)
+
+
+def test_huge_block_and_supersample_values_are_refused_or_cheap():
+    """A block of 1e9 px allocated exabytes; a supersample of 10**6 ran out of memory."""
+    assert procedural.static_blocks((16, 16), 1, block_px=10**9).std() < 1e-6  # one block
+    with pytest.raises(SceneError, match=r"supersample=1000000.*\[1, 16\]"):
+        procedural.bars((16, 16), 1, supersample=10**6)
 
 
 def test_photo_pan_is_a_translation():

@@ -49,7 +49,7 @@ def test_procedural_scene_needs_size_and_frames():
 
 
 def test_a_scenes_options_are_its_generators_keywords():
-    assert scenes.scene_options("photo") == {"image": "camera", "motion": "pan", "speed": 1.0}
+    assert scenes.scene_options("photo") == {"image": "camera", "motion": "pan", "speed": 1.0, "white_level": None}
     assert "blades" in scenes.scene_options("fan") and "seed" not in scenes.scene_options("fan")
     with pytest.raises(SceneError, match="scene.options.blade.*takes blades"):
         scenes.check_scene_options("fan", {"blade": 3}, prefix="scene.options")
