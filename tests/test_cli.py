@@ -252,6 +252,10 @@ def test_the_loaders_warnings_and_an_hwt_array_are_in_the_runs_log(tmp_path):
     run(config, log=logs.append)
     assert any("a dark video" in line and "white_level" in line for line in logs)
     assert any("last axis is the shortest" in line for line in logs)
+    np.save(tmp_path / "hwt.npy", np.random.default_rng(0).random((20, 33, 5), dtype=np.float32))
+    logs = []
+    run(replace_dotted(config, "scene.name", str(tmp_path / "hwt.npy")), log=logs.append)
+    assert any("last axis is the shortest" in line for line in logs)
 
 
 def test_an_image_file_of_the_photo_scene_is_saved_absolute(tmp_path, monkeypatch):

@@ -180,7 +180,10 @@ def run(config: RunConfig, out_dir: str | Path | None = None, *, overwrite: bool
 
         log(f"scene {config.scene.name!r}: stored as {stored[0]} frames of {stored[1]}x{stored[2]}; "
             f"{scenes.describe_fit(stored[1:], video.shape[1:])}")
-        if str(config.scene.name).lower().endswith(".npy") and stored[2] < stored[1] <= stored[0]:
+        # the last axis shortest of a square-ish frame, or far narrower than both (20, 33, 5):
+        # frames of 33 x 5 px are rarer than 5 frames of 20 x 33
+        narrow = stored[2] < stored[1] <= stored[0] or stored[2] < min(stored[0], stored[1] / 2)
+        if str(config.scene.name).lower().endswith(".npy") and narrow:
             log(f"scene {config.scene.name!r}: its last axis is the shortest: was an (H, W, T) array saved as a "
                 ".npy, which is read as (T, H, W)?")
     if video.min() == video.max():
