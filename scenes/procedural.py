@@ -5,7 +5,11 @@ returns a float32 ``(T, H, W)`` video in [0, 1]. Geometry is defined in *scene u
 the origin at the frame centre, +x along columns, +y along rows (downwards), and the
 shorter side of the frame spanning [-1, 1]; so a scene looks the same at any size.
 Edges are anti-aliased by rendering ``supersample x supersample`` samples per pixel
-and averaging them (a box filter). Speeds are per frame, so frame k is time k.
+and averaging them (a box filter; ``bars`` computes each pixel's covered share exactly,
+and ``bars`` and ``static_blocks`` are in pixels). Speeds are per frame, so frame k is
+time k: rotations in radians per frame (the ``photo`` scene's in degrees), translations in
+scene units per frame (``moving_disc``; 0.05 is 1.6 px at 64 px and 6.4 px at 256 px) or
+pixels per frame where the name says ``_px``.
 """
 
 from __future__ import annotations
@@ -387,9 +391,12 @@ def bars(
     period_px: float = 16.0,
     speed_px_per_frame: float = 1.0,
     duty: float = 0.5,
-    supersample: int = 4,
 ) -> np.ndarray:
     """Vertical bright bars on a dark background, moving along columns (+x).
+
+    Each pixel holds the exact share of it the bars cover (the box filter of the ideal
+    pattern), so a sub-pixel speed moves them smoothly: sampled 4 x 4 per pixel they moved
+    in steps of a quarter pixel, two frames of 0.1 px/frame alike.
 
     Parameters
     ----------
@@ -405,26 +412,27 @@ def bars(
         Shift per frame in output pixels.
     duty : float
         Fraction of each period that is bright, in [0, 1].
-    supersample : int
-        Samples per pixel along each axis.
 
     Returns
     -------
     (T, H, W) ndarray of float32 with values 0.1 (dark) to 0.9 (bright), blended at edges
     """
-    size, frames, supersample = _check_common(size, frames, supersample)
+    (height, width), frames = parse_size("size", size), check_int("frames", frames, low=1)
     period = check_range("period_px", period_px, 1e-6)
     speed = check_range("speed_px_per_frame", speed_px_per_frame)
     duty = check_range("duty", duty, 0.0, 1.0)
     phase = np.random.default_rng(check_int("seed", seed, low=0)).uniform(0, period)
-    # The bars vary along columns only: one row of samples, in output pixels.
-    x_px = (np.arange(size[1] * supersample) + 0.5) / supersample - size[1] / 2
+    edges = np.arange(width + 1, dtype=np.float64) - width / 2  # pixel boundaries, output px
 
-    def shade(k):
-        row = np.where((x_px - speed * k - phase) % period < duty * period, 0.9, 0.1)
-        return np.broadcast_to(row, (size[0] * supersample, row.size))
+    def bright(u):
+        """Bright length of the pattern over [0, u) (u may be negative)."""
+        return np.floor(u / period) * duty * period + np.minimum(np.mod(u, period), duty * period)
 
-    return _render(size, frames, supersample, shade)
+    video = np.empty((frames, height, width), np.float32)
+    for k in range(frames):
+        cover = np.diff(bright(edges - speed * k - phase))
+        video[k] = 0.1 + 0.8 * np.clip(cover, 0.0, 1.0)
+    return video
 
 
 def moving_disc(

@@ -33,7 +33,7 @@ def test_frames_differ(name):
     assert np.all(change > 0.05), f"{name}: largest change per frame {change}"
 
 
-@pytest.mark.parametrize("name", ["fan", "spinner", "bars", "moving_disc"])
+@pytest.mark.parametrize("name", ["fan", "spinner", "moving_disc"])
 def test_edges_are_anti_aliased(name):
     video = SCENES[name]((48, 48), 2, seed=0)
     hard = SCENES[name]((48, 48), 2, seed=0, supersample=1)
@@ -49,9 +49,15 @@ def test_static_blocks_is_static_and_piecewise_constant():
     np.testing.assert_allclose(np.unique(video), 0.1 + 0.8 * np.arange(4) / 3, atol=1e-6)
 
 
-def test_bars_move_by_the_speed():
-    video = procedural.bars((4, 64), 3, period_px=16, speed_px_per_frame=2, supersample=1)
+def test_bars_move_by_the_speed_smoothly_below_a_pixel():
+    """Sampled 4 x 4 per pixel they moved in quarter-pixel steps: at 0.1 px/frame frame 1 was frame 0."""
+    video = procedural.bars((4, 64), 3, period_px=16, speed_px_per_frame=2)
     np.testing.assert_array_equal(np.roll(video[0], 2, axis=1)[:, 2:], video[1][:, 2:])
+    slow = procedural.bars((1, 64), 6, period_px=16, speed_px_per_frame=0.1)[:, 0]
+    spectrum = np.fft.rfft(slow - slow.mean(axis=1, keepdims=True), axis=1)[:, 4]  # the bars' harmonic
+    shifts = -np.angle(spectrum[1:] / spectrum[0]) / (2 * np.pi * 4 / 64)
+    np.testing.assert_allclose(shifts, 0.1 * np.arange(1, 6), atol=0.01)
+    assert 0.1 < np.median(np.unique(slow)) < 0.9 and len(np.unique(slow[0])) > 2  # edges blended
 
 
 def test_lightning_grows_monotonically_without_fade():
@@ -124,7 +130,7 @@ def test_huge_block_and_supersample_values_are_refused_or_cheap():
     """A block of 1e9 px allocated exabytes; a supersample of 10**6 ran out of memory."""
     assert procedural.static_blocks((16, 16), 1, block_px=10**9).std() < 1e-6  # one block
     with pytest.raises(SceneError, match=r"supersample=1000000.*\[1, 16\]"):
-        procedural.bars((16, 16), 1, supersample=10**6)
+        procedural.fan((16, 16), 1, supersample=10**6)
 
 
 def test_photo_pan_is_a_translation():
