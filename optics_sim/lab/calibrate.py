@@ -150,6 +150,34 @@ def _check_dark_frames(darks) -> None:
                              f"{allowed:.2f} DN above it); {lit.size} of the {levels.size} frames are lit")
 
 
+#: How far (in the calibration's dark noise) a pixel of given dark frames may stand above the
+#: calibration's own dark map, once their common offset is removed, and what share of the
+#: pixels may (hot pixels, a longer exposure's dark current); beyond it they hold light.
+DARK_LIGHT_SIGMAS = 10.0
+DARK_LIGHT_SHARE = 0.05
+
+
+def _check_darks_against(dark: list[Path], dark_dn: np.ndarray, raw, calibration: Calibration) -> None:
+    """Refuse dark frames that are the shot itself, or that hold light: against the calibration's
+    dark map (the shot itself gave 9 dB, a half-power shot as the dark 14 dB, without a word)."""
+    from scenes import content_fingerprint
+
+    shot = content_fingerprint(raw)
+    for path in dark:
+        if content_fingerprint(path) == shot:
+            raise ParameterError("dark", str(path), f"dark frames (the LED off): this is the shot {Path(raw).name}")
+    noise = calibration.dark_noise_dn
+    if noise is None or noise <= 0 or dark_dn.shape != calibration.dark_dn.shape:
+        return
+    excess = dark_dn - calibration.dark_dn
+    excess = excess - np.median(excess)
+    share = float(np.mean(excess > DARK_LIGHT_SIGMAS * noise))
+    if share > DARK_LIGHT_SHARE:
+        raise ParameterError("dark", str(dark[0]), f"dark frames (the LED off): {share:.0%} of their pixels stand "
+                             f"more than {DARK_LIGHT_SIGMAS:g} times the dark noise ({noise:.2f} DN) above the "
+                             f"calibration's dark map (at most {DARK_LIGHT_SHARE:.0%}: hot pixels); they hold light")
+
+
 def check_dark_level(signal: np.ndarray, noise_dn: float | None, *, name: str, where) -> None:
     """Refuse dark frames brighter than the frame ``signal`` (DN, dark-corrected) was taken at."""
     if noise_dn is None or noise_dn <= 0:
@@ -468,6 +496,8 @@ def lab_measurement(raw: str | Path, calibration: Calibration, *, dark: list[Pat
     if dark and np.median(dark_dn) > np.median(image):
         raise ParameterError("dark", str(dark[0]), f"dark frames (no light): these are brighter than the shot "
                              f"(median {np.median(dark_dn):.1f} DN against its {np.median(image):.1f})")
+    if dark:
+        _check_darks_against(dark, darks.mean, raw, calibration)
     signal = image - dark_dn
     check_dark_level(signal, calibration.dark_noise_dn, name="dark" if dark else "raw",
                      where=dark[0] if dark else raw)
@@ -513,16 +543,18 @@ def shot_record(raw: str | Path) -> tuple[Path, LabManifest, Shot | None] | None
     return nearest
 
 
-CAMERA_IDENTITY = ("cfa", "adc_bits", "alignment", "pixel_pitch_um", "orientation")
-"""What a raw frame and the calibration it is reconstructed with must share (:class:`~.manifest.LabCamera`)."""
+CAMERA_IDENTITY = ("cfa", "adc_bits", "alignment", "pixel_pitch_um", "orientation", "exposure_s")
+"""What a raw frame and the calibration it is reconstructed with must share (:class:`~.manifest.LabCamera`;
+the exposure too: the calibrated throughput is per exposure, and a shot of twice it gave 9 dB)."""
 
 
 def check_shot(raw: str | Path, mask: np.ndarray, calibration: Calibration, T: int | None, *,
-               log=None) -> tuple[int, float]:
+               log=None) -> tuple[int, float, Path | None]:
     """T and LED power of a raw shot, from the ``lab.toml`` that lists it (:func:`shot_record`);
     refuses contradictions, and tells ``log`` when no ``lab.toml`` lists a lab frame.
 
-    Returns ``(T, led_relative_power)``.
+    Returns ``(T, led_relative_power, lab_toml)``; ``lab_toml`` the file that lists the shot
+    (None where none does).
     """
     raw = Path(raw)
     folder, manifest, recorded = shot_record(raw) or (None, None, None)
@@ -550,4 +582,4 @@ def check_shot(raw: str | Path, mask: np.ndarray, calibration: Calibration, T: i
     T = calibration.T if T is None else T
     if T != calibration.T:
         raise ParameterError("T", T, f"the calibration was made for T = {calibration.T} (its last dots frame + 1)")
-    return T, power
+    return T, power, (folder / "lab.toml" if recorded is not None else None)

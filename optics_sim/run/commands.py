@@ -167,12 +167,13 @@ def reconstruct_command(
         mask_path = _recorded_mask(Path(measurement), calibration)
     mask = load_mask(mask_path)
     H, W = mask.shape
+    lab_toml, power = None, 1.0
     if calibration is not None:
         from ..bench.calibration import load_calibration
         from ..lab.calibrate import check_shot, lab_measurement
 
         cal = load_calibration(calibration)
-        T, power = check_shot(measurement, mask, cal, T, log=log)
+        T, power, lab_toml = check_shot(measurement, mask, cal, T, log=log)
         if cal.camera is None:
             if dark:
                 raise ParameterError("dark", [str(d) for d in dark], "only with a lab calibration: a run's "
@@ -205,7 +206,8 @@ def reconstruct_command(
     seconds = {"reconstruction": time.perf_counter() - tic}
     header = {"T": T, "method": recon.method, "source": str(measurement)}
     # every input by path and content, the method's options: what reproduces it
-    inputs = {"measurement": measurement, "mask": mask_path, "calibration": calibration, "truth": truth}
+    inputs = {"measurement": measurement, "mask": mask_path, "calibration": calibration, "truth": truth,
+              "lab_toml": lab_toml}
     inputs = {k: _file_record(v) for k, v in inputs.items() if v is not None}
     if dark:
         inputs["dark"] = [_file_record(d) for d in dark]
@@ -214,6 +216,7 @@ def reconstruct_command(
     if calibration is not None:
         header["calibration"] = str(calibration)
         summary["model_error"] = operator.model_error
+        summary["led_relative_power"] = power  # lab.toml's record of the shot (1 without one)
     with io.output_folder(out_dir, overwrite=overwrite) as folder:
         write_reconstruction(folder, result.video, header)
         if video is not None:

@@ -226,7 +226,7 @@ def test_contradicting_files_are_refused_by_name(lab):
     cal = load_calibration(root / "cal" / "calibration.npz")
     raw = root / "lab" / "streak.png"
     mask = load_mask(root / "lab" / "patterns" / "mask.png")
-    assert check_shot(raw, mask, cal, None) == (8, 1.0)
+    assert check_shot(raw, mask, cal, None)[:2] == (8, 1.0)
     with pytest.raises(ParameterError, match="mask"):
         check_shot(raw, 1 - mask, cal, None)
     with pytest.raises(ParameterError, match="T"):
@@ -588,6 +588,31 @@ def test_dark_frames_brighter_than_the_frames_own_dark_level_are_refused(lab, tm
         calibrate_lab(folder)
 
 
+def test_darks_that_are_the_shot_or_hold_light_are_refused_and_a_shot_at_another_exposure(lab, tmp_path):
+    """--dark streak.png gave 9 dB, a half-power shot as the dark 14 dB, a shot of twice the exposure
+    9 dB, each without a word."""
+    import imageio.v3 as iio
+
+    from optics_sim.lab.files import read_raw
+
+    cal = load_calibration(lab["root"] / "cal" / "calibration.npz")
+    folder = lab["root"] / "lab"
+    with pytest.raises(ParameterError, match=r"dark=.*streak.png.*this is the shot streak.png"):
+        lab_measurement(folder / "streak.png", cal, dark=[folder / "streak.png"])
+    manifest = read_manifest(folder)
+    shot = read_raw(folder / "streak.png", manifest.camera, name="raw").astype(np.float64)
+    half = (cal.dark_dn + 0.5 * (shot - cal.dark_dn)).round().astype(np.uint16)
+    iio.imwrite(tmp_path / "half.tif", half, extension=".tiff")
+    with pytest.raises(ParameterError, match=r"dark=.*half.tif.*of their pixels stand more than 10 times"):
+        lab_measurement(folder / "streak.png", cal, dark=[tmp_path / "half.tif"])
+    other = tmp_path / "lab"
+    shutil.copytree(folder, other)
+    write_manifest(other, dataclasses.replace(manifest, camera=dataclasses.replace(
+        manifest.camera, exposure_s=2 * manifest.camera.exposure_s)))
+    with pytest.raises(ParameterError, match=r"calibration=.*exposure_s.*lab.toml records exposure_s"):
+        check_shot(other / "streak.png", load_mask(folder / "patterns" / "mask.png"), cal, None)
+
+
 def test_a_shot_in_a_subfolder_keeps_its_record_without_the_calibration_files(lab, tmp_path):
     """A shot kept in shots/ lost its lab.toml record (its LED power taken as 1: 14.2 instead of 19.7 dB
     at half power); reconstructing also needed every calibration capture still in the folder."""
@@ -606,6 +631,10 @@ def test_a_shot_in_a_subfolder_keeps_its_record_without_the_calibration_files(la
                         log=logs.append)
     np.testing.assert_array_equal(_reconstruction(tmp_path / "rec"), _reconstruction(root / "rec"))
     assert not any("lists no shot" in line for line in logs)
+    # what lab.toml gave the shot is recorded, with the file that gave it
+    saved = json.loads((tmp_path / "rec" / "metrics.json").read_text())
+    assert saved["inputs"]["lab_toml"]["path"] == str((folder / "lab.toml").resolve())
+    assert saved["led_relative_power"] == manifest.shots[0].led_relative_power
     shutil.copy(folder / "shots" / "streak.png", folder / "shots" / "other.png")
     reconstruct_command(folder / "shots" / "other.png", folder / "patterns" / "mask.png", tmp_path / "rec2",
                         calibration=root / "cal" / "calibration.npz", recon=ReconConfig(config.recon.method, {}),
