@@ -201,7 +201,9 @@ def test_the_versions_name_the_checkouts_commit():
     import subprocess
     from pathlib import Path
 
-    from optics_sim.provenance import git_commit, software_versions
+    from optics_sim.provenance import _versions, git_commit, software_versions
+
+    _versions.cache_clear()  # read once per process: a commit since would not show
 
     root = Path(__file__).resolve().parents[1]
     head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True)
