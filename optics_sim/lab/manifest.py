@@ -300,7 +300,10 @@ def read_manifest(folder: str | Path, *, check_files: bool = True) -> LabManifes
     path = folder / "lab.toml"
     if not path.is_file():
         raise ParameterError("lab folder", str(folder), "a folder with a lab.toml (see docs/lab.md)")
-    manifest = load_toml(LabManifest, path)
+    try:
+        manifest = load_toml(LabManifest, path)
+    except ParameterError as err:
+        raise _with_mask_identity(err, folder, path) from None
     if not check_files:
         return manifest
     names = [*manifest.dark, *(f for c in manifest.captures for f in c.files), *(c.pattern for c in manifest.captures),
@@ -310,6 +313,31 @@ def read_manifest(folder: str | Path, *, check_files: bool = True) -> LabManifes
         if not (folder / name).is_file():
             raise ParameterError("lab.toml", name, f"names a file that is not in {folder}")
     return manifest
+
+
+def _with_mask_identity(err: ParameterError, folder: Path, path: Path) -> ParameterError:
+    """A missing ``mask_sha256`` named with the value to write (the mask file's identity), which a
+    hand-written lab.toml could only get from Python."""
+    import tomllib
+
+    table, _, key = err.name.rpartition(".")
+    if key != "mask_sha256" or err.value is not None or table not in ("shots", "mask_frames"):
+        return err
+    try:
+        entries = tomllib.loads(path.read_text()).get(table, [])
+    except (OSError, tomllib.TOMLDecodeError):
+        return err
+    for k, entry in enumerate(entries):
+        mask = folder / str(entry.get("mask", ""))
+        if "mask_sha256" not in entry and entry.get("mask") and mask.is_file():
+            from ..coded_aperture import mask_identity
+            from .files import load_mask
+
+            return ParameterError(f"{table}[{k}].mask_sha256", None, f"required: the SHA-256 of the on/off state "
+                                  f"of its mask {entry['mask']} (mask_sha256 = \"{mask_identity(load_mask(mask))}\"; "
+                                  "optics_sim.coded_aperture.mask_identity), which a reconstruction checks its "
+                                  "mask against")
+    return err
 
 
 def write_manifest(folder: Path, manifest: LabManifest) -> Path:

@@ -471,6 +471,18 @@ def test_a_dark_brighter_than_the_shot_is_refused(lab):
     lab_measurement(folder / "streak.png", cal, dark=[folder / "dark" / "dark.tif"])  # the real one is fine
 
 
+def test_a_hand_written_shot_without_its_mask_identity_is_told_the_value(lab, tmp_path):
+    """It could only be computed in Python (optics_sim.coded_aperture.mask_identity)."""
+    other = tmp_path / "lab"
+    shutil.copytree(lab["root"] / "lab", other)
+    toml = (other / "lab.toml").read_text()
+    (other / "lab.toml").write_text("\n".join(line for line in toml.splitlines() if not line.startswith("mask_sha256")))
+    identity = mask_identity(load_mask(other / "patterns" / "mask.png"))
+    with pytest.raises(ParameterError, match=rf"\.mask_sha256=None.*mask_sha256 = \"{identity}\"") as info:
+        read_manifest(other)
+    assert re.fullmatch(r"(shots|mask_frames)\[0\]\.mask_sha256", info.value.name)
+
+
 def test_a_missing_lab_key_and_a_file_that_is_no_calibration_are_named(lab, tmp_path):
     other = tmp_path / "lab"
     shutil.copytree(lab["root"] / "lab", other)
