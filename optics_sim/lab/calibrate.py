@@ -178,6 +178,17 @@ def _check_darks_against(dark: list[Path], dark_dn: np.ndarray, raw, calibration
                              f"calibration's dark map (at most {DARK_LIGHT_SHARE:.0%}: hot pixels); they hold light")
 
 
+def _note_bit_depth(peak_dn: float, camera: LabCamera, log) -> None:
+    """Tell ``log`` when the brightest capture stays far below the ADC's range: a camera of
+    fewer bits recorded as ``adc_bits = 16`` finds none of its clipped pixels (they sit at its
+    own top, far below 2**16 - 1)."""
+    bits = next((b for b in (8, 10, 12, 14) if peak_dn < 2**b), None)
+    if bits is not None and camera.adc_bits >= bits + 4:
+        log(f"captures: the brightest reaches {peak_dn:.0f} DN, under 2^{bits} of the {camera.adc_bits}-bit range "
+            f"lab.toml records (adc_bits): a {bits}-bit camera? Its clipped pixels are found at its own top only "
+            f"with adc_bits = {bits}")
+
+
 def check_dark_level(signal: np.ndarray, noise_dn: float | None, *, name: str, where) -> None:
     """Refuse dark frames brighter than the frame ``signal`` (DN, dark-corrected) was taken at."""
     if noise_dn is None or noise_dn <= 0:
@@ -239,7 +250,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
     dark_noise = (estimate_noise(dark) if dark_variance is None
                   else float(np.sqrt(np.median(dark_variance) * darks.frames)))
     _check_dark_frames(darks)
-    captures = {}
+    captures, peak = {}, 0.0
     for capture in manifest.captures:
         pattern = read_pattern(folder / capture.pattern, dmd.shape, name=f"{capture.kind} pattern")
         if capture.kind == "open" and not np.all(pattern > 0):
@@ -254,6 +265,8 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         _refuse_clipped(stats, signal, camera, f"{capture.kind} capture", capture.files[0],
                         "take it at a lower LED power (and state it: led_relative_power) or exposure")
         captures[capture.kind, capture.frame] = (pattern, signal / capture.led_relative_power)
+        peak = max(peak, float(stats.mean.max()))
+    _note_bit_depth(peak, camera, log)
     pixel_response = None
     if manifest.pixel_flat:
         stats = frame_statistics([folder / f for f in manifest.pixel_flat], camera, name="pixel flat")
