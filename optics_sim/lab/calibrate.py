@@ -137,15 +137,22 @@ DARK_DRIFT_DN = 2.0
 
 
 def _check_dark_frames(darks) -> None:
-    """Refuse lit frames among three or more dark frames (:data:`DARK_SCATTER_FACTOR`)."""
+    """Refuse lit frames among three or more dark frames (:data:`DARK_SCATTER_FACTOR`), and the
+    brighter of two whose mean levels differ by more than :data:`DARK_DRIFT_DN` (a half-power
+    shot beside a real dark calibrated with a residual 20 times the usual)."""
     levels = darks.levels
+    if levels.size == 2 and abs(levels[1] - levels[0]) > DARK_DRIFT_DN:
+        lit = int(np.argmax(levels))
+        raise ParameterError("dark", Path(darks.sources[lit]), f"frames with the LED off: its mean is "
+                             f"{levels[lit]:.1f} DN, the other dark frame's {levels[1 - lit]:.1f} DN (at most "
+                             f"{DARK_DRIFT_DN:g} DN apart)")
     if levels.size < 3:
         return
     median = float(np.median(levels))
     allowed = max(DARK_DRIFT_DN, DARK_SCATTER_FACTOR * 1.4826 * float(np.median(np.abs(levels - median))))
     lit = np.flatnonzero(levels > median + allowed)
     if lit.size:
-        raise ParameterError("dark", darks.sources[lit[0]], f"frames with the LED off: its mean is "
+        raise ParameterError("dark", Path(darks.sources[lit[0]]), f"frames with the LED off: its mean is "
                              f"{levels[lit[0]]:.1f} DN, the dark frames' median {median:.1f} DN (at most "
                              f"{allowed:.2f} DN above it); {lit.size} of the {levels.size} frames are lit")
 

@@ -172,6 +172,17 @@ def test_dark_frames_that_are_lit_are_refused_however_few(lab, tmp_path):
     darks = [folder / "dark" / "dark.tif", folder / "captures" / "open_frame000_00.png"]
     with pytest.raises(ParameterError, match=r"dark=.*frames with the LED off: its mean is \d{3,}"):
         lab_measurement(folder / "streak.png", cal, dark=darks)
+    # two frames, one a half-power shot: it calibrated, with a residual 20 times the usual
+    import imageio.v3 as iio
+
+    one = read_raw(folder / "dark" / "dark.tif", manifest.camera, name="dark").astype(np.float64)
+    one = one[0] if one.ndim == 3 else one
+    shot = read_raw(folder / "streak.png", manifest.camera, name="raw").astype(np.float64)
+    pair = np.stack([one, one + 0.5 * (shot - one)]).round().astype(np.uint16)
+    iio.imwrite(folder / "dark" / "pair.tif", pair, extension=".tiff")
+    write_manifest(folder, dataclasses.replace(manifest, dark=("dark/pair.tif",)))
+    with pytest.raises(ParameterError, match=r"dark=.*pair.tif\[1\].*frames with the LED off.*the other dark"):
+        calibrate_lab(folder, log=lambda *_: None)
 
 
 def test_the_calibration_grid_is_chiral():
