@@ -60,7 +60,7 @@ def _grey_image(name: str, white_level: float | None = None) -> np.ndarray:
         if not Path(name).is_file():
             raise ParameterError("image", name, f"an existing image file, or a photograph of skimage.data: "
                                  f"{', '.join(IMAGES)}")
-        stored = _read_frame(Path(name))
+        stored = _read_frame(Path(name), raw=white_level is not None)  # colour: luma of the stored values
         if white_level is not None:
             return np.clip(_unit_scale(stored, raw=True) / white_level, 0.0, 1.0)
         _warn_if_few_bits(stored, name)

@@ -186,14 +186,15 @@ def _check_darks_against(dark: list[Path], dark_dn: np.ndarray, raw, calibration
 
 
 def _note_bit_depth(peak_dn: float, camera: LabCamera, log) -> None:
-    """Tell ``log`` when the brightest capture stays far below the ADC's range: a camera of
-    fewer bits recorded as ``adc_bits = 16`` finds none of its clipped pixels (they sit at its
-    own top, far below 2**16 - 1)."""
+    """Tell ``log`` when the brightest capture is pinned at the top of a smaller ADC than the one
+    lab.toml records: a camera of fewer bits recorded as ``adc_bits = 16`` finds none of its
+    clipped pixels (they sit at its own top, far below 2**16 - 1)."""
     bits = next((b for b in (8, 10, 12, 14) if peak_dn < 2**b), None)
-    if bits is not None and camera.adc_bits >= bits + 4:
-        log(f"captures: the brightest reaches {peak_dn:.0f} DN, under 2^{bits} of the {camera.adc_bits}-bit range "
-            f"lab.toml records (adc_bits): a {bits}-bit camera? Its clipped pixels are found at its own top only "
-            f"with adc_bits = {bits}")
+    # pinned at that smaller ADC's top: clipped there (a dim capture of a real 14-bit camera is not)
+    if bits is not None and camera.adc_bits >= bits + 4 and peak_dn >= 2**bits - 1.5:
+        log(f"captures: the brightest is pinned at {peak_dn:.0f} DN, the top of a {bits}-bit ADC, under the "
+            f"{camera.adc_bits}-bit range lab.toml records (adc_bits): a {bits}-bit camera? Its clipped pixels are "
+            f"found at its own top only with adc_bits = {bits}")
 
 
 def check_dark_level(signal: np.ndarray, noise_dn: float | None, *, name: str, where) -> None:

@@ -496,16 +496,22 @@ def test_a_hand_written_shot_without_its_mask_identity_is_told_the_value(lab, tm
 
 def test_a_camera_recorded_with_more_bits_than_its_data_is_noted(lab, tmp_path):
     """adc_bits = 16 for a 12-bit camera hid its clipped pixels (at 4095, far below 65535)."""
+    import contextlib
+
+    import imageio.v3 as iio
+
     other = tmp_path / "lab"
     shutil.copytree(lab["root"] / "lab", other)
     manifest = read_manifest(other)
     write_manifest(other, dataclasses.replace(manifest, camera=dataclasses.replace(manifest.camera, adc_bits=16)))
     logs = []
-    calibrate_lab(other, log=logs.append)
-    assert any("a 12-bit camera?" in line and "adc_bits = 12" in line for line in logs)
-    logs = []
-    calibrate_lab(lab["root"] / "lab", log=logs.append)
+    calibrate_lab(other, log=logs.append)  # its captures below 4095: a dim 16-bit camera is one too
     assert not any("-bit camera?" in line for line in logs)
+    for path in sorted((other / "captures").glob("open_*.png")):  # a 12-bit camera's flat, clipped at its top
+        iio.imwrite(path, np.minimum(iio.imread(path).astype(np.int64) * 3, 4095).astype(np.uint16))
+    with contextlib.suppress(ParameterError):  # what a clipped flat does later is not the point here
+        calibrate_lab(other, log=logs.append)
+    assert any("a 12-bit camera?" in line and "adc_bits = 12" in line for line in logs)
 
 
 def test_a_missing_lab_key_and_a_file_that_is_no_calibration_are_named(lab, tmp_path):

@@ -122,6 +122,11 @@ def test_photo_moves_an_image_file_of_ones_own(tmp_path):
         dark = photo((24, 32), 1, image=str(tmp_path / "ramp12.png"), motion="flash", speed=0.0)
     bright = photo((24, 32), 1, image=str(tmp_path / "ramp12.png"), motion="flash", speed=0.0, white_level=4095)
     assert dark.max() < 0.07 and bright[0, :, -1].min() > 0.9
+    # in colour too: its luma was scaled by the dtype and then again by white_level (near black)
+    iio.imwrite(tmp_path / "ramp12.tif", np.repeat((image.astype(np.uint16) * 16)[..., None], 3, axis=-1),
+                extension=".tiff")
+    colour = photo((24, 32), 1, image=str(tmp_path / "ramp12.tif"), motion="flash", speed=0.0, white_level=4095)
+    np.testing.assert_allclose(colour, bright, atol=2e-3)
     with pytest.raises(SceneError, match="white_level=4095.*image file of your own"):
         photo((24, 32), 1, white_level=4095)
 
