@@ -15,12 +15,22 @@ pixels per frame where the name says ``_px``.
 from __future__ import annotations
 
 import os
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from physics._validate import ParameterError, check_int, check_range, parse_size
+
+
+def _warn_if_aliased(scene: str, option: str, step: float, period: float, frames: int) -> None:
+    """Warn where a motion per frame exceeds half its pattern's period: frame to frame it looks
+    like another, slower or reversed motion (a wagon wheel; at the period itself, none)."""
+    if frames > 1 and abs(step) > period / 2:
+        seen = (step + period / 2) % period - period / 2
+        warnings.warn(f"{scene}: {option} = {step:g} is more than half the pattern's period ({period:.4g}) per "
+                      f"frame: between frames it looks like {seen:.4g} (temporal aliasing)", stacklevel=3)
 
 
 def _check_common(size, frames, supersample) -> tuple[tuple[int, int], int, int]:
@@ -108,6 +118,7 @@ def fan(
     size, frames, supersample = _check_common(size, frames, supersample)
     blades = check_int("blades", blades, low=1)
     speed = check_range("speed_rad_per_frame", speed_rad_per_frame)
+    _warn_if_aliased("fan", "speed_rad_per_frame", speed, 2 * np.pi / blades, frames)
     rng = np.random.default_rng(check_int("seed", seed, low=0))
     angle0 = rng.uniform(0, 2 * np.pi)
     grain_phase = rng.uniform(0, 2 * np.pi, blades).astype(np.float32)
@@ -194,6 +205,7 @@ def spinner(
     size, frames, supersample = _check_common(size, frames, supersample)
     lobes = check_int("lobes", lobes, low=2, high=5)
     speed = check_range("speed_rad_per_frame", speed_rad_per_frame)
+    _warn_if_aliased("spinner", "speed_rad_per_frame", speed, 2 * np.pi / lobes, frames)
     decay = check_range("spin_down_per_frame", spin_down_per_frame, 0.0, 0.999)
     rng = np.random.default_rng(check_int("seed", seed, low=0))
     angle0 = rng.uniform(0, 2 * np.pi)
@@ -421,6 +433,7 @@ def bars(
     period = check_range("period_px", period_px, 1e-6)
     speed = check_range("speed_px_per_frame", speed_px_per_frame)
     duty = check_range("duty", duty, 0.0, 1.0)
+    _warn_if_aliased("bars", "speed_px_per_frame", speed, period, frames)
     phase = np.random.default_rng(check_int("seed", seed, low=0)).uniform(0, period)
     edges = np.arange(width + 1, dtype=np.float64) - width / 2  # pixel boundaries, output px
 

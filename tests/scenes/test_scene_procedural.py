@@ -174,3 +174,17 @@ def test_every_listed_photograph_loads_without_a_download():
     for image in IMAGES:
         video = photo(8, 1, image=image)
         assert video.shape == (1, 8, 8) and np.all(np.isfinite(video)), image
+
+
+def test_a_motion_beyond_half_its_pattern_period_per_frame_warns():
+    """Bars moving a whole period per frame were static, a spinner turning 2 pi likewise, silently."""
+    with pytest.warns(UserWarning, match=r"bars: speed_px_per_frame = 16 .*looks like 0 \(temporal aliasing\)"):
+        procedural.bars((8, 32), 3, period_px=16, speed_px_per_frame=16)
+    with pytest.warns(UserWarning, match="spinner: speed_rad_per_frame"):
+        procedural.spinner((16, 16), 2, speed_rad_per_frame=2 * np.pi)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for name in DYNAMIC:  # the defaults move plainly
+            SCENES[name]((16, 16), 3, seed=0)
