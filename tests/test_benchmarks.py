@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from datasets import cacti_available
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 SCRIPTS = sorted(p for p in BENCHMARKS.glob("*.py") if not p.name.startswith("_"))
@@ -42,8 +43,9 @@ def test_every_benchmark_answers_help_without_running():
 
 
 @pytest.mark.parametrize("script, args, expect", [
-    ("gaptv_speed.py", ["--T", "4", "--iterations", "2", "--repeats", "1"],
-     "| 4 | ours (torch, solver gap, space-time TV) |"),
+    pytest.param("gaptv_speed.py", ["--T", "4", "--iterations", "2", "--repeats", "1"],
+                 "| 4 | ours (torch, solver gap, space-time TV) |",
+                 marks=pytest.mark.skipif(not cacti_available(), reason="needs the CACTI videos (COSUP_DATA)")),
     ("study_throughput.py", ["--points", "2", "--bench-points", "1", "--size", "16", "--no-ray"],
      "| ideal | local, 1 worker | - | 2 |"),
 ])
