@@ -24,10 +24,9 @@ from _common import machine_line, quiet
 
 import reconstruct
 from optics_sim.bench.calibration import load_calibration
-from optics_sim.coded_aperture import mask_identity
+from optics_sim.coded_aperture import load_mask, mask_identity
 from optics_sim.config import replace_dotted
 from optics_sim.lab.calibrate import lab_measurement
-from optics_sim.lab.files import load_mask
 from optics_sim.run.commands import calibrate_command
 from optics_sim.run.config import RunConfig
 from optics_sim.run.pipeline import load_scene_video, run

@@ -14,10 +14,9 @@ import reconstruct
 import scenes
 from optics_sim import io
 from optics_sim.bench import BenchSetup, take_shot
-from optics_sim.coded_aperture import MaskConfig, make_mask
+from optics_sim.coded_aperture import MaskConfig, load_mask, make_mask
 from optics_sim.lab import calibrate_lab, lab_measurement, read_manifest
 from optics_sim.lab.export import export_lab
-from optics_sim.lab.files import load_mask
 
 
 def main(argv=None) -> dict:

@@ -18,11 +18,14 @@ import hashlib
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
 from physics._validate import ParameterError, check_choice, check_int, parse_size
+
+from . import io
 
 KINDS = ("spca", "random", "bernoulli")
 LATTICES = ("square", "diamond")
@@ -382,6 +385,29 @@ def sampling_statistics(mask: np.ndarray, T: int, shear_px: int = 1) -> dict:
         "max_samples": int(region.max()),
         "gram_offdiag": float((region * (region - 1)).sum() / samples),
     }
+
+
+def load_mask(path: str | Path) -> np.ndarray:
+    """Read a coded aperture from ``.npy`` (transmissions in [0, 1]) or a PNG (non-zero = open)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ParameterError("mask", str(path), "no such file")
+    raw = io.read_array("mask", path)
+    if raw.dtype.kind not in "biuf":
+        raise ParameterError("mask", str(path), f"expected numbers, got dtype {raw.dtype}")
+    if path.suffix.lower() == ".npy":
+        mask = raw.astype(np.float32)
+    else:
+        mask = (raw[..., 0] if raw.ndim == 3 else raw) > 0
+    if mask.ndim != 2:
+        raise ParameterError("mask", str(path), f"expected a 2-D mask, got shape {mask.shape}")
+    mask = mask.astype(np.float32)
+    if not np.all(np.isfinite(mask)) or mask.min(initial=0.0) < 0 or mask.max(initial=0.0) > 1:
+        # a 0/255 array read as transmissions scaled the reconstruction down 255 times (9 dB)
+        raise ParameterError("mask", str(path), f"finite transmissions in [0, 1] (this one spans "
+                             f"[{mask.min(initial=0.0):.4g}, {mask.max(initial=0.0):.4g}]; an 8-bit image's 0/255 "
+                             "belongs in a PNG, where non-zero is open)")
+    return mask
 
 
 def mask_identity(mask: np.ndarray) -> str:

@@ -10,7 +10,7 @@ import numpy as np
 
 from physics._validate import ParameterError
 
-from .. import io
+from ..coded_aperture import load_mask
 from .manifest import LabCamera
 
 RAW_SUFFIXES = (".png", ".tif", ".tiff", ".npy")
@@ -125,29 +125,6 @@ def clipped_share(clipped: np.ndarray, signal: np.ndarray) -> tuple[int, float]:
     lit = signal > 0.1 * max(float(signal.max()), 1e-12)
     count = int(np.count_nonzero(clipped & lit))
     return count, count / max(int(np.count_nonzero(lit)), 1)
-
-
-def load_mask(path: str | Path) -> np.ndarray:
-    """Read a coded aperture from ``.npy`` (transmissions in [0, 1]) or a PNG (non-zero = open)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ParameterError("mask", str(path), "no such file")
-    raw = io.read_array("mask", path)
-    if raw.dtype.kind not in "biuf":
-        raise ParameterError("mask", str(path), f"expected numbers, got dtype {raw.dtype}")
-    if path.suffix.lower() == ".npy":
-        mask = raw.astype(np.float32)
-    else:
-        mask = (raw[..., 0] if raw.ndim == 3 else raw) > 0
-    if mask.ndim != 2:
-        raise ParameterError("mask", str(path), f"expected a 2-D mask, got shape {mask.shape}")
-    mask = mask.astype(np.float32)
-    if not np.all(np.isfinite(mask)) or mask.min(initial=0.0) < 0 or mask.max(initial=0.0) > 1:
-        # a 0/255 array read as transmissions scaled the reconstruction down 255 times (9 dB)
-        raise ParameterError("mask", str(path), f"finite transmissions in [0, 1] (this one spans "
-                             f"[{mask.min(initial=0.0):.4g}, {mask.max(initial=0.0):.4g}]; an 8-bit image's 0/255 "
-                             "belongs in a PNG, where non-zero is open)")
-    return mask
 
 
 def read_pattern(path: str | Path, shape: tuple[int, int], *, name: str = "pattern") -> np.ndarray:

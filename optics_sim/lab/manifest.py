@@ -330,14 +330,10 @@ def _with_mask_identity(err: ParameterError, folder: Path, path: Path) -> Parame
     for k, entry in enumerate(entries):
         mask = folder / str(entry.get("mask", ""))
         if "mask_sha256" not in entry and entry.get("mask") and mask.is_file():
-            from .. import io
-            from ..coded_aperture import mask_identity
+            from ..coded_aperture import load_mask, mask_identity
 
-            # the on/off state as load_mask (lab.files, which imports this module) reads it
-            raw = io.read_array("mask", mask)
-            on = raw[..., 0] if raw.ndim == 3 and mask.suffix.lower() != ".npy" else raw
             return ParameterError(f"{table}[{k}].mask_sha256", None, f"required: the SHA-256 of the on/off state "
-                                  f"of its mask {entry['mask']} (mask_sha256 = \"{mask_identity(on)}\"; "
+                                  f"of its mask {entry['mask']} (mask_sha256 = \"{mask_identity(load_mask(mask))}\"; "
                                   "optics_sim.coded_aperture.mask_identity), which a reconstruction checks its "
                                   "mask against")
     return err

@@ -12,9 +12,8 @@ from physics._validate import ParameterError
 
 from .. import io
 from ..bench.setup import BenchSetup, effective_setup
-from ..coded_aperture import MaskConfig, make_mask
+from ..coded_aperture import MaskConfig, load_mask, make_mask
 from ..config import config_hash, dump_toml, load_toml, to_dict
-from ..lab.files import load_mask
 from ..provenance import software_versions
 from .config import ReconConfig, RunConfig
 from .outputs import write_config, write_mask, write_reconstruction

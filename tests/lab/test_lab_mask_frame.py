@@ -10,10 +10,9 @@ import pytest
 import reconstruct
 from optics_sim import io
 from optics_sim.bench.calibration import load_calibration, save_calibration
-from optics_sim.coded_aperture import mask_identity
+from optics_sim.coded_aperture import load_mask, mask_identity
 from optics_sim.config import replace_dotted
 from optics_sim.lab.calibrate import calibrate_lab, lab_measurement
-from optics_sim.lab.files import load_mask
 from optics_sim.lab.manifest import read_manifest, write_manifest
 from optics_sim.run.commands import calibrate_command, reconstruct_command
 from optics_sim.run.config import ReconConfig, RunConfig
