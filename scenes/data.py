@@ -14,7 +14,6 @@ Yuan et al. (https://github.com/liuyang12/PnP-SCI_python, folder
 
 from __future__ import annotations
 
-import functools
 import os
 import tempfile
 import urllib.request
@@ -87,20 +86,14 @@ def data_path(name: str) -> Path:
 def pinned_data_path(name: str) -> Path:
     """:func:`data_path`, checked against the pinned SHA-256: a result named ``cacti:drop40`` is
     of that video (another file under its name, in ``$COSUP_DATA``, ran silently as it; 20.9
-    against 30.8 dB on a random one). The check is kept per file, size and change time."""
+    against 30.8 dB on a random one). The hash is kept per file, size and change time
+    (:func:`~scenes.loaders.content_fingerprint`)."""
     path = data_path(name)
-    stat = path.stat()
-    if not _is_pinned(name, str(path), stat.st_size, stat.st_mtime_ns):
-        dataset = name.partition(":")[0]
+    dataset, _, video = name.partition(":")
+    if content_fingerprint(path) != DATASETS[dataset].files[video][1]:
         raise ParameterError("scene", name, f"its pinned file: {path} is another (its SHA-256 differs: truncated "
                              f"or another file); replace it, or delete it and run 'optics-sim data fetch {dataset}'")
     return path
-
-
-@functools.lru_cache(maxsize=64)
-def _is_pinned(name: str, path: str, size: int, mtime_ns: int) -> bool:
-    dataset, _, video = name.partition(":")
-    return content_fingerprint(path) == DATASETS[dataset].files[video][1]
 
 
 def fetch(dataset: str, *, log=print) -> list[Path]:

@@ -32,6 +32,8 @@ when shrinking) only if the crop is not already the requested size; so only a pu
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import importlib.util
 import re
 import warnings
@@ -184,17 +186,34 @@ def describe_fit(source_hw: tuple[int, int], size) -> str:
 
 def content_fingerprint(path) -> str:
     """SHA-256 of the content a scene reads from ``path``: a file's bytes (a video, an image), or
-    a frame folder's frame names and bytes."""
-    import hashlib
+    a frame folder's frame names and bytes.
 
+    A file's is kept per path, inode, size and change time: a study keys its points by it, each run
+    records it and a dataset video is checked against its pinned one, which read a large video
+    again for every point.
+    """
     path = Path(path)
-    digest = hashlib.sha256()
-    for file in _frame_files(path) if path.is_dir() else [path]:
-        digest.update(file.name.encode() if path.is_dir() else b"")
-        with open(file, "rb") as handle:
-            for block in iter(lambda: handle.read(1 << 20), b""):
-                digest.update(block)
-    return digest.hexdigest()
+    if path.is_dir():
+        digest = hashlib.sha256()
+        for file in _frame_files(path):
+            digest.update(file.name.encode())
+            _update(digest, file)
+        return digest.hexdigest()
+    stat = path.stat()
+    return _file_sha256(str(path.resolve()), stat.st_ino, stat.st_size, stat.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=256)
+def _file_sha256(path: str, inode: int, size: int, mtime_ns: int) -> str:
+    return _update(hashlib.sha256(), path).hexdigest()
+
+
+def _update(digest, path):
+    """``digest`` updated with the bytes of file ``path``, read in 1 MiB blocks."""
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest
 
 
 def _read(path: Path, stop: int | None, variable: str | None, raw: bool) -> np.ndarray:
