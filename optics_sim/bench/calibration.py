@@ -47,10 +47,11 @@ from .setup import BenchSetup, CameraConfig, nominal_geometry
 
 Capture = Callable[[np.ndarray, float, float], np.ndarray]
 
-FILE_VERSION = 4
+FILE_VERSION = 5
 """Version of the ``calibration.npz`` layout (its arrays and description); version 3 added
-``model_errors``, version 4 ``operator_density``, and versions 2 and 3 are still read."""
-READ_VERSIONS = (2, 3, FILE_VERSION)
+``model_errors``, version 4 ``operator_density``, version 5 a lab calibration's ``dmd``;
+versions 2 to 4 are still read."""
+READ_VERSIONS = (2, 3, 4, FILE_VERSION)
 ARRAYS = ("gain", "footprint_samples", "dark_dn", "colour_response")
 
 METHOD_VERSION = 7
@@ -91,6 +92,10 @@ class Calibration:
     camera : dict or None
         A lab calibration's camera description (:class:`~optics_sim.lab.manifest.LabCamera`
         fields), how its raw shots are read; ``throughput`` is then in DN.
+    dmd : dict or None
+        A lab calibration's DMD description (:class:`~optics_sim.lab.manifest.LabDMD`
+        fields), which a shot's own ``lab.toml`` must match (written since file version
+        5; None for a simulated calibration and older files).
     colour_response : (rows, cols) ndarray or None
         A Bayer sensor's white balance: each pixel's channel response relative to the
         most responsive channel (:func:`channel_response`); a measurement is divided by
@@ -126,6 +131,7 @@ class Calibration:
     dark_dn: np.ndarray | None = None
     dark_noise_dn: float | None = None
     camera: dict | None = None
+    dmd: dict | None = None
     colour_response: np.ndarray | None = None
     dot_spacing: int | None = None
     model_errors: dict | None = None

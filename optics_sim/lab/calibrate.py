@@ -394,7 +394,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         raise ParameterError("dark", manifest.dark[0], f"frames with the LED off, darker than every capture: less "
                              f"them, the open capture is negative at {negative} pixels (a lit frame among them?)")
     calibration = dataclasses.replace(calibration, dark_dn=dark.astype(np.float32), dark_noise_dn=dark_noise,
-                                      camera=to_dict(camera))
+                                      camera=to_dict(camera), dmd=to_dict(dmd))
     errors = {m.mask_sha256: mask_frame_errors(folder, m, calibration, manifest,
                                                0.0 if dark_variance is None else dark_variance)
               for m in manifest.mask_frames}
@@ -568,6 +568,10 @@ CAMERA_IDENTITY = ("cfa", "adc_bits", "alignment", "pixel_pitch_um", "orientatio
 """What a raw frame and the calibration it is reconstructed with must share (:class:`~.manifest.LabCamera`;
 the exposure too: the calibrated throughput is per exposure, and a shot of twice it gave 9 dB)."""
 
+DMD_IDENTITY = ("rows", "cols", "layout", "pitch_um", "fill_factor", "frame_period_s", "row_spacing")
+"""What the DMD of a raw frame's ``lab.toml`` and of its calibration must share (:class:`~.manifest.LabDMD`:
+the calibrated geometry maps this lattice; the sweep per frame is of this frame period)."""
+
 
 def check_shot(raw: str | Path, mask: np.ndarray, calibration: Calibration, T: int | None, *,
                log=None) -> tuple[int, float, Path | None]:
@@ -579,12 +583,15 @@ def check_shot(raw: str | Path, mask: np.ndarray, calibration: Calibration, T: i
     """
     raw = Path(raw)
     folder, manifest, recorded = shot_record(raw) or (None, None, None)
-    if calibration.camera is not None and manifest is not None:
-        camera = dataclasses.asdict(manifest.camera)
-        for key in CAMERA_IDENTITY:
-            if key in calibration.camera and camera.get(key) != calibration.camera[key]:
-                raise ParameterError("calibration", f"{key} = {calibration.camera[key]!r}", f"a calibration of the "
-                                     f"camera that took {raw.name}: its lab.toml records {key} = {camera.get(key)!r}")
+    if manifest is not None:
+        for part, recorded_part, keys in (("camera", calibration.camera, CAMERA_IDENTITY),
+                                          ("dmd", calibration.dmd, DMD_IDENTITY)):
+            own = dataclasses.asdict(getattr(manifest, part))
+            for key in keys if recorded_part is not None else ():
+                if key in recorded_part and own.get(key) != recorded_part[key]:
+                    raise ParameterError("calibration", f"{part}.{key} = {recorded_part[key]!r}", f"a calibration "
+                                         f"of the {part} that took {raw.name}: its lab.toml records "
+                                         f"{part}.{key} = {own.get(key)!r}")
     if tuple(mask.shape) != tuple(calibration.dmd_shape):
         raise ParameterError("mask", mask.shape, f"the calibrated DMD shape {tuple(calibration.dmd_shape)}")
     power = 1.0

@@ -652,8 +652,23 @@ def test_darks_that_are_the_shot_or_hold_light_are_refused_and_a_shot_at_another
     shutil.copytree(folder, other)
     write_manifest(other, dataclasses.replace(manifest, camera=dataclasses.replace(
         manifest.camera, exposure_s=2 * manifest.camera.exposure_s)))
-    with pytest.raises(ParameterError, match=r"calibration=.*exposure_s.*lab.toml records exposure_s"):
+    with pytest.raises(ParameterError, match=r"calibration=.*exposure_s.*lab.toml records camera.exposure_s"):
         check_shot(other / "streak.png", load_mask(folder / "patterns" / "mask.png"), cal, None)
+
+
+@pytest.mark.parametrize("field, value", [("frame_period_s", 2e-4), ("pitch_um", 5.4)])
+def test_a_shot_through_another_dmd_record_than_the_calibrations_is_refused(lab, tmp_path, field, value):
+    """The calibration recorded no DMD: a shot at half the pattern rate (another sweep per frame)
+    reconstructed without a word."""
+    cal = load_calibration(lab["root"] / "cal" / "calibration.npz")
+    folder = tmp_path / "lab"
+    shutil.copytree(lab["root"] / "lab", folder)
+    manifest = read_manifest(folder)
+    assert cal.dmd == dataclasses.asdict(manifest.dmd)
+    check_shot(folder / "streak.png", load_mask(folder / "patterns" / "mask.png"), cal, None)
+    write_manifest(folder, dataclasses.replace(manifest, dmd=dataclasses.replace(manifest.dmd, **{field: value})))
+    with pytest.raises(ParameterError, match=rf"calibration='dmd.{field} = .*lab.toml records dmd.{field} = "):
+        check_shot(folder / "streak.png", load_mask(folder / "patterns" / "mask.png"), cal, None)
 
 
 def test_a_shot_in_a_subfolder_keeps_its_record_without_the_calibration_files(lab, tmp_path):
