@@ -40,13 +40,25 @@ class NoiseConfig:
         object.__setattr__(self, "photons", check_range("noise.photons", self.photons, 0.0, PHOTONS_MAX))
 
 
+#: The largest expected count numpy's Poisson draw takes (its own limit is about 9.2e18).
+POISSON_COUNT_MAX = 1e18
+
+
 def add_noise(y: np.ndarray, config: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
-    """Return a noisy copy of measurement ``y`` ((rows, cols), finite; float32, same shape)."""
+    """Return a noisy copy of measurement ``y`` ((rows, cols), finite; float32, same shape).
+
+    With ``config.photons`` the negative values of ``y`` count as 0 (no light) before the
+    Poisson draw; the Gaussian noise is added after it and is not clipped, so the result
+    may be negative, as a camera's offset-subtracted frame is.
+    """
     if not isinstance(config, NoiseConfig):
         raise ParameterError("config", config, "a NoiseConfig")
     if not isinstance(rng, np.random.Generator):
         raise ParameterError("rng", rng, "a numpy Generator, e.g. np.random.default_rng(0)")
     out = check_array("y", y, ndim=2).astype(np.float64)
+    if config.photons > 0 and (peak := float(out.max(initial=0.0))) * config.photons > POISSON_COUNT_MAX:
+        raise ParameterError("noise.photons", config.photons, f"at most {POISSON_COUNT_MAX:g} photons at the "
+                             f"measurement's peak ({peak:.3g}): the Poisson draw's range")
     if config.photons > 0:
         out = rng.poisson(np.clip(out, 0, None) * config.photons) / config.photons
     if config.sigma > 0:
@@ -66,7 +78,8 @@ def estimate_noise(y: np.ndarray, where: np.ndarray | None = None) -> float:
     where : (rows, cols) bool array, optional
         The pixels to estimate it on (the Laplacians whose five pixels all lie there):
         a measurement's lit pixels, so that a dark border, whose pixels hold only the
-        read noise, does not pull the estimate down. Default: every pixel.
+        read noise, does not pull the estimate down. Default: every pixel; also where
+        fewer than 9 Laplacians lie there (too few for a median).
     """
     y = check_array("y", y, ndim=2).astype(np.float64)
     if min(y.shape) < 3:
@@ -93,7 +106,8 @@ def lit_pixels(image: np.ndarray) -> np.ndarray:
     return image >= LIT_FRACTION * max(float(np.percentile(image, 99)), 1e-30)
 
 
-def misfit_level(y: np.ndarray, model_error: float = 0.0, where: np.ndarray | None = None) -> float:
+def misfit_level(y: np.ndarray, model_error: float = 0.0, where: np.ndarray | None = None,
+                 response: np.ndarray | None = None) -> float:
     """The expected misfit (standard deviation per pixel) of a measurement to its model.
 
     White noise from :func:`estimate_noise` (on the pixels ``where``, default all) and the
@@ -101,9 +115,37 @@ def misfit_level(y: np.ndarray, model_error: float = 0.0, where: np.ndarray | No
     square of the lit pixels (:func:`lit_pixels`), added in quadrature. The noise estimate
     sees only the finest scale, where a calibrated model's error (its PSF shape, its
     quadrature of the mirrors and the sweep) hardly shows.
+
+    Parameters
+    ----------
+    y : (rows, cols) array
+        The measurement.
+    model_error : float
+        The model's relative error, >= 0.
+    where : (rows, cols) bool array, optional
+        The pixels to estimate the noise on.
+    response : (rows, cols) array, optional
+        The model's image of a white scene (``A 1``). ``y`` is divided by it (and scaled by
+        its median on ``where``) before the finest-scale estimate: the coded texture that
+        a sharp model puts on the sensor is signal, which read as noise gave 0.3-0.5 on a
+        noise-free measurement of an unblurred multiplexed model (0.03-0.1 divided) and
+        damped its expansion 2.5 dB below the best. ``where`` must then be among its lit
+        pixels.
     """
     y = np.asarray(y, np.float64)
-    noise = estimate_noise(y, where)
+    model_error = check_range("model_error", model_error, 0.0, 1.0)
+    flat = y
+    if response is not None:
+        response = check_array("response", response, ndim=2).astype(np.float64)
+        if response.shape != y.shape:
+            raise ParameterError("response", response.shape, f"the shape of y {y.shape}")
+        lit = lit_pixels(response) if where is None else np.asarray(where, bool)
+        level = float(np.median(response[lit])) if lit.any() else 0.0
+        if level <= 0:
+            raise ParameterError("response", "no lit pixel", "a model image of a white scene with light")
+        flat = np.where(lit, y / np.maximum(response, 1e-12 * level) * level, 0.0)
+        where = lit
+    noise = estimate_noise(flat, where)
     if not model_error:
         return noise
     lit = lit_pixels(y)
@@ -132,13 +174,19 @@ def frame_model_error(frame: np.ndarray, model: np.ndarray, variance: np.ndarray
     float
         The relative error, >= 0.
     """
-    frame, model = np.asarray(frame, np.float64), np.asarray(model, np.float64)
+    frame = check_array("frame", frame, ndim=2).astype(np.float64)
+    model = check_array("model", model, ndim=2).astype(np.float64)
+    variance = check_array("variance", variance, ndim=(0, 2)).astype(np.float64)
+    if np.any(variance < 0):
+        raise ParameterError("variance", variance if variance.ndim else float(variance), "a noise variance >= 0")
     if frame.shape != model.shape:
         raise ParameterError("frame", frame.shape, f"the model's shape {model.shape}")
     lit = lit_pixels(model)
     power = float(np.sum(frame[lit] ** 2))
     if not lit.any() or power <= 0:
         raise ParameterError("frame", "no signal where the model is lit", "a lit frame of the model's scene")
-    variance = np.broadcast_to(np.asarray(variance, np.float64), frame.shape)
+    if variance.ndim and variance.shape != frame.shape:
+        raise ParameterError("variance", variance.shape, f"a float or the frame's shape {frame.shape}")
+    variance = np.broadcast_to(variance, frame.shape)
     squared = float(np.sum((frame - model)[lit] ** 2) - np.sum(variance[lit]))
     return float(np.sqrt(max(squared, 0.0) / power))

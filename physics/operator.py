@@ -35,7 +35,7 @@ def like(array: np.ndarray, reference):
 
 
 def through_numpy(x, apply, apply_t):
-    """``apply(x)`` of a torch tensor computed by a numpy function, differentiable in ``x``.
+    """``apply(x)`` of a torch tensor computed by a numpy function, differentiable in ``x`` to any order.
 
     Parameters
     ----------
@@ -61,12 +61,13 @@ def _numpy_function():
     class NumpyFunction(torch.autograd.Function):
         @staticmethod
         def forward(ctx, x, apply, apply_t):
-            ctx.apply_t = apply_t
+            ctx.linear, ctx.linear_t = apply, apply_t  # not ctx.apply: the engine's own method
             return to_torch(apply(to_numpy(x)), x)
 
         @staticmethod
         def backward(ctx, grad):
-            return to_torch(ctx.apply_t(to_numpy(grad)), grad), None, None
+            # Through itself, so that second derivatives are right (see _fixed_sparse_matmul).
+            return NumpyFunction.apply(grad, ctx.linear_t, ctx.linear), None, None
 
     return NumpyFunction.apply
 
@@ -117,15 +118,13 @@ class ForwardOperator:
             Measurement in scene units.
         damp : float or 'auto'
             Tikhonov weight. ``'auto'``: the Wiener choice ``sigma_misfit / sigma_scene``,
-            with the misfit the noise estimated from the measurement's finest scale on
-            the pixels a white scene lights (not a dark border) and the model's own
-            error (:attr:`model_error`) together
+            with the misfit the noise estimated from the finest scale of the measurement
+            divided by the model's image of a white scene, on the pixels that image lights
+            (not a dark border), and the model's own error (:attr:`model_error`) together
             (:func:`physics.noise.misfit_level`), and a scene contrast of 0.25. The
-            finest-scale estimate also reads a sharp model's coded texture as noise
-            (0.02 to 0.1 on a noise-free measurement of an unblurred one), so there it
-            damps more than the noise asks (a measured 0.25 dB below ``damp=0`` on a clean
-            eq. 1); a blurred model's measurement is smooth at that scale (on the bench
-            it chose within 0.05 dB of the best damping). The ideal
+            division takes out most of the coded texture that a sharp model puts on the
+            sensor, which the estimate read as noise (an unblurred multiplexed model's
+            expansion was damped 2.5 dB below the best; now within 0.05 dB). The ideal
             :class:`~physics.StreakOperator` is exact and takes no damping.
         iterations : int
             LSQR iteration limit.
@@ -156,7 +155,7 @@ class ForwardOperator:
         from .noise import lit_pixels, misfit_level
 
         white = np.asarray(self.forward(np.ones(self.video_shape, np.float32)))
-        return misfit_level(y, self.model_error, where=lit_pixels(white))
+        return misfit_level(y, self.model_error, where=lit_pixels(white), response=white)
 
     def _restricted(self, cols: np.ndarray):
         """``(matvec, rmatvec)``: ``A`` on values of the voxels ``cols`` (flat, C order) and ``A^T`` back to them."""
@@ -174,6 +173,12 @@ class ForwardOperator:
         return matvec, rmatvec
 
     def _check_shape(self, name: str, array, shape) -> None:
+        """A real numpy array or torch tensor of ``shape`` (values are not scanned: the solvers' hot path)."""
+        if not is_numpy(array) and type(array).__module__.split(".")[0] != "torch":
+            raise ParameterError(name, array, "a numpy array or torch tensor")
+        if array.dtype in (np.complex64, np.complex128) or getattr(array, "is_complex", lambda: False)() \
+                or (is_numpy(array) and array.dtype.kind not in "biuf"):
+            raise ParameterError(name, f"dtype {array.dtype}", "real numbers (a linear model of intensities)")
         if tuple(array.shape) != tuple(shape):
             raise ParameterError(name, tuple(array.shape), f"expected shape {tuple(shape)} for this operator")
 
@@ -237,9 +242,8 @@ class ForwardOperator:
         Raises
         ------
         ParameterError
-            ``y`` with NaN/Inf or the wrong number of dimensions, or rows (or a width) that do
-            not match the operator's mask; ``T`` when the measurement is narrower than the
-            operator's T frames need.
+            ``y`` with NaN/Inf or the wrong number of dimensions, or rows or a width that do
+            not match the operator's mask and T.
         """
         y = check_array("y", y, ndim=2).astype(np.float32)
         want = tuple(self.measurement_shape)
@@ -253,10 +257,10 @@ class ForwardOperator:
             )
         if y.shape[1] < want[1]:
             raise ParameterError(
-                "T",
-                T,
-                f"too large: {T} frames of a {H}x{W} mask need a measurement "
-                f"{want[1]} columns wide, this one has {y.shape[1]}",
+                "y",
+                f"shape {y.shape}",
+                f"{want[1]} columns, the width that T={T} frames of the operator's {H}x{W} mask sweep over: "
+                "this one is cropped, or T is too large",
             )
         raise ParameterError("y", f"shape {y.shape}", f"the {want} measurement of the operator's {H}x{W} mask "
                              f"with T={T}")

@@ -146,7 +146,7 @@ def _separable(image, taps: np.ndarray):
 
 @functools.cache
 def _fixed_sparse_matmul():
-    """``a @ x`` differentiable in ``x`` only, the gradient being ``a_t @ g``.
+    """``a @ x`` differentiable in ``x`` only (to any order), the gradient being ``a_t @ g``.
 
     torch's own sparse-CSR backward also differentiates the matrix values and is about
     7x slower for these matrices (measured: 0.43 s vs 0.06 s per step at 3.5 M entries).
@@ -156,12 +156,14 @@ def _fixed_sparse_matmul():
     class FixedSparseMatmul(torch.autograd.Function):
         @staticmethod
         def forward(ctx, x, a, a_t):
-            ctx.a_t = a_t
+            ctx.a, ctx.a_t = a, a_t
             return a @ x
 
         @staticmethod
         def backward(ctx, grad):
-            return ctx.a_t @ grad, None, None
+            # Through itself, so that the gradient is differentiable again (a gradient penalty,
+            # a Hessian-vector product): a plain product here cut the graph without a word.
+            return FixedSparseMatmul.apply(grad, ctx.a_t, ctx.a), None, None
 
     return FixedSparseMatmul.apply
 
@@ -217,11 +219,38 @@ class Geometry:
     psf_sigma_field_px: tuple[tuple[float, ...], ...] = ()
 
     def __post_init__(self):
-        for name in ("matrix", "offset", "shear_per_frame", "footprint", "distortion_k1", "centre",
-                     "distortion_poly", "distortion_scale_px", "psf_sigma_px", "psf_sigma_field_px"):
-            values = np.asarray(getattr(self, name), dtype=float)
+        shapes = {"matrix": ("a 2 x 2 matrix of numbers", lambda s: s == (2, 2)),
+                  "offset": ("two numbers (row, col)", lambda s: s == (2,)),
+                  "shear_per_frame": ("two numbers (row, col)", lambda s: s == (2,)),
+                  "footprint": ("two numbers (row, col) > 0", lambda s: s == (2,)),
+                  "centre": ("two numbers (row, col)", lambda s: s == (2,)),
+                  "distortion_k1": ("a number", lambda s: s == ()),
+                  "distortion_poly": ("pairs (row, col) of numbers, one per term",
+                                      lambda s: s == (0,) or (len(s) == 2 and s[1] == 2)),
+                  "distortion_scale_px": ("a number > 0", lambda s: s == ()),
+                  "psf_sigma_px": ("a number >= 0", lambda s: s == ()),
+                  "psf_sigma_field_px": ("a 2-D grid of numbers >= 0 (rows of regions), or empty",
+                                         lambda s: s == (0,) or (len(s) == 2 and min(s) > 0))}
+        for name, (allowed, shape_ok) in shapes.items():
+            value = getattr(self, name)
+            try:
+                if isinstance(value, (str, bytes, bool, np.bool_)):
+                    raise ValueError
+                values = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                raise ParameterError(f"geometry.{name}", value, allowed) from None
+            if not shape_ok(values.shape):
+                raise ParameterError(f"geometry.{name}", value, allowed)
             if not np.all(np.isfinite(values)):
-                raise ParameterError(f"geometry.{name}", getattr(self, name), "finite numbers")
+                raise ParameterError(f"geometry.{name}", value, "finite numbers")
+        if not isinstance(self.diamond, (bool, np.bool_)):
+            raise ParameterError("geometry.diamond", self.diamond, "True or False")
+        for name, low in (("footprint", 0.0), ("distortion_scale_px", 0.0)):
+            if np.any(np.asarray(getattr(self, name), float) <= low):
+                raise ParameterError(f"geometry.{name}", getattr(self, name), f"numbers > {low:g}")
+        for name in ("psf_sigma_px", "psf_sigma_field_px"):
+            if np.any(np.asarray(getattr(self, name), float) < 0):
+                raise ParameterError(f"geometry.{name}", getattr(self, name), "blur sigmas >= 0 (sensor px)")
 
     def dmd_to_sensor(self, m, n, frame_position):
         """Sensor (row, col) of the centre of DMD pixel (m, n) at ``frame_position`` (frames).
@@ -318,9 +347,9 @@ class SensorGridOperator(ForwardOperator):
     ):
         self.mask = check_mask(mask)
         self.T = check_int("T", T, low=1)
-        self.geometry = geometry
+        self.geometry = _check_geometry(geometry)
         self.model_error = check_range("model_error", model_error, 0.0, 1.0)
-        rows, cols = (check_int("sensor_shape", v, low=1) for v in sensor_shape)
+        rows, cols = _check_pair("sensor_shape", sensor_shape)
         self.video_shape = (self.T, *self.mask.shape)
         self.measurement_shape = (rows, cols)
         ss = check_int("supersample", supersample, low=1)
@@ -419,14 +448,28 @@ def open_response(geometry: Geometry, dmd_shape, sensor_shape, *, supersample: i
     -------
     (rows, cols) float32 ndarray
     """
-    rows, cols = (check_int("sensor_shape", v, low=1) for v in sensor_shape)
-    mask = np.ones(tuple(check_int("dmd_shape", v, low=1) for v in dmd_shape), np.float32)
+    rows, cols = _check_pair("sensor_shape", sensor_shape)
+    mask = np.ones(_check_pair("dmd_shape", dmd_shape), np.float32)
+    geometry = _check_geometry(geometry)
     footprint = _footprint(geometry, check_int("supersample", supersample, low=1), footprint_samples)
     image = np.zeros(rows * cols)
     for pixels, _, values in _samples(mask, 1, geometry, (rows, cols), footprint,
                                       check_int("time_samples", time_samples, low=1)):
         image += np.bincount(pixels, weights=values, minlength=rows * cols)
     return _Blur(geometry, (rows, cols))(image.reshape(rows, cols).astype(np.float32))
+
+
+def _check_geometry(geometry) -> Geometry:
+    if not isinstance(geometry, Geometry):
+        raise ParameterError("geometry", geometry, "a physics.Geometry (how DMD pixels land on the sensor)")
+    return geometry
+
+
+def _check_pair(name: str, shape) -> tuple[int, int]:
+    """``shape`` as ``(rows, cols)``: two integers >= 1."""
+    if isinstance(shape, (str, bytes)) or not hasattr(shape, "__len__") or len(shape) != 2:
+        raise ParameterError(name, shape, "a pair (rows, cols) of integers >= 1")
+    return check_int(name, shape[0], low=1), check_int(name, shape[1], low=1)
 
 
 def _footprint(geometry: Geometry, supersample: int, footprint_samples) -> np.ndarray:

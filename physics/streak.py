@@ -76,14 +76,18 @@ class StreakOperator(ForwardOperator):
     def expand(self, y) -> Samples:
         """Eq. 6: the samples of the data cube that the measurement holds.
 
-        Returns ``A^T (y / diag(A A^T))`` on the open pixels: for a non-multiplexed mask
-        this is exactly the scene value at each sample (eq. 6 for a binary mask); where
-        several samples share a sensor pixel (random masks) each gets their mean.
+        Each open sample gets ``y / (A 1)`` at its sensor pixel: for a non-multiplexed mask
+        this is exactly the scene value at the sample (eq. 6 for a binary mask); where
+        several samples share a pixel (random masks) each gets the value that, shared by
+        all, explains the pixel: their mean weighted by the mask's transmissions.
         """
         y = self.check_measurement(y)
-        weight = self.row_sums_AAt()
-        normalised = np.divide(y, weight, out=np.zeros(y.shape, np.float32), where=weight > 0)
-        return Samples(values=self.adjoint(normalised.astype(np.float32)), known=self.known())
+        white = np.asarray(self.forward(np.ones(self.video_shape, np.float32)))
+        ratio = np.divide(y, white, out=np.zeros(y.shape, np.float32), where=white > 0)
+        W = self.mask.shape[1]
+        known = self.known()
+        values = np.stack([ratio[:, k * self.shear_px: k * self.shear_px + W] for k in range(self.T)])
+        return Samples(values=np.where(known, values, 0.0).astype(np.float32), known=known)
 
     def subset(self, keep) -> StreakOperator:
         """Eq. 1 through the pixels where ``keep`` is true (their weights times ``keep``), exactly."""

@@ -104,6 +104,27 @@ def test_expand_inverts_pixel_mismatch_and_blur():
     assert np.sqrt(np.mean(err**2)) < 1e-3
 
 
+@pytest.mark.parametrize("psf", [0.0, 1.0])
+def test_the_automatic_damping_does_not_read_a_sharp_models_code_as_noise(psf):
+    """Unblurred and multiplexed (a random mask, 1.31 sensor px per mirror), the coded
+    texture read as noise damped the expansion 2.5 dB below the best damping."""
+    T, H, W = 8, 32, 32
+    rng = np.random.default_rng(5)
+    frame = np.clip(np.add.outer(np.sin(np.linspace(0, 3, H)), np.cos(np.linspace(0, 4, W))) * 0.3 + 0.5, 0, 1)
+    x = np.stack([np.roll(frame, k, 1) for k in range(T)]).astype(np.float32)
+    mask = (rng.random((H, W)) > 0.5).astype(np.float32)
+    geometry = Geometry(matrix=((1.31, 0), (0, 1.31)), offset=(2.0, 2.0), shear_per_frame=(0, 1.31),
+                        psf_sigma_px=psf)
+    A = SensorGridOperator(mask, T, geometry, (46, 57), supersample=2, time_samples=2)
+    y = A.forward(x) + 0.01 * rng.standard_normal(A.measurement_shape).astype(np.float32)
+
+    def psnr(damp):
+        s = A.expand(y, damp=damp)
+        return 10 * np.log10(1 / np.mean((s.values[s.known] - x[s.known]) ** 2))
+
+    assert psnr("auto") > max(psnr(d) for d in (0.0, 0.01, 0.03, 0.1, 0.3)) - 0.1
+
+
 def test_a_models_own_error_damps_the_expansion_as_noise_would():
     """The automatic damping counts the operator's relative error as noise on the lit
     level: in quadrature with the measured noise, so an exact model keeps its old damping."""
@@ -122,7 +143,7 @@ def test_a_models_own_error_damps_the_expansion_as_noise_would():
     rough = SensorGridOperator(mask, T, MISMATCH, (50, 62), model_error=0.02)
     assert rough.subset(np.ones(y.shape, bool)).model_error == 0.02
     white = exact.forward(np.ones(exact.video_shape, np.float32))
-    assert rough.misfit_level(y) == misfit_level(y, 0.02, where=lit_pixels(white))  # the noise where it is lit
+    assert rough.misfit_level(y) == misfit_level(y, 0.02, where=lit_pixels(white), response=white)  # where lit
     np.testing.assert_array_equal(rough.expand(y).values, exact.expand(y, damp=rough.misfit_level(y) / 0.25).values)
     assert not np.array_equal(rough.expand(y).values, exact.expand(y).values)
     with pytest.raises(ParameterError, match="model_error"):

@@ -47,6 +47,12 @@ def test_expand_recovers_samples_for_spca_and_means_for_multiplexed():
     B = StreakOperator(make_mask(MaskConfig("bernoulli", T, seed=3), (16, 24)).mask, T)
     s = B.expand(B.forward(np.full(B.video_shape, 0.4, np.float32)))
     np.testing.assert_allclose(s.values[s.known], 0.4, rtol=1e-6)
+    # A grey multiplexed mask too: its samples took C_k y / sum C^2 (0.28 to 1.30 of a uniform 1).
+    rng = np.random.default_rng(5)
+    grey = (rng.random((8, 8)) > 0.4) * (0.2 + 0.8 * rng.random((8, 8)))
+    G = StreakOperator(grey, 4)
+    s = G.expand(G.forward(np.ones(G.video_shape, np.float32)))
+    np.testing.assert_allclose(s.values[s.known], 1.0, rtol=1e-6)
 
 
 def test_shape_errors_name_parameter():

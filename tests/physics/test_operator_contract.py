@@ -63,6 +63,17 @@ def test_torch_path_passes_gradcheck(case):
     assert torch.autograd.gradcheck(op.adjoint, (y,), eps=1e-6, atol=1e-6)
 
 
+def test_second_derivatives_flow_through_the_operator(case):
+    """The sensor-grid operator's gradient A^T w came back without a graph: a gradient
+    penalty or a Hessian-vector product through it added nothing, without a word."""
+    op = case.build()
+    x = torch.rand(op.video_shape, dtype=torch.float64, requires_grad=True)
+    w = torch.rand(op.measurement_shape, dtype=torch.float64, requires_grad=True)
+    (gx,) = torch.autograd.grad((op.forward(x) * w).sum(), x, create_graph=True)  # A^T w
+    (gw,) = torch.autograd.grad(gx.sum(), w)  # d(1 . A^T w)/dw = A 1
+    np.testing.assert_allclose(gw.numpy(), op.forward(np.ones(op.video_shape, np.float32)), rtol=1e-5, atol=1e-6)
+
+
 def _smooth_video(shape):
     """A scene-like video (T, H, W) in [0.2, 0.9]: a gradient and a moving blob."""
     T, H, W = shape
@@ -112,7 +123,7 @@ def test_check_measurement_names_what_does_not_fit(case):
     assert op.check_measurement(np.zeros((rows, cols))).dtype == np.float32
     with pytest.raises(ParameterError, match=r"^y=.*\(\d+, \d+\) measurement"):  # the measurement does not fit
         op.check_measurement(np.zeros((rows + 1, cols)))
-    with pytest.raises(ParameterError, match="^T="):
+    with pytest.raises(ParameterError, match=r"^y=.* cropped, or T is too large"):
         op.check_measurement(np.zeros((rows, cols - 1)))
     with pytest.raises(ParameterError, match="NaN"):
         op.check_measurement(np.full((rows, cols), np.nan))

@@ -1,11 +1,15 @@
 """The physics layer refuses bad input by name, before it computes anything."""
 
+import dataclasses
+
 import numpy as np
 import pytest
+import torch
 
 from physics import Geometry, NoiseConfig, SensorGridOperator, StreakOperator, add_noise
 from physics._validate import ParameterError
-from physics.noise import estimate_noise
+from physics.noise import estimate_noise, frame_model_error, misfit_level
+from physics.sensor_grid import open_response
 
 GEOMETRY = Geometry(((1.0, 0.0), (0.0, 1.0)), (0.0, 0.0), (0.0, 1.0))
 
@@ -31,6 +35,34 @@ def test_the_sensor_grid_refuses_a_negative_gain_and_a_geometry_that_misses_the_
     refused("geometry.offset", lambda: Geometry(((1.0, 0.0), (0.0, 1.0)), (np.nan, 0.0), (0.0, 1.0)))
 
 
+@pytest.mark.parametrize("field, value", [
+    ("diamond", "no"), ("psf_sigma_px", -2.0), ("psf_sigma_field_px", ((-2.0, 1.0),)),
+    ("psf_sigma_field_px", (2.0, 1.0)), ("matrix", ((1.0,),)), ("matrix", "ab"), ("offset", (0.0, 0.0, 5.0)),
+    ("distortion_poly", ((1.0, 2.0, 3.0),)), ("distortion_scale_px", 0.0), ("footprint", (0.0, 0.0))])
+def test_a_geometry_refuses_fields_of_the_wrong_shape_sign_or_type(field, value):
+    """'no' was a diamond layout, a negative blur none, a 1-D blur field an IndexError and a
+    third offset ignored."""
+    assert refused(f"geometry.{field}", lambda: dataclasses.replace(GEOMETRY, **{field: value}))
+
+
+def test_the_sensor_grid_names_a_geometry_or_sensor_shape_that_is_not_one():
+    mask = np.ones((4, 5))
+    for bad in (None, {}):
+        refused("geometry", lambda bad=bad: SensorGridOperator(mask, 3, bad, (12, 16)))
+    for bad in ((12, 16, 3), 12, "12x16"):
+        refused("sensor_shape", lambda bad=bad: SensorGridOperator(mask, 3, GEOMETRY, bad))
+        refused("sensor_shape", lambda bad=bad: open_response(GEOMETRY, (4, 5), bad))
+
+
+def test_forward_and_adjoint_take_real_arrays_only():
+    """A list was an AttributeError; a complex video lost its imaginary part with a warning."""
+    op = StreakOperator(np.ones((4, 5)), 3)
+    refused("x", lambda: op.forward(np.zeros((3, 4, 5)).tolist()))
+    refused("x", lambda: op.forward(np.zeros((3, 4, 5), complex)))
+    refused("y", lambda: op.adjoint(torch.zeros((4, 7), dtype=torch.complex64)))
+    assert op.forward(np.zeros((3, 4, 5), bool)).dtype == np.float32
+
+
 def test_noise_settings_are_numbers_and_add_noise_checks_its_inputs():
     for bad in ("0.1", True):
         refused("noise.sigma", lambda bad=bad: NoiseConfig(sigma=bad))
@@ -41,6 +73,12 @@ def test_noise_settings_are_numbers_and_add_noise_checks_its_inputs():
     refused("y", lambda: add_noise(np.full((4, 6), np.nan), NoiseConfig(photons=10.0), np.random.default_rng(0)))
     refused("y", lambda: estimate_noise(np.ones((2, 2))))
     refused("y", lambda: estimate_noise(np.ones(5)))
+    # numpy's own "lam value too large"; a NaN model error named the damping; a negative variance counted
+    refused("noise.photons", lambda: add_noise(np.full((4, 6), 1e8), NoiseConfig(photons=1e12),
+                                               np.random.default_rng(0)))
+    refused("model_error", lambda: misfit_level(y, float("nan")))
+    refused("frame", lambda: frame_model_error(np.full((4, 6), np.nan), y))
+    refused("variance", lambda: frame_model_error(y, y, -1.0))
 
 
 def test_the_misfit_is_estimated_where_the_scene_lights_the_sensor():

@@ -31,7 +31,9 @@ def test_mask_rows_must_match(method):
 def test_T_too_large(method):
     _, _, y = setup(T=4, size=16)
     bigger = StreakOperator(make_mask(MaskConfig("spca", 8), (16, 16)).mask, 8)
-    fails_naming("T", lambda: get_method(method)(y, bigger))
+    fails_naming("y", lambda: get_method(method)(y, bigger))
+    with pytest.raises(ParameterError, match="T=8 frames .* or T is too large"):
+        get_method(method)(y, bigger)
 
 
 @pytest.mark.parametrize("method", ITERATIVE)
@@ -254,10 +256,12 @@ def test_samples_on_one_line_and_an_operator_without_its_adjoint_are_named():
 
 
 def test_a_measurement_one_column_short_is_named_alike_by_every_method():
-    """nni named the shape and the others a too large T; and holdout's two refusals named two intervals."""
+    """nni named the shape and the others a too large T (the measurement, cropped, was wrong as
+    often); and holdout's two refusals named two intervals."""
     _, operator, y = setup("spca", T=4, size=16)
     for method in ("nni", "gaptv"):
-        with pytest.raises(ParameterError, match=r"T=4 is not allowed: too large"):
+        with pytest.raises(ParameterError, match=r"y='shape \(16, 18\)' is not allowed: 19 columns, .*T=4 .*"
+                                                 r"cropped, or T is too large"):
             reconstruct(y[:, :-1], operator, method)
     for fraction in (0, 0.9):
         with pytest.raises(ParameterError, match=r"holdout=.* must be in \(0, 0.5\]"):
