@@ -20,10 +20,10 @@ import time
 
 import numpy as np
 
-from physics._validate import ParameterError
+from physics._validate import ParameterError, check_int
 
 from .holdout import score_split, split
-from .progress import check_budget, check_progress
+from .progress import SEED_MAX, check_budget, check_progress
 from .registry import DivergedError, Reconstruction, check_options, method_names, method_options, reconstruct
 
 BLEND_GAIN = 0.01
@@ -112,6 +112,7 @@ def auto(y, operator, *, candidates=None, holdout: float = 0.1, seed: int = 0, b
     """
     start = time.perf_counter()
     check_progress(progress)
+    seed = check_int("seed", seed, low=0, high=SEED_MAX)  # every candidate's: refused before the first one runs
     y = operator.check_measurement(y)
     pool = _candidates(CANDIDATES if candidates is None else candidates)
     _, budget = check_budget(1, time_budget_s)

@@ -79,6 +79,25 @@ def _scattered(values: np.ndarray, known: np.ndarray, kind: str) -> np.ndarray:
     return out
 
 
+def untriangulable(samples) -> str | None:
+    """Why some frame's samples cannot be triangulated (fewer than 3, or all on one line), or None."""
+    for known in [samples.known[0]] if samples.static_pattern else samples.known:
+        rows, cols = np.nonzero(known)
+        if rows.size < 3:
+            return f"{rows.size} samples per frame"
+        points = np.column_stack([rows, cols]).astype(np.float64)
+        if np.linalg.matrix_rank(points - points.mean(axis=0)) < 2:
+            return f"{rows.size} samples per frame on one line"
+    return None
+
+
+def interpolation_needs(option: str, samples, why: str) -> None:
+    """Refuse ``option = True`` of a method whose step ``why`` interpolates samples that cannot be triangulated."""
+    if (reason := untriangulable(samples)) is not None:
+        raise ParameterError(option, True, f"False for these samples ({reason}): {why}, which needs at least 3 "
+                             "per frame that span an area")
+
+
 def scattered_interpolation(samples, kind: str) -> np.ndarray:
     """Interpolate each frame of :class:`~physics.Samples` with ``kind``.
 

@@ -112,6 +112,9 @@ class Iterations:
             self._bar.set_postfix(loss=f"{self.loss:.3g}")
 
 
+SEED_MAX = 2**64 - 1
+"""The largest seed torch's generators take."""
+
 THREADS_MAX = 1024
 """The most torch CPU threads a method takes (more overflowed torch's own integer)."""
 

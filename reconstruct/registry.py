@@ -262,9 +262,11 @@ def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:
     y = np.asarray(y.detach().cpu() if hasattr(y, "detach") else y)
     if y.dtype.kind not in "biuf":  # a complex y lost its imaginary part with only a warning
         raise ParameterError("y", f"dtype {y.dtype}", "a real measurement (integer or float)")
-    y = y.astype(np.float32)
     if not np.all(np.isfinite(y)):
         raise ParameterError("y", y, "must be finite: the measurement contains NaN or Inf values")
+    if y.size and float(np.abs(y).max()) > float(np.finfo(np.float32).max):
+        raise ParameterError("y", f"peak {float(np.abs(y).max()):.3g}", "values within float32's range (3.4e38)")
+    y = y.astype(np.float32)
     check_known_options(f"method {method!r}", options, method_options(method), prefix="options")
     scale = 1.0
     if y.shape == tuple(operator.measurement_shape):  # else the method names the shapes
@@ -274,11 +276,12 @@ def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:
     from .progress import torch_defaults
 
     with torch_defaults():
-        result = get_method(method)(y * np.float32(scale) if scale != 1 else y, operator, **options)
+        scaled = (y.astype(np.float64) * scale).astype(np.float32) if scale != 1 else y  # scale may pass float32's top
+        result = get_method(method)(scaled, operator, **options)
     if not np.all(np.isfinite(result.video)):
         raise DivergedError("method", method, f"a method whose fit converges with these options ({options}): "
                              "its video holds NaN or Inf values")
     if scale == 1:
         return dataclasses.replace(result, info={**result.info, "scene_scale": 1.0})
-    return dataclasses.replace(result, video=(result.video / np.float32(scale)).astype(np.float32),
+    return dataclasses.replace(result, video=(result.video.astype(np.float64) / scale).astype(np.float32),
                                info={**_unscale(result.info, scale), "scene_scale": scale})

@@ -21,7 +21,8 @@ from torch import nn
 from physics import Samples
 from physics._validate import ParameterError, check_choice, check_int, check_positive
 
-from ..progress import THREADS_MAX, Iterations, check_budget, check_progress, torch_session
+from ..interpolation import interpolation_needs
+from ..progress import SEED_MAX, THREADS_MAX, Iterations, check_budget, check_progress, torch_session
 from ..registry import DivergedError, Reconstruction
 from .residual import add_residual
 from .siren import network_input, space_time_network
@@ -197,13 +198,16 @@ def timed_coordinates(
     """
     if coordinates is None:
         return None, 0.0
+    interpolation_needs("motion", samples, "the motion estimate starts from their cubic interpolation")
     start = time.perf_counter()
     voxels = coordinates(samples)
     return voxels, time.perf_counter() - start
 
 
-SEED_MAX = 2**64 - 1
-"""The largest seed torch's generators take."""
+DIVERGED_GROWTH = 2.0
+"""How many times where it started a fit may end before it counts as diverged: its loss over
+the samples against the untrained network's and a black video's, the larger (the sample
+fits); its residual against a black video's and the start's (``inr-physics``)."""
 
 LR_FINAL = 5e-5
 """The learning rate the INRs' decay ends at by default (:func:`final_rate`)."""
@@ -353,6 +357,11 @@ def reconstruct_from_samples(
     dev = resolve_device(device)
     model = {**model, "bf16": resolve_bf16(model.get("bf16", False), dev)}
     samples = operator.expand(y)
+    if not samples.known.any():
+        raise ParameterError("operator", "every voxel mapped to zero", "an operator that sees some voxel (nothing "
+                             "to fit)")
+    if residual:
+        interpolation_needs("residual", samples, "the network's residual is interpolated linearly")
     with torch_session(threads):
         voxels, coordinate_seconds = timed_coordinates(coordinates, samples)
         generator = seeded_generator(seed)
@@ -363,6 +372,9 @@ def reconstruct_from_samples(
         coords = inputs[torch.from_numpy(flat)]
         values = torch.from_numpy(samples.values.ravel()[flat].astype(np.float32))
         coords, values = coords.to(dev), values.to(dev)
+        criterion = loss_fn(loss)
+        start_loss = max(float(criterion(evaluate(net, coords), values)), float(criterion(torch.zeros_like(values),
+                                                                                           values)))
         loop = fit_samples(
             net,
             coords,
@@ -379,7 +391,13 @@ def reconstruct_from_samples(
         )
         net.eval()
         video, inference_seconds = predict_video(net, inputs, shape)
-        sample_loss = float(loss_fn(loss)(torch.from_numpy(video.ravel()[flat]), values.cpu()))
+        sample_loss = float(criterion(torch.from_numpy(video.ravel()[flat]), values.cpu()))
+    # diverged: further from the samples than both a black video and the untrained network, by a
+    # margin (a short fit of a dark scene may not yet have got below either)
+    if np.any(y) and not sample_loss <= DIVERGED_GROWTH * start_loss:
+        raise DivergedError("lr", lr, f"a learning rate the fit does not diverge at: its loss over the samples "
+                            f"grew to {sample_loss:.3g} from {start_loss:.3g} (a black video's or the untrained "
+                            "network's, the larger); lower it")
     residual_info = {}
     if residual:
         tic = time.perf_counter()

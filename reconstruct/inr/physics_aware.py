@@ -34,6 +34,7 @@ from ..progress import Iterations, check_budget, torch_session
 from ..registry import DivergedError, Reconstruction
 from .coordinates import motion_input
 from .fitting import (
+    DIVERGED_GROWTH,
     Minibatches,
     check_finite_loss,
     check_training,
@@ -51,11 +52,6 @@ from .siren import SPACE_TIME_MODEL, network_input, space_time_network
 
 STALL_TOLERANCE = 1e-3
 """The relative fall of the residual that counts as progress for ``stall_sweeps``."""
-
-
-DIVERGED_GROWTH = 2.0
-"""How many times its starting relative residual a fit's final one may be before it counts as
-diverged (once it is also above a black video's, 1)."""
 
 
 def inr_physics(
@@ -106,7 +102,7 @@ def inr_physics(
         (:func:`~reconstruct.inr.fitting.final_rate`).
     warm_start : float
         Share of the budget (time or iterations) spent first fitting the expanded
-        samples (eq. 6), as ``'inr'`` does, in [0, 1). Through a blurred sensor-grid
+        samples (eq. 6), as ``'inr'`` does, in [0, 0.99]. Through a blurred sensor-grid
         model a fit from scratch drifted into the operator's near-null space (on a
         bench shot: 13 dB, below NNI's 20.8); started from the sample fit it only
         corrects what the expansion got wrong. 0: fit the measurement from the start.
@@ -185,6 +181,14 @@ def inr_physics(
         n = flat.size
         warm = None
         warm_steps = min(max(1, int(warm_start * iterations)), iterations - 1) if warm_start > 0 else 0
+
+        def misfit(values):
+            """The measurement's residual for the support values, and its norm relative to ``y``'s."""
+            video = torch.zeros(int(np.prod(shape)), device=dev).index_put((flat_t,), values).reshape(shape)
+            residual = target - operator.forward(video)
+            return residual, float(torch.linalg.vector_norm(residual)) / norm_y
+
+        untrained = misfit(evaluate(net, coords))[1] if warm_steps else None
         if warm_steps:
             s_flat = np.flatnonzero(samples.known.ravel())
             s_coords = inputs[torch.from_numpy(s_flat)]
@@ -203,7 +207,7 @@ def inr_physics(
                 progress=progress,
                 desc="inr-physics warm start",
             )
-            lr = physics_lr
+            warm_lr, lr = lr, physics_lr
             iterations = max(1, iterations - warm.count)
             time_budget_s = None if time_budget_s is None else (1.0 - warm_start) * time_budget_s
         cache = evaluate(net, coords)
@@ -211,10 +215,8 @@ def inr_physics(
 
         def project(values):
             """GAP step of the support values towards the measurement, and the relative residual."""
-            video = torch.zeros(int(np.prod(shape)), device=dev).index_put((flat_t,), values).reshape(shape)
-            residual = target - operator.forward(video)
-            step = operator.adjoint(residual * inverse).reshape(-1)[flat_t]
-            return values + step, float(torch.linalg.vector_norm(residual)) / norm_y
+            residual, relative = misfit(values)
+            return values + operator.adjoint(residual * inverse).reshape(-1)[flat_t], relative
 
         rate = "physics_lr" if warm else "lr"  # the rate of this phase, which an error names
         optimiser = torch.optim.Adam(net.parameters(), lr=lr)
@@ -224,6 +226,10 @@ def inr_physics(
         loop = Iterations(iterations, time_budget_s, progress=progress, desc="inr-physics")
         goal, residual_norm = project(cache)
         previous, stalled, stopped_by, first = residual_norm, 0, None, residual_norm
+        if warm and np.any(y) and (not np.isfinite(first) or first > max(1.0, DIVERGED_GROWTH * untrained)):
+            raise DivergedError("lr", warm_lr, f"a learning rate the warm start does not diverge at: it took the "
+                                f"residual from {untrained:.3g} to {first:.3g} of the measurement's norm (a black "
+                                "video's: 1); lower it")
         for i in loop:
             decay_lr(optimiser, lr, lr_end, loop.fraction_done(i))
             if i and i % sweep == 0:

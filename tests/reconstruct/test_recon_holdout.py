@@ -59,6 +59,12 @@ def test_auto_chooses_the_smallest_held_out_error_and_refits_it():
     np.testing.assert_array_equal(out.video, refit.video)
 
 
+def test_auto_refuses_a_seed_its_candidates_cannot_take_before_scoring_any():
+    """seed = 2**64 passed auto's checks; cubic and gaptv were scored before inr refused it."""
+    with pytest.raises(ParameterError, match=r"^options.seed=18446744073709551616"):
+        check_options("auto", {"seed": 2**64})
+
+
 def test_a_candidate_that_diverges_loses_and_auto_goes_on():
     """Its divergence error stopped the whole selection."""
     from reconstruct.registry import DivergedError

@@ -182,9 +182,13 @@ def test_a_callers_torch_settings_neither_break_a_method_nor_change(method):
     ("inr", {"lr": 1e12}, "lr"),
     ("inr-physics", {"lr": 1e12, "warm_start": 0.0, "stall_sweeps": 0}, "lr"),
     ("inr-physics", {"physics_lr": 1e3, "stall_sweeps": 0}, "physics_lr"),
+    ("inr", {"lr": 0.1, "batch_size": 256}, "lr"),
+    ("inr-physics", {"lr": 1.0, "batch_size": 256}, "lr"),
 ])
 def test_a_diverging_fit_is_an_error_naming_its_rate(method, options, name):
-    """Its NaN (or worse than black) video was returned as a result, and written as one."""
+    """Its NaN (or worse than black) video was returned as a result, and written as one; a
+    finite blow-up of the sample fit (values of -9 to 9) or of inr-physics's warm start (a
+    residual 38 times a black video's) came back as results too."""
     _, operator, y = setup(T=4, size=16)
     with pytest.raises(ParameterError) as info:
         reconstruct(y, operator, method, iterations=40, progress=False, **options)
@@ -201,6 +205,26 @@ def test_a_low_rate_needs_no_final_rate_and_big_integers_are_refused_by_name():
     for options, name in (({"seed": 2**64}, "seed"), ({"threads": 10**12}, "threads")):
         with pytest.raises(ParameterError, match=name):
             check_options("inr", options)
+
+
+def test_masks_the_interpolating_steps_cannot_use_are_refused_by_option_before_training():
+    """One open row: inr trained, then its residual step failed, advising nni; an operator that
+    sees nothing failed inr-paper on its learning rate."""
+    from physics import StreakOperator
+
+    _, operator, y = setup(T=4, size=16)
+    row = np.zeros(operator.mask.shape, np.float32)
+    row[3] = 1
+    line = StreakOperator(row, 4)
+    video = np.full(line.video_shape, 0.5, np.float32)
+    for options, name in (({"motion": False}, "residual"), ({"residual": False}, "motion")):
+        with pytest.raises(ParameterError, match=rf"^{name}=True .*on one line") as info:
+            reconstruct(line.forward(video), line, "inr", **options)
+        assert info.value.name == name
+    assert reconstruct(line.forward(video), line, "inr", iterations=5, motion=False, residual=False).video.shape
+    blind = StreakOperator(operator.mask, 4, pixel_weight=np.zeros(operator.measurement_shape, np.float32))
+    with pytest.raises(ParameterError, match="^operator=.*nothing to fit"):
+        reconstruct(y, blind, "inr-paper", iterations=5)
 
 
 def test_a_short_fit_of_a_black_scene_is_a_result_not_a_divergence():
