@@ -103,7 +103,8 @@ class Calibration:
         None for a monochrome sensor.
     dot_spacing : int or None
         A simulated calibration's mirrors between dots (of :func:`calibration_dots`: the
-        configured spacing, or a multiple of it where the blur needed); None for a lab's.
+        configured spacing, less where the region has no room for it
+        (:func:`dot_spacing_in`), more where the blur needed); None for a lab's.
     model_errors : dict or None
         The measured error of its operator (relative, of the signal) per coded aperture:
         a lab calibration's from mask frames (:class:`~optics_sim.lab.manifest.MaskFrame`),
@@ -837,6 +838,13 @@ def calibration_key(setup: BenchSetup) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+def dot_spacing_in(setup: BenchSetup, spacing: int | None = None) -> int:
+    """The mirrors between calibration dots that a setup's DMD region has room for: ``spacing``
+    (default ``camera.dot_spacing``), or less in a small region, which still gets a 4 x 4 grid."""
+    rows, cols = setup.bench.dmd.shape
+    return min(setup.camera.dot_spacing if spacing is None else spacing, max(4, min(rows, cols) // MIN_DOT_LINES))
+
+
 def calibration_dots(setup: BenchSetup, spacing: int | None = None) -> np.ndarray:
     """The dot pattern of a setup's calibration: a :func:`dot_grid` every ``spacing`` mirrors
     (default ``camera.dot_spacing``; fewer in small regions, which still get a 4 x 4 grid), its
@@ -844,7 +852,7 @@ def calibration_dots(setup: BenchSetup, spacing: int | None = None) -> np.ndarra
     the pitch)."""
     dmd = setup.bench.dmd
     rows, cols = dmd.shape
-    spacing = min(setup.camera.dot_spacing if spacing is None else spacing, max(4, min(rows, cols) // MIN_DOT_LINES))
+    spacing = dot_spacing_in(setup, spacing)
     row_spacing = min(max(spacing, round(spacing / dmd.row_spacing)), max(4, rows // MIN_DOT_LINES))
     return dot_grid((rows, cols), spacing, row_spacing=row_spacing)[0]
 
@@ -930,14 +938,18 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Cali
 
     rows, cols = setup.bench.dmd.shape
     nominal = nominal_geometry(setup)
-    spacing, check = setup.camera.dot_spacing, MAX_EDGE_FRACTION
+    spacing, check = dot_spacing_in(setup), MAX_EDGE_FRACTION
+    if spacing < setup.camera.dot_spacing:
+        log(f"calibration: dots {spacing} mirrors apart, not camera.dot_spacing = {setup.camera.dot_spacing}: a "
+            f"{rows} x {cols} region has room for a {MIN_DOT_LINES} x {MIN_DOT_LINES} grid at most that far apart")
     while True:
         pattern = calibration_dots(setup, spacing)
-        roomy = calibration_dots(setup, 2 * spacing).sum() < pattern.sum()
+        wider = dot_spacing_in(setup, 2 * spacing)
+        roomy = calibration_dots(setup, wider).sum() < pattern.sum()
         if roomy and (glance := crowding(camera, pattern, nominal)) > GLANCE_EDGE_FRACTION:
             log(f"calibration: a glance at dots {spacing} mirrors apart finds {glance:.0%} of their windows' "
-                f"light at the windows' edges; dots {2 * spacing} mirrors apart instead")
-            spacing *= 2
+                f"light at the windows' edges; dots {wider} mirrors apart instead")
+            spacing = wider
             continue
         try:
             calibration = calibrate(
@@ -962,8 +974,8 @@ def calibrate_camera(camera: BenchCamera, setup_hash: str, *, log=print) -> Cali
                 log(f"calibration: {err}; no room for dots further apart in this region: kept")
                 check = None
             else:
-                log(f"calibration: {err}; dots {2 * spacing} mirrors apart instead of {spacing}")
-                spacing *= 2
+                log(f"calibration: {err}; dots {wider} mirrors apart instead of {spacing}")
+                spacing = wider
 
 
 def calibration_for(camera: BenchCamera, *, log=print) -> Calibration:

@@ -38,7 +38,14 @@ class GalvoConfig:
     Parameters
     ----------
     mirror_diameter_mm : float
-        Diameter of the (round) mirror; rays landing outside are clipped.
+        Diameter of the (round) mirror; rays landing outside are clipped. Seen along the
+        beam it is an ellipse, its axis in the fold plane shortened by cos(fold_deg); the
+        diffraction model takes the NA of a round stop
+        (:attr:`optics_sim.optics.tracer.RelayTracer.working_na`), so a mirror small
+        enough to be the relay's stop (the default 30 mm is not) gets an Airy pattern
+        about 1 / cos(fold_deg) too narrow along the sweep (measured with a 5 mm mirror:
+        the traced bundle's NA 0.0235 along the sweep, 0.0327 across it,
+        against 0.0334 taken).
     fold_deg : float
         Nominal angle of incidence on the mirror (degrees); 45 folds the axis by 90.
     drive : {'linear', 'sinusoidal'}
@@ -54,7 +61,12 @@ class GalvoConfig:
     start_s : float or None
         Time the sweep starts (s), relative to the animation start like every time of the
         exposure (:mod:`optics_sim.exposure`). None: the exposure's start, so the sweep
-        spans the exposure whenever it begins.
+        spans the exposure whenever it begins. On the bench, ``span_rad``, ``duration_s``
+        and ``start_s`` follow from the exposure and ``camera.shear_dmd_px_per_frame``
+        (:func:`optics_sim.bench.setup.effective_setup`), and a value set must agree with
+        them: a sweep started late or ended early against the camera's exposure is not
+        modelled (``exposure.exposure_start_s`` moves the camera and the sweep together
+        against the DMD's frames).
     sine_duty : float
         Fraction of the sine half-period used by the sinusoidal drive, in (0, 1].
     nonlinearity : float

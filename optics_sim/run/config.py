@@ -200,7 +200,8 @@ class RunConfig:
             return unused
         galvo = self.bench.galvo
         if galvo.drive == "linear":
-            unused["bench.galvo.sine_duty"] = "the linear drive has no sine (bench.galvo.drive = 'sinusoidal')"
+            unused["bench.galvo.sine_duty"] = ("the linear drive has no sine (only bench.galvo.drive = 'sinusoidal' "
+                                               "uses it)")
         if galvo.jitter_rad == 0:
             for name in ("jitter_seed", "jitter_max_hz", "jitter_repeats"):
                 unused[f"bench.galvo.{name}"] = "the galvo has no jitter (bench.galvo.jitter_rad = 0)"

@@ -236,6 +236,19 @@ def test_a_shot_refuses_what_the_dmd_cannot_show_by_name_before_rendering(name, 
     assert err.value.name == name
 
 
+def test_a_small_region_names_the_dot_spacing_it_has_room_for():
+    """camera.dot_spacing = 24 and 16 gave the same calibration at 48 x 48 (12 mirrors apart),
+    and its record said 24 or 16."""
+    from optics_sim.bench.calibration import calibration_dots, dot_spacing_in
+
+    for asked in (16, 24):
+        setup = effective_setup(dataclasses.replace(_setup(ideal=True, rays=64), camera=CameraConfig(
+            signal_e=12000.0, dot_spacing=asked)), (48, 48), 4)
+        assert dot_spacing_in(setup) == 12
+        np.testing.assert_array_equal(calibration_dots(setup), calibration_dots(setup, 12))
+    assert dot_spacing_in(effective_setup(_setup(ideal=True, rays=64), (256, 256), 4)) == CameraConfig().dot_spacing
+
+
 def test_crowded_dots_are_spread_at_a_glance(monkeypatch):
     """Dots 4 mirrors apart (5 px, 2 px blurs) fill their windows: a glance at one cheap render
     shows them further apart before any calibration capture is taken of them."""
