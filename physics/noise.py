@@ -125,12 +125,14 @@ def misfit_level(y: np.ndarray, model_error: float = 0.0, where: np.ndarray | No
     where : (rows, cols) bool array, optional
         The pixels to estimate the noise on.
     response : (rows, cols) array, optional
-        The model's image of a white scene (``A 1``). ``y`` is divided by it (and scaled by
-        its median on ``where``) before the finest-scale estimate: the coded texture that
-        a sharp model puts on the sensor is signal, which read as noise gave 0.3-0.5 on a
-        noise-free measurement of an unblurred multiplexed model (0.03-0.1 divided) and
-        damped its expansion 2.5 dB below the best. ``where`` must then be among its lit
-        pixels.
+        The model's image of a white scene (``A 1``). The noise is then also estimated on
+        ``y`` divided by it (and scaled by its median on ``where``), and the smaller of the
+        two estimates taken: each reads something else as noise. The plain one reads the
+        coded texture that a sharp model puts on the sensor (0.3-0.5 on a noise-free
+        measurement of an unblurred multiplexed model, whose expansion it damped 2.5 dB
+        below the best; 0.03-0.1 divided), the divided one the amplified noise of weakly
+        lit pixels (on bench shots 6-7 % above the plain one). ``where`` must then be
+        among its lit pixels.
     """
     y = np.asarray(y, np.float64)
     model_error = check_range("model_error", model_error, 0.0, 1.0)
@@ -145,7 +147,7 @@ def misfit_level(y: np.ndarray, model_error: float = 0.0, where: np.ndarray | No
             raise ParameterError("response", "no lit pixel", "a model image of a white scene with light")
         flat = np.where(lit, y / np.maximum(response, 1e-12 * level) * level, 0.0)
         where = lit
-    noise = estimate_noise(flat, where)
+    noise = estimate_noise(y, where) if flat is y else min(estimate_noise(y, where), estimate_noise(flat, where))
     if not model_error:
         return noise
     lit = lit_pixels(y)

@@ -118,13 +118,14 @@ class ForwardOperator:
             Measurement in scene units.
         damp : float or 'auto'
             Tikhonov weight. ``'auto'``: the Wiener choice ``sigma_misfit / sigma_scene``,
-            with the misfit the noise estimated from the finest scale of the measurement
-            divided by the model's image of a white scene, on the pixels that image lights
-            (not a dark border), and the model's own error (:attr:`model_error`) together
-            (:func:`physics.noise.misfit_level`), and a scene contrast of 0.25. The
-            division takes out most of the coded texture that a sharp model puts on the
-            sensor, which the estimate read as noise (an unblurred multiplexed model's
-            expansion was damped 2.5 dB below the best; now within 0.05 dB). The ideal
+            with the misfit the noise estimated from the finest scale of the measurement,
+            as it is and divided by the model's image of a white scene (the smaller), on
+            the pixels that image lights (not a dark border), and the model's own error
+            (:attr:`model_error`) together (:func:`physics.noise.misfit_level`), and a
+            scene contrast of 0.25. The division takes out most of the coded texture that
+            a sharp model puts on the sensor, which the plain estimate reads as noise (an
+            unblurred multiplexed model's expansion was damped 2.5 dB below the best; now
+            within 0.05 dB). The ideal
             :class:`~physics.StreakOperator` is exact and takes no damping.
         iterations : int
             LSQR iteration limit.
