@@ -85,14 +85,22 @@ def estimate_noise(y: np.ndarray, where: np.ndarray | None = None) -> float:
     if min(y.shape) < 3:
         raise ParameterError("y", y, "an image of at least 3 x 3 pixels")
     lap = 4 * y[1:-1, 1:-1] - y[:-2, 1:-1] - y[2:, 1:-1] - y[1:-1, :-2] - y[1:-1, 2:]
-    if where is not None:
-        where = np.asarray(where, bool)
-        if where.shape != y.shape:
-            raise ParameterError("where", where.shape, f"the shape of y {y.shape}")
-        inside = (where[1:-1, 1:-1] & where[:-2, 1:-1] & where[2:, 1:-1] & where[1:-1, :-2] & where[1:-1, 2:])
-        if inside.sum() >= 9:
-            lap = lap[inside]
+    inside = _laplacians_within(where, y.shape)
+    if inside is not None:
+        lap = lap[inside]
     return float(1.4826 * np.median(np.abs(lap - np.median(lap))) / np.sqrt(20.0))
+
+
+def _laplacians_within(where, shape) -> np.ndarray | None:
+    """Which Laplacians of an image of ``shape`` have all five pixels in ``where`` ((rows - 2,
+    cols - 2) bool), or None: every one (no ``where``, or fewer than 9 within it)."""
+    if where is None:
+        return None
+    where = np.asarray(where, bool)
+    if where.shape != tuple(shape):
+        raise ParameterError("where", where.shape, f"the shape of y {tuple(shape)}")
+    inside = where[1:-1, 1:-1] & where[:-2, 1:-1] & where[2:, 1:-1] & where[1:-1, :-2] & where[1:-1, 2:]
+    return inside if inside.sum() >= 9 else None
 
 
 #: Pixels at least this fraction of an image's 99th percentile are its lit ones
@@ -110,7 +118,8 @@ def misfit_level(y: np.ndarray, model_error: float = 0.0, where: np.ndarray | No
                  response: np.ndarray | None = None) -> float:
     """The expected misfit (standard deviation per pixel) of a measurement to its model.
 
-    White noise from :func:`estimate_noise` (on the pixels ``where``, default all) and the
+    White noise from :func:`estimate_noise` (on the pixels ``where``; default: all, or with
+    ``response`` the pixels it lights, :func:`lit_pixels`) and the
     model's own error, ``model_error`` (a fraction of the signal) times the root mean
     square of the lit pixels (:func:`lit_pixels`), added in quadrature. The noise estimate
     sees only the finest scale, where a calibrated model's error (its PSF shape, its
@@ -142,10 +151,14 @@ def misfit_level(y: np.ndarray, model_error: float = 0.0, where: np.ndarray | No
         if response.shape != y.shape:
             raise ParameterError("response", response.shape, f"the shape of y {y.shape}")
         lit = lit_pixels(response) if where is None else np.asarray(where, bool)
+        if lit.shape != y.shape:
+            raise ParameterError("where", lit.shape, f"the shape of y {y.shape}")
         level = float(np.median(response[lit])) if lit.any() else 0.0
         if level <= 0:
             raise ParameterError("response", "no lit pixel", "a model image of a white scene with light")
-        flat = np.where(lit, y / np.maximum(response, 1e-12 * level) * level, 0.0)
+        if _laplacians_within(lit, y.shape) is not None:
+            # (falling back to every pixel, it would read the zeros put beyond the lit ones)
+            flat = np.where(lit, y / np.maximum(response, 1e-12 * level) * level, 0.0)
         where = lit
     noise = estimate_noise(y, where) if flat is y else min(estimate_noise(y, where), estimate_noise(flat, where))
     if not model_error:

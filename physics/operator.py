@@ -13,6 +13,7 @@ only this interface: ``forward``, ``adjoint``, ``expand`` (eq. 6), ``row_sums_AA
 from __future__ import annotations
 
 import functools
+import sys
 
 import numpy as np
 
@@ -175,7 +176,8 @@ class ForwardOperator:
 
     def _check_shape(self, name: str, array, shape) -> None:
         """A real numpy array or torch tensor of ``shape`` (values are not scanned: the solvers' hot path)."""
-        if not is_numpy(array) and type(array).__module__.split(".")[0] != "torch":
+        torch = sys.modules.get("torch")
+        if not is_numpy(array) and not (torch is not None and isinstance(array, torch.Tensor)):
             raise ParameterError(name, array, "a numpy array or torch tensor")
         if array.dtype in (np.complex64, np.complex128) or getattr(array, "is_complex", lambda: False)() \
                 or (is_numpy(array) and array.dtype.kind not in "biuf"):

@@ -3,8 +3,8 @@
 ``y = sum_k shift_k(x_k * C)``: frame k of the video, multiplied by the coded
 aperture C, moves ``k * shear_px`` columns to the right on the sensor. Works on numpy
 arrays and on torch tensors (differentiable) alike; the adjoint is exact, and eq. 6
-(the expansion of the measurement into the data cube) is the adjoint restricted to
-the open pixels, divided by the number of samples that share each sensor pixel.
+(the expansion of the measurement into the data cube) gives each open pixel its sensor
+pixel's value over ``A 1`` (the mean of the samples sharing it, weighted by the mask).
 """
 
 from __future__ import annotations

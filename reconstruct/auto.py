@@ -112,7 +112,7 @@ def auto(y, operator, *, candidates=None, holdout: float = 0.1, seed: int = 0, b
     """
     start = time.perf_counter()
     check_progress(progress)
-    seed = check_int("seed", seed, low=0, high=SEED_MAX)  # every candidate's: refused before the first one runs
+    seed = check_int("seed", seed, low=0, high=SEED_MAX)  # the seeded candidates': refused before any runs
     y = operator.check_measurement(y)
     pool = _candidates(CANDIDATES if candidates is None else candidates)
     _, budget = check_budget(1, time_budget_s)

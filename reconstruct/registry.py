@@ -266,7 +266,7 @@ def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:
         raise ParameterError("y", y, "must be finite: the measurement contains NaN or Inf values")
     if y.size and float(np.abs(y).max()) > float(np.finfo(np.float32).max):
         raise ParameterError("y", f"peak {float(np.abs(y).max()):.3g}", "values within float32's range (3.4e38)")
-    y = y.astype(np.float32)
+    given, y = y, y.astype(np.float32)
     check_known_options(f"method {method!r}", options, method_options(method), prefix="options")
     scale = 1.0
     if y.shape == tuple(operator.measurement_shape):  # else the method names the shapes
@@ -276,7 +276,8 @@ def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:
     from .progress import torch_defaults
 
     with torch_defaults():
-        scaled = (y.astype(np.float64) * scale).astype(np.float32) if scale != 1 else y  # scale may pass float32's top
+        # in float64, from the values given: a dim y's scale may pass float32's top, its values its subnormals
+        scaled = (given.astype(np.float64) * scale).astype(np.float32) if scale != 1 else y
         result = get_method(method)(scaled, operator, **options)
     if not np.all(np.isfinite(result.video)):
         raise DivergedError("method", method, f"a method whose fit converges with these options ({options}): "

@@ -54,6 +54,19 @@ def test_the_sensor_grid_names_a_geometry_or_sensor_shape_that_is_not_one():
         refused("sensor_shape", lambda bad=bad: open_response(GEOMETRY, (4, 5), bad))
 
 
+def test_the_misfit_of_a_few_lit_spots_is_not_zero():
+    """Too few lit Laplacians for the white-divided estimate: it fell back to every pixel, read
+    the zeros beyond the spots and gave 0 (the expansion undamped); a where of another shape
+    was an IndexError."""
+    mask = np.zeros((32, 32), np.float32)
+    mask[::8, ::8] = 1
+    A = SensorGridOperator(mask, 2, Geometry(((1.0, 0), (0, 1.0)), (2.5, 2.5), (0.0, 0.0)), (36, 36))
+    rng = np.random.default_rng(0)
+    y = A.forward(np.full(A.video_shape, 0.5, np.float32)) + 0.02 * rng.standard_normal((36, 36)).astype(np.float32)
+    assert A.misfit_level(y) > 0.005
+    refused("where", lambda: misfit_level(y, where=np.ones((36, 37), bool), response=np.ones((36, 36))))
+
+
 def test_forward_and_adjoint_take_real_arrays_only():
     """A list was an AttributeError; a complex video lost its imaginary part with a warning."""
     op = StreakOperator(np.ones((4, 5)), 3)
@@ -61,6 +74,11 @@ def test_forward_and_adjoint_take_real_arrays_only():
     refused("x", lambda: op.forward(np.zeros((3, 4, 5), complex)))
     refused("y", lambda: op.adjoint(torch.zeros((4, 7), dtype=torch.complex64)))
     assert op.forward(np.zeros((3, 4, 5), bool)).dtype == np.float32
+
+    class Own(torch.Tensor):
+        pass
+
+    assert isinstance(op.forward(torch.zeros(3, 4, 5).as_subclass(Own)), torch.Tensor)  # a tensor subclass is one
 
 
 def test_noise_settings_are_numbers_and_add_noise_checks_its_inputs():

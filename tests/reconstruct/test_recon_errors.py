@@ -268,6 +268,18 @@ def test_a_measurement_one_column_short_is_named_alike_by_every_method():
             reconstruct(y, operator, "auto", holdout=fraction)
 
 
+def test_a_measurement_beyond_float32_is_named_and_one_near_its_smallest_rescaled_exactly():
+    """1e-40 of a measurement (float32 subnormals, or float64) overflowed its rescale and was
+    refused as NaN; 1e39 in float64 became inf and was refused as NaN too."""
+    _, operator, y = setup("spca", T=4, size=16)
+    reference = reconstruct(y, operator, "nni").video
+    for dim in ((y.astype(np.float64) * 1e-40).astype(np.float32), y.astype(np.float64) * 1e-40):
+        video = reconstruct(dim, operator, "nni").video.astype(np.float64) * 1e40
+        np.testing.assert_allclose(video, reference, rtol=1e-3, atol=1e-4)
+    with pytest.raises(ParameterError, match=r"^y=.* within float32's range"):
+        reconstruct(y.astype(np.float64) * 1e39, operator, "nni")
+
+
 def test_a_still_photograph_scores_perfectly_on_a_still_scene_only():
     from reconstruct import still_metrics
 
