@@ -39,13 +39,13 @@ class GalvoConfig:
     ----------
     mirror_diameter_mm : float
         Diameter of the (round) mirror; rays landing outside are clipped. Seen along the
-        beam it is an ellipse, its axis in the fold plane shortened by cos(fold_deg); the
-        diffraction model takes the NA of a round stop
-        (:attr:`optics_sim.optics.tracer.RelayTracer.working_na`), so a mirror small
-        enough to be the relay's stop (the default 30 mm is not) gets an Airy pattern
-        about 1 / cos(fold_deg) too narrow along the sweep (measured with a 5 mm mirror:
-        the traced bundle's NA 0.0235 along the sweep, 0.0327 across it,
-        against 0.0334 taken).
+        beam it is an ellipse, its axis in the fold plane shortened by cos(fold_deg): a
+        mirror small enough to be the relay's stop (the default 30 mm is not) narrows the
+        NA along the sweep (:attr:`optics_sim.optics.tracer.RelayTracer.working_na_sweep`),
+        which the Airy diffraction model follows (a 5 mm mirror: the traced bundle's NA
+        0.0235 along the sweep and 0.0327 across it; the Airy pattern had taken 0.0334 for
+        both). The pixel-integrated kernels of ``optics-sim optics`` (``psf.json``) keep
+        the round NA.
     fold_deg : float
         Nominal angle of incidence on the mirror (degrees); 45 folds the axis by 90.
     drive : {'linear', 'sinusoidal'}

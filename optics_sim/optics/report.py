@@ -54,6 +54,7 @@ def optics_summary(bench: BenchConfig, *, n_pupil: int = 32) -> tuple[dict, dict
                                                    n_pupil=n_pupil // 2),
         "field_points_mm": fields,
         "working_na_image": na,
+        "working_na_image_sweep": float(tracer.working_na_sweep),
         "working_na_object": na * abs(lay.magnification),
         "airy_zero_um": {f"{w:.1f}": diffraction.airy_zero_um(w, na) for w in kernel_wls},
         # A point centred on a pixel: the fraction of its energy in that pixel, at the

@@ -69,6 +69,10 @@ def _rotation(tilt_deg) -> np.ndarray:
     return ry @ rx
 
 
+def _sine_of_slope(slope: float) -> float:
+    return slope / math.sqrt(1.0 + slope * slope)
+
+
 class RelayTracer:
     """Trace rays through the bench of ``bench``; see docs/architecture.md for the contract.
 
@@ -92,6 +96,10 @@ class RelayTracer:
         Position of the aperture stop used for pupil aiming (mm, unfolded axis).
     working_na : float
         Image-side NA on axis: sine of the paraxial marginal-ray angle at the sensor.
+    working_na_sweep : float
+        The same along the sweep (the sensor's first coordinate, the galvo's fold plane):
+        smaller where the galvo mirror is the stop, whose outline the beam sees shortened by
+        cos(fold_deg) in that plane; ``working_na`` otherwise.
     """
 
     def __init__(self, bench: BenchConfig, *, ideal: bool = False):
@@ -116,16 +124,19 @@ class RelayTracer:
         self.s_sensor_mm += bench.defocus_um * 1e-3
         self._aim_sensor = self._aim(from_sensor=True)
         self.stop_s_mm = self._aim_sensor[4]
-        slope = self._aim_sensor[3] / abs(self._aim_sensor[1])
-        self.working_na = slope / math.sqrt(1.0 + slope * slope)
+        self.working_na = _sine_of_slope(self._aim_sensor[3] / abs(self._aim_sensor[1]))
+        sweep = self._aim(from_sensor=True, galvo_axis=math.cos(fold))
+        self.working_na_sweep = min(self.working_na, _sine_of_slope(sweep[3] / abs(sweep[1])))
 
     # ----------------------------------------------------------------- paraxial aiming
-    def _apertures(self):
+    def _apertures(self, galvo_axis: float = 1.0):
+        """``(position, semi-diameter)`` (mm) of every aperture; the galvo's times ``galvo_axis``
+        (its outline's axis in the fold plane is cos(fold) of its radius)."""
         lay = self.layout
         out = [(s.s_mm, s.semi_diameter_mm) for s in lay.surfaces]
-        return out + [(lay.s_galvo_mm, 0.5 * self.bench.galvo.mirror_diameter_mm)]
+        return out + [(lay.s_galvo_mm, 0.5 * self.bench.galvo.mirror_diameter_mm * galvo_axis)]
 
-    def _aim(self, *, from_sensor: bool):
+    def _aim(self, *, from_sensor: bool, galvo_axis: float = 1.0):
         """Paraxial stop-aiming coefficients ``(P, Q, R, radius, s_stop)``.
 
         The stop height is ``P h + Q a + R theta e_x`` for a ray of height ``h`` and
@@ -135,7 +146,7 @@ class RelayTracer:
         lay, wl = self.layout, self.bench.design_wavelength_nm
         s_g = lay.s_galvo_mm
         best = None
-        for s_k, r_k in self._apertures():
+        for s_k, r_k in self._apertures(galvo_axis):
             if from_sensor:
                 inv = np.linalg.inv(lay.matrix(s_k, self.s_sensor_mm, wl))
                 p, q = inv[0]

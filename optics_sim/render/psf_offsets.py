@@ -35,6 +35,11 @@ class AiryOffsets:
     ----------
     na : float
         Image-side working NA of the relay.
+    na_u : float, optional
+        The NA along the first sensor coordinate (the sweep), where the pupil is an
+        ellipse (a galvo mirror that is the stop, :attr:`~optics_sim.optics.tracer.RelayTracer.working_na_sweep`):
+        the Airy pattern of an elliptical pupil is the round one stretched by
+        ``na / na_u`` along it. None: ``na``.
 
     Notes
     -----
@@ -43,12 +48,13 @@ class AiryOffsets:
     (:func:`optics_sim.optics.diffraction.airy_radius_mm`), the angle ``2 pi u_phi``.
     """
 
-    def __init__(self, na: float):
+    def __init__(self, na: float, na_u: float | None = None):
         from drjit.llvm.ad import Float
 
         from ..optics.diffraction import airy_radius_table
 
         self.na = float(na)
+        self.stretch_u = 1.0 if na_u is None else self.na / float(na_u)
         values, self.u_max = airy_radius_table()
         self._table = Float(values.astype(np.float32))
 
@@ -59,7 +65,7 @@ class AiryOffsets:
         x = dr.select(u.x <= self.u_max, inner, 2.0 / (math.pi * dr.maximum(1.0 - u.x, 1e-7)))
         r = x * wavelength_nm * (1e-6 / (2.0 * math.pi * self.na))
         s, c = dr.sincos(2.0 * math.pi * u.y)
-        return r * c, r * s
+        return (r * c if self.stretch_u == 1.0 else r * c * self.stretch_u), r * s
 
     def land(self, tracer, starts, angle, uv):
         """The geometric landing points ``uv`` (Array2f, mm) moved by an Airy sample each."""
@@ -145,4 +151,4 @@ def diffraction_offsets(kind: str | None, tracer):
         from ..optics.diffraction import wavefront_psf_grid
 
         return WavefrontOffsets(wavefront_psf_grid(tracer))
-    return AiryOffsets(tracer.working_na)
+    return AiryOffsets(tracer.working_na, getattr(tracer, "working_na_sweep", None))

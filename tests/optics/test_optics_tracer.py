@@ -56,6 +56,24 @@ def test_on_axis_irradiance_is_pi_na_squared(tracer):
     assert w.mean() == pytest.approx(np.pi * na * na, rel=2e-2)
 
 
+def test_a_galvo_mirror_that_is_the_stop_narrows_the_na_along_the_sweep_only():
+    """Seen along the beam a round mirror at 45 degrees is an ellipse: 0.71 of the aimed pupil
+    passed a 5 mm mirror, but the NA (and the Airy pattern) of a round stop was taken."""
+    import math
+
+    from optics_sim.optics.galvo import GalvoConfig
+    from optics_sim.render.psf_offsets import diffraction_offsets
+
+    small = RelayTracer(standalone_bench(ideal=True, galvo=GalvoConfig(mirror_diameter_mm=5.0)))
+    assert small.working_na_sweep == pytest.approx(small.working_na * math.cos(math.radians(45.0)), rel=0.02)
+    _, _, w = _trace(small, 0.0, 0.0, 200000)
+    assert w.mean() == pytest.approx(np.pi * small.working_na * small.working_na_sweep, rel=0.03)  # the ellipse
+    airy = diffraction_offsets("airy", small)
+    assert airy.stretch_u == pytest.approx(small.working_na / small.working_na_sweep)
+    default = RelayTracer(standalone_bench())
+    assert default.working_na_sweep == default.working_na and diffraction_offsets("airy", default).stretch_u == 1.0
+
+
 @pytest.mark.parametrize("u, angle", [(0.0, 0.0), (0.95, 0.0), (1.0, 5e-4)])
 def test_pupil_sampling_covers_the_whole_beam(u, angle):
     """A wider sampled pupil finds no extra light: the aimed disc holds the whole beam."""

@@ -102,3 +102,15 @@ def test_the_wavefront_model_needs_a_forward_engine_and_an_untilted_sensor():
     RenderConfig(engine="mitsuba", diffraction=False, diffraction_psf="wavefront")
     with pytest.raises(ParameterError, match="bench.sensor_tilt_deg"):
         wavefront_psf_grid(RelayTracer(standalone_bench(sensor_tilt_deg=(1.0, 0.0))))
+
+
+def test_the_airy_pattern_of_an_elliptical_pupil_is_stretched_along_its_short_axis():
+    from drjit.llvm.ad import Array2f, Float
+
+    rng = np.random.default_rng(1)
+    u = Array2f(Float(rng.random(200_000).astype(np.float32)), Float(rng.random(200_000).astype(np.float32)))
+    round_u, round_v = (np.asarray(a) for a in AiryOffsets(0.1)(u, Float(525.0)))
+    du, dv = (np.asarray(a) for a in AiryOffsets(0.1, 0.05)(u, Float(525.0)))
+    np.testing.assert_allclose(du, 2.0 * round_u, rtol=1e-5, atol=1e-9)
+    np.testing.assert_array_equal(dv, round_v)
+    assert np.median(np.abs(du)) == pytest.approx(2.0 * np.median(np.abs(dv)), rel=0.05)
