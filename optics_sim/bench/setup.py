@@ -249,10 +249,16 @@ def effective_setup(setup: BenchSetup, shape: tuple[int, int], T: int, *, valida
         bench.galvo,
         duration_s=_derived("bench.galvo.duration_s", bench.galvo.duration_s, exposure.exposure_s,
                             "the exposure (exposure.exposure_start_s, exposure_end_s, mask.T)", rel=1e-9),
-        start_s=_derived("bench.galvo.start_s", bench.galvo.start_s, float(exposure.exposure_start_s),
-                         "exposure.exposure_start_s"),
+        start_s=_derived("bench.galvo.start_s", bench.galvo.start_s,
+                         float(exposure.exposure_start_s) + bench.galvo.delay_s,
+                         "exposure.exposure_start_s and bench.galvo.delay_s"),
         span_rad=_derived("bench.galvo.span_rad", bench.galvo.span_rad, speed * exposure.exposure_s, sweep, rel=1e-9),
     )
+    delay, shift_px = bench.galvo.delay_s, bench.galvo.delay_s / exposure.frame_period_s * shear_mm / bench.pitch_mm
+    if abs(delay) > 0.25 * exposure.exposure_s or abs(shift_px) > camera.margin_px:
+        raise ParameterError("bench.galvo.delay_s", delay, f"at most a quarter of the exposure "
+                             f"({0.25 * exposure.exposure_s:.4g} s) and a shift of the streak within camera.margin_px "
+                             f"= {camera.margin_px} px (this one moves it {shift_px:.2f} px)")
     diamond = 0.5 if bench.dmd.native().layout == "diamond" else 0.0
     rows = math.ceil(H * scale * bench.dmd.row_spacing) + 2 * camera.margin_px
     streak = (W + diamond) * scale + (

@@ -64,9 +64,15 @@ class GalvoConfig:
         spans the exposure whenever it begins. On the bench, ``span_rad``, ``duration_s``
         and ``start_s`` follow from the exposure and ``camera.shear_dmd_px_per_frame``
         (:func:`optics_sim.bench.setup.effective_setup`), and a value set must agree with
-        them: a sweep started late or ended early against the camera's exposure is not
-        modelled (``exposure.exposure_start_s`` moves the camera and the sweep together
-        against the DMD's frames).
+        them; ``delay_s`` starts the sweep later than the exposure (a trigger's timing error).
+    delay_s : float
+        How much later than the camera's exposure the sweep starts (s; negative: earlier),
+        a systematic trigger delay that the bench's calibration captures share. The drive
+        runs on beyond its nominal window as it does for those captures, so a linear ramp
+        only shifts the streak (which the calibration measures); the sinusoidal drive puts
+        the exposure off its sine's centre, so the frames' steps differ from one end of the
+        exposure to the other. At most a quarter of the exposure, and no more than
+        ``camera.margin_px`` of shift on the sensor (checked by the bench setup).
     sine_duty : float
         Fraction of the sine half-period used by the sinusoidal drive, in (0, 1].
     nonlinearity : float
@@ -99,6 +105,7 @@ class GalvoConfig:
     span_rad: float | None = None
     duration_s: float | None = None
     start_s: float | None = None
+    delay_s: float = 0.0
     sine_duty: float = 0.5
     nonlinearity: float = 0.0
     jitter_rad: float = 0.0
@@ -117,6 +124,7 @@ class GalvoConfig:
             check_positive("galvo.duration_s", self.duration_s)
         if self.start_s is not None and not (isinstance(self.start_s, (int, float)) and math.isfinite(self.start_s)):
             raise ParameterError("galvo.start_s", self.start_s, "a finite time in seconds")
+        check_range("galvo.delay_s", self.delay_s)
         check_range("galvo.sine_duty", self.sine_duty, 1e-3, 1.0)
         if not -0.5 <= self.nonlinearity <= 0.5:
             # The angle's rate is proportional to 1 - 2 nonlinearity x: beyond 0.5 it changes sign.

@@ -4,6 +4,7 @@ import dataclasses
 import math
 import tomllib
 
+import numpy as np
 import pytest
 
 from optics_sim.bench import QUALITIES, effective_setup
@@ -79,6 +80,26 @@ def test_a_contradicting_derived_setting_names_both(tmp_path, capsys, key, value
     message = capsys.readouterr().err
     assert key in message and source in message and len(message.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_a_late_galvo_shifts_a_linear_sweep_and_tilts_a_sinusoidal_one():
+    """A trigger delay between the camera and the galvo could not be set (start_s had to be the
+    exposure's): a galvo-timing study had nothing to vary."""
+    config = replace_dotted(SMALL, "mask.T", 8)
+    period = _effective(config).exposure.frame_period_s
+    for drive in ("linear", "sinusoidal"):
+        base = replace_dotted(config, "bench.galvo.drive", drive)
+        on_time, late = (_effective(replace_dotted(base, "bench.galvo.delay_s", d)).bench.galvo for d in (0.0,
+                                                                                                           period))
+        assert late.start_s == pytest.approx(on_time.start_s + period)
+        steps = [np.diff(g.angle_at(on_time.start_s + period * np.arange(9))) for g in (on_time, late)]
+        if drive == "linear":  # the same steps, later: the streak shifts, which the calibration measures
+            np.testing.assert_allclose(steps[1], steps[0], rtol=1e-9)
+        else:  # the exposure off the sine's centre: slower steps at its start (nearer the turn) than at its end
+            np.testing.assert_allclose(steps[0], steps[0][::-1], rtol=1e-9)
+            assert steps[1][0] < 0.95 * steps[1][-1]
+    with pytest.raises(ParameterError, match=r"^bench.galvo.delay_s=.*camera.margin_px = 6 px"):
+        _effective(replace_dotted(config, "bench.galvo.delay_s", 6 * period))
 
 
 @pytest.mark.parametrize(("start", "end"), [(3e-4, None), (0.0, 1e-4)])
