@@ -15,7 +15,20 @@ import numpy as np
 
 
 class ParameterError(ValueError):
-    """A parameter has a value outside what is allowed."""
+    """A parameter has a value outside what is allowed: the toolkit's one error for bad input.
+
+    A ``ValueError`` whose message is one line, ``"{name}={value} is not allowed: {allowed}"``,
+    raised before any computation; the command line prints it as such (exit status 2).
+
+    Attributes
+    ----------
+    name : str
+        The parameter, by its dotted configuration name where it has one (``noise.sigma``).
+    value
+        The value given.
+    allowed : str
+        What is allowed instead.
+    """
 
     def __init__(self, name: str, value, allowed: str):
         self.name, self.value, self.allowed = name, value, allowed

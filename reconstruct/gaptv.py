@@ -101,7 +101,7 @@ def gaptv(
         Weight of TV in ``F`` (video values in [0, 1]).
     anchor_weight : float
         Weight of the distance to the anchor video in ``F`` (>= 0; ``'fista'`` only).
-    anchor : {'expand', 'nni', 'linear', 'cubic', 'motion'}
+    anchor : {'cubic', 'expand', 'nni', 'linear', 'motion'}
         The anchor ``c`` (:func:`initial_estimate`).
     init : str or None
         Start (same choices); None: the anchor (``'fista'``) or ``'cubic'`` (``'gap'``).
@@ -113,8 +113,10 @@ def gaptv(
         Weight of the temporal difference in the space-time TV.
     solver : {'fista', 'gap'}
         Monotone FISTA on ``F`` (the default), or the published accelerated GAP.
-    accelerate, step : bool, float
-        ``'gap'`` only: residual fed back into the target; relaxation of the projection, in (0, 2).
+    accelerate : bool
+        ``'gap'`` only: residual fed back into the target.
+    step : float
+        ``'gap'`` only: relaxation of the projection, in (0, 2).
     progress : bool or None
         tqdm bar; ``None``: when stderr is a terminal.
 

@@ -105,7 +105,8 @@ def scattered_interpolation(samples, kind: str) -> np.ndarray:
     ----------
     samples : Samples
         ``values`` and ``known``, both (T, H, W).
-    kind : {'linear', 'cubic'}
+    kind : str
+        ``'linear'`` or ``'cubic'``.
 
     Returns
     -------

@@ -32,9 +32,12 @@ class Reconstruction:
     Attributes
     ----------
     video : (T, H, W) ndarray of float32
+        In scene units (the video in [0, 1] behind the measurement; not clipped).
     info : dict
-        Method-specific figures; iterative methods report ``final_loss``,
-        ``iterations``, ``train_seconds`` and ``inference_seconds``.
+        Method-specific figures; every method reports ``seconds`` (all it did, wall
+        clock); iterative ones ``final_loss``, ``iterations``, ``stopped_by``,
+        ``train_seconds`` and ``inference_seconds``; :func:`reconstruct` adds
+        ``scene_scale``.
     """
 
     video: np.ndarray
@@ -255,6 +258,29 @@ def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:
     the result does not depend on how dim it is (``info["scene_scale"]``, 1 when not
     scaled; held-out errors are reported in ``y``'s units). Calling a method's function
     directly skips both.
+
+    Parameters
+    ----------
+    y : (rows, cols) array or torch tensor
+        The measurement, of ``operator.measurement_shape``, real and finite.
+    operator : physics.ForwardOperator
+        The forward model the measurement was taken through.
+    method : str
+        A registered method (:func:`method_names`; ``'auto'`` chooses among them).
+    **options
+        The method's own options (:func:`method_options`).
+
+    Returns
+    -------
+    Reconstruction
+        ``video`` (T, H, W) float32 and the method's ``info``.
+
+    Raises
+    ------
+    ParameterError
+        A bad measurement, operator, method name or option, named, before any compute.
+    DivergedError
+        The method's fit diverged with these options (a NaN video, a loss that grew).
     """
     if not all(hasattr(operator, name) for name in ("forward", "adjoint", "measurement_shape", "video_shape")):
         raise ParameterError("operator", type(operator).__name__, "a forward operator (physics.ForwardOperator: "

@@ -242,13 +242,15 @@ def dot_grid(shape: tuple[int, int], spacing: int, *, margin: int | None = None,
     given), less the top-right one; returns ``(pattern, (m, n) of each dot)``.
 
     The missing corner makes the pattern chiral: a camera mirrored or rotated against the
-    DMD puts it elsewhere, and :func:`calibrate` finds no spot where a dot is shown.
+    DMD puts it elsewhere, and :func:`calibrate` finds no spot where a dot is shown. An odd
+    row spacing puts the rows of dots on even and odd DMD rows in turn, so that the
+    half-pitch shift of a diamond lattice's odd rows is measured and a layout declared
+    wrong is found (:class:`LayoutMismatch`; :func:`calibration_dots` chooses one).
     """
     spacing = check_int("spacing", spacing, low=3)
     row_spacing = spacing if row_spacing is None else check_int("row_spacing", row_spacing, low=3)
     margin = spacing // 2 if margin is None else margin
-    row_margin = row_spacing // 2 if margin is None else margin
-    ms = np.arange(row_margin, shape[0] - row_margin + 1, row_spacing)
+    ms = np.arange(margin, shape[0] - margin + 1, row_spacing)
     ns = np.arange(margin, shape[1] - margin + 1, spacing)
     mm, nn = np.meshgrid(ms, ns, indexing="ij")
     keep = ~((mm == ms[0]) & (nn == ns[-1])).ravel()
@@ -410,6 +412,16 @@ class DotsTooClose(ParameterError):
 
 class MissingSpots(ParameterError):
     """A dot shown has no spot in frame 0 (a camera mirrored or rotated against the DMD, dead mirrors)."""
+
+
+class LayoutMismatch(ParameterError):
+    """The dots sit where the other DMD layout (diamond or square) puts them, not where the declared one does."""
+
+
+#: A fit's RMS residual (sensor px) above which the other DMD layout is tried on the dots
+#: (:class:`LayoutMismatch`); a right layout leaves 0.01-0.1 px, a wrong one half a pitch's
+#: image on every odd row (about 0.3 px on a grid of both parities).
+LAYOUT_CHECK_PX = 0.2
 
 
 class ScaleMismatch(ParameterError):
@@ -707,6 +719,13 @@ def calibrate(
         # A dot's centroid during frame 0 sits half a frame of sweep past the frame's start.
         fields["offset"] = tuple((np.asarray(fields["offset"]) - 0.5 * shear).tolist())
         guess = Geometry(shear_per_frame=tuple(np.asarray(shear, float).tolist()), diamond=nominal.diamond, **fields)
+    if rms > LAYOUT_CHECK_PX and np.unique(dots[:, 0] % 2).size == 2:
+        _, other = fit_geometry(dots, first, diamond=not nominal.diamond, distortion=model)
+        if other < 0.5 * rms:
+            declared, shown = ("diamond", "square") if nominal.diamond else ("square", "diamond")
+            raise LayoutMismatch("dmd.layout", declared, f"the layout the dots show: on odd and even DMD rows "
+                                 f"they fit a {shown} lattice to {other:.3f} px and the {declared} one to only "
+                                 f"{rms:.3f} px")
     unlit = np.flatnonzero(light < MIN_SPOT_LIGHT * np.nanmedian(light))
     if unlit.size:
         shown = ", ".join(f"({m:.0f}, {n:.0f})" for m, n in dots[unlit[:4]]) + (" ..." if unlit.size > 4 else "")
@@ -854,7 +873,18 @@ def calibration_dots(setup: BenchSetup, spacing: int | None = None) -> np.ndarra
     rows, cols = dmd.shape
     spacing = dot_spacing_in(setup, spacing)
     row_spacing = min(max(spacing, round(spacing / dmd.row_spacing)), max(4, rows // MIN_DOT_LINES))
+    if row_spacing % 2 == 0:
+        # Odd, for dots on both row parities (dot_grid): one row less keeps a denser grid unless
+        # its rows come closer than ODD_ROW_GAP_PITCHES or one row more leaves too few of them.
+        lines = len(range(spacing // 2, rows - spacing // 2 + 1, row_spacing + 1))
+        closer = (row_spacing - 1) * dmd.row_spacing >= ODD_ROW_GAP_PITCHES or lines < MIN_DOT_LINES
+        row_spacing += -1 if closer else 1
     return dot_grid((rows, cols), spacing, row_spacing=row_spacing)[0]
+
+
+#: The closest rows of calibration dots (in pitches) that :func:`calibration_dots` gives up a
+#: row for: in a 48 x 24 region 5 pitches apart left a residual of 0.155 px, 7 apart 0.083.
+ODD_ROW_GAP_PITCHES = 7
 
 
 #: Rays per mirror of a dot capture, in multiples of the engine's budget (rays-per-mirror

@@ -229,7 +229,9 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         at frame 0 and at the shots' last frame ``T - 1``; optionally ``pixel_flat``
         frames of the bare sensor, whose per-pixel response the gain then keeps; optionally
         ``mask_frames``, which measure the operator's own error per coded aperture).
-    flat_smoothing_px, distortion
+    flat_smoothing_px : float
+        As :func:`~optics_sim.bench.calibration.calibrate` (px).
+    distortion : str
         As :func:`~optics_sim.bench.calibration.calibrate`.
     log : callable
         Where notes go (a dots pattern calibrated although its spots fill their windows).

@@ -53,8 +53,12 @@ class BenchConfig:
 
     Parameters
     ----------
-    lens1, lens2, lens3, lens4 : str
-        Catalogue names (:data:`optics_sim.optics.lenses.CATALOGUE`).
+    lens1 : str
+        Catalogue name (:data:`optics_sim.optics.lenses.CATALOGUE`) of the first lens
+        (as the three below).
+    lens2 : str
+    lens3 : str
+    lens4 : str
     ideal : bool
         Replace every lens by an aberration-free thin lens of the same EFL.
     design_wavelength_nm : float
@@ -83,8 +87,10 @@ class BenchConfig:
     pupil_margin : float
         Relative enlargement of the sampled pupil beyond the paraxial stop image,
         so that aberrated rays through the stop edge are not missed.
-    dmd, galvo : DMDConfig, GalvoConfig
-        The DMD pattern region and the galvo mirror.
+    dmd : DMDConfig
+        The DMD pattern region.
+    galvo : GalvoConfig
+        The galvo mirror.
     """
 
     lens1: str = "AC508-075-A"

@@ -39,8 +39,8 @@ class DMDConfig:
     ----------
     pitch_um : float
         Pixel centre spacing along a row (um, in [1, 100]).
-    layout : {'square', 'diamond', 'paired'}
-        Square grid, the DLP4500's diamond grid (odd rows shifted by half a pitch), or
+    layout : {'diamond', 'square', 'paired'}
+        The DLP4500's diamond grid (odd rows shifted by half a pitch), a square grid, or
         a square grid of pixels that are each two mirrors of a native diamond array with
         rows half a pitch apart (the DLP4500's square-pixel mode; :meth:`native`).
     fill_factor : float

@@ -81,9 +81,12 @@ class SensorConfig:
         Temporal read noise in electrons rms, input referred (13).
     dark_current_e_per_s : float
         Mean dark current at ``dark_reference_temp_c`` in e-/s (125 at 25 C).
-    dark_reference_temp_c, dark_doubling_temp_c, temperature_c : float
-        The dark current doubles every ``dark_doubling_temp_c`` (6.5 C) above the
-        reference temperature; ``temperature_c`` is the operating temperature.
+    dark_reference_temp_c : float
+        The temperature of ``dark_current_e_per_s`` (C).
+    dark_doubling_temp_c : float
+        The dark current doubles every this many degrees (C) above it.
+    temperature_c : float
+        The operating temperature (C).
     prnu_rms : float
         Photo-response non-uniformity: rms of the per-pixel gain as a fraction
         (datasheet: < 1 %; default 0.01).

@@ -96,8 +96,10 @@ def inr_physics(
         bit for bit.
     batch_size : int
         Samples (warm start) or support voxels (measurement fit) per step.
-    lr, lr_final : float
-        Initial and final learning rate of the warm start (geometric decay over it);
+    lr : float
+        Initial learning rate of the warm start.
+    lr_final : float or None
+        Final learning rate of the warm start (geometric decay over it);
         ``lr_final`` None: 5e-5, or ``lr`` where that is lower
         (:func:`~reconstruct.inr.fitting.final_rate`).
     warm_start : float
@@ -120,11 +122,15 @@ def inr_physics(
         on the ideal model, noisy or not, the residual keeps falling and the rule had not
         stopped a fit on the shared videos or the suite (docs/benchmarks.md; it did stop a
         small scene's, docs/reconstruction.md).
-    motion, time_scale, motion_passes
+    motion : bool
         The network's input, as for ``'inr'``: motion-compensated coordinates from the
         expanded samples where the motion helps them predict each other
         (:func:`reconstruct.inr.coordinates.motion_coordinates`), or the voxel grid when
         ``motion`` is False.
+    time_scale : float
+        As for ``'inr'``.
+    motion_passes : int
+        As for ``'inr'``.
     frame_gain : bool
         A learned gain per frame times the network, as for ``'inr'``.
     bf16 : bool or 'auto'
@@ -133,7 +139,7 @@ def inr_physics(
     seed : int
     threads : int or None
         Torch CPU threads (``None``: as set).
-    device : {'auto', 'cpu', 'cuda'}
+    device : {'cpu', 'auto', 'cuda'}
         Where the network runs; the operator is applied on the same device. ``'cpu'`` by
         default, unlike ``'inr'``'s ``'auto'``: the operator's products on a GPU (its
         sparse matrix, its blur) have not been measured, and an operator written for

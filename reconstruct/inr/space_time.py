@@ -62,8 +62,10 @@ def inr(
         Motion-compensated coordinates where the motion helps the samples predict each
         other (:func:`reconstruct.inr.coordinates.motion_coordinates`; ``info['motion_coordinates']``
         says whether they were used); ``False``: the voxel grid ``(t, r, c)``.
-    time_scale, motion_passes
-        See :func:`reconstruct.inr.coordinates.motion_coordinates` (its ``time_scale`` and ``passes``).
+    time_scale : float
+        See :func:`reconstruct.inr.coordinates.motion_coordinates`.
+    motion_passes : int
+        Its ``passes``.
     frame_gain : bool
         Multiply the network by a learned gain per frame
         (:class:`reconstruct.inr.siren.FrameGain`), which takes brightness changes of the
@@ -77,9 +79,11 @@ def inr(
         False: the network's output alone.
     batch_size : int
         Samples per step.
-    lr, lr_final : float
-        Initial and final learning rate (geometric decay); ``lr_final`` None: 5e-5, or
-        ``lr`` where that is lower (:func:`~reconstruct.inr.fitting.final_rate`).
+    lr : float
+        Initial learning rate.
+    lr_final : float or None
+        Final learning rate (geometric decay); None: 5e-5, or ``lr`` where that is lower
+        (:func:`~reconstruct.inr.fitting.final_rate`).
     bf16 : bool or 'auto'
         bfloat16 autocast on the hidden layers; ``'auto'`` (default): where the device
         computes it natively (:func:`reconstruct.inr.fitting.native_bf16`; elsewhere it

@@ -135,8 +135,14 @@ def iterated_motion(
         ``values``, ``known`` (T, H, W).
     passes : int
         Rounds of :func:`estimate_motion` (>= 1).
-    block, max_speed, step, reach, window, refine_reach, subpixel
-        See :func:`estimate_motion`.
+    block : int
+        See :func:`estimate_motion` (as the five below).
+    max_speed : float
+    step : float
+    reach : int
+    window : int
+    refine_reach : int or None
+    subpixel : bool
     sigma : float
         See :func:`compensated_frames`.
 
@@ -200,8 +206,12 @@ def motion_compensated_interpolation(
     passes : int
         Rounds of :func:`estimate_motion` then :func:`compensated_frames` (>= 1), see
         :func:`iterated_motion`; the cubic interpolation also fills where no sample lands.
-    block, max_speed, step, reach, window
-        See :func:`estimate_motion`.
+    block : int
+        See :func:`estimate_motion` (as the four below).
+    max_speed : float
+    step : float
+    reach : int
+    window : int
     sigma : float
         See :func:`compensated_frames`.
 

@@ -92,8 +92,10 @@ def estimate_motion(
         Dense estimate of the video (e.g. its per-frame interpolation).
     block : int
         Block size in pixels (>= 1).
-    max_speed, step : float
+    max_speed : float
         Candidate velocities: a grid of ``step`` within +-``max_speed`` px/frame.
+    step : float
+        The grid's step (px/frame).
     reach : int
         Neighbouring frames matched on either side (>= 1).
     window : int

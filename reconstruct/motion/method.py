@@ -29,9 +29,20 @@ def motion(
         Measurement.
     operator
         Forward model with ``expand``.
-    passes, block, max_speed, step, reach, window, sigma
-        See :func:`motion_compensated_interpolation` (block and sigma in px,
-        max_speed and step in px/frame, reach and window in frames).
+    passes : int
+        See :func:`motion_compensated_interpolation`.
+    block : int
+        Block size (px); see :func:`motion_compensated_interpolation`.
+    max_speed : float
+        Fastest candidate velocity (px/frame).
+    step : float
+        Step of the candidate velocities (px/frame).
+    reach : int
+        Neighbouring frames matched on either side.
+    window : int
+        Frames whose velocities are smoothed together.
+    sigma : float or None
+        See :func:`motion_compensated_interpolation` (px).
 
     Returns
     -------

@@ -186,12 +186,32 @@ def test_dark_frames_that_are_lit_are_refused_however_few(lab, tmp_path):
 
 
 def test_the_calibration_grid_is_chiral():
-    from optics_sim.bench.calibration import chiral, dot_grid
+    from optics_sim.bench import effective_setup
+    from optics_sim.bench.calibration import calibration_dots, chiral, dot_grid
 
     pattern, dots = dot_grid((64, 48), 12)
     assert chiral(dots) and pattern.sum() == len(dots) == 4 * 5 - 1
     full = np.argwhere(pattern + np.pad(np.ones((1, 1)), ((6, 57), (42, 5))) > 0)
     assert not chiral(full)
+    # A bench's grid has an odd row spacing: dots on both row parities, the diamond's odd rows measured.
+    for size, row_spacing in ((64, 1.0), (256, 1.0), (48, 0.5)):
+        setup = effective_setup(dataclasses.replace(RunConfig().bench_setup, bench=dataclasses.replace(
+            RunConfig().bench_setup.bench, dmd=dataclasses.replace(RunConfig().bench.dmd, row_spacing=row_spacing))),
+            (size, size), 4, validate_only=True)
+        rows = np.unique(np.argwhere(calibration_dots(setup) > 0)[:, 0])
+        assert set(rows % 2) == {0, 1} and len(rows) >= 4 and len(set(np.diff(rows))) == 1
+
+
+def test_a_dmd_layout_declared_wrong_is_named(lab, tmp_path):
+    """The dots lay on one row parity, so a diamond DMD declared square calibrated without a word
+    (its odd rows half a pitch off in the operator)."""
+    folder = tmp_path / "lab"
+    shutil.copytree(lab["root"] / "lab", folder)
+    manifest = read_manifest(folder)
+    assert manifest.dmd.layout == "diamond"
+    write_manifest(folder, dataclasses.replace(manifest, dmd=dataclasses.replace(manifest.dmd, layout="square")))
+    with pytest.raises(ParameterError, match=r"^dmd.layout='square' .*fit a diamond lattice to 0\.0"):
+        calibrate_lab(folder, log=lambda *_: None)
 
 
 def test_the_export_holds_only_what_a_bench_produces(lab):
