@@ -84,6 +84,9 @@ class Lens:
         Catalogue name (``"AC508-075-A"``).
     surfaces : tuple of Surface
         In the order light meets them; the last has ``glass_after=None``.
+
+    Attributes
+    ----------
     ideal : bool
         False for a real prescription (see :class:`IdealLens` for True).
     """
