@@ -107,10 +107,14 @@ def check_array(name: str, array, *, ndim: int | tuple[int, ...], finite: bool =
 
 
 def check_mask(mask) -> np.ndarray:
-    """Return a coded aperture ``mask`` (H, W) as float32: finite, transmissions >= 0, at least one open pixel."""
+    """Return a coded aperture ``mask`` (H, W) as float32: finite, transmissions in [0, 1], at least one open pixel."""
     mask = check_array("mask", mask, ndim=2).astype(np.float32)
     if mask.min(initial=0.0) < 0:
         raise ParameterError("mask", mask, "transmission must be >= 0")
+    if mask.max(initial=0.0) > 1:
+        # a 0/255 image taken as transmissions made every measurement 255 times a video's
+        raise ParameterError("mask", f"values up to {float(mask.max()):g}", "transmissions in [0, 1] (an 8-bit "
+                             "image: divide it by 255)")
     if not mask.any():
         raise ParameterError("mask", mask, "at least one open pixel (> 0): a closed mask measures nothing")
     return mask

@@ -76,7 +76,7 @@ def _numpy_function():
 class ForwardOperator:
     """Base class of the linear COSUP forward models.
 
-    Subclasses set ``mask`` ((H, W) float32, transmission >= 0), ``T``, ``video_shape``
+    Subclasses set ``mask`` ((H, W) float32, transmissions in [0, 1]), ``T``, ``video_shape``
     ``(T, H, W)`` and ``measurement_shape`` ``(rows, cols)`` in their constructor and
     implement :meth:`_forward`, :meth:`_adjoint` (numpy and torch, or numpy only with
     :attr:`backends` ``("numpy",)``) and, where they have a faster one, :meth:`expand`.

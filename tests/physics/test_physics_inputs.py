@@ -26,6 +26,8 @@ def test_a_closed_mask_is_refused_by_both_operators():
     assert "open pixel" in refused("mask", lambda: StreakOperator(closed, 4))
     assert "open pixel" in refused("mask", lambda: SensorGridOperator(closed, 2, GEOMETRY, (8, 10)))
     refused("mask", lambda: SensorGridOperator(-np.ones((8, 8)), 2, GEOMETRY, (8, 10)))
+    # an 8-bit image of the pattern, taken as transmissions, made every measurement 255 times a video's
+    assert "divide it by 255" in refused("mask", lambda: StreakOperator(np.full((8, 8), 255, np.uint8), 4))
 
 
 def test_the_sensor_grid_refuses_a_negative_gain_and_a_geometry_that_misses_the_sensor():
