@@ -27,6 +27,7 @@ fixed number of iterations. It does not converge (from the expansion 50 iteratio
 
 from __future__ import annotations
 
+import inspect
 import time
 
 import numpy as np
@@ -136,6 +137,14 @@ def gaptv(
     anchor_weight = check_positive("anchor_weight", anchor_weight, allow_zero=True)
     tol = check_positive("tol", tol, allow_zero=True)
     solver = check_choice("solver", solver, SOLVERS)
+    # the other solver's options were ignored without a word
+    defaults = _SOLVER_DEFAULTS
+    given = {"anchor_weight": anchor_weight, "anchor": anchor, "accelerate": accelerate, "step": step}
+    for name in (("anchor_weight", "anchor") if solver == "gap" else ("accelerate", "step")):
+        if given[name] != defaults[name]:
+            other = "fista" if solver == "gap" else "gap"
+            raise ParameterError(name, given[name], f"its default {defaults[name]!r} with solver = {solver!r}: "
+                                 f"only solver = {other!r} uses it")
     step = check_range("step", step)
     if not 0.0 < step < 2.0:
         raise ParameterError("step", step, "a relaxation in (0, 2)")
@@ -243,3 +252,8 @@ def _gap(x, operator, target, inverse, tv_weight, tv, accelerate, step, loop):
         residuals.append(float(torch.linalg.vector_norm(residual)))
         loop.report(residuals[-1])
     return x, residuals, loop.stopped_by
+
+
+_SOLVER_DEFAULTS = {name: inspect.signature(gaptv).parameters[name].default
+                    for name in ("anchor_weight", "anchor", "accelerate", "step")}
+"""The defaults of the options one solver uses and the other does not (:func:`gaptv` refuses others)."""

@@ -3,6 +3,7 @@ import pytest
 from operator_cases import BlurredStreak
 from recon_cases import setup
 
+from physics import ParameterError
 from reconstruct import reconstruct
 from reconstruct.gaptv import initial_estimate
 from reconstruct.tv import tv_norm
@@ -63,3 +64,14 @@ def test_time_budget_stops_early():
     _, operator, y = setup("spca", T=8, size=32)
     info = reconstruct(y, operator, "gaptv", iterations=10**6, tol=0, time_budget_s=0.3, progress=False).info
     assert 0 < info["iterations"] < 10**6 and info["stopped_by"] == "time_budget"
+
+
+@pytest.mark.parametrize("options, name", [({"solver": "gap", "anchor_weight": 0.5}, "anchor_weight"),
+                                           ({"solver": "gap", "anchor": "nni"}, "anchor"),
+                                           ({"accelerate": False}, "accelerate"), ({"step": 1.5}, "step")])
+def test_an_option_of_the_other_solver_is_refused_by_name(options, name):
+    """The published solver ignored anchor_weight, and FISTA accelerate and step, without a word."""
+    from reconstruct import check_options
+
+    with pytest.raises(ParameterError, match=rf"^options.{name}=.*only solver ="):
+        check_options("gaptv", options)
