@@ -151,12 +151,11 @@ def misfit_level(y: np.ndarray, model_error: float = 0.0, where: np.ndarray | No
         if response.shape != y.shape:
             raise ParameterError("response", response.shape, f"the shape of y {y.shape}")
         lit = lit_pixels(response) if where is None else np.asarray(where, bool)
-        if lit.shape != y.shape:
-            raise ParameterError("where", lit.shape, f"the shape of y {y.shape}")
+        enough = _laplacians_within(lit, y.shape) is not None  # (and its shape checked)
         level = float(np.median(response[lit])) if lit.any() else 0.0
         if level <= 0:
             raise ParameterError("response", "no lit pixel", "a model image of a white scene with light")
-        if _laplacians_within(lit, y.shape) is not None:
+        if enough:
             # (falling back to every pixel, it would read the zeros put beyond the lit ones)
             flat = np.where(lit, y / np.maximum(response, 1e-12 * level) * level, 0.0)
         where = lit

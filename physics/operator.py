@@ -154,10 +154,10 @@ class ForwardOperator:
     def misfit_level(self, y) -> float:
         """The expected misfit of measurement ``y`` to this model (:func:`physics.noise.misfit_level`):
         its noise estimated on the pixels a white scene lights, and :attr:`model_error`."""
-        from .noise import lit_pixels, misfit_level
+        from .noise import misfit_level
 
         white = np.asarray(self.forward(np.ones(self.video_shape, np.float32)))
-        return misfit_level(y, self.model_error, where=lit_pixels(white), response=white)
+        return misfit_level(y, self.model_error, response=white)
 
     def _restricted(self, cols: np.ndarray):
         """``(matvec, rmatvec)``: ``A`` on values of the voxels ``cols`` (flat, C order) and ``A^T`` back to them."""
@@ -179,8 +179,7 @@ class ForwardOperator:
         torch = sys.modules.get("torch")
         if not is_numpy(array) and not (torch is not None and isinstance(array, torch.Tensor)):
             raise ParameterError(name, array, "a numpy array or torch tensor")
-        if array.dtype in (np.complex64, np.complex128) or getattr(array, "is_complex", lambda: False)() \
-                or (is_numpy(array) and array.dtype.kind not in "biuf"):
+        if (array.dtype.kind not in "biuf") if is_numpy(array) else array.is_complex():
             raise ParameterError(name, f"dtype {array.dtype}", "real numbers (a linear model of intensities)")
         if tuple(array.shape) != tuple(shape):
             raise ParameterError(name, tuple(array.shape), f"expected shape {tuple(shape)} for this operator")

@@ -65,13 +65,17 @@ class StreakOperator(ForwardOperator):
         if self.pixel_weight is not None:
             y = y * like(self.pixel_weight, y)
         C = like(self.mask, y)
-        W = self.mask.shape[1]
-        slices = [y[:, k * self.shear_px : k * self.shear_px + W] * C for k in range(self.T)]
+        slices = [window * C for window in self._windows(y)]
         if is_numpy(y):
             return np.stack(slices)
         import torch
 
         return torch.stack(slices)
+
+    def _windows(self, image) -> list:
+        """The (rows, W) column window of a measurement-shaped ``image`` that each frame lands on."""
+        W = self.mask.shape[1]
+        return [image[:, k * self.shear_px : k * self.shear_px + W] for k in range(self.T)]
 
     def expand(self, y) -> Samples:
         """Eq. 6: the samples of the data cube that the measurement holds.
@@ -84,9 +88,8 @@ class StreakOperator(ForwardOperator):
         y = self.check_measurement(y)
         white = np.asarray(self.forward(np.ones(self.video_shape, np.float32)))
         ratio = np.divide(y, white, out=np.zeros(y.shape, np.float32), where=white > 0)
-        W = self.mask.shape[1]
         known = self.known()
-        values = np.stack([ratio[:, k * self.shear_px: k * self.shear_px + W] for k in range(self.T)])
+        values = np.stack(self._windows(ratio))
         return Samples(values=np.where(known, values, 0.0).astype(np.float32), known=known)
 
     def subset(self, keep) -> StreakOperator:

@@ -27,13 +27,12 @@ fixed number of iterations. It does not converge (from the expansion 50 iteratio
 
 from __future__ import annotations
 
-import inspect
 import time
 
 import numpy as np
 import torch
 
-from physics._validate import ParameterError, check_choice, check_int, check_positive, check_range
+from physics._validate import ParameterError, check_choice, check_int, check_positive, check_range, keyword_options
 
 from .interpolation import nni, scattered_interpolation
 from .motion import motion_compensated_interpolation
@@ -138,7 +137,7 @@ def gaptv(
     tol = check_positive("tol", tol, allow_zero=True)
     solver = check_choice("solver", solver, SOLVERS)
     # the other solver's options were ignored without a word
-    defaults = _SOLVER_DEFAULTS
+    defaults = keyword_options(gaptv)
     given = {"anchor_weight": anchor_weight, "anchor": anchor, "accelerate": accelerate, "step": step}
     for name in (("anchor_weight", "anchor") if solver == "gap" else ("accelerate", "step")):
         if given[name] != defaults[name]:
@@ -252,8 +251,3 @@ def _gap(x, operator, target, inverse, tv_weight, tv, accelerate, step, loop):
         residuals.append(float(torch.linalg.vector_norm(residual)))
         loop.report(residuals[-1])
     return x, residuals, loop.stopped_by
-
-
-_SOLVER_DEFAULTS = {name: inspect.signature(gaptv).parameters[name].default
-                    for name in ("anchor_weight", "anchor", "accelerate", "step")}
-"""The defaults of the options one solver uses and the other does not (:func:`gaptv` refuses others)."""

@@ -290,8 +290,9 @@ def reconstruct(y, operator, method: str = "nni", **options) -> Reconstruction:
         raise ParameterError("y", f"dtype {y.dtype}", "a real measurement (integer or float)")
     if not np.all(np.isfinite(y)):
         raise ParameterError("y", y, "must be finite: the measurement contains NaN or Inf values")
-    if y.size and float(np.abs(y).max()) > float(np.finfo(np.float32).max):
-        raise ParameterError("y", f"peak {float(np.abs(y).max()):.3g}", "values within float32's range (3.4e38)")
+    largest = float(np.abs(y).max()) if y.size else 0.0
+    if largest > float(np.finfo(np.float32).max):
+        raise ParameterError("y", f"peak {largest:.3g}", "values within float32's range (3.4e38)")
     given, y = y, y.astype(np.float32)
     check_known_options(f"method {method!r}", options, method_options(method), prefix="options")
     scale = 1.0

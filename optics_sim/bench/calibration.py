@@ -250,14 +250,19 @@ def dot_grid(shape: tuple[int, int], spacing: int, *, margin: int | None = None,
     spacing = check_int("spacing", spacing, low=3)
     row_spacing = spacing if row_spacing is None else check_int("row_spacing", row_spacing, low=3)
     margin = spacing // 2 if margin is None else margin
-    ms = np.arange(margin, shape[0] - margin + 1, row_spacing)
-    ns = np.arange(margin, shape[1] - margin + 1, spacing)
+    ms, ns = dot_lines(shape[0], row_spacing, margin), dot_lines(shape[1], spacing, margin)
     mm, nn = np.meshgrid(ms, ns, indexing="ij")
     keep = ~((mm == ms[0]) & (nn == ns[-1])).ravel()
     dots = np.stack([mm.ravel(), nn.ravel()], axis=1)[keep]
     pattern = np.zeros(shape, np.float32)
     pattern[dots[:, 0], dots[:, 1]] = 1
     return pattern, dots.astype(np.float64)
+
+
+def dot_lines(length: int, step: int, margin: int) -> np.ndarray:
+    """The rows (or columns) of a :func:`dot_grid`'s dots along ``length`` pixels: every ``step``
+    from ``margin``, none nearer the far edge than ``margin``."""
+    return np.arange(margin, length - margin + 1, step)
 
 
 def dots_of(pattern: np.ndarray, dmd_shape: tuple[int, int]) -> np.ndarray:
@@ -876,7 +881,7 @@ def calibration_dots(setup: BenchSetup, spacing: int | None = None) -> np.ndarra
     if row_spacing % 2 == 0:
         # Odd, for dots on both row parities (dot_grid): one row less keeps a denser grid unless
         # its rows come closer than ODD_ROW_GAP_PITCHES or one row more leaves too few of them.
-        lines = len(range(spacing // 2, rows - spacing // 2 + 1, row_spacing + 1))
+        lines = len(dot_lines(rows, row_spacing + 1, spacing // 2))
         closer = (row_spacing - 1) * dmd.row_spacing >= ODD_ROW_GAP_PITCHES or lines < MIN_DOT_LINES
         row_spacing += -1 if closer else 1
     return dot_grid((rows, cols), spacing, row_spacing=row_spacing)[0]

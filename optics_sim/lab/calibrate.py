@@ -588,8 +588,10 @@ def check_shot(raw: str | Path, mask: np.ndarray, calibration: Calibration, T: i
     if manifest is not None:
         for part, recorded_part, keys in (("camera", calibration.camera, CAMERA_IDENTITY),
                                           ("dmd", calibration.dmd, DMD_IDENTITY)):
+            if recorded_part is None:  # a simulated calibration, or a file from before the record
+                continue
             own = dataclasses.asdict(getattr(manifest, part))
-            for key in keys if recorded_part is not None else ():
+            for key in keys:
                 if key in recorded_part and own.get(key) != recorded_part[key]:
                     raise ParameterError("calibration", f"{part}.{key} = {recorded_part[key]!r}", f"a calibration "
                                          f"of the {part} that took {raw.name}: its lab.toml records "
