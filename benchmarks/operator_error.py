@@ -7,8 +7,8 @@ operator predicts the sensor's image. For each size this calibrates the default 
 run does, builds the operator of the run's coded aperture (SPCA), renders a mask frame (a
 uniform scene through it for the whole exposure, noise-free, in ``--passes`` passes) and
 prints the operator's relative error on it, the render's variance subtracted
-(:func:`optics_sim.bench.shot.mask_frame_error`), with the median blur and with the blur
-across the field (``camera.field_psf``).
+(:func:`optics_sim.bench.shot.mask_frame_error`), with the median Gaussian, the Gaussian
+across the field, and the kernels measured from the dots (``camera.field_psf``).
 
 Usage: ``python benchmarks/operator_error.py [--sizes 256x256 574x714] [--T 31] [--passes 4]``.
 """
@@ -16,8 +16,10 @@ Usage: ``python benchmarks/operator_error.py [--sizes 256x256 574x714] [--T 31] 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
+import numpy as np
 from _common import machine_line
 
 from optics_sim.bench import BenchSetup, effective_setup
@@ -34,13 +36,15 @@ def measure(size: tuple[int, int], T: int, passes: int) -> dict:
     calibration = calibration_for(camera, log=lambda *_: None)
     calibrated = time.perf_counter() - start
     mask = make_mask(MaskConfig("spca", T), size).mask
+    gaussian = dataclasses.replace(calibration, geometry=dataclasses.replace(calibration.geometry, psf_kernels=()))
     errors = {}
-    for field_psf in (False, True):
-        operator = calibration.operator(mask, field_psf=field_psf)
-        errors[field_psf] = mask_frame_error(camera, calibration, operator, mask, passes=passes)
+    for name, cal, field_psf in (("median_psf", calibration, False), ("gaussian_field", gaussian, True),
+                                 ("kernels", calibration, True)):
+        operator = cal.operator(mask, field_psf=field_psf)
+        errors[name] = mask_frame_error(camera, cal, operator, mask, passes=passes)
     return {"residual_px": calibration.residual_px, "psf_sigma_px": calibration.geometry.psf_sigma_px,
-            "median_psf": errors[False], "field_psf": errors[True], "seconds": time.perf_counter() - start,
-            "calibration_s": calibrated}
+            "kernel_grid": "x".join(map(str, np.shape(calibration.geometry.psf_kernels)[:2])) or "-",
+            **errors, "seconds": time.perf_counter() - start, "calibration_s": calibrated}
 
 
 def main() -> None:
@@ -51,14 +55,15 @@ def main() -> None:
     args = parser.parse_args()
     print(machine_line())
     print(f"T = {args.T}, default bench and quality, SPCA, mask frame of {args.passes} passes\n")
-    print("| DMD (rows x cols) | dot residual (px) | median blur sigma (px) | operator's error, median blur | "
-          "with the blur across the field | seconds |")
-    print("|---|---|---|---|---|---|")
+    print("| DMD (rows x cols) | dot residual (px) | median blur sigma (px) | operator's error, median Gaussian | "
+          "Gaussian across the field | measured kernels (regions) | seconds |")
+    print("|---|---|---|---|---|---|---|")
     for text in args.sizes:
         size = parse_size("sizes", text)
         row = measure(size, args.T, args.passes)
         print(f"| {size[0]}x{size[1]} | {row['residual_px']:.3f} | {row['psf_sigma_px']:.2f} | "
-              f"{row['median_psf']:.2%} | {row['field_psf']:.2%} | {row['seconds']:.0f} |", flush=True)
+              f"{row['median_psf']:.2%} | {row['gaussian_field']:.2%} | {row['kernels']:.2%} ({row['kernel_grid']}) | "
+              f"{row['seconds']:.0f} |", flush=True)
 
 
 if __name__ == "__main__":

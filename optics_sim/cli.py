@@ -192,7 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "bench run's own calibration.npz, the measurement that run's")
     p.add_argument("--dark", type=Path, nargs="+", help="dark frames to subtract instead of the calibration's")
     p.add_argument("--field-psf", action="store_true",
-                   help="with --calibration: blur with the calibrated blur across the field, not its median")
+                   help="with --calibration: blur with the calibrated blur across the field (its measured "
+                        "kernels), not its median Gaussian")
     _add_recon_args(p, "nni")
     _add_out(p)
     for command in sub.choices.values():  # after the command too; unset there, the top level's value stands

@@ -5,8 +5,9 @@ A real COSUP frame lives on the 5.5 um sensor grid: one DMD pixel images to abou
 frame (continuously, so each frame is smeared along the sweep), and the optics blur.
 :class:`SensorGridOperator` builds that map from a calibrated :class:`Geometry` (see
 ``optics_sim.bench.calibration``) as a sparse sampling matrix ``P`` (sensor pixels x
-voxels ``(T, H, W)``) with the mask folded in, followed by the optics' Gaussian blur
-(one sigma, or a sigma that varies across the field) and a per-pixel gain, so that
+voxels ``(T, H, W)``) with the mask folded in, followed by the optics' blur (a Gaussian of
+one sigma or of a sigma that varies across the field, or measured kernels blended across
+the field) and a per-pixel gain, so that
 forward and adjoint are exact and the same operator serves numpy and (differentiable)
 torch.
 """
@@ -56,25 +57,41 @@ def _gaussian_taps(sigma_px: float) -> np.ndarray:
 BLUR_LEVEL_STEP_PX = 1.0
 
 
+def field_weights(grid, shape) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear weights of a (G_rows, G_cols) grid of regions' values at every sensor pixel.
+
+    The values belong to the centres of equal regions tiling the sensor and are
+    interpolated between them, constant beyond the outer centres.
+
+    Returns
+    -------
+    (G_rows, rows) and (G_cols, cols) ndarrays
+        The weight of each region's row (column) at each pixel's row (column); a pixel's
+        weight for region (i, j) is their product, and a pixel's weights sum to 1.
+    """
+    def along(count: int, length: int) -> np.ndarray:
+        centres = (np.arange(count) + 0.5) * length / count - 0.5
+        return np.stack([np.interp(np.arange(length), centres, np.eye(count)[k]) for k in range(count)])
+
+    return along(grid[0], shape[0]), along(grid[1], shape[1])
+
+
 def sigma_map(geometry: Geometry, shape) -> np.ndarray:
     """The PSF's Gaussian sigma (sensor px) at every sensor pixel, (rows, cols).
 
-    ``geometry.psf_sigma_field_px`` interpolated bilinearly between the centres of its
-    regions (constant beyond the outer centres); ``geometry.psf_sigma_px`` everywhere when
-    the field is empty.
+    ``geometry.psf_sigma_field_px`` interpolated between the centres of its regions
+    (:func:`field_weights`); ``geometry.psf_sigma_px`` everywhere when the field is empty.
     """
-    rows, cols = shape
     field = np.asarray(geometry.psf_sigma_field_px, np.float64)
     if field.size == 0:
-        return np.full((rows, cols), max(geometry.psf_sigma_px, 0.0))
-    centres_i = (np.arange(field.shape[0]) + 0.5) * rows / field.shape[0] - 0.5
-    centres_j = (np.arange(field.shape[1]) + 0.5) * cols / field.shape[1] - 0.5
-    along_rows = np.stack([np.interp(np.arange(rows), centres_i, column) for column in field.T], axis=1)
-    return np.stack([np.interp(np.arange(cols), centres_j, line) for line in along_rows])
+        return np.full(tuple(shape), max(geometry.psf_sigma_px, 0.0))
+    w_rows, w_cols = field_weights(field.shape, shape)
+    return w_rows.T @ field @ w_cols
 
 
 class _Blur:
-    """The optics' blur on the sensor: a Gaussian whose sigma may vary across the field.
+    """The optics' blur on the sensor: the measured kernels (:class:`_KernelBlur`), or a
+    Gaussian whose sigma may vary across the field.
 
     A field-dependent blur is a per-pixel blend of Gaussian blurs at a few levels of sigma
     (at most :data:`BLUR_LEVEL_STEP_PX` apart): the two levels around a pixel's sigma,
@@ -86,13 +103,16 @@ class _Blur:
     """
 
     def __init__(self, geometry: Geometry, shape):
+        self.kernels, self.weights = None, None
+        if geometry.psf_kernels:
+            self.kernels = _KernelBlur(np.asarray(geometry.psf_kernels, np.float32), shape)
+            return
         sigma = sigma_map(geometry, shape)
         low, high = float(sigma.min()), float(sigma.max())
         count = 1 if high - low < 1e-3 else int(np.ceil((high - low) / BLUR_LEVEL_STEP_PX)) + 1
         levels = np.linspace(low, high, count)
         self.taps = [_gaussian_taps(levels[0])] + [_gaussian_taps(float(np.sqrt(b * b - a * a)))
                                                    for a, b in zip(levels[:-1], levels[1:], strict=True)]
-        self.weights = None
         if count > 1:
             upper = np.clip(np.searchsorted(levels, sigma, side="right"), 1, count - 1)
             v_low, v_high = levels[upper - 1] ** 2, levels[upper] ** 2
@@ -111,6 +131,8 @@ class _Blur:
         return self._apply(image, transpose)
 
     def _apply(self, image, transpose: bool):
+        if self.kernels is not None:
+            return self.kernels(image, transpose)
         if self.weights is None:
             return _separable(image, self.taps[0])
         weights = like(self.weights, image)
@@ -125,6 +147,112 @@ class _Blur:
             level = _separable(level, self.taps[k])
             out = out + weights[k] * level
         return out
+
+
+class _KernelBlur:
+    """The blur of measured kernels across the field: ``B u = sum_r W_r (K_r * u)``.
+
+    ``K_r`` is region r's kernel (centred, odd sides), ``W_r`` the diagonal of its
+    bilinear weights (:func:`field_weights`), and ``*`` a convolution, zero beyond the
+    sensor's edges (light beyond it is lost). Each region's convolution is computed by FFT
+    only where its weight is not zero (between its neighbours' centres), from the image
+    within the kernel's reach of there, which keeps the cost near that of one convolution
+    of the whole sensor for any grid; its adjoint ``sum_r K_r^T * (W_r y)`` is computed the
+    same way and is exact.
+    """
+
+    def __init__(self, kernels: np.ndarray, shape):
+        from scipy import fft
+
+        grid, side = kernels.shape[:2], kernels.shape[-1]
+        self.radius = side // 2
+        self.shape = tuple(shape)
+        w_rows, w_cols = field_weights(grid, shape)
+        self.regions = []
+        for i in range(grid[0]):
+            rows = np.flatnonzero(w_rows[i] > 0)
+            for j in range(grid[1]):
+                cols = np.flatnonzero(w_cols[j] > 0)
+                span = ((int(rows[0]), int(rows[-1]) + 1), (int(cols[0]), int(cols[-1]) + 1))
+                size = tuple(fft.next_fast_len(b - a + 2 * self.radius, real=True) for a, b in span)
+                weight = np.outer(w_rows[i, span[0][0]:span[0][1]], w_cols[j, span[1][0]:span[1][1]])
+                spectrum = fft.rfft2(kernels[i, j].astype(np.float64), s=size)
+                self.regions.append((span, size, spectrum, weight))
+
+    def __call__(self, image, transpose: bool):
+        backend = _FFT(image)
+        r = self.radius
+        out = backend.zeros(self.shape)
+        for span, size, spectrum, weight in self.regions:
+            (a0, a1), (b0, b1) = span
+            # The image's rows a0 - r .. a1 + r (and columns) are the window's 0 .. h + 2r.
+            reach = [(max(a - r, 0), min(b + r, n)) for (a, b), n in zip(span, self.shape, strict=True)]
+            inner = tuple(slice(lo - (a - r), hi - (a - r)) for (lo, hi), (a, _) in zip(reach, span, strict=True))
+            image_part = tuple(slice(lo, hi) for lo, hi in reach)
+            valid = (slice(2 * r, 2 * r + a1 - a0), slice(2 * r, 2 * r + b1 - b0))
+            window = backend.zeros(size)
+            weight_ = backend.array(weight)
+            if transpose:
+                window[valid] = weight_ * image[a0:a1, b0:b1]
+                full = backend.irfft2(backend.rfft2(window, size) * backend.array(spectrum).conj(), size)
+                out[image_part] = out[image_part] + full[inner]
+            else:
+                window[inner] = image[image_part]
+                full = backend.irfft2(backend.rfft2(window, size) * backend.array(spectrum), size)
+                out[a0:a1, b0:b1] = out[a0:a1, b0:b1] + weight_ * full[valid]
+        return out
+
+
+class _FFT:
+    """Real FFTs, zeros and constants in the backend (numpy or torch) of ``reference``."""
+
+    def __init__(self, reference):
+        self.reference = reference
+        self.numpy = is_numpy(reference)
+
+    def zeros(self, shape):
+        if self.numpy:
+            return np.zeros(shape, self.reference.dtype)
+        return self.reference.new_zeros(shape)
+
+    def array(self, value: np.ndarray):
+        """``value`` (float64 or complex128) at the reference's precision."""
+        if self.numpy:
+            single = self.reference.dtype.itemsize < 8
+            return value.astype(np.complex64 if np.iscomplexobj(value) else np.float32) if single else value
+        import torch
+
+        if np.iscomplexobj(value):
+            dtype = torch.complex128 if self.reference.dtype == torch.float64 else torch.complex64
+            return torch.as_tensor(value, dtype=dtype, device=self.reference.device)
+        return like(value, self.reference)
+
+    def rfft2(self, a, size):
+        if self.numpy:
+            from scipy import fft
+
+            return fft.rfft2(a, s=size, workers=-1)
+        import torch
+
+        return torch.fft.rfft2(a, s=size)
+
+    def irfft2(self, a, size):
+        if self.numpy:
+            from scipy import fft
+
+            return fft.irfft2(a, s=size, workers=-1).astype(self.reference.dtype, copy=False)
+        import torch
+
+        return torch.fft.irfft2(a, s=size)
+
+
+def blur(geometry: Geometry, image: np.ndarray) -> np.ndarray:
+    """The optics' blur of ``geometry`` (its kernels, or its Gaussian) on a (rows, cols) image.
+
+    Zero beyond the image's edges, as :class:`SensorGridOperator` blurs its sensor image.
+    """
+    image = check_array("image", image, ndim=2).astype(np.float32)
+    return _Blur(_check_geometry(geometry), image.shape)(image)
 
 
 def _separable(image, taps: np.ndarray):
@@ -204,6 +332,13 @@ class Geometry:
         The blur sigma (sensor px) across the field: a (G_rows, G_cols) grid of values at the
         centres of equal regions tiling the sensor, interpolated between them
         (:func:`sigma_map`); empty: ``psf_sigma_px`` everywhere.
+    psf_kernels : tuple (G_rows, G_cols, k, k) of float
+        The blur measured across the field, which replaces the Gaussian when given: a
+        kernel (k x k sensor px, k odd, centred; non-negative, each sums to 1) for the centre of each
+        of G_rows x G_cols equal regions tiling the sensor, blended bilinearly between
+        them (:func:`field_weights`). It blurs the image of the mirrors' footprints, their
+        sweep and the pixels' area (what :class:`SensorGridOperator` samples), so it is the
+        optics' point spread alone. Empty: the Gaussian.
     """
 
     matrix: tuple[tuple[float, float], tuple[float, float]]
@@ -217,6 +352,7 @@ class Geometry:
     distortion_scale_px: float = 1.0
     psf_sigma_px: float = 0.0
     psf_sigma_field_px: tuple[tuple[float, ...], ...] = ()
+    psf_kernels: tuple = ()
 
     def __post_init__(self):
         shapes = {"matrix": ("a 2 x 2 matrix of numbers", lambda s: s == (2, 2)),
@@ -230,7 +366,10 @@ class Geometry:
                   "distortion_scale_px": ("a number > 0", lambda s: s == ()),
                   "psf_sigma_px": ("a number >= 0", lambda s: s == ()),
                   "psf_sigma_field_px": ("a 2-D grid of numbers >= 0 (rows of regions), or empty",
-                                         lambda s: s == (0,) or (len(s) == 2 and min(s) > 0))}
+                                         lambda s: s == (0,) or (len(s) == 2 and min(s) > 0)),
+                  "psf_kernels": ("a (G_rows, G_cols, k, k) grid of square kernels of odd side k, or empty",
+                                  lambda s: s == (0,) or (len(s) == 4 and min(s) > 0 and s[2] == s[3]
+                                                          and s[2] % 2 == 1))}
         for name, (allowed, shape_ok) in shapes.items():
             value = getattr(self, name)
             try:
@@ -251,6 +390,15 @@ class Geometry:
         for name in ("psf_sigma_px", "psf_sigma_field_px"):
             if np.any(np.asarray(getattr(self, name), float) < 0):
                 raise ParameterError(f"geometry.{name}", getattr(self, name), "blur sigmas >= 0 (sensor px)")
+        if self.psf_kernels:
+            kernels = np.asarray(self.psf_kernels, float)
+            if kernels.min() < 0:
+                raise ParameterError("geometry.psf_kernels", f"kernels with values down to {kernels.min():.3g}",
+                                     "non-negative kernels (a point spread is light)")
+            sums = kernels.sum(axis=(2, 3))
+            if not np.allclose(sums, 1.0, atol=1e-3):
+                raise ParameterError("geometry.psf_kernels", f"kernels summing to {sums.min():.4g}-{sums.max():.4g}",
+                                     "kernels that each sum to 1 (the flat field holds the throughput)")
 
     def dmd_to_sensor(self, m, n, frame_position):
         """Sensor (row, col) of the centre of DMD pixel (m, n) at ``frame_position`` (frames).
@@ -371,6 +519,16 @@ class SensorGridOperator(ForwardOperator):
             raise ParameterError("geometry", geometry, f"puts no open mirror of the mask on the {rows} x {cols} "
                                  "sensor pixels")
         self.blur = _Blur(geometry, self.measurement_shape)
+        self._reach = None
+        if self.blur.kernels is not None:
+            # The FFTs' rounding (1e-7 of the peak) lands everywhere; beyond the kernels'
+            # reach of the sampled pixels the blur is exactly 0, as it is kept (GAP divides
+            # by A A^T 1, which must be 0 where no light can arrive).
+            from scipy.ndimage import binary_dilation
+
+            sampled = (np.diff(self.sampling.indptr) > 0).reshape(self.measurement_shape)
+            side = 2 * self.blur.kernels.radius + 1
+            self._reach = binary_dilation(sampled, np.ones((side, side), bool)).astype(np.float32)
         self._torch = None
 
     def _sampling_matrix(self, footprint: np.ndarray, nt: int) -> sp.csr_matrix:
@@ -383,12 +541,13 @@ class SensorGridOperator(ForwardOperator):
     def _optics(self, image, transpose: bool = False):
         """Blur then gain on a (rows, cols) image (numpy or torch), or their adjoint."""
         gain = None if self.gain is None else like(self.gain, image)
-        if transpose and gain is not None:
-            image = image * gain
-        image = self.blur(image, transpose)
-        if not transpose and gain is not None:
-            image = image * gain
-        return image
+        reach = None if self._reach is None else like(self._reach, image)
+        if transpose:
+            image = image if gain is None else image * gain
+            return self.blur(image if reach is None else image * reach, True)
+        image = self.blur(image)
+        image = image if reach is None else image * reach
+        return image if gain is None else image * gain
 
     def _forward(self, x):
         if not is_numpy(x) and x.dtype.itemsize < 4:  # half precision: torch's sparse products lack it
@@ -408,6 +567,13 @@ class SensorGridOperator(ForwardOperator):
             return (self.sampling.T @ y.reshape(-1)).reshape(self.video_shape)
         a, a_t = self._torch_pair(y)
         return _fixed_sparse_matmul()(y.reshape(-1, 1), a_t, a).reshape(self.video_shape)
+
+    def row_sums_AAt(self, reference=None):
+        """``A A^T 1`` (:meth:`~physics.ForwardOperator.row_sums_AAt`), >= 0 as for any operator of
+        non-negative entries: measured kernels blur by FFT, whose rounding (1e-7 of the peak)
+        is cut at 0 where the sum is 0."""
+        sums = super().row_sums_AAt(reference)
+        return np.maximum(sums, 0.0) if is_numpy(sums) else sums.clamp_min(0.0)
 
     def _torch_pair(self, reference):
         """The sampling matrix and its transpose as torch CSR tensors on ``reference``'s device and dtype."""

@@ -24,6 +24,22 @@ MISMATCH = Geometry(
 FIELD_BLUR = dataclasses.replace(MISMATCH, psf_sigma_field_px=((0.4, 0.7, 0.9), (0.6, 1.0, 1.3), (0.8, 1.2, 1.6)))
 
 
+def ring_kernels(grid=(2, 3), radius: int = 3, shift: float = 0.3) -> tuple:
+    """Measured-looking kernels (``Geometry.psf_kernels``): rings whose radius grows across the
+    field's columns, ``shift`` px further off-centre (upwards) in each row of regions."""
+    i, j = np.mgrid[-radius : radius + 1, -radius : radius + 1]
+    kernels = np.zeros((*grid, 2 * radius + 1, 2 * radius + 1))
+    for a in range(grid[0]):
+        for b in range(grid[1]):
+            ring = np.exp(-0.5 * (np.hypot(i + shift * a, j) - 0.8 - 0.6 * b) ** 2 / 0.25)
+            kernels[a, b] = ring / ring.sum()
+    return tuple(map(tuple, kernels.tolist()))
+
+
+#: MISMATCH blurred by measured kernels (rings, off-centre in the lower row) instead of its Gaussian.
+KERNEL_BLUR = dataclasses.replace(MISMATCH, psf_kernels=ring_kernels())
+
+
 class BlurredStreak(ForwardOperator):
     """Eq. 1 then a [1, 2, 1] / 4 blur along sensor columns: an operator with a non-diagonal ``A A^T``,
     built on the contract alone (its ``expand`` is the base class's least squares)."""
@@ -99,6 +115,7 @@ CASES = [
     Case("sensor-grid-mismatch-blur-gain", lambda: _sensor_grid(_spca(4, (12, 12)), 4, MISMATCH, (24, 30)), True,
          1e-5),
     Case("sensor-grid-field-blur", lambda: _sensor_grid(_spca(4, (12, 12)), 4, FIELD_BLUR, (24, 30)), True, 1e-4),
+    Case("sensor-grid-kernels", lambda: _sensor_grid(_spca(4, (12, 12)), 4, KERNEL_BLUR, (24, 30)), True, 1e-4),
     Case(
         "sensor-grid-integer",
         lambda: SensorGridOperator(_spca(4, (8, 9)), 4, Geometry(((1, 0), (0, 1)), (0, -0.5), (0, 1)), (8, 12),

@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from operator_cases import FIELD_BLUR, MISMATCH
+from operator_cases import FIELD_BLUR, KERNEL_BLUR, MISMATCH, ring_kernels
 
 from optics_sim.bench.calibration import (
     DISTORTION_MODELS,
@@ -14,10 +14,19 @@ from optics_sim.bench.calibration import (
     load_calibration,
     save_calibration,
 )
+from optics_sim.bench.psf_fit import fit_kernels
 from optics_sim.coded_aperture import MaskConfig, make_mask
-from physics import StreakOperator
+from physics import StreakOperator, frame_model_error
 from physics._validate import ParameterError
-from physics.sensor_grid import Geometry, SensorGridOperator, distortion_terms, open_response, sigma_map
+from physics.sensor_grid import (
+    Geometry,
+    SensorGridOperator,
+    blur,
+    distortion_terms,
+    field_weights,
+    open_response,
+    sigma_map,
+)
 
 
 def test_integer_geometry_is_equation_one():
@@ -365,3 +374,95 @@ def test_the_captures_light_per_mirror_is_compared_only_where_asked():
     calibrate(capture, **options)
     with pytest.raises(ParameterError, match=r"dots with 0.5\d* times the light per mirror"):
         calibrate(capture, **options, max_light_ratio=1.15)
+
+
+def test_measured_kernels_blur_as_convolutions_blended_across_the_field():
+    """One kernel is a plain zero-padded convolution; a grid of them gives a corner region's own
+    point image there, conserves light away from the edges, and its adjoint and the
+    torch path (with its gradient) are exact."""
+    from scipy.signal import convolve2d
+
+    shape = (42, 57)  # the regions' centres on pixels: rows 10 and 31, columns 9, 28 and 47
+    image = np.random.default_rng(0).random(shape).astype(np.float32)
+    other = np.random.default_rng(1).random(shape).astype(np.float32)
+    one = dataclasses.replace(KERNEL_BLUR, psf_kernels=((KERNEL_BLUR.psf_kernels[1][2],),))
+    np.testing.assert_allclose(blur(one, image), convolve2d(image, np.asarray(one.psf_kernels[0][0]), mode="same"),
+                               atol=1e-5)
+    A = SensorGridOperator(np.ones((4, 4), np.float32), 1, KERNEL_BLUR, shape)
+    kernels = np.asarray(KERNEL_BLUR.psf_kernels)
+    w_rows, w_cols = field_weights(kernels.shape[:2], shape)
+    blend = sum(np.outer(w_rows[a], w_cols[b]) * convolve2d(image, kernels[a, b], mode="same")
+                for a in range(kernels.shape[0]) for b in range(kernels.shape[1]))
+    np.testing.assert_allclose(A.blur(image), blend, atol=1e-5)
+    # Beyond the outer centres a corner region's kernel is all there is.
+    for (a, b), (i, j) in {(0, 0): (7, 6), (1, 2): (34, 50)}.items():
+        delta = np.zeros(shape, np.float32)
+        delta[i, j] = 1.0
+        np.testing.assert_allclose(A.blur(delta)[i - 3 : i + 4, j - 3 : j + 4], kernels[a, b], atol=1e-6)
+    assert np.vdot(A.blur(image), other) == pytest.approx(np.vdot(image, A.blur(other, True)), rel=1e-5)
+    assert A.blur(np.ones(shape, np.float32))[5:-5, 5:-5] == pytest.approx(1.0, abs=1e-5)
+    for transpose in (False, True):
+        direct = A.blur.kernels(torch.tensor(image, dtype=torch.float64), transpose)
+        np.testing.assert_allclose(direct.numpy(), A.blur(image, transpose), atol=1e-5)
+    for blur_of in (A.blur, lambda t: A.blur.kernels(t, False)):  # through numpy (the CPU's) and torch's own
+        x = torch.tensor(image, requires_grad=True)
+        (blur_of(x) * torch.from_numpy(other)).sum().backward()
+        np.testing.assert_allclose(x.grad.numpy(), A.blur(other, True), atol=1e-5)
+
+
+def test_geometry_refuses_kernels_that_do_not_keep_the_light():
+    half = np.asarray(KERNEL_BLUR.psf_kernels) * 0.5
+    with pytest.raises(ParameterError, match=r"geometry.psf_kernels=.*summing to 0.5.*each sum to 1"):
+        dataclasses.replace(KERNEL_BLUR, psf_kernels=tuple(map(tuple, half.tolist())))
+    with pytest.raises(ParameterError, match="geometry.psf_kernels=.*odd side"):
+        dataclasses.replace(KERNEL_BLUR, psf_kernels=((((0.5, 0.5), (0.0, 0.0)),),))
+
+
+def test_fit_kernels_recovers_a_blur_that_is_no_gaussian():
+    """Dots 8 px apart (their spots apart) blurred by off-centre rings, different in each half
+    of the field: the fitted kernels are the rings, the right way round."""
+    rng = np.random.default_rng(3)
+    shape = (60, 80)
+    sharp = np.zeros(shape)
+    sharp[4:56:8, 4:76:8] = rng.uniform(0.5, 1.0, (7, 9))
+    truth = tuple(zip(*ring_kernels((2, 1)), strict=True))  # the off-centre ring on the right
+    # Between the halves' centres (columns 19.5 and 59.5) the truth is a blend of both.
+    sharp[:, 17:63] = 0.0
+    capture = blur(dataclasses.replace(MISMATCH, psf_kernels=truth), sharp)
+    fitted = fit_kernels([sharp], [capture], np.ones(shape, bool), 2, 3)
+    np.testing.assert_allclose(fitted[0, 0], truth[0][0], atol=2e-3)
+    np.testing.assert_allclose(fitted[1, 1], truth[0][1], atol=2e-3)
+
+
+def test_calibration_measures_a_blur_that_is_no_gaussian_and_keeps_it(tmp_path):
+    """Dots blurred by a ring: the held-out capture chooses the measured kernel over both
+    Gaussians, the operator across the field uses it (the median one its Gaussian), placed
+    where the dots are it predicts the truth's mask frame far better than the fitted
+    Gaussian, and the file keeps it."""
+    shape, sensor_shape = (64, 64), (96, 110)
+    truth = dataclasses.replace(MISMATCH, psf_sigma_px=0.0, psf_kernels=ring_kernels((1, 1), radius=4))
+    cal = _calibrate_synthetic(truth, shape, sensor_shape, distortion="none")
+    errors = cal.psf_errors
+    assert min(errors, key=errors.get) == "kernels_1x1" and np.shape(cal.geometry.psf_kernels)[:2] == (1, 1)
+    assert errors["kernels_1x1"] < 0.6 * min(errors["gaussian"], errors["gaussian_field"])
+    mask = make_mask(MaskConfig("spca", 8), shape).mask
+    assert cal.operator(mask).blur.kernels is None and cal.operator(mask, field_psf=True).blur.kernels is not None
+    ones = np.ones((8, *shape), np.float32)
+    frame = SensorGridOperator(mask, 8, truth, sensor_shape).forward(ones)
+    # The blur alone: the dots' positions (the geometry's own error, 0.1 px here) left out.
+    misfit = {name: frame_model_error(frame, SensorGridOperator(mask, 8, geometry, sensor_shape).forward(ones))
+              for name, geometry in (("kernels", dataclasses.replace(truth, psf_kernels=cal.geometry.psf_kernels)),
+                                     ("gaussian", dataclasses.replace(truth, psf_kernels=(),
+                                                                      psf_sigma_px=cal.geometry.psf_sigma_px)))}
+    assert misfit["kernels"] < 0.5 * misfit["gaussian"]
+    again = load_calibration(save_calibration(tmp_path / "cal.npz", cal))
+    assert again.geometry == cal.geometry and again.psf_errors == cal.psf_errors
+    no_psf = _calibrate_synthetic(truth, shape, sensor_shape, distortion="none", measure_psf=False)
+    assert not no_psf.geometry.psf_kernels and no_psf.psf_errors is None
+
+
+def test_a_gaussian_blur_keeps_the_gaussian():
+    """Where the dots' blur is a Gaussian, the kernels predict no better, and the simpler model stays."""
+    cal = _calibrate_synthetic(dataclasses.replace(MISMATCH, psf_sigma_px=1.2), (64, 64), (96, 110),
+                               distortion="none")
+    assert not cal.geometry.psf_kernels and set(cal.psf_errors) >= {"gaussian", "kernels_1x1"}

@@ -5,6 +5,8 @@
 - :mod:`~optics_sim.bench.camera`: :class:`BenchCamera` (render engine, PSF, sensor, timeline);
 - :mod:`~optics_sim.bench.calibration`: the lab calibration (dot grids, flat field) and
   its files;
+- :mod:`~optics_sim.bench.psf_fit`: the optics' point spread across the field, measured
+  from the calibration's dots;
 - :mod:`~optics_sim.bench.shot`: :func:`take_shot` -> :class:`BenchShot`.
 """
 

@@ -43,18 +43,20 @@ from ..coded_aperture import mask_identity
 from ..config import to_dict
 from ..optics.dmd import footprint_samples
 from .camera import BenchCamera
+from .psf_fit import choose_psf, sharp_image
 from .setup import BenchSetup, CameraConfig, nominal_geometry
 
 Capture = Callable[[np.ndarray, float, float], np.ndarray]
 
-FILE_VERSION = 5
+FILE_VERSION = 6
 """Version of the ``calibration.npz`` layout (its arrays and description); version 3 added
-``model_errors``, version 4 ``operator_density``, version 5 a lab calibration's ``dmd``;
-versions 2 to 4 are still read."""
-READ_VERSIONS = (2, 3, 4, FILE_VERSION)
+``model_errors``, version 4 ``operator_density``, version 5 a lab calibration's ``dmd``,
+version 6 the measured blur (``geometry.psf_kernels``, ``psf_errors``); versions 2 to 5
+are still read."""
+READ_VERSIONS = (2, 3, 4, 5, FILE_VERSION)
 ARRAYS = ("gain", "footprint_samples", "dark_dn", "colour_response")
 
-METHOD_VERSION = 7
+METHOD_VERSION = 10
 """Version of what :func:`calibrate` computes; part of every calibration's configuration
 hash. Increase it with any change that alters its results, so that calibration files and
 cached calibrations made by the older code are refused and rebuilt, not silently reused."""
@@ -118,6 +120,11 @@ class Calibration:
         (:attr:`~optics_sim.bench.setup.CameraConfig.operator_density`), so that its saved
         calibration rebuilds the run's operator exactly; None (a lab's): the default
         quality's, which its mask frames' errors were measured with.
+    psf_errors : dict or None
+        How well each blur model predicted a held-out dot capture (relative rms error;
+        :func:`~optics_sim.bench.psf_fit.choose_psf`): the Gaussians and the measured kernels
+        per grid of regions; the best is the calibration's blur. None where not measured
+        (T = 1, older files).
     """
 
     geometry: Geometry
@@ -137,6 +144,7 @@ class Calibration:
     dot_spacing: int | None = None
     model_errors: dict | None = None
     operator_density: dict | None = None
+    psf_errors: dict | None = None
 
     @property
     def magnification_px(self) -> float:
@@ -154,8 +162,9 @@ class Calibration:
     def operator(self, mask: np.ndarray, *, field_psf: bool = False, **options) -> SensorGridOperator:
         """The sensor-grid forward model of ``mask`` through this calibration.
 
-        ``field_psf``: blur with the calibrated blur across the field instead of its median
-        (see ``CameraConfig.field_psf``); ``options`` go to :class:`~physics.SensorGridOperator`,
+        ``field_psf``: blur with the calibrated blur across the field (its measured kernels
+        where it has them, else its Gaussian sigma across the field) instead of the median
+        Gaussian (see ``CameraConfig.field_psf``); ``options`` go to :class:`~physics.SensorGridOperator`,
         integrated at :attr:`operator_density` unless they say otherwise.
         Its ``model_error`` is the one measured for this mask and blur (``model_errors``),
         unless ``options`` give one; 0 where none was measured.
@@ -169,7 +178,7 @@ class Calibration:
         return SensorGridOperator(
             mask,
             self.T,
-            self.geometry if field_psf else dataclasses.replace(self.geometry, psf_sigma_field_px=()),
+            self.geometry if field_psf else dataclasses.replace(self.geometry, psf_sigma_field_px=(), psf_kernels=()),
             self.sensor_shape,
             gain=self.gain,
             footprint_samples=self.footprint_samples,
@@ -607,6 +616,7 @@ def calibrate(
     pixel_response: np.ndarray | None = None,
     max_edge_fraction: float | None = MAX_EDGE_FRACTION,
     max_light_ratio: float | None = None,
+    measure_psf: bool = True,
 ) -> Calibration:
     """Estimate the sensor <-> DMD geometry and the flat field from captures.
 
@@ -664,6 +674,11 @@ def calibrate(
         (:func:`dot_light_ratio`, where the windows hold their spots): a lab's captures at
         wrongly recorded LED powers (:data:`MAX_LIGHT_RATIO`); None, as for simulated
         captures, whose powers are the render's own: not checked.
+    measure_psf : bool
+        Measure the optics' point spread across the field from the dot captures
+        (:func:`~optics_sim.bench.psf_fit.choose_psf`, with T > 1): kept as
+        ``geometry.psf_kernels`` where it predicts a held-out capture better than the
+        Gaussians; False: the Gaussians only.
 
     Returns
     -------
@@ -777,20 +792,35 @@ def calibrate(
     geometry = dataclasses.replace(guess, footprint=(fill_factor, fill_factor), psf_sigma_px=psf_sigma,
                                    psf_sigma_field_px=psf_field(first, dot_sigma, sensor_shape))
 
-    model = open_response(geometry, dmd_shape, sensor_shape, footprint_samples=footprint_samples)
-    # Pixels the open DMD barely reaches keep their channel's response (their ratio is noise;
-    # 1 on a monochrome sensor). The median over the lit area (of the most responsive colour
-    # channel) is the overall throughput, which the measurement shares; keep only the
-    # relative response, per pixel (with its colour).
-    lit = model > 0.5 * model.max()
-    gain = response[channels].astype(np.float32)
-    gain[lit] = open_image[lit] / model[lit]
-    if flat_smoothing_px > 0:
-        for channel in np.unique(channels):
-            where = lit & (channels == channel)
-            gain[where] = _masked_gaussian(gain, where, flat_smoothing_px)[where]
-    throughput = float(np.median(gain[lit & (channels == np.argmax(response))]))
-    gain[lit] /= throughput
+    def flat_field(geometry: Geometry) -> tuple[np.ndarray, np.ndarray, float]:
+        model = open_response(geometry, dmd_shape, sensor_shape, footprint_samples=footprint_samples)
+        # Pixels the open DMD barely reaches keep their channel's response (their ratio is
+        # noise; 1 on a monochrome sensor). The median over the lit area (of the most
+        # responsive colour channel) is the overall throughput, which the measurement
+        # shares; keep only the relative response, per pixel (with its colour).
+        lit = model > 0.5 * model.max()
+        gain = response[channels].astype(np.float32)
+        gain[lit] = open_image[lit] / model[lit]
+        if flat_smoothing_px > 0:
+            for channel in np.unique(channels):
+                where = lit & (channels == channel)
+                gain[where] = _masked_gaussian(gain, where, flat_smoothing_px)[where]
+        throughput = float(np.median(gain[lit & (channels == np.argmax(response))]))
+        gain[lit] /= throughput
+        return gain, lit, throughput
+
+    gain, lit, throughput = flat_field(geometry)
+    psf_errors = None
+    if T > 1 and measure_psf:
+        # The dot captures in the flat field's units (divided by it and the throughput, a
+        # colour's response put back where the captures were divided by it).
+        scale = throughput * gain / (response[channels] if colour else 1.0)
+        captures = [np.where(lit, images[k] / np.where(lit, scale, 1.0), 0.0) for k in frames]
+        sharp = [sharp_image(pattern, k, geometry, sensor_shape, footprint_samples) for k in frames]
+        kernels, psf_errors = choose_psf(sharp, captures, lit, geometry)
+        if kernels:
+            geometry = dataclasses.replace(geometry, psf_kernels=kernels)
+            gain, lit, throughput = flat_field(geometry)
     white_balance = None
     if colour:
         # White balance: a Bayer frame divided by its channels' responses is one image, and
@@ -809,6 +839,7 @@ def calibrate(
         config_hash=config_hash,
         throughput=throughput,
         residual_px=rms,
+        psf_errors=psf_errors,
         footprint_samples=footprint_samples,
         colour_response=white_balance,
     )

@@ -102,11 +102,15 @@ class CameraConfig:
     max_render_passes : int or None
         Most render passes of ``'match'`` (None: set by ``quality``).
     field_psf : bool
-        The operator blurs with the calibrated blur across the field
-        (``Geometry.psf_sigma_field_px``) instead of its median (``psf_sigma_px``). Off by
-        default: at 714 x 574, where the blur runs from 3.5 px to 6.7 px, it cost NNI 0.33 dB
-        and GAP-TV 0.10 dB and doubled their time (noise, not the blur's model, dominates
-        the measurement's misfit; docs/benchmarks.md).
+        The operator blurs with the calibrated blur across the field: the kernels the
+        calibration measured from its dots (``Geometry.psf_kernels``), or where no kernel
+        predicted its held-out dots better, the Gaussian sigma per region
+        (``psf_sigma_field_px``); instead of the median Gaussian (``psf_sigma_px``). At
+        714 x 574, whose defocused centre's spots are flat discs, the kernels gave NNI
+        +1.4 dB and GAP-TV +1.2 dB (and the fan's blades, where the Gaussian left their
+        time mean); at 256 x 256 GAP-TV +0.4 to +1.1 dB (the fan and three CACTI videos),
+        but NNI, whose expansion they leave less damped, up to -1.3 dB. Off by default
+        (docs/benchmarks.md, "the point spread measured across the field").
     """
 
     quality: Literal["draft", "default", "high"] = "default"

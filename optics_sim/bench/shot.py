@@ -239,19 +239,24 @@ def mask_frame_error(camera: BenchCamera, calibration: Calibration, operator: Se
     """
     model = operator.forward(np.ones((calibration.T, *mask.shape), np.float32))
 
-    def measure() -> float:
+    def render() -> tuple[np.ndarray, np.ndarray]:
         result, mean_e = mask_frame_electrons(camera, mask, passes=passes)
+        return mean_e, camera.electrons_variance(result)
+
+    def measure() -> float:
+        # one render serves every operator of this calibration and mask (their blurs compared)
+        mean_e, variance_e = artifact_cache(frame_key, render, name="mask-frame")
         prnu = camera.sensor.prnu_gain(mean_e.shape)
         per_electron = calibration.to_scene_units(np.ones(mean_e.shape)).astype(np.float64)
         frame = calibration.to_scene_units(mean_e * prnu)
-        variance = camera.electrons_variance(result) * (prnu * per_electron) ** 2
-        return frame_model_error(frame, model, variance)
+        return frame_model_error(frame, model, variance_e * (prnu * per_electron) ** 2)
 
     def digest(array) -> str:
         return hashlib.sha256(np.ascontiguousarray(array, np.float32).tobytes()).hexdigest()
 
-    key = {"calibration": calibration_key(camera.setup), "mask": digest(mask), "operator": digest(model),
-           "passes": passes, "lit": "p99", "sweep": "other"}
+    frame_key = {"calibration": calibration_key(camera.setup), "mask": digest(mask), "passes": passes,
+                 "sweep": "other"}
+    key = {**frame_key, "operator": digest(model), "lit": "p99"}
     return artifact_cache(key, measure, name="model-error")
 
 

@@ -25,6 +25,9 @@ def calibration_report(folder: str | Path, calibration: Calibration) -> tuple[di
         ``magnification_px``, ``rotation_deg``, ``shear_px_per_frame``, ``distortion_model``
         (``radial``, ``polyN`` or ``none``), ``distortion_k1``, ``psf_sigma_px`` (the median
         blur), ``psf_sigma_field_px`` (the calibrated blur across the field, per region),
+        ``psf_kernel_grid`` (the regions of the measured kernels, ``[]`` where the Gaussian
+        predicted the dots as well), ``psf_errors`` (each blur model's error on a held-out
+        dot capture),
         ``residual_px`` (RMS over the dots, frame 0), ``max_residual_px``,
         ``throughput_dn``, ``gain_p1_p99``, ``dark_mean_dn``, ``dark_rms_dn``, ``dots``,
         ``model_errors`` (the operator's own error per mask frame's mask, ``{}`` without).
@@ -74,6 +77,8 @@ def calibration_report(folder: str | Path, calibration: Calibration) -> tuple[di
         "distortion_k1": geometry.distortion_k1,
         "psf_sigma_px": geometry.psf_sigma_px,
         "psf_sigma_field_px": field.tolist(),
+        "psf_kernel_grid": list(np.shape(geometry.psf_kernels)[:2]),
+        "psf_errors": calibration.psf_errors or {},
         "residual_px": float(np.sqrt(np.mean((residual[ok] ** 2).sum(axis=1)))),
         "max_residual_px": float(np.max(np.linalg.norm(residual[ok], axis=1))),
         "fit_residual_px": calibration.residual_px,
