@@ -104,7 +104,7 @@ class _Blur:
 
     def __init__(self, geometry: Geometry, shape):
         self.kernels, self.weights = None, None
-        if geometry.psf_kernels:
+        if np.size(geometry.psf_kernels):
             self.kernels = _KernelBlur(np.asarray(geometry.psf_kernels, np.float32), shape)
             return
         sigma = sigma_map(geometry, shape)
@@ -173,17 +173,29 @@ class _KernelBlur:
             rows = np.flatnonzero(w_rows[i] > 0)
             for j in range(grid[1]):
                 cols = np.flatnonzero(w_cols[j] > 0)
+                if not (rows.size and cols.size):  # more regions than the sensor has pixels
+                    continue
                 span = ((int(rows[0]), int(rows[-1]) + 1), (int(cols[0]), int(cols[-1]) + 1))
                 size = tuple(fft.next_fast_len(b - a + 2 * self.radius, real=True) for a, b in span)
                 weight = np.outer(w_rows[i, span[0][0]:span[0][1]], w_cols[j, span[1][0]:span[1][1]])
                 spectrum = fft.rfft2(kernels[i, j].astype(np.float64), s=size)
                 self.regions.append((span, size, spectrum, weight))
+        self._converted = {}
+
+    def _constants(self, backend: _FFT) -> list:
+        """Each region's (spectrum, weight) in the backend's precision and device, converted once
+        per device and dtype (a GPU would otherwise copy them at every call)."""
+        key = backend.key()
+        if key not in self._converted:
+            self._converted[key] = [(backend.array(spectrum), backend.array(weight))
+                                    for _, _, spectrum, weight in self.regions]
+        return self._converted[key]
 
     def __call__(self, image, transpose: bool):
         backend = _FFT(image)
         r = self.radius
         out = backend.zeros(self.shape)
-        for span, size, spectrum, weight in self.regions:
+        for (span, size, _, _), (spectrum, weight_) in zip(self.regions, self._constants(backend), strict=True):
             (a0, a1), (b0, b1) = span
             # The image's rows a0 - r .. a1 + r (and columns) are the window's 0 .. h + 2r.
             reach = [(max(a - r, 0), min(b + r, n)) for (a, b), n in zip(span, self.shape, strict=True)]
@@ -191,14 +203,13 @@ class _KernelBlur:
             image_part = tuple(slice(lo, hi) for lo, hi in reach)
             valid = (slice(2 * r, 2 * r + a1 - a0), slice(2 * r, 2 * r + b1 - b0))
             window = backend.zeros(size)
-            weight_ = backend.array(weight)
             if transpose:
                 window[valid] = weight_ * image[a0:a1, b0:b1]
-                full = backend.irfft2(backend.rfft2(window, size) * backend.array(spectrum).conj(), size)
+                full = backend.irfft2(backend.rfft2(window, size) * spectrum.conj(), size)
                 out[image_part] = out[image_part] + full[inner]
             else:
                 window[inner] = image[image_part]
-                full = backend.irfft2(backend.rfft2(window, size) * backend.array(spectrum), size)
+                full = backend.irfft2(backend.rfft2(window, size) * spectrum, size)
                 out[a0:a1, b0:b1] = out[a0:a1, b0:b1] + weight_ * full[valid]
         return out
 
@@ -209,6 +220,12 @@ class _FFT:
     def __init__(self, reference):
         self.reference = reference
         self.numpy = is_numpy(reference)
+
+    def key(self) -> tuple:
+        """What the backend's constants depend on: the library, device and precision."""
+        if self.numpy:
+            return ("numpy", self.reference.dtype.itemsize < 8)
+        return ("torch", str(self.reference.device), str(self.reference.dtype))
 
     def zeros(self, shape):
         if self.numpy:
@@ -390,14 +407,14 @@ class Geometry:
         for name in ("psf_sigma_px", "psf_sigma_field_px"):
             if np.any(np.asarray(getattr(self, name), float) < 0):
                 raise ParameterError(f"geometry.{name}", getattr(self, name), "blur sigmas >= 0 (sensor px)")
-        if self.psf_kernels:
+        if np.size(self.psf_kernels):
             kernels = np.asarray(self.psf_kernels, float)
             if kernels.min() < 0:
                 raise ParameterError("geometry.psf_kernels", f"kernels with values down to {kernels.min():.3g}",
                                      "non-negative kernels (a point spread is light)")
             sums = kernels.sum(axis=(2, 3))
             if not np.allclose(sums, 1.0, atol=1e-3):
-                raise ParameterError("geometry.psf_kernels", f"kernels summing to {sums.min():.4g}-{sums.max():.4g}",
+                raise ParameterError("geometry.psf_kernels", f"kernels summing to {sums.min():.4g} to {sums.max():.4g}",
                                      "kernels that each sum to 1 (the flat field holds the throughput)")
 
     def dmd_to_sensor(self, m, n, frame_position):
@@ -445,6 +462,11 @@ def distortion_design(u, v, order: int) -> np.ndarray:
     """The polynomial distortion's terms at normalised positions ``(u, v)``: (..., n_terms)."""
     u, v = np.asarray(u, np.float64), np.asarray(v, np.float64)
     return np.stack([u**i * v**j for i, j in distortion_terms(order)], axis=-1)
+
+
+#: Row sums ``A A^T 1`` below this fraction of the largest are FFT rounding and are taken as 0
+#: (:meth:`SensorGridOperator.row_sums_AAt` with measured kernels).
+ROW_SUM_FLOOR = 1e-6
 
 
 class SensorGridOperator(ForwardOperator):
@@ -527,8 +549,8 @@ class SensorGridOperator(ForwardOperator):
             from scipy.ndimage import binary_dilation
 
             sampled = (np.diff(self.sampling.indptr) > 0).reshape(self.measurement_shape)
-            side = 2 * self.blur.kernels.radius + 1
-            self._reach = binary_dilation(sampled, np.ones((side, side), bool)).astype(np.float32)
+            support = np.asarray(geometry.psf_kernels).reshape(-1, *np.shape(geometry.psf_kernels)[2:]).max(0) > 0
+            self._reach = binary_dilation(sampled, support | support[::-1, ::-1]).astype(np.float32)
         self._torch = None
 
     def _sampling_matrix(self, footprint: np.ndarray, nt: int) -> sp.csr_matrix:
@@ -569,11 +591,15 @@ class SensorGridOperator(ForwardOperator):
         return _fixed_sparse_matmul()(y.reshape(-1, 1), a_t, a).reshape(self.video_shape)
 
     def row_sums_AAt(self, reference=None):
-        """``A A^T 1`` (:meth:`~physics.ForwardOperator.row_sums_AAt`), >= 0 as for any operator of
-        non-negative entries: measured kernels blur by FFT, whose rounding (1e-7 of the peak)
-        is cut at 0 where the sum is 0."""
+        """``A A^T 1`` (:meth:`~physics.ForwardOperator.row_sums_AAt`). With measured kernels,
+        which blur by FFT, values below :data:`ROW_SUM_FLOOR` of the largest are the FFTs'
+        rounding (1e-8 where the sum is 0) and are 0: GAP divides by them."""
         sums = super().row_sums_AAt(reference)
-        return np.maximum(sums, 0.0) if is_numpy(sums) else sums.clamp_min(0.0)
+        if self.blur.kernels is None:
+            return sums
+        if is_numpy(sums):
+            return np.where(sums > ROW_SUM_FLOOR * sums.max(initial=0.0), sums, 0.0).astype(sums.dtype)
+        return sums.where(sums > ROW_SUM_FLOOR * sums.max(), sums.new_zeros(()))
 
     def _torch_pair(self, reference):
         """The sampling matrix and its transpose as torch CSR tensors on ``reference``'s device and dtype."""

@@ -435,7 +435,7 @@ def test_fit_kernels_recovers_a_blur_that_is_no_gaussian():
 
 
 def test_calibration_measures_a_blur_that_is_no_gaussian_and_keeps_it(tmp_path):
-    """Dots blurred by a ring: the held-out capture chooses the measured kernel over both
+    """Dots blurred by a ring: the held-out capture chooses measured kernels over both
     Gaussians, the operator across the field uses it (the median one its Gaussian), placed
     where the dots are it predicts the truth's mask frame far better than the fitted
     Gaussian, and the file keeps it."""
@@ -443,7 +443,7 @@ def test_calibration_measures_a_blur_that_is_no_gaussian_and_keeps_it(tmp_path):
     truth = dataclasses.replace(MISMATCH, psf_sigma_px=0.0, psf_kernels=ring_kernels((1, 1), radius=4))
     cal = _calibrate_synthetic(truth, shape, sensor_shape, distortion="none")
     errors = cal.psf_errors
-    assert min(errors, key=errors.get) == "kernels_1x1" and np.shape(cal.geometry.psf_kernels)[:2] == (1, 1)
+    assert min(errors, key=errors.get).startswith("kernels") and cal.geometry.psf_kernels
     assert errors["kernels_1x1"] < 0.6 * min(errors["gaussian"], errors["gaussian_field"])
     mask = make_mask(MaskConfig("spca", 8), shape).mask
     assert cal.operator(mask).blur.kernels is None and cal.operator(mask, field_psf=True).blur.kernels is not None
@@ -466,3 +466,39 @@ def test_a_gaussian_blur_keeps_the_gaussian():
     cal = _calibrate_synthetic(dataclasses.replace(MISMATCH, psf_sigma_px=1.2), (64, 64), (96, 110),
                                distortion="none")
     assert not cal.geometry.psf_kernels and set(cal.psf_errors) >= {"gaussian", "kernels_1x1"}
+
+
+def test_kernels_with_zeros_leave_no_rounding_where_no_light_arrives():
+    """A kernel whose outer ring is 0 (a fitted kernel cut at 0): A A^T 1 is exactly 0 wherever
+    the exact sum is, not the FFTs' 1e-8, which GAP divided by; a tiny sensor with more
+    regions than pixels still blurs."""
+    from scipy.signal import convolve2d
+
+    core = np.zeros((7, 7))
+    core[2:5, 2:5] = 1 / 9
+    geometry = dataclasses.replace(MISMATCH, psf_kernels=((tuple(map(tuple, core)),),))
+    mask = np.zeros((12, 12), np.float32)
+    mask[5, 5] = 1.0
+    A = SensorGridOperator(mask, 2, geometry, (24, 30))
+    spread_back = convolve2d(np.ones((24, 30)), core[::-1, ::-1], mode="same").ravel()  # B^T 1
+    exact = convolve2d((A.sampling @ (A.sampling.T @ spread_back)).reshape(24, 30), core, mode="same")
+    sums = A.row_sums_AAt()
+    assert (exact <= 1e-12).sum() > 100 and np.all(sums[exact <= 1e-12] == 0)
+    np.testing.assert_allclose(sums, exact, atol=1e-6)
+    tiny = dataclasses.replace(KERNEL_BLUR, psf_kernels=ring_kernels((5, 5), radius=1))
+    assert blur(tiny, np.ones((2, 3))).shape == (2, 3)
+
+
+def test_fit_kernels_ignores_dots_cut_by_an_edge_and_fills_a_region_without_dots():
+    """Dots at the sensor's edge and beyond the lit area (their light partly uncounted) would
+    bias the fit; a region without dots takes the whole field's kernel, not a delta."""
+    shape = (40, 60)
+    sharp = np.zeros(shape)
+    sharp[1:40:8, 1:30:8] = 1.0  # dots down to the edges, all in the left half
+    truth = ring_kernels((1, 1), radius=3)
+    capture = blur(dataclasses.replace(MISMATCH, psf_kernels=truth), sharp)
+    where = np.ones(shape, bool)
+    where[:, 20:] = False  # the dots at column 17 spread past the lit area
+    fitted = fit_kernels([sharp], [capture], where, 2, 3)
+    for kernel in fitted.reshape(-1, 7, 7):
+        np.testing.assert_allclose(kernel, truth[0][0], atol=1e-4)

@@ -56,7 +56,7 @@ are still read."""
 READ_VERSIONS = (2, 3, 4, 5, FILE_VERSION)
 ARRAYS = ("gain", "footprint_samples", "dark_dn", "colour_response")
 
-METHOD_VERSION = 10
+METHOD_VERSION = 11
 """Version of what :func:`calibrate` computes; part of every calibration's configuration
 hash. Increase it with any change that alters its results, so that calibration files and
 cached calibrations made by the older code are refused and rebuilt, not silently reused."""

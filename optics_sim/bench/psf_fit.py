@@ -7,9 +7,9 @@ one Gaussian (docs/benchmarks.md). Here the kernel itself is measured: with the 
 fitted, the sensor-grid operator predicts each dot capture without a blur (the mirrors'
 footprints, their sweep, the pixels' area), and a kernel per region of the field is the
 least-squares fit of the capture to that prediction convolved by it. The captures of the
-first and the last frame window hold each other out: the model with the smallest error
-on the capture it was not fitted to is the one kept (:func:`choose_psf`), a Gaussian where
-no kernel predicts better.
+first and the last frame window hold each other out: the simplest model within 2 % of the
+smallest error on the capture it was not fitted to is the one kept (:func:`choose_psf`), a
+Gaussian where no kernel predicts better.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import dataclasses
 
 import numpy as np
 from scipy import fft
+from scipy.ndimage import binary_erosion
 
 from physics.sensor_grid import Geometry, SensorGridOperator, blur
 
@@ -36,6 +37,13 @@ SIMPLER_WITHIN = 0.02
 #: Ridge of the kernels' normal equations, relative to their mean diagonal: keeps the kernel
 #: determined where the dots' light leaves a direction unconstrained.
 RIDGE = 1e-4
+
+#: A region whose dots carry less than this fraction of the median region's light takes
+#: the whole field's kernel (:func:`fit_kernels`).
+MIN_REGION_SOURCE = 0.25
+
+#: Kernel values below this fraction of the kernel's peak are set to 0 (the fit's noise).
+KERNEL_FLOOR = 1e-6
 
 
 def sharp_image(pattern: np.ndarray, frame: int, geometry: Geometry, sensor_shape, footprint_samples=None
@@ -75,11 +83,14 @@ def fit_kernels(sharp: list[np.ndarray], captures: list[np.ndarray], where: np.n
     """Least-squares kernels, one per region of a ``grid`` x ``grid`` tiling of the sensor.
 
     Region r's kernel ``K`` minimises ``sum |K * sharp_r - capture|^2``, summed over the
-    pairs, with ``sharp_r`` the sharp image within the region: the dots whose images lie
-    in it, compared with the light they spread (the capture where ``where`` holds; a
-    neighbouring region's light within ``radius`` of the edge is the fit's only bias). Its
-    normal equations are correlations, by FFT; a small ridge (:data:`RIDGE`) keeps them
-    determined, and each kernel is cut at 0 and scaled to sum to 1.
+    pairs, with ``sharp_r`` the sharp image within the region and at least ``radius`` inside
+    ``where`` and the sensor: the dots whose images lie in it, compared with the light they
+    spread (the capture where ``where`` holds; a neighbouring region's light within
+    ``radius`` of the edge is the fit's only bias). Its normal equations are correlations,
+    by FFT; a small ridge (:data:`RIDGE`) keeps them determined, and each kernel is cut at
+    :data:`KERNEL_FLOOR` of its peak and scaled to sum to 1. A region whose dots carry less
+    than :data:`MIN_REGION_SOURCE` of the median region's light takes the kernel fitted to
+    the whole field.
 
     Parameters
     ----------
@@ -97,43 +108,58 @@ def fit_kernels(sharp: list[np.ndarray], captures: list[np.ndarray], where: np.n
     """
     shape = where.shape
     side = 2 * radius + 1
+    # Only dots whose whole spread lies on the sensor and where the captures count are
+    # sources: light cut off by an edge would read as light the kernel does not spread.
+    inner = binary_erosion(where, np.ones((side, side), bool), border_value=0)
+    sources = [np.where(inner, u, 0.0) for u in sharp]
+    light = [np.where(where, z, 0.0) for z in captures]
+    whole = _region_kernel(sources, light, ((0, shape[0]), (0, shape[1])), radius)[0]
+    bounds = [np.linspace(0, n, grid + 1).round().astype(int) for n in shape]
+    fits = [[_region_kernel(sources, light, [(int(b[k]), int(b[k + 1])) for b, k in zip(bounds, (i, j), strict=True)],
+                            radius) for j in range(grid)] for i in range(grid)]
+    typical = np.median([source for row in fits for _, source in row])
+    # A region with few dots (or none: its kernel would be a guess, or a delta) takes the
+    # whole field's kernel.
+    return np.array([[kernel if source >= MIN_REGION_SOURCE * typical else whole for kernel, source in row]
+                     for row in fits])
+
+
+
+def _region_kernel(sources: list[np.ndarray], light: list[np.ndarray], span, radius: int) -> tuple[np.ndarray, float]:
+    """The kernel fitted to the sources within ``span`` ((r0, r1), (c0, c1)) and the light around
+    them, and the sources' total light."""
+    shape = sources[0].shape
+    side = 2 * radius + 1
     offsets = np.arange(-radius, radius + 1)
     lags = np.arange(-2 * radius, 2 * radius + 1)
     s_i, s_j = (a.ravel() for a in np.meshgrid(offsets, offsets, indexing="ij"))
     # G[s, t] = C(s - t), C the autocorrelation of the region's sharp image.
     d_i, d_j = s_i[:, None] - s_i[None, :] + 2 * radius, s_j[:, None] - s_j[None, :] + 2 * radius
-    light = [np.where(where, z, 0.0) for z in captures]
-    bounds = [np.linspace(0, n, grid + 1).round().astype(int) for n in shape]
-    kernels = np.zeros((grid, grid, side, side))
-    for i in range(grid):
-        for j in range(grid):
-            # The region and the light its dots spread, in a window of its own: rows
-            # r0 - radius .. r1 + radius of the sensor are the window's 0 .. h + 2 radius.
-            span = [(int(b[k]), int(b[k + 1])) for b, k in zip(bounds, (i, j), strict=True)]
-            size = tuple(fft.next_fast_len(b - a + 4 * radius, real=True) for a, b in span)
-            reach = [(max(a - radius, 0), min(b + radius, n)) for (a, b), n in zip(span, shape, strict=True)]
-            in_window = tuple(slice(lo - a + radius, hi - a + radius) for (lo, hi), (a, _) in zip(reach, span,
-                                                                                                     strict=True))
-            region = tuple(slice(radius, radius + b - a) for a, b in span)
-            gram, rhs = np.zeros((side * side, side * side)), np.zeros(side * side)
-            for u, z in zip(sharp, light, strict=True):
-                source, spread = np.zeros(size), np.zeros(size)
-                source[region] = u[span[0][0]:span[0][1], span[1][0]:span[1][1]]
-                spread[in_window] = z[reach[0][0]:reach[0][1], reach[1][0]:reach[1][1]]
-                source_spectrum = fft.rfft2(source, workers=-1)
-                gram += _at(source_spectrum.conj() * source_spectrum, size, lags)[d_i, d_j]
-                rhs += _at(source_spectrum.conj() * fft.rfft2(spread, workers=-1), size, offsets).ravel()
-            ridge = RIDGE * max(float(np.trace(gram)) / len(gram), 1e-30)
-            kernel = np.linalg.solve(gram + ridge * np.eye(len(gram)), rhs).reshape(side, side)
-            # A point spread is light: its negative lobes are the fit's noise (at most 0.4 %
-            # of a kernel's light on the bench), and an operator of non-negative entries keeps
-            # GAP's step majorised (physics.ForwardOperator.row_sums_AAt).
-            kernel = np.clip(kernel, 0.0, None)
-            total = kernel.sum()
-            if total <= 0:
-                kernel, total = np.pad(np.ones((1, 1)), radius), 1.0
-            kernels[i, j] = kernel / total
-    return kernels
+    # The region and the light its dots spread, in a window of its own: rows r0 - radius ..
+    # r1 + radius of the sensor are the window's 0 .. h + 2 radius.
+    size = tuple(fft.next_fast_len(b - a + 4 * radius, real=True) for a, b in span)
+    reach = [(max(a - radius, 0), min(b + radius, n)) for (a, b), n in zip(span, shape, strict=True)]
+    in_window = tuple(slice(lo - a + radius, hi - a + radius) for (lo, hi), (a, _) in zip(reach, span, strict=True))
+    region = tuple(slice(radius, radius + b - a) for a, b in span)
+    gram, rhs, total_source = np.zeros((side * side, side * side)), np.zeros(side * side), 0.0
+    for u, z in zip(sources, light, strict=True):
+        source, spread = np.zeros(size), np.zeros(size)
+        source[region] = u[span[0][0]:span[0][1], span[1][0]:span[1][1]]
+        spread[in_window] = z[reach[0][0]:reach[0][1], reach[1][0]:reach[1][1]]
+        total_source += float(source.sum())
+        source_spectrum = fft.rfft2(source, workers=-1)
+        gram += _at(source_spectrum.conj() * source_spectrum, size, lags)[d_i, d_j]
+        rhs += _at(source_spectrum.conj() * fft.rfft2(spread, workers=-1), size, offsets).ravel()
+    ridge = RIDGE * max(float(np.trace(gram)) / len(gram), 1e-30)
+    kernel = np.linalg.solve(gram + ridge * np.eye(len(gram)), rhs).reshape(side, side)
+    # A point spread is light: its negative lobes are the fit's noise (at most 0.4 % of a
+    # kernel's light on the bench), and an operator of non-negative entries keeps GAP's step
+    # majorised (physics.ForwardOperator.row_sums_AAt).
+    kernel = np.where(kernel > KERNEL_FLOOR * max(kernel.max(), 0.0), kernel, 0.0)
+    total = kernel.sum()
+    if total <= 0:
+        return np.pad(np.ones((1, 1)), radius), total_source
+    return kernel / total, total_source
 
 
 def _at(spectrum: np.ndarray, size, wanted: np.ndarray) -> np.ndarray:
