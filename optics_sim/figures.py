@@ -80,15 +80,36 @@ def image_figure(
     return Path(path)
 
 
+def _kernel_mosaic(ax, kernels: np.ndarray, errors: dict) -> None:
+    """The measured kernels (G_rows, G_cols, k, k) as a mosaic in their regions' places, each normalised."""
+    grid, side = kernels.shape[:2], kernels.shape[-1]
+    mosaic = np.full((grid[0] * (side + 1), grid[1] * (side + 1)), np.nan)
+    for i in range(grid[0]):
+        for j in range(grid[1]):
+            kernel = kernels[i, j]
+            mosaic[i * (side + 1): i * (side + 1) + side, j * (side + 1): j * (side + 1) + side] = (
+                kernel / max(float(kernel.max()), 1e-30))
+    ax.imshow(mosaic, cmap="magma", vmin=0, vmax=1)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    chosen = errors.get(f"kernels_{grid[0]}x{grid[1]}")
+    held_out = (f"\nheld-out dot error {errors['gaussian']:.1%} (Gaussian), {chosen:.1%} (these)"
+                if chosen is not None and "gaussian" in errors else "")
+    ax.set_title(f"measured kernels ({grid[0]} x {grid[1]} regions, {side} px, each normalised){held_out}",
+                 fontsize=9)
+
+
 def calibration_figure(path: str | Path, summary: dict, arrays: dict) -> Path:
-    """A lab calibration's report: dot residuals, fitted distortion, flat field, PSFs across the field
-    and, with a mask frame, the operator's residual on it.
+    """A lab calibration's report: dot residuals, fitted distortion, flat field, PSFs across the field,
+    the measured kernels where the calibration kept them and, with a mask frame, the operator's
+    residual on it.
 
     ``summary`` and ``arrays`` as :func:`optics_sim.lab.report.calibration_report` returns them.
     """
     plt = _pyplot()
-    mask_frame = arrays.get("mask_frame_residual")
-    fig, axes = plt.subplots(2, 2 if mask_frame is None else 3, figsize=(10 if mask_frame is None else 15, 8.6))
+    mask_frame, kernels = arrays.get("mask_frame_residual"), arrays.get("psf_kernels")
+    wide = mask_frame is not None or kernels is not None
+    fig, axes = plt.subplots(2, 3 if wide else 2, figsize=(15 if wide else 10, 8.6))
     rows, cols = arrays["gain"].shape
     dots, residual, distortion = arrays["dots_sensor"], arrays["residual"], arrays["distortion"]
     for ax, vectors, what in ((axes[0, 0], residual, "dot residual (measured - model)"),
@@ -125,7 +146,13 @@ def calibration_figure(path: str | Path, summary: dict, arrays: dict) -> Path:
     axes[1, 1].set_title(f"dot images across the field (frame 0, {n} x {n}, each normalised)\n"
                          f"calibrated blur sigma per region (median {summary['psf_sigma_px']:.2f} px)",
                          fontsize=9)
+    if wide:
+        axes[0, 2].axis("off")
+        axes[1, 2].axis("off")
+    if kernels is not None:
+        _kernel_mosaic(axes[1, 2], kernels, summary.get("psf_errors") or {})
     if mask_frame is not None:
+        axes[0, 2].axis("on")
         limit = float(np.nanpercentile(np.abs(mask_frame), 99)) or 1.0
         im = axes[0, 2].imshow(mask_frame, cmap="coolwarm", vmin=-limit, vmax=limit)
         fig.colorbar(im, ax=axes[0, 2], label="of the model's peak")
@@ -133,7 +160,6 @@ def calibration_figure(path: str | Path, summary: dict, arrays: dict) -> Path:
                              f"{arrays['mask_frame_error']:.2%} of the signal", fontsize=9)
         axes[0, 2].set_xlabel("sensor column (px)")
         axes[0, 2].set_ylabel("sensor row (px)")
-        axes[1, 2].axis("off")
     fig.suptitle(f"calibration: {summary['magnification_px']:.4f} px per DMD pixel, rotation "
                  f"{summary['rotation_deg']:.3f} deg, sweep {summary['shear_px_per_frame'][1]:.4f} px/frame, "
                  f"residual {summary['residual_px']:.3f} px RMS ({summary['dots']} dots)", fontsize=10)

@@ -35,7 +35,8 @@ def calibration_report(folder: str | Path, calibration: Calibration) -> tuple[di
         ``dots_sensor`` (N, 2) measured centroids; ``residual`` (N, 2) measured - fitted;
         ``distortion`` (N, 2) the fitted distortion; ``gain`` (rows, cols); ``psf`` a list of
         crops, one per region of ``psf_sigma_field_px`` (frame 0's dots nearest to the
-        regions' centres), with ``psf_centres`` (row, col); with mask frames that the
+        regions' centres), with ``psf_centres`` (row, col); ``psf_kernels`` the measured kernels
+        (G_rows, G_cols, k, k), None where the Gaussian was kept; with mask frames that the
         calibration measured, the first's
         ``mask_frame_residual`` (rows, cols): (frame - model) over the model's peak on the
         lit pixels, NaN elsewhere, and its ``mask_frame_error``.
@@ -92,7 +93,8 @@ def calibration_report(folder: str | Path, calibration: Calibration) -> tuple[di
         "model_errors": calibration.model_errors or {},
     }
     arrays = {"dots_sensor": measured[ok], "residual": residual[ok], "distortion": (fitted - affine)[ok],
-              "gain": gain, "psf": crops, "psf_centres": centres}
+              "gain": gain, "psf": crops, "psf_centres": centres,
+              "psf_kernels": np.asarray(geometry.psf_kernels) if np.size(geometry.psf_kernels) else None}
     frame = manifest.mask_frames[0] if manifest.mask_frames else None
     measured = (calibration.model_errors or {}).get(frame.mask_sha256) if frame else None
     if measured is not None:

@@ -160,3 +160,25 @@ def test_a_matched_runs_calibration_keeps_the_error_it_measured(matched, tmp_pat
     run_video, _ = io.read_exr(root / "reconstruction.exr")
     for name in run_video:
         np.testing.assert_array_equal(again[name], run_video[name])
+
+
+def test_the_report_shows_the_measured_kernels_in_their_regions(tmp_path):
+    """A calibration that kept kernels gets a third column of panels for them; one that kept the
+    Gaussian keeps two."""
+    import imageio.v3 as iio
+
+    from optics_sim.figures import calibration_figure
+
+    rng = np.random.default_rng(0)
+    dots = rng.uniform(5, 45, (12, 2))
+    summary = {"distortion_model": "poly5", "psf_sigma_field_px": [[2.0] * 3] * 3, "psf_sigma_px": 2.0,
+               "magnification_px": 1.31, "rotation_deg": 0.1, "shear_px_per_frame": [0.0, 1.31],
+               "residual_px": 0.02, "dots": 12, "psf_errors": {"gaussian": 0.229, "kernels_3x3": 0.134}}
+    arrays = {"gain": np.ones((50, 60)), "dots_sensor": dots, "residual": rng.normal(0, 0.02, (12, 2)),
+              "distortion": rng.normal(0, 0.5, (12, 2)), "psf": [np.ones((7, 7))] * 9,
+              "psf_kernels": np.full((3, 3, 5, 5), 1 / 25)}
+    widths = {}
+    for name, kernels in (("kernels", arrays["psf_kernels"]), ("gaussian", None)):
+        path = calibration_figure(tmp_path / f"{name}.png", summary, {**arrays, "psf_kernels": kernels})
+        widths[name] = iio.imread(path).shape[1]
+    assert widths == {"kernels": 1500, "gaussian": 1000}
