@@ -80,16 +80,22 @@ def image_figure(
     return Path(path)
 
 
+def _mosaic(tiles: list[np.ndarray], columns: int) -> tuple[np.ndarray, int]:
+    """``tiles`` in rows of ``columns``, each normalised to its peak, one NaN pixel apart; and
+    the side of a cell (the largest tile's, plus the gap)."""
+    cell = max(max(t.shape) for t in tiles) + 1
+    mosaic = np.full((-(-len(tiles) // columns) * cell, columns * cell), np.nan)
+    for k, tile in enumerate(tiles):
+        i, j = divmod(k, columns)
+        mosaic[i * cell: i * cell + tile.shape[0], j * cell: j * cell + tile.shape[1]] = (
+            tile / max(float(tile.max()), 1e-30))
+    return mosaic, cell
+
+
 def _kernel_mosaic(ax, kernels: np.ndarray, errors: dict) -> None:
     """The measured kernels (G_rows, G_cols, k, k) as a mosaic in their regions' places, each normalised."""
     grid, side = kernels.shape[:2], kernels.shape[-1]
-    mosaic = np.full((grid[0] * (side + 1), grid[1] * (side + 1)), np.nan)
-    for i in range(grid[0]):
-        for j in range(grid[1]):
-            kernel = kernels[i, j]
-            mosaic[i * (side + 1): i * (side + 1) + side, j * (side + 1): j * (side + 1) + side] = (
-                kernel / max(float(kernel.max()), 1e-30))
-    ax.imshow(mosaic, cmap="magma", vmin=0, vmax=1)
+    ax.imshow(_mosaic(list(kernels.reshape(-1, side, side)), grid[1])[0], cmap="magma", vmin=0, vmax=1)
     ax.set_xticks([])
     ax.set_yticks([])
     chosen = errors.get(f"kernels_{grid[0]}x{grid[1]}")
@@ -131,16 +137,11 @@ def calibration_figure(path: str | Path, summary: dict, arrays: dict) -> Path:
     axes[1, 0].set_ylabel("sensor row (px)")
     crops = arrays["psf"]
     n = int(round(len(crops) ** 0.5))
-    side = max(max(c.shape) for c in crops)
-    mosaic = np.full((n * (side + 1), n * (side + 1)), np.nan)
-    for k, crop in enumerate(crops):
-        i, j = divmod(k, n)
-        mosaic[i * (side + 1): i * (side + 1) + crop.shape[0], j * (side + 1): j * (side + 1) + crop.shape[1]] = (
-            crop / max(float(crop.max()), 1e-30))
+    mosaic, cell = _mosaic(crops, n)
     axes[1, 1].imshow(mosaic, cmap="magma", vmin=0, vmax=1)
     for k, value in enumerate(np.ravel(summary["psf_sigma_field_px"])):
         i, j = divmod(k, n)
-        axes[1, 1].text(j * (side + 1) + 1, i * (side + 1) + 2, f"{value:.2f} px", color="w", fontsize=7)
+        axes[1, 1].text(j * cell + 1, i * cell + 2, f"{value:.2f} px", color="w", fontsize=7)
     axes[1, 1].set_xticks([])
     axes[1, 1].set_yticks([])
     axes[1, 1].set_title(f"dot images across the field (frame 0, {n} x {n}, each normalised)\n"

@@ -176,11 +176,26 @@ class _KernelBlur:
                 if not (rows.size and cols.size):  # more regions than the sensor has pixels
                     continue
                 span = ((int(rows[0]), int(rows[-1]) + 1), (int(cols[0]), int(cols[-1]) + 1))
-                size = tuple(fft.next_fast_len(b - a + 2 * self.radius, real=True) for a, b in span)
+                window = self._window(span)
                 weight = np.outer(w_rows[i, span[0][0]:span[0][1]], w_cols[j, span[1][0]:span[1][1]])
-                spectrum = fft.rfft2(kernels[i, j].astype(np.float64), s=size)
-                self.regions.append((span, size, spectrum, weight))
+                self.regions.append((window, weight, fft.rfft2(kernels[i, j].astype(np.float64), s=window[0])))
         self._converted = {}
+
+    def _window(self, span) -> tuple:
+        """A region's FFT window: its size, and the slices of the region in the image (where its
+        weight is not zero), of the image within the kernel's reach of it, of that part in the
+        window, and of the region's valid output in the window. The image's rows
+        a0 - r .. a1 + r (and columns) are the window's 0 .. h + 2r."""
+        from scipy import fft
+
+        r = self.radius
+        size = tuple(fft.next_fast_len(b - a + 2 * r, real=True) for a, b in span)
+        reach = [(max(a - r, 0), min(b + r, n)) for (a, b), n in zip(span, self.shape, strict=True)]
+        return (size,
+                tuple(slice(a, b) for a, b in span),
+                tuple(slice(lo, hi) for lo, hi in reach),
+                tuple(slice(lo - (a - r), hi - (a - r)) for (lo, hi), (a, _) in zip(reach, span, strict=True)),
+                tuple(slice(2 * r, 2 * r + b - a) for a, b in span))
 
     def _constants(self, backend: _FFT) -> list:
         """Each region's (spectrum, weight) in the backend's precision and device, converted once
@@ -188,29 +203,23 @@ class _KernelBlur:
         key = backend.key()
         if key not in self._converted:
             self._converted[key] = [(backend.array(spectrum), backend.array(weight))
-                                    for _, _, spectrum, weight in self.regions]
+                                    for _, weight, spectrum in self.regions]
         return self._converted[key]
 
     def __call__(self, image, transpose: bool):
         backend = _FFT(image)
-        r = self.radius
         out = backend.zeros(self.shape)
-        for (span, size, _, _), (spectrum, weight_) in zip(self.regions, self._constants(backend), strict=True):
-            (a0, a1), (b0, b1) = span
-            # The image's rows a0 - r .. a1 + r (and columns) are the window's 0 .. h + 2r.
-            reach = [(max(a - r, 0), min(b + r, n)) for (a, b), n in zip(span, self.shape, strict=True)]
-            inner = tuple(slice(lo - (a - r), hi - (a - r)) for (lo, hi), (a, _) in zip(reach, span, strict=True))
-            image_part = tuple(slice(lo, hi) for lo, hi in reach)
-            valid = (slice(2 * r, 2 * r + a1 - a0), slice(2 * r, 2 * r + b1 - b0))
+        for (window_of, _, _), (spectrum, weight) in zip(self.regions, self._constants(backend), strict=True):
+            size, region, image_part, inner, valid = window_of
             window = backend.zeros(size)
             if transpose:
-                window[valid] = weight_ * image[a0:a1, b0:b1]
+                window[valid] = weight * image[region]
                 full = backend.irfft2(backend.rfft2(window, size) * spectrum.conj(), size)
                 out[image_part] = out[image_part] + full[inner]
             else:
                 window[inner] = image[image_part]
                 full = backend.irfft2(backend.rfft2(window, size) * spectrum, size)
-                out[a0:a1, b0:b1] = out[a0:a1, b0:b1] + weight_ * full[valid]
+                out[region] = out[region] + weight * full[valid]
         return out
 
 

@@ -15,6 +15,7 @@ Gaussian where no kernel predicts better.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 from scipy import fft
@@ -113,16 +114,17 @@ def fit_kernels(sharp: list[np.ndarray], captures: list[np.ndarray], where: np.n
     inner = binary_erosion(where, np.ones((side, side), bool), border_value=0)
     sources = [np.where(inner, u, 0.0) for u in sharp]
     light = [np.where(where, z, 0.0) for z in captures]
-    whole = _region_kernel(sources, light, ((0, shape[0]), (0, shape[1])), radius)[0]
     bounds = [np.linspace(0, n, grid + 1).round().astype(int) for n in shape]
     fits = [[_region_kernel(sources, light, [(int(b[k]), int(b[k + 1])) for b, k in zip(bounds, (i, j), strict=True)],
                             radius) for j in range(grid)] for i in range(grid)]
-    typical = np.median([source for row in fits for _, source in row])
+    kernels = np.array([[kernel for kernel, _ in row] for row in fits])
+    light_of = np.array([[source for _, source in row] for row in fits])
     # A region with few dots (or none: its kernel would be a guess, or a delta) takes the
     # whole field's kernel.
-    return np.array([[kernel if source >= MIN_REGION_SOURCE * typical else whole for kernel, source in row]
-                     for row in fits])
-
+    weak = light_of < MIN_REGION_SOURCE * np.median(light_of)
+    if weak.any():
+        kernels[weak] = _region_kernel(sources, light, ((0, shape[0]), (0, shape[1])), radius)[0]
+    return kernels
 
 
 def _region_kernel(sources: list[np.ndarray], light: list[np.ndarray], span, radius: int) -> tuple[np.ndarray, float]:
@@ -130,11 +132,7 @@ def _region_kernel(sources: list[np.ndarray], light: list[np.ndarray], span, rad
     them, and the sources' total light."""
     shape = sources[0].shape
     side = 2 * radius + 1
-    offsets = np.arange(-radius, radius + 1)
-    lags = np.arange(-2 * radius, 2 * radius + 1)
-    s_i, s_j = (a.ravel() for a in np.meshgrid(offsets, offsets, indexing="ij"))
-    # G[s, t] = C(s - t), C the autocorrelation of the region's sharp image.
-    d_i, d_j = s_i[:, None] - s_i[None, :] + 2 * radius, s_j[:, None] - s_j[None, :] + 2 * radius
+    offsets, lags, (d_i, d_j) = _lag_indices(radius)
     # The region and the light its dots spread, in a window of its own: rows r0 - radius ..
     # r1 + radius of the sensor are the window's 0 .. h + 2 radius.
     size = tuple(fft.next_fast_len(b - a + 4 * radius, real=True) for a, b in span)
@@ -160,6 +158,16 @@ def _region_kernel(sources: list[np.ndarray], light: list[np.ndarray], span, rad
     if total <= 0:
         return np.pad(np.ones((1, 1)), radius), total_source
     return kernel / total, total_source
+
+
+@functools.cache
+def _lag_indices(radius: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """A kernel's offsets, its Gram matrix's lags, and where ``G[s, t] = C(s - t)`` reads the
+    autocorrelation ``C`` of a region's sharp image (its indices into the lags, both axes)."""
+    offsets = np.arange(-radius, radius + 1)
+    lags = np.arange(-2 * radius, 2 * radius + 1)
+    s_i, s_j = (a.ravel() for a in np.meshgrid(offsets, offsets, indexing="ij"))
+    return offsets, lags, (s_i[:, None] - s_i[None, :] + 2 * radius, s_j[:, None] - s_j[None, :] + 2 * radius)
 
 
 def _at(spectrum: np.ndarray, size, wanted: np.ndarray) -> np.ndarray:
