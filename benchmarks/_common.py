@@ -77,15 +77,17 @@ def quiet(method: str) -> dict:
     return {"progress": False} if "progress" in method_options(method) else {}
 
 
-def psnr_damped(video, y, operator, method: str, factor: float) -> float:
+def psnr_damped(video, y, operator, method: str, factor: float, temporal: float | str | None = None) -> float:
     """PSNR of ``method`` with the expansion damped ``factor`` times its automatic choice
-    (``operator.misfit_level / 0.25``, which counts the operator's own error as noise)."""
-    import functools
-
+    (``operator.misfit_level / 0.25``, which counts the operator's own error as noise) and
+    its frame-to-frame changes weighted by ``temporal`` for every method (``'auto'``: as
+    the damping; :meth:`physics.ForwardOperator.expand`), or as each method asks (None)."""
+    from physics.operator import SCENE_CONTRAST
     from reconstruct import reconstruct, video_metrics
 
-    damped = functools.partial(operator.expand, damp=factor * operator.misfit_level(y) / 0.25)
-    operator.expand = lambda measurement, **_: damped(measurement)
+    expand, damp = operator.expand, factor * operator.misfit_level(y) / SCENE_CONTRAST
+    forced = {} if temporal is None else {"temporal": temporal}
+    operator.expand = lambda measurement, **options: expand(measurement, **{**options, "damp": damp, **forced})
     try:
         return video_metrics(video, reconstruct(y, operator, method, **quiet(method)).video)["psnr_db"]
     finally:

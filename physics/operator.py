@@ -20,6 +20,35 @@ import numpy as np
 from ._validate import ParameterError, check_array, check_int, check_positive
 from .samples import Samples
 
+#: The scene's expected standard deviation about its mean, in scene units (the expansion's damping).
+SCENE_CONTRAST = 0.25
+
+#: The expected standard deviation of a voxel's change from one frame to the next, in
+#: scene units (the expansion's ``temporal`` weight): half :data:`SCENE_CONTRAST`. Of
+#: 0.25, 0.125 and 0.0625 (the weight 1, 2 and 4 times the damping), 0.125 and 0.0625
+#: gave NNI the best mean on eight unseen bench scenes at T = 16 (docs/benchmarks.md).
+FRAME_CHANGE = 0.125
+
+
+def frame_changes(known: np.ndarray):
+    """The change of each voxel from one frame to the next, on the voxels ``known`` (T, H, W) bool.
+
+    A sparse (changes, known voxels) matrix of +1 and -1: a row for every pixel known in
+    frames t and t + 1, its columns those voxels' places among ``known``'s true entries
+    (C order).
+    """
+    from scipy import sparse
+
+    known = np.asarray(known, bool)
+    place = np.full(known.shape, -1, np.int32)
+    place[known] = np.arange(int(known.sum()), dtype=np.int32)
+    both = known[1:] & known[:-1]
+    later, earlier = place[1:][both], place[:-1][both]
+    n = later.size
+    rows = np.concatenate([np.arange(n), np.arange(n)])
+    return sparse.csr_matrix((np.concatenate([np.ones(n), -np.ones(n)]), (rows, np.concatenate([later, earlier]))),
+                             shape=(n, int(known.sum())))
+
 
 def is_numpy(array) -> bool:
     """True for a numpy array, False for a torch tensor."""
@@ -79,7 +108,9 @@ class ForwardOperator:
     Subclasses set ``mask`` ((H, W) float32, transmissions in [0, 1]), ``T``, ``video_shape``
     ``(T, H, W)`` and ``measurement_shape`` ``(rows, cols)`` in their constructor and
     implement :meth:`_forward`, :meth:`_adjoint` (numpy and torch, or numpy only with
-    :attr:`backends` ``("numpy",)``) and, where they have a faster one, :meth:`expand`.
+    :attr:`backends` ``("numpy",)``) and, where they have a faster one, :meth:`expand`
+    (taking its keyword options, which the methods pass: ``damp``, ``temporal``,
+    ``iterations``).
     """
 
     mask: np.ndarray
@@ -103,15 +134,27 @@ class ForwardOperator:
         raise NotImplementedError(f"{type(self).__name__} must implement _adjoint(y): A^T y for a (rows, cols) numpy "
                                   "array or torch tensor (physics.ForwardOperator)")
 
-    def expand(self, y, *, damp: float | str = "auto", iterations: int = 60) -> Samples:
+    def expand(self, y, *, damp: float | str = "auto", temporal: float | str = 0.0,
+               iterations: int = 60) -> Samples:
         """Eq. 6 for any operator: the samples at the open voxels, by damped least squares.
 
         The open voxels are found about their mean value ``x0``,
-        ``min |y - A x|^2 + damp^2 |x - x0|^2`` over the open voxels only (LSQR). With a
+        ``min |y - A x|^2 + damp^2 |x - x0|^2 + temporal^2 |D x|^2`` over the open voxels
+        only (LSQR), ``D`` the change of each open voxel from one frame to the next. With a
         non-multiplexed mask the sensor holds more pixels than open voxels, so this
         inverts the pixel mismatch, the sub-pixel shear and the blur rather than
-        averaging them; the damping keeps the deconvolution from amplifying noise. The
-        ideal :class:`~physics.StreakOperator` replaces it by its exact closed form.
+        averaging them; the damping keeps the deconvolution from amplifying noise. A
+        mirror's voxels of consecutive frames land a sweep step (1.3 px) apart, closer
+        than the relay's blur, so the differences between them are what the measurement
+        determines least; ``temporal`` damps those as the scene's frame-to-frame changes
+        are expected to be. The methods that interpolate each frame alone ask for it
+        (NNI, linear, cubic: on eight unseen bench scenes NNI gained 0.5 dB with the
+        median Gaussian blur and 2.1 dB with the measured kernels, whose sharper core
+        resolves those differences more and so amplified their noise more); those with a
+        model of time of their own (GAP-TV's space-time TV, the motion-compensated
+        interpolation, the INRs) do not: on scenes that move fast it smooths what they
+        would follow (docs/reconstruction.md). The ideal :class:`~physics.StreakOperator`
+        replaces it all by its exact closed form.
 
         Parameters
         ----------
@@ -122,12 +165,15 @@ class ForwardOperator:
             with the misfit the noise estimated from the finest scale of the measurement,
             as it is and divided by the model's image of a white scene (the smaller), on
             the pixels that image lights (not a dark border), and the model's own error
-            (:attr:`model_error`) together (:func:`physics.noise.misfit_level`), and a
-            scene contrast of 0.25. The division takes out most of the coded texture that
+            (:attr:`model_error`) together (:func:`physics.noise.misfit_level`), and
+            ``sigma_scene`` :data:`SCENE_CONTRAST`. The division takes out most of the coded texture that
             a sharp model puts on the sensor, which the plain estimate reads as noise (an
             unblurred multiplexed model's expansion was damped 2.5 dB below the best; now
-            within 0.05 dB). The ideal
-            :class:`~physics.StreakOperator` is exact and takes no damping.
+            within 0.05 dB).
+        temporal : float or 'auto'
+            Weight of the frame-to-frame changes, >= 0 (0, the default: none). ``'auto'``: the Wiener
+            choice ``sigma_misfit / sigma_change`` with ``sigma_change``
+            :data:`FRAME_CHANGE`, that is ``damp`` times ``SCENE_CONTRAST / FRAME_CHANGE``.
         iterations : int
             LSQR iteration limit.
         """
@@ -135,17 +181,31 @@ class ForwardOperator:
 
         y = self.check_measurement(y)
         if damp == "auto":
-            damp = self.misfit_level(y) / 0.25
+            damp = self.misfit_level(y) / SCENE_CONTRAST
         damp = check_positive("damp", damp, allow_zero=True)
+        if temporal == "auto":
+            temporal = damp * SCENE_CONTRAST / FRAME_CHANGE
+        temporal = check_positive("temporal", temporal, allow_zero=True)
         iterations = check_int("iterations", iterations, low=1)
         known = self.known()
         cols = np.flatnonzero(known.ravel())
         matvec, rmatvec = self._restricted(cols)
         rows = int(np.prod(self.measurement_shape))
-        A = LinearOperator((rows, cols.size), matvec=matvec, rmatvec=rmatvec, dtype=np.float64)
         reach = rmatvec(np.ones(rows))
         x0 = float(y.sum() / max(reach.sum(), 1e-12))
         rhs = y.ravel().astype(np.float64) - x0 * matvec(np.ones(cols.size))
+        changes = temporal * frame_changes(known) if temporal > 0 else None
+        if changes is not None and changes.shape[0]:
+            fit, fit_t = matvec, rmatvec
+
+            def matvec(v):
+                return np.concatenate([fit(v), changes @ v])
+
+            def rmatvec(u):
+                return fit_t(u[:rows]) + changes.T @ u[rows:]
+
+            rhs = np.concatenate([rhs, np.zeros(changes.shape[0])])
+        A = LinearOperator((rhs.size, cols.size), matvec=matvec, rmatvec=rmatvec, dtype=np.float64)
         solution = lsqr(A, rhs, damp=damp, iter_lim=iterations, atol=1e-8, btol=1e-8)[0] + x0
         values = np.zeros(int(np.prod(self.video_shape)), np.float32)
         values[cols] = solution

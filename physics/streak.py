@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validate import ParameterError, check_array, check_int, check_mask
+from ._validate import ParameterError, check_array, check_int, check_mask, check_positive
 from .operator import ForwardOperator, check_keep, is_numpy, like
 from .samples import Samples
 
@@ -77,15 +77,22 @@ class StreakOperator(ForwardOperator):
         W = self.mask.shape[1]
         return [image[:, k * self.shear_px : k * self.shear_px + W] for k in range(self.T)]
 
-    def expand(self, y) -> Samples:
+    def expand(self, y, *, damp=None, temporal=None, iterations=None) -> Samples:
         """Eq. 6: the samples of the data cube that the measurement holds.
 
         Each open sample gets ``y / (A 1)`` at its sensor pixel: for a non-multiplexed mask
         this is exactly the scene value at the sample (eq. 6 for a binary mask); where
         several samples share a pixel (random masks) each gets the value that, shared by
-        all, explains the pixel: their mean weighted by the mask's transmissions.
+        all, explains the pixel: their mean weighted by the mask's transmissions. The
+        options of :meth:`ForwardOperator.expand` (its damping) are checked as there, so
+        that a method can pass them to any operator, and have nothing to act on here.
         """
         y = self.check_measurement(y)
+        for name, value in (("damp", damp), ("temporal", temporal)):
+            if value is not None and value != "auto":
+                check_positive(name, value, allow_zero=True)
+        if iterations is not None:
+            check_int("iterations", iterations, low=1)
         white = np.asarray(self.forward(np.ones(self.video_shape, np.float32)))
         ratio = np.divide(y, white, out=np.zeros(y.shape, np.float32), where=white > 0)
         known = self.known()

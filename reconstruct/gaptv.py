@@ -34,7 +34,7 @@ import torch
 
 from physics._validate import ParameterError, check_choice, check_int, check_positive, check_range, keyword_options
 
-from .interpolation import nni, scattered_interpolation
+from .interpolation import nearest_fill, scattered_interpolation
 from .motion import motion_compensated_interpolation
 from .progress import Iterations
 from .registry import Reconstruction
@@ -45,13 +45,22 @@ SOLVERS = ("fista", "gap")
 
 
 def initial_estimate(y: np.ndarray, operator, init: str) -> np.ndarray:
-    """A video (T, H, W) from the samples: the expansion (eq. 6) or one of its interpolations."""
+    """A video (T, H, W) from the samples: the expansion (eq. 6) or one of its interpolations.
+
+    The expansion without its frame-to-frame prior (:meth:`physics.ForwardOperator.expand`'s
+    ``temporal``), also for the interpolations that ask for it when they are the method:
+    F's minimiser keeps its anchor along the directions the measurement leaves open, which
+    are those frame-to-frame changes, and an anchor smoothed across frames cost GAP-TV
+    0.12 dB (median Gaussian) and 0.20 dB (measured kernels) in the mean of eight unseen
+    bench scenes at T = 16, and 0.5-0.7 dB on the rotating fan at T = 31
+    (docs/benchmarks.md).
+    """
     check_choice("init", init, INITS)
-    if init == "nni":
-        return nni(y, operator).video
     samples = operator.expand(y)
     if init == "expand":
         return samples.values.astype(np.float32)
+    if init == "nni":
+        return nearest_fill(samples)
     if init == "motion":
         return motion_compensated_interpolation(samples)[0]
     return scattered_interpolation(samples, init)

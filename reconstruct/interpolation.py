@@ -44,13 +44,18 @@ def nni(y, operator) -> Reconstruction:
         ``video`` (T, H, W); ``info['seconds']``.
     """
     start = time.perf_counter()
-    samples = operator.expand(y)
+    video = nearest_fill(operator.expand(y, temporal="auto"))
+    return Reconstruction(video, {"seconds": time.perf_counter() - start})
+
+
+def nearest_fill(samples) -> np.ndarray:
+    """Each frame of ``samples`` (:class:`~physics.Samples`) filled from its nearest sample, (T, H, W) float32."""
     out = np.empty(samples.values.shape, np.float32)
     indices = None
     for k in range(out.shape[0]):
         reuse = indices if samples.static_pattern else None
         out[k], indices = _nearest_fill(samples.values[k], samples.known[k], reuse)
-    return Reconstruction(out, {"seconds": time.perf_counter() - start})
+    return out
 
 
 _INTERPOLATORS = {"linear": interpolate.LinearNDInterpolator, "cubic": interpolate.CloughTocher2DInterpolator}
@@ -120,7 +125,7 @@ def scattered_interpolation(samples, kind: str) -> np.ndarray:
 def _interpolation_method(kind: str):
     def method(y, operator) -> Reconstruction:
         start = time.perf_counter()
-        video = scattered_interpolation(operator.expand(y), kind)
+        video = scattered_interpolation(operator.expand(y, temporal="auto"), kind)
         return Reconstruction(video, {"seconds": time.perf_counter() - start})
 
     method.__name__ = kind

@@ -134,6 +134,45 @@ def test_the_automatic_damping_does_not_read_a_sharp_models_code_as_noise(psf):
     assert psnr("auto") > max(psnr(d) for d in (0.0, 0.01, 0.03, 0.1, 0.3)) - 0.1
 
 
+def test_frame_changes_pair_each_pixel_known_in_consecutive_frames():
+    from physics.operator import frame_changes
+
+    known = np.zeros((3, 2, 2), bool)
+    known[:, 0, 0] = True           # known in all three frames: two changes
+    known[0, 1, 1] = known[2, 1, 1] = True  # frames 0 and 2 only: none
+    known[1:, 0, 1] = True          # frames 1 and 2: one
+    D = frame_changes(known).toarray()
+    x = np.zeros(known.shape)
+    x[known] = np.arange(1, known.sum() + 1) ** 2
+    changes = D @ x[known]
+    assert sorted(changes.tolist()) == sorted([x[1, 0, 0] - x[0, 0, 0], x[2, 0, 0] - x[1, 0, 0],
+                                               x[2, 0, 1] - x[1, 0, 1]])
+    assert frame_changes(np.ones((1, 2, 2), bool)).shape == (0, 4)
+
+
+def test_the_expansion_damps_a_mirrors_changes_between_frames_that_the_blur_leaves_open():
+    """A sweep step (1.31 px) shorter than the blur (sigma 2 px) leaves a mirror's
+    consecutive voxels nearly unresolved; damping their differences (``temporal``)
+    brings the samples of a slowly changing scene closer than the damping alone."""
+    T, H, W = 8, 32, 32
+    rng = np.random.default_rng(6)
+    frame = np.clip(np.add.outer(np.sin(np.linspace(0, 3, H)), np.cos(np.linspace(0, 4, W))) * 0.3 + 0.5, 0, 1)
+    x = np.stack([frame * (1 + 0.02 * k) for k in range(T)]).astype(np.float32)
+    mask = make_mask(MaskConfig("spca", T), (H, W)).mask
+    geometry = Geometry(matrix=((1.31, 0), (0, 1.31)), offset=(2.0, 2.0), shear_per_frame=(0, 1.31),
+                        psf_sigma_px=2.0)
+    A = SensorGridOperator(mask, T, geometry, (46, 57))
+    y = A.forward(x) + 0.01 * rng.standard_normal(A.measurement_shape).astype(np.float32)
+
+    def error(**options):
+        s = A.expand(y, **options)
+        return float(np.sqrt(np.mean((s.values[s.known] - x[s.known]) ** 2)))
+
+    assert error(temporal="auto") < 0.8 * error()  # 0.063 against 0.085
+    with pytest.raises(ParameterError, match="temporal"):
+        A.expand(y, temporal=-1.0)
+
+
 def test_a_models_own_error_damps_the_expansion_as_noise_would():
     """The automatic damping counts the operator's relative error as noise on the lit
     level: in quadrature with the measured noise, so an exact model keeps its old damping."""

@@ -96,6 +96,14 @@ def test_expand_after_forward_recovers_the_samples_of_an_spca(case):
     assert not samples.values[~samples.known].any()
 
 
+def test_expand_takes_the_options_that_the_methods_pass(case):
+    """NNI, linear and cubic ask every operator's expand for its frame-to-frame prior
+    (``temporal``); an override of ``expand`` that took ``y`` alone broke them."""
+    op = case.build()
+    samples = op.expand(op.forward(_smooth_video(op.video_shape)), temporal="auto", iterations=5)
+    assert samples.values.shape == op.video_shape
+
+
 def test_row_sums_majorise_AAt(case):
     op = case.build()
     d = np.asarray(op.row_sums_AAt(), np.float64)
