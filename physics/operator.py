@@ -30,6 +30,14 @@ SCENE_CONTRAST = 0.25
 FRAME_CHANGE = 0.125
 
 
+def check_expand_options(damp, temporal, iterations):
+    """:meth:`ForwardOperator.expand`'s ``damp``, ``temporal`` (numbers >= 0 or ``'auto'``) and
+    ``iterations`` (an integer >= 1), checked by name."""
+    checked = [value if value == "auto" else check_positive(name, value, allow_zero=True)
+               for name, value in (("damp", damp), ("temporal", temporal))]
+    return (*checked, check_int("iterations", iterations, low=1))
+
+
 def frame_changes(known: np.ndarray):
     """The change of each voxel from one frame to the next, on the voxels ``known`` (T, H, W) bool.
 
@@ -180,13 +188,11 @@ class ForwardOperator:
         from scipy.sparse.linalg import LinearOperator, lsqr
 
         y = self.check_measurement(y)
+        damp, temporal, iterations = check_expand_options(damp, temporal, iterations)
         if damp == "auto":
             damp = self.misfit_level(y) / SCENE_CONTRAST
-        damp = check_positive("damp", damp, allow_zero=True)
         if temporal == "auto":
             temporal = damp * SCENE_CONTRAST / FRAME_CHANGE
-        temporal = check_positive("temporal", temporal, allow_zero=True)
-        iterations = check_int("iterations", iterations, low=1)
         known = self.known()
         cols = np.flatnonzero(known.ravel())
         matvec, rmatvec = self._restricted(cols)
@@ -194,8 +200,8 @@ class ForwardOperator:
         reach = rmatvec(np.ones(rows))
         x0 = float(y.sum() / max(reach.sum(), 1e-12))
         rhs = y.ravel().astype(np.float64) - x0 * matvec(np.ones(cols.size))
-        changes = temporal * frame_changes(known) if temporal > 0 else None
-        if changes is not None and changes.shape[0]:
+        if temporal > 0:
+            changes = temporal * frame_changes(known)
             fit, fit_t = matvec, rmatvec
 
             def matvec(v):

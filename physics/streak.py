@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validate import ParameterError, check_array, check_int, check_mask, check_positive
-from .operator import ForwardOperator, check_keep, is_numpy, like
+from ._validate import ParameterError, check_array, check_int, check_mask
+from .operator import ForwardOperator, check_expand_options, check_keep, is_numpy, like
 from .samples import Samples
 
 
@@ -77,7 +77,7 @@ class StreakOperator(ForwardOperator):
         W = self.mask.shape[1]
         return [image[:, k * self.shear_px : k * self.shear_px + W] for k in range(self.T)]
 
-    def expand(self, y, *, damp=None, temporal=None, iterations=None) -> Samples:
+    def expand(self, y, *, damp="auto", temporal=0.0, iterations=60) -> Samples:
         """Eq. 6: the samples of the data cube that the measurement holds.
 
         Each open sample gets ``y / (A 1)`` at its sensor pixel: for a non-multiplexed mask
@@ -88,11 +88,7 @@ class StreakOperator(ForwardOperator):
         that a method can pass them to any operator, and have nothing to act on here.
         """
         y = self.check_measurement(y)
-        for name, value in (("damp", damp), ("temporal", temporal)):
-            if value is not None and value != "auto":
-                check_positive(name, value, allow_zero=True)
-        if iterations is not None:
-            check_int("iterations", iterations, low=1)
+        check_expand_options(damp, temporal, iterations)
         white = np.asarray(self.forward(np.ones(self.video_shape, np.float32)))
         ratio = np.divide(y, white, out=np.zeros(y.shape, np.float32), where=white > 0)
         known = self.known()

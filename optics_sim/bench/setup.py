@@ -108,9 +108,11 @@ class CameraConfig:
         (``psf_sigma_field_px``); instead of the median Gaussian (``psf_sigma_px``). At
         714 x 574, whose defocused centre's spots are flat discs, the kernels gave NNI
         +1.4 dB and GAP-TV +1.2 dB (and the fan's blades, where the Gaussian left their
-        time mean); at 256 x 256 GAP-TV +0.4 to +1.1 dB (the fan and three CACTI videos),
-        but NNI, whose expansion they leave less damped, up to -1.3 dB. Off by default
-        (docs/benchmarks.md, "the point spread measured across the field").
+        time mean); at 256 x 256 GAP-TV +0.4 to +1.1 dB and NNI and cubic +0.1 to +0.9 dB
+        (the fan and three CACTI videos; NNI lost up to 1.3 dB before the expansion damped
+        the frame-to-frame changes). Off by default: NNI's, cubic's and the README main
+        job's SSIM drop with it (0.02-0.05; docs/benchmarks.md, "the expansion's
+        frame-to-frame prior").
     """
 
     quality: Literal["draft", "default", "high"] = "default"
