@@ -333,22 +333,28 @@ class Geometry:
     offset : (float, float)
         Sensor (row, col) of the centre of DMD pixel (0, 0) at the start of frame 0.
     shear_per_frame : (float, float)
-        Sensor (row, col) displacement per frame (the galvo sweep; continuous in time).
+        Sensor (row, col) displacement per frame (the galvo sweep; continuous in time). It
+        moves the distorted image rigidly: the distortion terms below are evaluated at the
+        position at the start of frame 0 (the optics' distortion is fixed to the DMD
+        position, as the bench's dots show: evaluated where the sweep has carried the image,
+        it misplaced the last frame's dots by 0.95 px RMS at 714 x 574, against 0.10 px).
     footprint : (float, float)
         Extent of one mirror's image in DMD pixel units along (row, col): the linear fill factor.
     diamond : bool
         Odd DMD rows are displaced by half a pixel towards +n (the DMD's diamond layout,
         ``optics_sim.optics.dmd.DMDConfig``).
     distortion_k1 : float
-        Radial distortion about ``centre``: ``p' = c + (p - c) (1 + k1 |p - c|^2)`` (1 / px^2).
+        Radial distortion about ``centre``: ``p' = c + (p - c) (1 + k1 |p - c|^2)`` (1 / px^2),
+        ``p`` the affine position at the start of frame 0.
     centre : (float, float)
-        Distortion centre on the sensor (row, col).
+        Distortion centre on the sensor (row, col), at the start of frame 0 (the sweep
+        carries it with the image).
     distortion_poly : tuple of (float, float)
         Polynomial distortion (field-dependent spot centroids that no radial term
         describes): a sensor (row, col) displacement (px) of ``sum_t c_t u^i v^j`` over the
         terms of orders 2 to N in the order of :func:`distortion_terms`, with
-        ``(u, v) = (p - centre) / distortion_scale_px`` and ``p`` the affine position; added
-        after the radial term. Empty: none.
+        ``(u, v) = (p - centre) / distortion_scale_px`` and ``p`` the affine position at the
+        start of frame 0; added after the radial term. Empty: none.
     distortion_scale_px : float
         The normalising radius of ``distortion_poly`` (sensor px).
     psf_sigma_px : float
@@ -437,8 +443,8 @@ class Geometry:
         if self.diamond:
             n = n + 0.5 * (np.floor(m + 0.5) % 2)
         A = np.asarray(self.matrix, np.float64)
-        p0 = self.offset[0] + A[0, 0] * m + A[0, 1] * n + self.shear_per_frame[0] * frame_position
-        p1 = self.offset[1] + A[1, 0] * m + A[1, 1] * n + self.shear_per_frame[1] * frame_position
+        p0 = self.offset[0] + A[0, 0] * m + A[0, 1] * n
+        p1 = self.offset[1] + A[1, 0] * m + A[1, 1] * n
         d0, d1 = p0 - self.centre[0], p1 - self.centre[1]
         if self.distortion_k1:
             scale = 1.0 + self.distortion_k1 * (d0 * d0 + d1 * d1)
@@ -448,7 +454,7 @@ class Geometry:
             terms = distortion_design(d0 / self.distortion_scale_px, d1 / self.distortion_scale_px,
                                       distortion_order(len(coef)))
             p0, p1 = p0 + terms @ coef[:, 0], p1 + terms @ coef[:, 1]
-        return p0, p1
+        return p0 + self.shear_per_frame[0] * frame_position, p1 + self.shear_per_frame[1] * frame_position
 
 
 def distortion_terms(order: int) -> list[tuple[int, int]]:
@@ -637,27 +643,47 @@ class SensorGridOperator(ForwardOperator):
 
         return matvec, rmatvec
 
-def open_response(geometry: Geometry, dmd_shape, sensor_shape, *, supersample: int = 4, time_samples: int = 4,
-                  footprint_samples=None) -> np.ndarray:
-    """What a fully open DMD shows during one frame under ``geometry``, with its blur and no gain.
+def open_response(geometry: Geometry, dmd_shape, sensor_shape, *, frames: int = 1, supersample: int = 4,
+                  time_samples: int = 4, footprint_samples=None) -> np.ndarray:
+    """What a fully open DMD shows during its first ``frames`` frames under ``geometry``, with its
+    blur and no gain.
 
-    Equal to ``SensorGridOperator(ones(dmd_shape), 1, geometry, sensor_shape, ...).forward(ones)``
-    (arguments as there), computed without building the sampling matrix: the model a
-    flat-field capture is divided by.
+    Equal to ``SensorGridOperator(ones(dmd_shape), frames, geometry, sensor_shape, ...).forward(ones)``
+    (arguments as there; for ``frames > 1`` approximately, below), computed without building
+    the sampling matrix: the model a flat-field capture is divided by. For ``frames > 1`` the
+    first frame's image (on a canvas that holds what later frames sweep in) is summed
+    at each later frame's sweep (the sweep carries the distorted image rigidly), shifted by
+    linear interpolation: that keeps the light and its local mean (a 4 px Gaussian's,
+    within 0.8 %), not each pixel's share of a mirror lattice finer than the blur (0.3 to
+    16 % rms from the sampled sum, by T, lattice and blur: 0.3 % after the bench's 2 px
+    blur at 256 x 256 and T = 31).
 
     Returns
     -------
     (rows, cols) float32 ndarray
     """
+    from scipy.ndimage import shift
+
     rows, cols = _check_pair("sensor_shape", sensor_shape)
     mask = np.ones(_check_pair("dmd_shape", dmd_shape), np.float32)
     geometry = _check_geometry(geometry)
+    frames = check_int("frames", frames, low=1)
     footprint = _footprint(geometry, check_int("supersample", supersample, low=1), footprint_samples)
-    image = np.zeros(rows * cols)
-    for pixels, _, values in _samples(mask, 1, geometry, (rows, cols), footprint,
-                                      check_int("time_samples", time_samples, low=1)):
-        image += np.bincount(pixels, weights=values, minlength=rows * cols)
-    return _Blur(geometry, (rows, cols))(image.reshape(rows, cols).astype(np.float32))
+    time_samples = check_int("time_samples", time_samples, low=1)
+    sweep = np.asarray(geometry.shear_per_frame, np.float64)
+    # The first frame on a canvas wide enough for the light that later frames sweep onto the sensor.
+    pad = (np.ceil(np.abs(sweep) * (frames - 1)).astype(int) + 1) if frames > 1 else np.zeros(2, int)
+    canvas = (rows + 2 * int(pad[0]), cols + 2 * int(pad[1]))
+    moved = dataclasses.replace(geometry, offset=tuple(np.add(geometry.offset, pad).tolist()),
+                                centre=tuple(np.add(geometry.centre, pad).tolist()))
+    first = np.zeros(canvas[0] * canvas[1])
+    for pixels, _, values in _samples(mask, 1, moved, canvas, footprint, time_samples):
+        first += np.bincount(pixels, weights=values, minlength=first.size)
+    first = first.reshape(canvas)
+    image = first + sum((shift(first, k * sweep, order=1, mode="constant") for k in range(1, frames)),
+                        np.zeros_like(first))
+    image = image[pad[0]:pad[0] + rows, pad[1]:pad[1] + cols]
+    return _Blur(geometry, (rows, cols))(np.ascontiguousarray(image, np.float32))
 
 
 def _check_geometry(geometry) -> Geometry:
@@ -690,9 +716,9 @@ def _samples(mask, T, geometry: Geometry, shape, footprint: np.ndarray, nt: int,
 
     The footprint and time samples of a voxel fall on a few pixels; summing them here
     (sorted per voxel) keeps the entries some 25 times fewer than the samples. The
-    polynomial distortion is evaluated once per mirror and frame, at the mirror's centre
-    (across a footprint and a frame's sweep it changes by some 0.003 px; per sample it made
-    a 714 x 574 operator 25 times slower to build).
+    polynomial distortion is evaluated once per mirror, at its centre (the sweep moves the
+    distorted image rigidly; across a footprint it changes by some 0.003 px, and per sample
+    it made a 714 x 574 operator 25 times slower to build).
     """
     H, W = mask.shape
     m_all, n_all = np.nonzero(mask > 0)
@@ -709,12 +735,11 @@ def _samples(mask, T, geometry: Geometry, shape, footprint: np.ndarray, nt: int,
         centre_n = n + 0.5 * (m % 2) if diamond else n
         dm = m[:, None] + footprint[:, 0]
         dn = centre_n[:, None] + footprint[:, 1]
+        shift = (0.0, 0.0)
+        if distorted.distortion_poly:
+            shift = tuple((a - b)[:, None] for a, b in zip(distorted.dmd_to_sensor(m, centre_n, 0.0),
+                                                           geometry.dmd_to_sensor(m, centre_n, 0.0), strict=True))
         for k in range(T):
-            shift = (0.0, 0.0)
-            if distorted.distortion_poly:
-                shift = tuple((a - b)[:, None] for a, b in zip(distorted.dmd_to_sensor(m, centre_n, k + 0.5),
-                                                               geometry.dmd_to_sensor(m, centre_n, k + 0.5),
-                                                               strict=True))
             pixels = np.empty((len(m), nt * len(footprint)), np.int64)
             for t, tau in enumerate(taus):
                 p0, p1 = geometry.dmd_to_sensor(dm, dn, k + tau)

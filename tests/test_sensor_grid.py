@@ -1,12 +1,15 @@
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
 import torch
 from operator_cases import FIELD_BLUR, KERNEL_BLUR, MISMATCH, ring_kernels
+from scipy import ndimage
 
 from optics_sim.bench.calibration import (
     DISTORTION_MODELS,
+    FLAT_LIT_FRACTION,
     DotsTooClose,
     calibrate,
     choose_distortion,
@@ -231,6 +234,23 @@ def test_open_response_is_the_forward_of_an_open_dmd():
                                    A.forward(np.ones(A.video_shape, np.float32)), rtol=1e-5, atol=1e-6)
 
 
+def test_an_open_dmd_swept_over_frames_keeps_the_light_and_its_local_means():
+    """Summed at each frame's sweep by interpolation, not sampled: its light and its 4 px local means
+    are the operator's (to 0.8 % where it is lit), also where a 0.5 px blur leaves the mirror
+    lattice unresolved pixel by pixel (5 % rms there)."""
+    starts_off = Geometry(((1.2, 0.0), (0.0, 1.25)), (3.0, -15.0), (0.0, 3.0), psf_sigma_px=1.0)  # swept in
+    backwards = Geometry(((1.2, 0.0), (0.0, 1.25)), (3.0, 50.0), (0.0, -3.0), psf_sigma_px=1.0)
+    for geometry in (MISMATCH, Geometry(((1.2, 0.0), (0.0, 1.25)), (3.0, 2.0), (0.0, 1.2), distortion_k1=2e-5,
+                                        centre=(20.0, 25.0), psf_sigma_px=1.0), starts_off, backwards):
+        A = SensorGridOperator(np.ones((24, 30), np.float32), 5, geometry, (40, 80), time_samples=3)
+        exact = A.forward(np.ones(A.video_shape, np.float32)).astype(np.float64)
+        swept = open_response(geometry, (24, 30), (40, 80), frames=5, time_samples=3).astype(np.float64)
+        assert swept.sum() == pytest.approx(exact.sum(), rel=1e-4)
+        inner = exact > 0.9 * exact.max()
+        local = ndimage.gaussian_filter(swept, 4)[inner] / ndimage.gaussian_filter(exact, 4)[inner]
+        assert np.abs(local - 1).max() < 0.01
+
+
 def test_smoothed_flat_field_removes_capture_noise():
     """A vignetting with 5 % per-pixel capture noise: the smoothed gain is within 1 % of a noise-free
     capture's, the raw one is not; the flat field follows the vignetting to 2 % (the synthetic
@@ -247,10 +267,12 @@ def test_smoothed_flat_field_removes_capture_noise():
             image = clean(pattern, t0, t1) * vignetting
             return image * (1 + noise * rng.standard_normal(image.shape)) if np.all(pattern == 1) else image
 
+        # unsmoothed, a flat of frame 0 (a swept flat's model is exact only in its local means)
+        frames = T if sigma else 1
         cal = calibrate(capture, dmd_shape=shape, T=T, sensor_shape=sensor_shape, frame_period_s=1.0, t0_s=0.0,
                         nominal=MISMATCH, fill_factor=0.96, config_hash="abc", distortion="none",
-                        flat_smoothing_px=sigma)
-        model = open_response(cal.geometry, shape, sensor_shape)
+                        flat_smoothing_px=sigma, flat_frames=frames)
+        model = open_response(cal.geometry, shape, sensor_shape, frames=frames)
         return cal.gain, model > 0.9 * model.max(), model
 
     errors = {}
@@ -258,17 +280,18 @@ def test_smoothed_flat_field_removes_capture_noise():
         (noisy, inner, _), (exact, _, model) = gain(sigma, 0.05), gain(sigma, 0.0)
         errors[sigma] = np.sqrt(np.mean((noisy[inner] / exact[inner] - 1) ** 2))
     assert errors[4.0] < 0.01 < errors[0.0]
-    truth = vignetting[inner] / np.median(vignetting[model > 0.5 * model.max()])
+    truth = vignetting[inner] / np.median(vignetting[model > FLAT_LIT_FRACTION * model.max()])
     assert np.sqrt(np.mean((exact[inner] / truth - 1) ** 2)) < 0.02
 
 
 def _synthetic_capture(truth: Geometry, shape, sensor_shape, samples: int = 4):
-    def capture(pattern, t0, t1):
-        frame = int(round(t0))
-        moved = dataclasses.replace(truth, offset=tuple(np.add(truth.offset, np.multiply(truth.shear_per_frame,
-                                                                                        frame))))
-        operator = SensorGridOperator(pattern, 1, moved, sensor_shape, supersample=samples, time_samples=samples)
-        return 250.0 * operator.forward(np.ones((1, *shape), np.float32))
+    def capture(pattern, t0, t1):  # frame periods of 1 s
+        first, frames = int(round(t0)), int(round(t1 - t0))
+        move = np.multiply(truth.shear_per_frame, first)
+        moved = dataclasses.replace(truth, offset=tuple(np.add(truth.offset, move)),
+                                    centre=tuple(np.add(truth.centre, move)))
+        operator = SensorGridOperator(pattern, frames, moved, sensor_shape, supersample=samples, time_samples=samples)
+        return 250.0 * operator.forward(np.ones((frames, *shape), np.float32))
 
     return capture
 
@@ -366,6 +389,23 @@ def test_calibration_finds_a_polynomial_distortion_and_the_blur_across_the_field
     assert cal.operator(mask, field_psf=True).blur.weights is not None and cal.operator(mask).blur.weights is None
 
 
+def test_the_sweep_carries_the_distorted_image_rigidly():
+    """The distortion belongs to the DMD position: evaluated where the sweep had carried the image,
+    it moved the 714 x 574 bench's last-frame dots by 0.95 px RMS from where they were rendered."""
+    coef = np.zeros((len(distortion_terms(3)), 2))
+    coef[0], coef[-1] = (2.0, -1.0), (0.5, 3.0)
+    geometry = dataclasses.replace(MISMATCH, distortion_k1=1e-5, centre=(30.0, 40.0),
+                                   distortion_poly=tuple(map(tuple, coef)), distortion_scale_px=50.0)
+    m, n = np.meshgrid(np.arange(0, 60, 7.0), np.arange(0, 60, 9.0), indexing="ij")
+    start = np.stack(geometry.dmd_to_sensor(m, n, 0.0))
+    for frame in (0.5, 7.0, 30.25):
+        moved = np.stack(geometry.dmd_to_sensor(m, n, frame)) - start
+        expected = np.broadcast_to(np.multiply(geometry.shear_per_frame, frame)[:, None, None], moved.shape)
+        np.testing.assert_allclose(moved, expected, atol=1e-9)
+    assert np.abs(start - np.stack(dataclasses.replace(geometry, distortion_k1=0.0, distortion_poly=())
+                                   .dmd_to_sensor(m, n, 0.0))).max() > 1.0
+
+
 def test_no_distortion_is_chosen_where_there_is_none():
     model, scores = choose_distortion(*_dot_pairs(MISMATCH), diamond=True)
     assert model == "none" and set(scores) == set(DISTORTION_MODELS)
@@ -398,21 +438,41 @@ def test_a_forced_distortion_model_needs_the_dots_to_determine_it():
     assert info.value.name == "distortion"
 
 
-def test_the_captures_light_per_mirror_is_compared_only_where_asked():
+@pytest.mark.parametrize(("shape", "T", "flat_frames"), [((64, 64), 4, None), ((48, 48), 31, None), ((48, 48), 31, 1)])
+def test_the_captures_light_per_mirror_is_compared_only_where_asked(shape, T, flat_frames):
     """A lab's recorded powers are checked (an open capture 2x too bright); a simulated
-    calibration's are the render's own, and its blurred spots (bench.focus = paraxial) were refused."""
-    shape, sensor_shape = (64, 64), (100, 120)
-    clean = _synthetic_capture(MISMATCH, shape, sensor_shape)
+    calibration's are the render's own, and its blurred spots (bench.focus = paraxial) were refused.
+    A flat swept over T = 31 frames is compared at frame 0's share of it: divided by T, the pixels
+    that fewer frames reach near the sweep's start refused a right 48 x 48 lab (ratio 1.64)."""
+    sensor_shape = (shape[0] * 4 // 3 + 12, shape[1] * 4 // 3 + round(1.31 * T) + 12)
+    clean = _synthetic_capture(MISMATCH, shape, sensor_shape, samples=2)
 
-    def capture(pattern, t0, t1):
+    def capture(pattern, t0, t1, scale=1.0):
         image = clean(pattern, t0, t1)
-        return 2 * image if np.all(pattern == 1) else image
+        return scale * image if np.all(pattern == 1) else image
 
-    options = dict(dmd_shape=shape, T=4, sensor_shape=sensor_shape, frame_period_s=1.0, t0_s=0.0, nominal=MISMATCH,
-                   fill_factor=0.96, config_hash="abc", distortion="none")
-    calibrate(capture, **options)
+    options = dict(dmd_shape=shape, T=T, sensor_shape=sensor_shape, frame_period_s=1.0, t0_s=0.0, nominal=MISMATCH,
+                   fill_factor=0.96, config_hash="abc", distortion="none", measure_psf=False, dot_spacing=12,
+                   flat_frames=flat_frames)
+    calibrate(functools.partial(capture, scale=2.0), **options)
+    calibrate(capture, **options, max_light_ratio=1.15)
     with pytest.raises(ParameterError, match=r"dots with 0.5\d* times the light per mirror"):
-        calibrate(capture, **options, max_light_ratio=1.15)
+        calibrate(functools.partial(capture, scale=2.0), **options, max_light_ratio=1.15)
+
+
+def test_the_flat_fields_span_is_checked_before_any_capture():
+    def capture(pattern, t0, t1):
+        raise AssertionError("nothing is captured for a span the exposure does not hold")
+
+    options = dict(dmd_shape=(32, 32), T=4, sensor_shape=(50, 56), frame_period_s=1.0, t0_s=0.0, nominal=MISMATCH,
+                   fill_factor=0.96, config_hash="abc")
+    for bad in (0, 5, 2.5):
+        with pytest.raises(ParameterError, match="flat_frames") as info:
+            calibrate(capture, **options, flat_frames=bad)
+        assert info.value.name == "flat_frames"
+    with pytest.raises(ParameterError, match="> 0 for a flat field swept over 4 frames") as info:
+        calibrate(capture, **options, flat_smoothing_px=0.0)
+    assert info.value.name == "flat_smoothing_px"
 
 
 def test_measured_kernels_blur_as_convolutions_blended_across_the_field():

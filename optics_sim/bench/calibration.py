@@ -31,6 +31,7 @@ from physics._validate import ParameterError, check_array, check_choice, check_i
 from physics.sensor_grid import (
     Geometry,
     SensorGridOperator,
+    blur,
     distortion_design,
     distortion_order,
     distortion_terms,
@@ -56,7 +57,7 @@ are still read."""
 READ_VERSIONS = (2, 3, 4, 5, FILE_VERSION)
 ARRAYS = ("gain", "footprint_samples", "dark_dn", "colour_response")
 
-METHOD_VERSION = 11
+METHOD_VERSION = 12
 """Version of what :func:`calibrate` computes; part of every calibration's configuration
 hash. Increase it with any change that alters its results, so that calibration files and
 cached calibrations made by the older code are refused and rebuilt, not silently reused."""
@@ -364,9 +365,11 @@ def spot_centroids(image: np.ndarray, predicted: np.ndarray, radius: float
 
 
 #: The most the dots' light per mirror may differ, as a ratio, from the open capture's
-#: around them: both captures show mirrors for one frame window at their recorded LED
-#: power, so they agree (0.997, 1.001, 0.985 and 1.030 on simulated 48 x 48, 128 x 128,
-#: 256 x 256 and 714 x 574 benches; the dots' 10th to 90th percentile within 2 %); an open
+#: around them: both show mirrors during frame 0 at their recorded LED power (an open
+#: capture swept over later frames too is taken at frame 0's share of it, by the model),
+#: so they agree (0.997, 1.001, 0.985 and 1.030 on simulated 48 x 48, 128 x 128,
+#: 256 x 256 and 714 x 574 benches with a frame-0 flat; the dots' 10th to 90th percentile
+#: within 2 %); an open
 #: capture whose power was recorded twice too high scaled the whole video (9.3 instead of
 #: 19.7 dB) with nothing said, 1.3 times too high cost 3 dB.
 MAX_LIGHT_RATIO = 1.15
@@ -394,6 +397,15 @@ def dot_light_ratio(centroids: np.ndarray, light: np.ndarray, open_image: np.nda
 #: The least light a dot's window holds, as a fraction of the median window's, for its spot
 #: to count as there: a window of noise alone holds a few per cent, a spot near the median.
 MIN_SPOT_LIGHT = 0.25
+
+
+#: The flat field's lit area, as a fraction of its model's peak, for a flat swept over the
+#: whole exposure and for one of fewer frames (``calibrate(flat_frames=...)``). On a 714 x 574
+#: mask frame (kernels) the swept flat's gain gave 1.33 % / 1.41 % / 1.50 % operator error
+#: down to 0.1 / 0.2 / 0.3 of the peak; the first frame's alone 2.11 % / 2.20 % down to
+#: 0.5 / 0.9.
+FLAT_LIT_FRACTION = 0.1
+PARTIAL_FLAT_LIT_FRACTION = 0.5
 
 
 #: Largest 90th percentile of the dots' light in their windows' outer ring (of
@@ -617,6 +629,7 @@ def calibrate(
     max_edge_fraction: float | None = MAX_EDGE_FRACTION,
     max_light_ratio: float | None = None,
     measure_psf: bool = True,
+    flat_frames: int | None = None,
 ) -> Calibration:
     """Estimate the sensor <-> DMD geometry and the flat field from captures.
 
@@ -646,10 +659,13 @@ def calibrate(
     footprint_samples : (K, 2) array, optional
         One mirror's reflecting area, from the DMD specification (kept in the result).
     flat_smoothing_px : float
-        Gaussian sigma (sensor pixels) of the smoothing of the flat field's ratio to the
-        model, within the lit area; 0 keeps it per pixel. The ratio is the relay's
-        relative illumination, smooth on this scale, so smoothing removes a capture's
-        noise (a noisy per-pixel gain would be a fixed-pattern error of the operator).
+        Gaussian sigma (sensor pixels) of the smoothing of the flat field and of its model,
+        within the lit area, before their ratio is taken; 0 keeps the ratio per pixel (with
+        ``flat_frames = 1`` only). The
+        ratio is the relay's relative illumination, smooth on this scale, so smoothing
+        removes a capture's noise (a noisy per-pixel gain would be a fixed-pattern error of
+        the operator) and compares the swept flat with a model that is exact in its local
+        mean (:func:`physics.open_response`).
     refinements : int
         Times the dots are found again in windows centred on the previous fit (0: once,
         in windows centred on ``nominal``'s prediction).
@@ -679,12 +695,22 @@ def calibrate(
         (:func:`~optics_sim.bench.psf_fit.choose_psf`, with T > 1): kept as
         ``geometry.psf_kernels`` where it predicts a held-out capture better than the
         Gaussians; False: the Gaussians only.
+    flat_frames : int, optional
+        Frame windows, from frame 0, that the open-DMD capture (the flat field) spans: T
+        (None, the default) sweeps the open DMD across every pixel a shot lights, so each
+        pixel's gain is measured where the shots' light reaches it; 1 leaves the pixels that
+        only later frames reach, and the edges of the first frame's light, to the model
+        (the operator's error on a 714 x 574 mask frame 2.11 % with 1, 1.33 % with T).
 
     Returns
     -------
     Calibration
     """
     check_choice("distortion", distortion, ("auto", *DISTORTION_MODELS))
+    flat_frames = T if flat_frames is None else check_int("flat_frames", flat_frames, low=1, high=T)
+    if flat_smoothing_px <= 0 and flat_frames > 1:
+        raise ParameterError("flat_smoothing_px", flat_smoothing_px, f"> 0 for a flat field swept over {flat_frames} "
+                             "frames (its model is exact in its local means, not pixel by pixel), or flat_frames = 1")
     if pixel_response is not None:
         pixel_response = check_array("pixel_response", pixel_response, ndim=2)
         if pixel_response.shape != tuple(sensor_shape) or not np.all(pixel_response > 0):
@@ -702,7 +728,7 @@ def calibrate(
 
     frames = (0, T - 1) if T > 1 else (0,)
     images = {k: capture(pattern, t0_s + k * frame_period_s, t0_s + (k + 1) * frame_period_s) for k in frames}
-    open_image = capture(np.ones(dmd_shape, np.float32), t0_s, t0_s + frame_period_s)
+    open_image = capture(np.ones(dmd_shape, np.float32), t0_s, t0_s + flat_frames * frame_period_s)
     if pixel_response is not None:
         images = {k: image / pixel_response for k, image in images.items()}
         open_image = open_image / pixel_response
@@ -736,8 +762,10 @@ def calibrate(
                                  f"the sweep; in a frame the design's sweep smears a dot over {design_sweep:.3g} px")
         shear = (np.median((last[both] - first[both]) / max(T - 1, 1), axis=0) if T > 1
                  else np.asarray(nominal.shear_per_frame))
-        # A dot's centroid during frame 0 sits half a frame of sweep past the frame's start.
-        fields["offset"] = tuple((np.asarray(fields["offset"]) - 0.5 * shear).tolist())
+        # A dot's centroid during frame 0 sits half a frame of sweep past the frame's start;
+        # the distortion's centre moves with it (the sweep carries the distorted image).
+        for name in ("offset", "centre"):
+            fields[name] = tuple((np.asarray(fields[name]) - 0.5 * shear).tolist())
         guess = Geometry(shear_per_frame=tuple(np.asarray(shear, float).tolist()), diamond=nominal.diamond, **fields)
     if rms > LAYOUT_CHECK_PX and np.unique(dots[:, 0] % 2).size == 2:
         _, other = fit_geometry(dots, first, diamond=not nominal.diamond, distortion=model)
@@ -775,36 +803,55 @@ def calibrate(
                            f"apart with {edge:.0%} of their windows' light at the windows' edges",
                            f"at most {max_edge_fraction:.0%}: dots further apart for this blur")
 
-    if max_light_ratio is not None and edge <= MAX_EDGE_FRACTION:  # windows that hold their spots
-        ratio = dot_light_ratio(first, light, open_image / response[channels] if colour else open_image,
-                                fields["matrix"], radius)
-        if not within_factor(ratio, 1.0, max_light_ratio):
-            raise ParameterError("calibration", f"dots with {ratio:.3g} times the light per mirror of the open "
-                                 f"capture", f"within a factor {max_light_ratio:g}: both show mirrors for one frame "
-                                 "window, so the LED power recorded for one of them (its led_relative_power) is "
-                                 "wrong, or a frame of another capture is among its files")
-
     # Blur: spot variance = footprint box + in-frame sweep box + pixel box + PSF, per dot.
     matrix = np.asarray(fields["matrix"])
-    blur = variances - box_variance(matrix, fill_factor, shear)
-    psf_sigma = float(np.sqrt(max(np.min(np.nanmedian(blur, axis=0)), 0.0)))
-    dot_sigma = np.sqrt(np.clip(np.min(blur, axis=1), 0.0, None))
+    psf_variance = variances - box_variance(matrix, fill_factor, shear)
+    psf_sigma = float(np.sqrt(max(np.min(np.nanmedian(psf_variance, axis=0)), 0.0)))
+    dot_sigma = np.sqrt(np.clip(np.min(psf_variance, axis=1), 0.0, None))
     geometry = dataclasses.replace(guess, footprint=(fill_factor, fill_factor), psf_sigma_px=psf_sigma,
                                    psf_sigma_field_px=psf_field(first, dot_sigma, sensor_shape))
 
+    unblurred = dataclasses.replace(geometry, psf_sigma_px=0.0, psf_sigma_field_px=(), psf_kernels=())
+    open_sharp = open_response(unblurred, dmd_shape, sensor_shape, frames=flat_frames,
+                               footprint_samples=footprint_samples)
+    # A flat swept over the whole exposure ends where the shots' light ends, so its ratio to
+    # the model belongs to the gain down to the light's edges; a shorter one's edges lie
+    # inside the shots' light, and its ratio there is the model's edge, not the pixels'.
+    lit_fraction = FLAT_LIT_FRACTION if flat_frames == T else PARTIAL_FLAT_LIT_FRACTION
+
+    if max_light_ratio is not None and edge <= MAX_EDGE_FRACTION:  # windows that hold their spots
+        frame_0 = open_image
+        if flat_frames > 1:
+            # frame 0's share of the swept flat, by the model (near the sweep's ends fewer
+            # frames than flat_frames light a pixel)
+            share = open_response(unblurred, dmd_shape, sensor_shape, footprint_samples=footprint_samples)
+            swept = blur(geometry, open_sharp)
+            frame_0 = np.divide(open_image * blur(geometry, share), swept, out=np.zeros(swept.shape),
+                                where=swept > 1e-6 * swept.max())
+        ratio = dot_light_ratio(first, light, frame_0 / response[channels] if colour else frame_0,
+                                fields["matrix"], radius)
+        if not within_factor(ratio, 1.0, max_light_ratio):
+            raise ParameterError("calibration", f"dots with {ratio:.3g} times the light per mirror of the open "
+                                 f"capture", f"within a factor {max_light_ratio:g}: both show mirrors during frame 0 "
+                                 "(the open capture for it and later frames), so the LED power recorded for one of "
+                                 "them (its led_relative_power) is wrong, or a frame of another capture is among "
+                                 "its files")
+
     def flat_field(geometry: Geometry) -> tuple[np.ndarray, np.ndarray, float]:
-        model = open_response(geometry, dmd_shape, sensor_shape, footprint_samples=footprint_samples)
+        model = blur(geometry, open_sharp)
         # Pixels the open DMD barely reaches keep their channel's response (their ratio is
         # noise; 1 on a monochrome sensor). The median over the lit area (of the most
         # responsive colour channel) is the overall throughput, which the measurement
         # shares; keep only the relative response, per pixel (with its colour).
-        lit = model > 0.5 * model.max()
+        lit = model > lit_fraction * model.max()
         gain = response[channels].astype(np.float32)
-        gain[lit] = open_image[lit] / model[lit]
         if flat_smoothing_px > 0:
             for channel in np.unique(channels):
                 where = lit & (channels == channel)
-                gain[where] = _masked_gaussian(gain, where, flat_smoothing_px)[where]
+                gain[where] = (_masked_gaussian(open_image, where, flat_smoothing_px)[where]
+                               / _masked_gaussian(model, where, flat_smoothing_px)[where])
+        else:
+            gain[lit] = open_image[lit] / model[lit]
         throughput = float(np.median(gain[lit & (channels == np.argmax(response))]))
         gain[lit] /= throughput
         return gain, lit, throughput

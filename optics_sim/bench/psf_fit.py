@@ -19,7 +19,7 @@ import functools
 
 import numpy as np
 from scipy import fft
-from scipy.ndimage import binary_erosion
+from scipy.ndimage import minimum_filter
 
 from physics.sensor_grid import Geometry, SensorGridOperator, blur
 
@@ -67,8 +67,10 @@ def sharp_image(pattern: np.ndarray, frame: int, geometry: Geometry, sensor_shap
     -------
     (rows, cols) ndarray
     """
-    start = np.asarray(geometry.offset) + frame * np.asarray(geometry.shear_per_frame)
-    sharp = dataclasses.replace(geometry, offset=tuple(start.tolist()), psf_sigma_px=0.0,
+    # Offset and distortion centre together: the sweep carries the distorted image rigidly.
+    move = frame * np.asarray(geometry.shear_per_frame)
+    sharp = dataclasses.replace(geometry, offset=tuple((np.asarray(geometry.offset) + move).tolist()),
+                                centre=tuple((np.asarray(geometry.centre) + move).tolist()), psf_sigma_px=0.0,
                                 psf_sigma_field_px=(), psf_kernels=())
     operator = SensorGridOperator(pattern, 1, sharp, sensor_shape, footprint_samples=footprint_samples)
     return operator.forward(np.ones((1, *pattern.shape), np.float32)).astype(np.float64)
@@ -111,7 +113,8 @@ def fit_kernels(sharp: list[np.ndarray], captures: list[np.ndarray], where: np.n
     side = 2 * radius + 1
     # Only dots whose whole spread lies on the sensor and where the captures count are
     # sources: light cut off by an edge would read as light the kernel does not spread.
-    inner = binary_erosion(where, np.ones((side, side), bool), border_value=0)
+    # (a square erosion, as a separable minimum: scipy's binary_erosion took 0.5 s per call at 714 x 574)
+    inner = minimum_filter(where, size=side, mode="constant", cval=False)
     sources = [np.where(inner, u, 0.0) for u in sharp]
     light = [np.where(where, z, 0.0) for z in captures]
     bounds = [np.linspace(0, n, grid + 1).round().astype(int) for n in shape]

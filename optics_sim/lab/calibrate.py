@@ -253,6 +253,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
     check_choice("distortion", distortion, ("auto", *DISTORTION_MODELS))
     folder = Path(folder)
     manifest = read_manifest(folder)
+    _check_open_frames(manifest)
     camera, dmd = manifest.camera, manifest.dmd
     darks = frame_statistics([folder / f for f in manifest.dark], camera, name="dark")
     dark, dark_variance = darks.mean, darks.variance
@@ -274,7 +275,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         # a clipped flat is a wrong flat field and scale, clipped dots wrong centroids and blur
         _refuse_clipped(stats, signal, camera, f"{capture.kind} capture", capture.files[0],
                         "take it at a lower LED power (and state it: led_relative_power) or exposure")
-        captures[capture.kind, capture.frame] = (pattern, signal / capture.led_relative_power)
+        captures[capture.kind, capture.frame] = (pattern, signal / capture.led_relative_power, capture.frames)
         peak = max(peak, float(stats.mean.max()))
     _note_bit_depth(peak, camera, log)
     pixel_response = None
@@ -299,6 +300,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         raise ParameterError("lab.toml captures", [f"{k}@{f}" for k, f in captures],
                              "an 'open' and a 'dots' capture at frame 0")
     T = dot_frames[-1] + 1
+    flat_frames = captures["open", 0][2]
     for k, shot in enumerate(manifest.shots):
         if shot.T != T:
             raise ParameterError(f"lab.toml shots[{k}].T", shot.T, f"the T of the dots captures (their last frame "
@@ -338,7 +340,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
             sensor_shape=dark.shape,
             frame_period_s=period,
             t0_s=0.0,
-            nominal=_nominal_geometry(turned(captures["open", 0][1], flips), manifest, sweep),
+            nominal=_nominal_geometry(turned(captures["dots", 0][1], flips), dots, manifest, sweep),
             fill_factor=math.sqrt(dmd.fill_factor),
             config_hash=lab_config_hash(manifest),
             dot_pattern=dots_pattern,
@@ -349,6 +351,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
             pixel_response=None if pixel_response is None else turned(pixel_response, flips),
             max_edge_fraction=check,
             max_light_ratio=MAX_LIGHT_RATIO,
+            flat_frames=flat_frames,
         )
 
     try:
@@ -460,24 +463,41 @@ def uniform_image(calibration: Calibration, mask: np.ndarray, *, field_psf: bool
         np.ones((calibration.T, *mask.shape), np.float32))
 
 
-def _nominal_geometry(open_image: np.ndarray, manifest: LabManifest, sweep: float) -> Geometry:
-    """Design geometry placed where the open capture (frame 0) lights the sensor (its centroid),
-    sweeping ``sweep`` sensor px per frame (the design's, or the design's reversed)."""
+def _check_open_frames(manifest: LabManifest) -> None:
+    """The open capture spans one frame window or the whole exposure (T: the dots' last frame + 1)."""
+    last = max((c.frame for c in manifest.captures if c.kind == "dots"), default=None)
+    for k, c in enumerate(manifest.captures):
+        if c.kind == "open" and last is not None and (c.frames not in (1, last + 1) or c.frame + c.frames > last + 1):
+            raise ParameterError(f"lab.toml captures[{k}].frames", c.frames, f"1, or T = {last + 1} from frame 0 (the "
+                                 "whole exposure; T is the dots' last frame + 1)")
+
+
+def _nominal_geometry(dots_image: np.ndarray, dots: np.ndarray, manifest: LabManifest, sweep: float) -> Geometry:
+    """Design geometry placed where the frame-0 capture of the ``dots`` (N, 2 DMD pixels) lights
+    the sensor (their light's centroid against theirs), sweeping ``sweep`` sensor px per frame
+    (the design's, or the design's reversed)."""
     dmd, design = manifest.dmd, manifest.design
     s = design.magnification_px
     s_row = s * dmd.row_spacing
-    lit = open_image > 0.5 * np.max(open_image)
-    if lit.sum() < 4:
-        raise ParameterError("open capture", f"{int(lit.sum())} lit pixels", "an open DMD that lights the sensor")
-    ii, jj = np.nonzero(lit)
-    weight = open_image[lit]
-    ci, cj = float((ii * weight).sum() / weight.sum()), float((jj * weight).sum() / weight.sum())
+    diamond = dmd.layout == "diamond"
+    light = np.clip(dots_image - np.median(dots_image), 0.0, None)
+    cores = int(np.count_nonzero(light > 0.5 * light.max())) if light.max() > 0 else 0
+    if cores < 4:
+        raise ParameterError("dots capture at frame 0", f"{cores} pixels above half its peak",
+                             "at least 4: dots that light the sensor")
+    # The spots' light only: on a sparse frame the background's noise would pull the centroid
+    # towards the sensor's centre (tens of px on a 714 x 574 frame at 5 DN of noise).
+    light = np.where(light > 0.1 * light.max(), light, 0.0)
+    ii, jj = np.indices(light.shape)
+    ci, cj = float((ii * light).sum() / light.sum()), float((jj * light).sum() / light.sum())
+    m = dots[:, 0].astype(float)
+    n = dots[:, 1] + (0.5 * (dots[:, 0] % 2) if diamond else 0.0)
     return Geometry(
         matrix=((s_row, 0.0), (0.0, s)),
-        offset=(ci - s_row * (dmd.rows - 1) / 2, cj - s * (dmd.cols - 1) / 2 - sweep * 0.5),
+        offset=(ci - s_row * m.mean(), cj - s * n.mean() - sweep * 0.5),
         shear_per_frame=(0.0, sweep),
         footprint=(math.sqrt(dmd.fill_factor),) * 2,
-        diamond=dmd.layout == "diamond",
+        diamond=diamond,
     )
 
 

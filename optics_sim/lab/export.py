@@ -2,8 +2,9 @@
 
 What is written is what a real bench produces and nothing of the simulator: the raw
 streak frame, a stack of dark frames, a stack of frames of the bare sensor under uniform
-light (its pixels' response), repeated raw captures of a fully open DMD and of
-a dot grid (shown during frame 0 and during the last frame), optionally a mask frame
+light (its pixels' response), repeated raw captures of a fully open DMD (shown for the
+whole exposure) and of a dot grid (shown during frame 0 and during the last frame),
+optionally a mask frame
 (the coded aperture under uniform light for a whole exposure), the patterns the DMD
 showed, and the camera's, DMD's and design values a lab knows. ``calibrate`` and
 ``reconstruct`` from these files alone reproduce the run's reconstruction.
@@ -92,8 +93,9 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
     for name, pattern in {**patterns, "mask": mask}.items():
         io.write_png(folder / "patterns" / f"{name}.png", (pattern > 0).astype(np.uint8) * 255)
     captures = []
-    for kind, frame in (("open", 0), ("dots", 0), ("dots", T - 1)):
-        mean_e = camera.exposure_image(patterns[kind], frame * period, (frame + 1) * period,
+    # the open DMD swept over the whole exposure (the flat field), the dots for one frame each
+    for kind, frame, frames in (("open", 0, T), ("dots", 0, 1), ("dots", T - 1, 1)):
+        mean_e = camera.exposure_image(patterns[kind], frame * period, (frame + frames) * period,
                                        seed=8_000_001 + frame + len(captures),
                                        budget=capture_budget(camera, patterns[kind])) * shot.led_scale
         power = _led_power(mean_e, cfg.full_well_e)
@@ -103,7 +105,7 @@ def export_lab(folder: Path, shot: BenchShot, mask: np.ndarray, *, repeats: int 
             io.write_png(folder / name, raw(mean_e * power))
             files.append(name)
         captures.append(CaptureSet(kind=kind, pattern=f"patterns/{kind}.png", frame=frame, files=tuple(files),
-                                   led_relative_power=power))
+                                   led_relative_power=power, frames=frames))
     mask_frames = ()
     if passes:
         _, mean_e = mask_frame_electrons(camera, mask, passes=passes)

@@ -5,9 +5,11 @@ frames (dark frames, calibration captures, streak shots), the DMD patterns that 
 shown, and this description of them. Paths inside it are relative to the folder.
 
 A capture is taken as a shot is: the camera exposes its whole exposure with the galvo
-sweeping, and the DMD shows the capture's pattern during one frame window
-(``frame``: from ``frame`` to ``frame + 1`` frame periods after the sweep's frame 0)
-and is dark otherwise, so each capture sees the sweep where that frame of a shot sees it.
+sweeping, and the DMD shows the capture's pattern during ``frames`` frame windows (from
+``frame`` to ``frame + frames`` frame periods after the sweep's frame 0; one by default)
+and is dark otherwise, so each capture sees the sweep where those frames of a shot see it.
+The open capture (the flat field) is best swept over the whole exposure (``frames = T``):
+then it lights every pixel where the shots' light reaches it.
 """
 
 from __future__ import annotations
@@ -159,7 +161,7 @@ class LabDesign:
 
 @dataclass(frozen=True)
 class CaptureSet:
-    """Repeated captures of one DMD pattern shown during one frame window.
+    """Repeated captures of one DMD pattern shown during consecutive frame windows.
 
     Attributes
     ----------
@@ -168,13 +170,17 @@ class CaptureSet:
     pattern : str
         The pattern file (PNG or NPY, DMD shape, non-zero = on).
     frame : int
-        Frame window during which the DMD showed the pattern.
+        The first frame window during which the DMD showed the pattern.
     led_relative_power : float
         LED power relative to the shots' (captures may be brighter to fill the well);
         required: a capture at another power than recorded scales the whole calibration
         (left out, 1.0 was taken: 8.0 dB instead of 18.9 dB on an exported lab).
     files : list of str
         The raw frames (each a frame or a stack), averaged.
+    frames : int
+        Frame windows the pattern was shown for, from ``frame``: 1 for the dots (a spot
+        smeared by one frame's sweep); for the open capture 1 or T, T the better (the
+        flat field where every frame's light falls, docs/lab.md).
     """
 
     kind: str
@@ -182,10 +188,15 @@ class CaptureSet:
     frame: int
     files: tuple[str, ...]
     led_relative_power: float
+    frames: int = 1
 
     def __post_init__(self):
         check_choice("captures.kind", self.kind, ("open", "dots"))
         check_int("captures.frame", self.frame, low=0)
+        check_int("captures.frames", self.frames, low=1)
+        if self.kind == "dots" and self.frames != 1:
+            raise ParameterError("captures.frames", self.frames, "1 for a 'dots' capture (each spot smeared by one "
+                                 "frame's sweep)")
         check_positive("captures.led_relative_power", self.led_relative_power)
         if not self.files:
             raise ParameterError("captures.files", list(self.files), "at least one raw frame")

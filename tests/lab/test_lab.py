@@ -796,3 +796,44 @@ def test_a_mask_array_of_8_bit_values_is_refused(tmp_path):
         load_mask(tmp_path / "mask.npy")
     np.save(tmp_path / "mask.npy", mask)
     np.testing.assert_array_equal(load_mask(tmp_path / "mask.npy"), mask)
+
+
+def test_the_open_captures_span_is_one_frame_or_the_exposure(lab, tmp_path, monkeypatch):
+    """The export's flat is swept over all T = 8 frames; a span of 3 is refused by name before any
+    file is read, a dots capture over 2 frames too, and a lab.toml without ``frames`` (written before
+    it existed) reads as one frame window and is calibrated as one."""
+    from optics_sim.lab.manifest import CaptureSet
+
+    folder = tmp_path / "lab"
+    shutil.copytree(lab["root"] / "lab", folder)
+    manifest = read_manifest(folder)
+    k = next(i for i, c in enumerate(manifest.captures) if c.kind == "open")
+    assert manifest.captures[k].frames == 8
+    captures = list(manifest.captures)
+    captures[k] = dataclasses.replace(captures[k], frames=3)
+    write_manifest(folder, dataclasses.replace(manifest, captures=tuple(captures)))
+    for name in manifest.captures[k].files:
+        (folder / name).write_bytes(b"not an image: the span is refused first")
+    with pytest.raises(ParameterError, match=r"1, or T = 8") as info:
+        calibrate_lab(folder)
+    assert info.value.name == f"lab.toml captures[{k}].frames"
+    with pytest.raises(ParameterError, match="1 for a 'dots' capture") as info:
+        CaptureSet(kind="dots", pattern="p.png", frame=0, files=("a.png",), led_relative_power=1.0, frames=2)
+    assert info.value.name == "captures.frames"
+    toml = (folder / "lab.toml").read_text()
+    (folder / "lab.toml").write_text(re.sub(r"\nframes = \d+\n", "\n", toml))
+    assert all(c.frames == 1 for c in read_manifest(folder, check_files=False).captures)
+    for name in manifest.captures[k].files:
+        shutil.copy(lab["root"] / "lab" / name, folder / name)
+    spans = []
+
+    def recorded(*args, flat_frames, **kwargs):
+        spans.append(flat_frames)
+        raise RuntimeError("recorded")
+
+    import optics_sim.lab.calibrate as lab_calibrate
+
+    monkeypatch.setattr(lab_calibrate, "calibrate", recorded)
+    with pytest.raises(RuntimeError, match="recorded"):
+        calibrate_lab(folder)
+    assert spans == [1]
