@@ -432,6 +432,12 @@ class Geometry:
                 raise ParameterError("geometry.psf_kernels", f"kernels summing to {sums.min():.4g} to {sums.max():.4g}",
                                      "kernels that each sum to 1 (the flat field holds the throughput)")
 
+    def translated(self, by) -> Geometry:
+        """This geometry with its image moved by ``by`` (sensor row, col): the offset and the
+        distortion's centre together, as the sweep moves it (a later frame's start, a canvas)."""
+        return dataclasses.replace(self, offset=tuple(np.add(self.offset, by).tolist()),
+                                   centre=tuple(np.add(self.centre, by).tolist()))
+
     def dmd_to_sensor(self, m, n, frame_position):
         """Sensor (row, col) of the centre of DMD pixel (m, n) at ``frame_position`` (frames).
 
@@ -674,10 +680,8 @@ def open_response(geometry: Geometry, dmd_shape, sensor_shape, *, frames: int = 
     # The first frame on a canvas wide enough for the light that later frames sweep onto the sensor.
     pad = (np.ceil(np.abs(sweep) * (frames - 1)).astype(int) + 1) if frames > 1 else np.zeros(2, int)
     canvas = (rows + 2 * int(pad[0]), cols + 2 * int(pad[1]))
-    moved = dataclasses.replace(geometry, offset=tuple(np.add(geometry.offset, pad).tolist()),
-                                centre=tuple(np.add(geometry.centre, pad).tolist()))
     first = np.zeros(canvas[0] * canvas[1])
-    for pixels, _, values in _samples(mask, 1, moved, canvas, footprint, time_samples):
+    for pixels, _, values in _samples(mask, 1, geometry.translated(pad), canvas, footprint, time_samples):
         first += np.bincount(pixels, weights=values, minlength=first.size)
     first = first.reshape(canvas)
     image = first + sum((shift(first, k * sweep, order=1, mode="constant") for k in range(1, frames)),

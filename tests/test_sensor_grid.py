@@ -287,9 +287,7 @@ def test_smoothed_flat_field_removes_capture_noise():
 def _synthetic_capture(truth: Geometry, shape, sensor_shape, samples: int = 4):
     def capture(pattern, t0, t1):  # frame periods of 1 s
         first, frames = int(round(t0)), int(round(t1 - t0))
-        move = np.multiply(truth.shear_per_frame, first)
-        moved = dataclasses.replace(truth, offset=tuple(np.add(truth.offset, move)),
-                                    centre=tuple(np.add(truth.centre, move)))
+        moved = truth.translated(np.multiply(truth.shear_per_frame, first))
         operator = SensorGridOperator(pattern, frames, moved, sensor_shape, supersample=samples, time_samples=samples)
         return 250.0 * operator.forward(np.ones((frames, *shape), np.float32))
 

@@ -762,11 +762,9 @@ def calibrate(
                                  f"the sweep; in a frame the design's sweep smears a dot over {design_sweep:.3g} px")
         shear = (np.median((last[both] - first[both]) / max(T - 1, 1), axis=0) if T > 1
                  else np.asarray(nominal.shear_per_frame))
-        # A dot's centroid during frame 0 sits half a frame of sweep past the frame's start;
-        # the distortion's centre moves with it (the sweep carries the distorted image).
-        for name in ("offset", "centre"):
-            fields[name] = tuple((np.asarray(fields[name]) - 0.5 * shear).tolist())
-        guess = Geometry(shear_per_frame=tuple(np.asarray(shear, float).tolist()), diamond=nominal.diamond, **fields)
+        # A dot's centroid during frame 0 sits half a frame of sweep past the frame's start.
+        guess = Geometry(shear_per_frame=tuple(np.asarray(shear, float).tolist()), diamond=nominal.diamond,
+                         **fields).translated(-0.5 * shear)
     if rms > LAYOUT_CHECK_PX and np.unique(dots[:, 0] % 2).size == 2:
         _, other = fit_geometry(dots, first, diamond=not nominal.diamond, distortion=model)
         if other < 0.5 * rms:

@@ -67,10 +67,7 @@ def sharp_image(pattern: np.ndarray, frame: int, geometry: Geometry, sensor_shap
     -------
     (rows, cols) ndarray
     """
-    # Offset and distortion centre together: the sweep carries the distorted image rigidly.
-    move = frame * np.asarray(geometry.shear_per_frame)
-    sharp = dataclasses.replace(geometry, offset=tuple((np.asarray(geometry.offset) + move).tolist()),
-                                centre=tuple((np.asarray(geometry.centre) + move).tolist()), psf_sigma_px=0.0,
+    sharp = dataclasses.replace(geometry.translated(frame * np.asarray(geometry.shear_per_frame)), psf_sigma_px=0.0,
                                 psf_sigma_field_px=(), psf_kernels=())
     operator = SensorGridOperator(pattern, 1, sharp, sensor_shape, footprint_samples=footprint_samples)
     return operator.forward(np.ones((1, *pattern.shape), np.float32)).astype(np.float64)
