@@ -56,6 +56,11 @@ def _gaussian_taps(sigma_px: float) -> np.ndarray:
 #: Largest step (sensor px) between the blur levels a field-dependent PSF is blended from.
 BLUR_LEVEL_STEP_PX = 1.0
 
+#: Taps times pixels from which one Gaussian blurs the sensor by FFT rather than by two 1-D
+#: filters (2 cores: 29 taps on 766 x 991 pixels 6.6 against 16.6 ms, 7 taps 5.0 against
+#: 7.8 ms; 13 taps on 340 x 420 1.8 against 1.3 ms).
+FFT_BLUR_WORK = 4_000_000
+
 
 def field_weights(grid, shape) -> tuple[np.ndarray, np.ndarray]:
     """Bilinear weights of a (G_rows, G_cols) grid of regions' values at every sensor pixel.
@@ -91,7 +96,8 @@ def sigma_map(geometry: Geometry, shape) -> np.ndarray:
 
 class _Blur:
     """The optics' blur on the sensor: the measured kernels (:class:`_KernelBlur`), or a
-    Gaussian whose sigma may vary across the field.
+    Gaussian whose sigma may vary across the field; one Gaussian of many taps on a large
+    sensor (:data:`FFT_BLUR_WORK`) by FFT (:class:`_GaussianFFT`), otherwise by two 1-D filters.
 
     A field-dependent blur is a per-pixel blend of Gaussian blurs at a few levels of sigma
     (at most :data:`BLUR_LEVEL_STEP_PX` apart): the two levels around a pixel's sigma,
@@ -103,9 +109,15 @@ class _Blur:
     """
 
     def __init__(self, geometry: Geometry, shape):
-        self.kernels, self.weights = None, None
+        self.kernels, self.gaussian, self.weights = None, None, None
+        self.support = None
+        """Where the kernel is not zero (odd sides, centred) when the blur is computed by FFT,
+        whose rounding (1e-7 of the peak) lands everywhere; None: exactly zero beyond the kernel."""
         if np.size(geometry.psf_kernels):
-            self.kernels = _KernelBlur(np.asarray(geometry.psf_kernels, np.float32), shape)
+            kernels = np.asarray(geometry.psf_kernels, np.float32)
+            self.kernels = _KernelBlur(kernels, shape)
+            support = kernels.reshape(-1, *kernels.shape[2:]).max(0) > 0
+            self.support = support | support[::-1, ::-1]
             return
         sigma = sigma_map(geometry, shape)
         low, high = float(sigma.min()), float(sigma.max())
@@ -113,6 +125,9 @@ class _Blur:
         levels = np.linspace(low, high, count)
         self.taps = [_gaussian_taps(levels[0])] + [_gaussian_taps(float(np.sqrt(b * b - a * a)))
                                                    for a, b in zip(levels[:-1], levels[1:], strict=True)]
+        if count == 1 and len(self.taps[0]) * shape[0] * shape[1] >= FFT_BLUR_WORK:
+            self.gaussian = _GaussianFFT(self.taps[0], shape)
+            self.support = np.ones((len(self.taps[0]),) * 2, bool)
         if count > 1:
             upper = np.clip(np.searchsorted(levels, sigma, side="right"), 1, count - 1)
             v_low, v_high = levels[upper - 1] ** 2, levels[upper] ** 2
@@ -133,6 +148,8 @@ class _Blur:
     def _apply(self, image, transpose: bool):
         if self.kernels is not None:
             return self.kernels(image, transpose)
+        if self.gaussian is not None:
+            return self.gaussian(image)
         if self.weights is None:
             return _separable(image, self.taps[0])
         weights = like(self.weights, image)
@@ -221,6 +238,31 @@ class _KernelBlur:
                 full = backend.irfft2(backend.rfft2(window, size) * spectrum, size)
                 out[region] = out[region] + weight * full[valid]
         return out
+
+
+class _GaussianFFT:
+    """A separable kernel's zero-padded convolution by FFT: the symmetric ``taps`` along both
+    axes, light beyond the sensor lost, as :func:`_separable` computes it. Symmetric, so
+    its own adjoint."""
+
+    def __init__(self, taps: np.ndarray, shape):
+        from scipy import fft
+
+        self.radius, self.shape = len(taps) // 2, tuple(shape)
+        self.size = tuple(fft.next_fast_len(n + 2 * self.radius, real=True) for n in self.shape)
+        kernel = np.zeros(self.size)
+        kernel[:len(taps), :len(taps)] = np.outer(taps, taps)
+        self.spectrum = fft.rfft2(kernel)
+        self._converted = {}
+
+    def __call__(self, image):
+        backend = _FFT(image)
+        if (key := backend.key()) not in self._converted:
+            self._converted[key] = backend.array(self.spectrum)
+        full = backend.irfft2(backend.rfft2(image, self.size) * self._converted[key], self.size)
+        r, (rows, cols) = self.radius, self.shape
+        part = full[r:r + rows, r:r + cols]
+        return np.ascontiguousarray(part) if backend.numpy else part.contiguous()
 
 
 class _FFT:
@@ -563,15 +605,14 @@ class SensorGridOperator(ForwardOperator):
                                  "sensor pixels")
         self.blur = _Blur(geometry, self.measurement_shape)
         self._reach = None
-        if self.blur.kernels is not None:
+        if self.blur.support is not None:
             # The FFTs' rounding (1e-7 of the peak) lands everywhere; beyond the kernels'
             # reach of the sampled pixels the blur is exactly 0, as it is kept (GAP divides
             # by A A^T 1, which must be 0 where no light can arrive).
             from scipy.ndimage import binary_dilation
 
             sampled = (np.diff(self.sampling.indptr) > 0).reshape(self.measurement_shape)
-            support = np.asarray(geometry.psf_kernels).reshape(-1, *np.shape(geometry.psf_kernels)[2:]).max(0) > 0
-            self._reach = binary_dilation(sampled, support | support[::-1, ::-1]).astype(np.float32)
+            self._reach = binary_dilation(sampled, self.blur.support).astype(np.float32)
         self._torch = None
 
     def _sampling_matrix(self, footprint: np.ndarray, nt: int) -> sp.csr_matrix:
@@ -613,10 +654,11 @@ class SensorGridOperator(ForwardOperator):
 
     def row_sums_AAt(self, reference=None):
         """``A A^T 1`` (:meth:`~physics.ForwardOperator.row_sums_AAt`). With measured kernels,
-        which blur by FFT, values below :data:`ROW_SUM_FLOOR` of the largest are the FFTs'
-        rounding (1e-8 where the sum is 0) and are 0: GAP divides by them."""
+        or a wide Gaussian (:data:`FFT_BLUR_WORK`), which blur by FFT, values below
+        :data:`ROW_SUM_FLOOR` of the largest are the FFTs' rounding (1e-8 where the sum is 0)
+        and are 0: GAP divides by them."""
         sums = super().row_sums_AAt(reference)
-        if self.blur.kernels is None:
+        if self.blur.support is None:
             return sums
         if is_numpy(sums):
             return np.where(sums > ROW_SUM_FLOOR * sums.max(initial=0.0), sums, 0.0).astype(sums.dtype)

@@ -201,30 +201,35 @@ def _fista(x, operator, target, inverse, centre, anchor_weight, tv_weight, tv, t
     """Monotone FISTA on F; returns the minimiser found, the residual norms, F after each iteration, the stop."""
     lipschitz = 1.0 + anchor_weight
 
-    def objective(v, Av):
+    def objective(v, Av, tv_of_v):
         r = target - Av
-        value = 0.5 * float((r * r * inverse).sum()) + tv_weight * tv_norm(v, space_time=tv["space_time"],
-                                                                           temporal_weight=tv["temporal_weight"])
+        value = 0.5 * float((r * r * inverse).sum()) + tv_weight * tv_of_v
         if centre is not None:
-            value += 0.5 * anchor_weight * float(((v - centre) ** 2).sum())
+            value += 0.5 * anchor_weight * float(torch.sub(v, centre, out=difference).pow_(2).sum())
         return value, float(torch.linalg.vector_norm(r))
 
+    # In-place arithmetic on two scratch videos: a fresh (T, H, W) tensor per operation
+    # cost a page fault per 4 KiB, a fifth of a 714 x 574 x 31 fit.
+    difference, step = torch.empty_like(x), torch.empty_like(x)
     Ax = operator.forward(x)
-    best, _ = objective(x, Ax)
+    best, _ = objective(x, Ax, tv_norm(x, space_time=tv["space_time"], temporal_weight=tv["temporal_weight"]))
     t, v, Av = 1.0, x, Ax
     dual = tv_dual(x, space_time=tv["space_time"])
     residuals, objectives, converged, small, rejected = [], [], False, 0, 0
     for _ in loop:
         gradient = operator.adjoint((Av - target) * inverse)
-        if centre is not None:
-            gradient = gradient + anchor_weight * (v - centre)
-        z = denoise_tv(v - gradient / lipschitz, tv_weight / lipschitz, dual=dual, **tv)
+        if centre is None:
+            torch.div(gradient, lipschitz, out=step)
+        else:
+            torch.sub(v, centre, out=step).mul_(anchor_weight).add_(gradient).div_(lipschitz)
+        # with a dual, the denoise returns a new tensor: step is free again
+        z, tv_of_z = denoise_tv(torch.sub(v, step, out=step), tv_weight / lipschitz, dual=dual, return_tv=True, **tv)
         Az = operator.forward(z)
-        value, residual = objective(z, Az)
+        value, residual = objective(z, Az, tv_of_z)
         previous = best
         if value <= best:
             t_next = 0.5 * (1.0 + (1.0 + 4.0 * t * t) ** 0.5)
-            v = z + ((t - 1.0) / t_next) * (z - x)
+            v = torch.sub(z, x).mul_((t - 1.0) / t_next).add_(z)
             Av = Az + ((t - 1.0) / t_next) * (Az - Ax)
             x, Ax, t, best = z, Az, t_next, value
             small, rejected = (small + 1 if previous - best < tol * abs(previous) else 0), 0

@@ -26,14 +26,18 @@ def _gradient(
     g = u.new_zeros((len(axes),) + u.shape) if out is None else out
     for i, (ax, s) in enumerate(zip(axes, scales, strict=True)):
         n = u.shape[ax]
-        diff = u.narrow(ax, 1, n - 1) - u.narrow(ax, 0, n - 1)
-        g[i].narrow(ax, 0, n - 1).copy_(diff if s == 1.0 else diff.mul_(s))
+        part = g[i].narrow(ax, 0, n - 1)
+        torch.sub(u.narrow(ax, 1, n - 1), u.narrow(ax, 0, n - 1), out=part)
+        if s != 1.0:
+            part.mul_(s)
     return g
 
 
-def _neg_divergence(p: torch.Tensor, axes: tuple[int, ...], scales: tuple[float, ...]) -> torch.Tensor:
-    """``-div p`` (T, H, W): the adjoint of :func:`_gradient` applied to ``p``."""
-    d = torch.zeros_like(p[0])
+def _neg_divergence(p: torch.Tensor, axes: tuple[int, ...], scales: tuple[float, ...],
+                    out: torch.Tensor | None = None) -> torch.Tensor:
+    """``-div p`` (T, H, W): the adjoint of :func:`_gradient` applied to ``p``, written into
+    ``out`` when given."""
+    d = torch.zeros_like(p[0]) if out is None else out.zero_()
     for i, (ax, s) in enumerate(zip(axes, scales, strict=True)):
         n = p.shape[ax + 1]
         q = p[i] if s == 1.0 else s * p[i]
@@ -42,11 +46,12 @@ def _neg_divergence(p: torch.Tensor, axes: tuple[int, ...], scales: tuple[float,
     return d
 
 
-def _magnitude(g: torch.Tensor) -> torch.Tensor:
-    """Pointwise Euclidean norm over the first axis (avoids the slow reduction kernels)."""
+def _magnitude(g: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+    """Pointwise Euclidean norm over the first axis (avoids the slow reduction kernels),
+    written into ``out`` when given."""
     if g.shape[0] == 2:
-        return torch.hypot(g[0], g[1])
-    m = g[0] * g[0]
+        return torch.hypot(g[0], g[1], out=out)
+    m = torch.mul(g[0], g[0], out=out)
     for gi in g[1:]:
         m.addcmul_(gi, gi)
     return m.sqrt_()
@@ -71,7 +76,7 @@ def tv_dual(video: torch.Tensor, *, space_time: bool = False) -> torch.Tensor:
 
 
 def denoise_tv(video, weight: float, *, n_iter: int = 5, space_time: bool = False, temporal_weight: float = 1.0,
-               dual: torch.Tensor | None = None):
+               dual: torch.Tensor | None = None, return_tv: bool = False):
     """Chambolle TV denoising of a video.
 
     Solves ``min_u ||u - f||^2 / 2 + weight * TV(u)`` approximately.
@@ -93,10 +98,14 @@ def denoise_tv(video, weight: float, *, n_iter: int = 5, space_time: bool = Fals
         ``space_time``, else 2), from :func:`tv_dual`: a sequence of denoisings of slowly
         changing videos with one weight (a proximal method's steps) then refines one
         solution instead of restarting from zero each time. None: start from zero.
+    return_tv : bool
+        Also return the TV of the result (:func:`tv_norm`'s value, from the gradient that
+        the last step computes anyway).
 
     Returns
     -------
     (T, H, W) ndarray of float32 or tensor
+        With ``return_tv``, a pair ``(video, tv)``, ``tv`` a float.
     """
     weight = check_positive("weight", weight)
     n_iter = check_int("n_iter", n_iter, low=1)
@@ -108,12 +117,18 @@ def denoise_tv(video, weight: float, *, n_iter: int = 5, space_time: bool = Fals
     p = f.new_zeros((len(axes),) + f.shape) if dual is None else dual
     if p.shape != (len(axes),) + f.shape:
         raise ParameterError("dual", tuple(p.shape), f"shape {(len(axes),) + tuple(f.shape)} (tv_dual)")
-    g = torch.zeros_like(p)
+    # Buffers written in place: a fresh (T, H, W) tensor per operation cost a page fault per
+    # 4 KiB and took half the time of a 714 x 574 x 31 denoise.
+    g, divergence, magnitude = torch.zeros_like(p), torch.empty_like(f), torch.empty_like(f)
     out = f
     with torch.no_grad():
         for i in range(n_iter):
             if i > 0 or dual is not None:
-                out = f + _neg_divergence(p, axes, scales)
+                out = torch.add(f, _neg_divergence(p, axes, scales, out=divergence), out=None if out is f else out)
             _gradient(out, axes, scales, out=g)
-            p.add_(g, alpha=-tau).div_(_magnitude(g).mul_(tau / weight).add_(1.0))
-    return out if is_tensor else out.numpy()
+            _magnitude(g, out=magnitude)
+            if return_tv and i == n_iter - 1:
+                tv = float(magnitude.sum())
+            p.add_(g, alpha=-tau).div_(magnitude.mul_(tau / weight).add_(1.0))
+    out = out if is_tensor else out.numpy()
+    return (out, tv) if return_tv else out

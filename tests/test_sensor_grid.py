@@ -81,6 +81,32 @@ def test_factored_blur_equals_the_explicit_matrix():
     np.testing.assert_allclose(A.forward(x).ravel(), explicit @ x.ravel(), rtol=1e-5, atol=1e-6)
 
 
+def test_a_wide_gaussian_blurs_by_fft_as_the_filters_do(monkeypatch):
+    """Above FFT_BLUR_WORK the Gaussian blurs by FFT: the same matrix, its own adjoint, and
+    exactly 0 where no light can arrive (GAP divides by A A^T 1), on numpy and torch."""
+    import scipy.sparse as sp
+    import torch
+
+    import physics.sensor_grid as sensor_grid
+
+    T, shape = 3, (40, 46)
+    mask = np.zeros((10, 12), np.float32)
+    mask[4:6, 5] = 1.0
+    filters = SensorGridOperator(mask, T, MISMATCH, shape)
+    monkeypatch.setattr(sensor_grid, "FFT_BLUR_WORK", 0)
+    A = SensorGridOperator(mask, T, MISMATCH, shape)
+    assert A.blur.gaussian is not None and filters.blur.gaussian is None
+    blur = sp.kron(_gaussian_matrix(shape[0], MISMATCH.psf_sigma_px), _gaussian_matrix(shape[1], MISMATCH.psf_sigma_px))
+    x = np.random.default_rng(5).random(A.video_shape).astype(np.float32)
+    np.testing.assert_allclose(A.forward(x).ravel(), blur @ (A.sampling @ x.ravel()), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(A.forward(torch.from_numpy(x)).numpy(), A.forward(x), atol=1e-6)
+    assert A.adjointness_error() < 1e-6
+    exact = filters.row_sums_AAt()
+    sums = A.row_sums_AAt()
+    assert (exact == 0).sum() > 500 and np.all(sums[exact == 0] == 0)
+    np.testing.assert_allclose(sums, exact, rtol=1e-4, atol=1e-7)
+
+
 def test_field_dependent_blur_has_each_pixels_sigma():
     """A point's image has, at every pixel away from the edges, the variance of that pixel's
     interpolated sigma; corner regions keep their grid value, and the blur conserves light."""

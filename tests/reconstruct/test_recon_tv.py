@@ -26,3 +26,18 @@ def test_temporal_weight_changes_only_the_time_coupling():
 def test_denoising_lowers_tv():
     video = np.random.default_rng(3).random((3, 16, 16)).astype(np.float32)
     assert tv_norm(denoise_tv(video, 0.1)) < 0.5 * tv_norm(video)
+
+
+@pytest.mark.parametrize("space_time", [False, True])
+def test_the_tv_it_returns_is_that_of_its_result(space_time):
+    """``return_tv`` gives tv_norm of the denoised video (GAP-TV's objective reads it), from a
+    warm dual too, and the result is the one without it."""
+    import torch
+
+    video = torch.from_numpy(np.random.default_rng(4).random((4, 14, 18)).astype(np.float32))
+    dual = torch.zeros((3 if space_time else 2, *video.shape))
+    out, tv = denoise_tv(video, 0.1, n_iter=3, space_time=space_time, temporal_weight=0.5, dual=dual.clone(),
+                         return_tv=True)
+    assert tv == tv_norm(out, space_time=space_time, temporal_weight=0.5)
+    plain = denoise_tv(video, 0.1, n_iter=3, space_time=space_time, temporal_weight=0.5, dual=dual.clone())
+    assert torch.equal(out, plain) and tv < tv_norm(video, space_time=space_time, temporal_weight=0.5)
