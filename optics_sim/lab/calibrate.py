@@ -253,7 +253,7 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
     check_choice("distortion", distortion, ("auto", *DISTORTION_MODELS))
     folder = Path(folder)
     manifest = read_manifest(folder)
-    _check_open_frames(manifest)
+    _check_captures(manifest)
     camera, dmd = manifest.camera, manifest.dmd
     darks = frame_statistics([folder / f for f in manifest.dark], camera, name="dark")
     dark, dark_variance = darks.mean, darks.variance
@@ -300,6 +300,9 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         raise ParameterError("lab.toml captures", [f"{k}@{f}" for k, f in captures],
                              "an 'open' and a 'dots' capture at frame 0")
     T = dot_frames[-1] + 1
+    if unused := [frame for frame in dot_frames if frame not in (0, T - 1)]:
+        log(f"calibration: the dots captures at frames {unused} are not used (the calibration reads frames 0 and "
+            f"T - 1 = {T - 1})")
     flat_frames = captures["open", 0][2]
     for k, shot in enumerate(manifest.shots):
         if shot.T != T:
@@ -463,8 +466,13 @@ def uniform_image(calibration: Calibration, mask: np.ndarray, *, field_psf: bool
         np.ones((calibration.T, *mask.shape), np.float32))
 
 
-def _check_open_frames(manifest: LabManifest) -> None:
-    """The open capture spans one frame window or the whole exposure (T: the dots' last frame + 1)."""
+def _check_captures(manifest: LabManifest) -> None:
+    """The open capture from frame 0 (one at a later frame was read and never used), over one
+    frame window or the whole exposure (T: the dots' last frame + 1)."""
+    for k, c in enumerate(manifest.captures):
+        if c.kind == "open" and c.frame != 0:
+            raise ParameterError(f"lab.toml captures[{k}].frame", c.frame, "0 for the 'open' capture (the flat "
+                                 "field, from the exposure's start)")
     last = max((c.frame for c in manifest.captures if c.kind == "dots"), default=None)
     for k, c in enumerate(manifest.captures):
         if c.kind == "open" and last is not None and (c.frames not in (1, last + 1) or c.frame + c.frames > last + 1):

@@ -798,6 +798,31 @@ def test_a_mask_array_of_8_bit_values_is_refused(tmp_path):
     np.testing.assert_array_equal(load_mask(tmp_path / "mask.npy"), mask)
 
 
+def test_a_capture_that_would_go_unused_is_refused_or_noted(lab, tmp_path):
+    """An open capture from a later frame was read and never used: refused by name before any
+    file is read; a dots capture between frame 0 and T - 1 is calibrated without, with a note."""
+    folder = tmp_path / "lab"
+    shutil.copytree(lab["root"] / "lab", folder)
+    manifest = read_manifest(folder)
+    k = next(i for i, c in enumerate(manifest.captures) if c.kind == "open")
+    d = next(i for i, c in enumerate(manifest.captures) if c.kind == "dots" and c.frame == 0)
+    captures = list(manifest.captures)
+    captures[k] = dataclasses.replace(captures[k], frame=3, frames=1)
+    write_manifest(folder, dataclasses.replace(manifest, captures=tuple(captures)))
+    for name in manifest.captures[k].files:
+        (folder / name).write_bytes(b"not an image: the manifest is refused first")
+    with pytest.raises(ParameterError, match="0 for the 'open' capture") as info:
+        calibrate_lab(folder)
+    assert info.value.name == f"lab.toml captures[{k}].frame"
+    for name in manifest.captures[k].files:
+        shutil.copy(lab["root"] / "lab" / name, folder / name)
+    middle = dataclasses.replace(manifest.captures[d], frame=3)
+    write_manifest(folder, dataclasses.replace(manifest, captures=(*manifest.captures, middle)))
+    notes = []
+    calibrate_lab(folder, log=notes.append)
+    assert any("dots captures at frames [3] are not used" in note for note in notes)
+
+
 def test_the_open_captures_span_is_one_frame_or_the_exposure(lab, tmp_path, monkeypatch):
     """The export's flat is swept over all T = 8 frames; a span of 3 is refused by name before any
     file is read, a dots capture over 2 frames too, and a lab.toml without ``frames`` (written before
