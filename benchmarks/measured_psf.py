@@ -3,8 +3,8 @@
 One bench shot per case (default bench and quality, T = 31, SPCA): the fan at the paper's
 574 x 714 and at 256 x 256, and the CACTI videos at 256 x 256. Its measurement is
 reconstructed twice through its own calibration, with the median Gaussian blur
-(``camera.field_psf = false``, the default) and with the blur across the field
-(``true``: the kernels that the calibration measured, ``Geometry.psf_kernels``, where
+(``camera.field_psf = false``, the default of all methods but GAP-TV) and with the blur across the field
+(``true``, GAP-TV's default: the kernels that the calibration measured, ``Geometry.psf_kernels``, where
 they predicted its held-out dot capture better). Prints, per case and method, PSNR, SSIM
 and seconds, and the calibration's held-out dot errors per blur model.
 

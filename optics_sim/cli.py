@@ -191,9 +191,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a lab calibration.npz (optics-sim calibrate), the measurement a raw camera frame; or a "
                         "bench run's own calibration.npz, the measurement that run's")
     p.add_argument("--dark", type=Path, nargs="+", help="dark frames to subtract instead of the calibration's")
-    p.add_argument("--field-psf", action="store_true",
+    p.add_argument("--field-psf", action=argparse.BooleanOptionalAction, default=None,
                    help="with --calibration: blur with the calibrated blur across the field (its measured "
-                        "kernels), not its median Gaussian")
+                        "kernels), or (--no-field-psf) with its median Gaussian; default: as the method asks "
+                        "(the kernels for gaptv)")
     _add_recon_args(p, "nni")
     _add_out(p)
     for command in sub.choices.values():  # after the command too; unset there, the top level's value stands

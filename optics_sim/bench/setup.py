@@ -101,18 +101,19 @@ class CameraConfig:
         render reports no variance and always adds.
     max_render_passes : int or None
         Most render passes of ``'match'`` (None: set by ``quality``).
-    field_psf : bool
+    field_psf : bool or None
         The operator blurs with the calibrated blur across the field: the kernels the
         calibration measured from its dots (``Geometry.psf_kernels``), or where no kernel
         predicted its held-out dots better, the Gaussian sigma per region
-        (``psf_sigma_field_px``); instead of the median Gaussian (``psf_sigma_px``). At
-        714 x 574, whose defocused centre's spots are flat discs, the kernels gave NNI
-        +1.4 dB and GAP-TV +1.2 dB (and the fan's blades, where the Gaussian left their
-        time mean); at 256 x 256 GAP-TV +0.4 to +1.1 dB and NNI and cubic +0.1 to +0.9 dB
-        (the fan and three CACTI videos; NNI lost up to 1.3 dB before the expansion damped
-        the frame-to-frame changes). Off by default: NNI's, cubic's and the README main
-        job's SSIM drop with it (0.02-0.05; docs/benchmarks.md, "the expansion's
-        frame-to-frame prior").
+        (``psf_sigma_field_px``); instead of the median Gaussian (``psf_sigma_px``). None
+        (the default): as the run's method asks (:func:`field_psf_for`): the kernels for
+        :data:`FIELD_PSF_METHODS`, the median Gaussian for the others (and where no method
+        is known). GAP-TV gains with them on every bench shot measured (714 x 574 +1.2 dB;
+        256 x 256 +0.5 to +1.1 dB on the fan and three CACTI videos, SSIM -0.013 to +0.020;
+        +0.2 to +2.6 dB on eight scenes nothing was tuned on);
+        NNI and cubic gain PSNR too (+0.1 to +1.4 dB) but lose SSIM (0.02-0.05), as does
+        the README's main job, and ``inr-physics`` gains 0.39 dB and loses 0.088 in SSIM on
+        the fan (docs/benchmarks.md, "GAP-TV through the measured kernels").
     """
 
     quality: Literal["draft", "default", "high"] = "default"
@@ -123,7 +124,7 @@ class CameraConfig:
     dot_spacing: int = 16
     render_noise: Literal["match", "add"] = "add"
     max_render_passes: int | None = None
-    field_psf: bool = False
+    field_psf: bool | None = None
 
     def __post_init__(self):
         check_choice("camera.quality", self.quality, tuple(QUALITIES))
@@ -145,8 +146,18 @@ class CameraConfig:
     @property
     def operator_options(self) -> dict:
         """Options of :meth:`~optics_sim.bench.calibration.Calibration.operator`: the
-        :attr:`operator_density` and ``field_psf``."""
-        return {**self.operator_density, "field_psf": self.field_psf}
+        :attr:`operator_density` and ``field_psf`` (None: the median Gaussian)."""
+        return {**self.operator_density, "field_psf": bool(self.field_psf)}
+
+
+FIELD_PSF_METHODS = frozenset({"gaptv"})
+"""The methods whose operator blurs with the measured kernels unless ``camera.field_psf``
+says otherwise (``CameraConfig.field_psf``)."""
+
+
+def field_psf_for(field_psf: bool | None, method: str) -> bool:
+    """``camera.field_psf`` for a run of ``method``: as set, or None: ``method`` in :data:`FIELD_PSF_METHODS`."""
+    return method in FIELD_PSF_METHODS if field_psf is None else bool(field_psf)
 
 
 @dataclass(frozen=True)

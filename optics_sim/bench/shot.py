@@ -137,7 +137,8 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
     )
 
     tic = time.perf_counter()
-    operator = calibration.operator(mask, field_psf=setup.camera.field_psf)
+    field_psf = setup.camera.operator_options["field_psf"]
+    operator = calibration.operator(mask, field_psf=field_psf)
     seconds["operator"] = time.perf_counter() - tic
     if match:
         # With the physical noise the operator's own error is no longer small beside it,
@@ -147,7 +148,7 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
                                                 passes=mask_frame_passes(result.passes))
         seconds["model_error"] = time.perf_counter() - tic
         # kept with the calibration as a lab's mask frame is
-        calibration = calibration.with_model_error(mask, operator.model_error, field_psf=setup.camera.field_psf)
+        calibration = calibration.with_model_error(mask, operator.model_error, field_psf=field_psf)
         log(f"operator's own error on a uniform scene through the mask: {operator.model_error:.2%} of the signal")
     measurement = calibration.to_scene_units(linear_e, scale=led_scale)
     return BenchShot(measurement, operator, frame, result, calibration, setup, led_scale, seconds, noise)

@@ -11,7 +11,7 @@ from physics import StreakOperator
 from physics._validate import ParameterError
 
 from .. import io
-from ..bench.setup import BenchSetup, effective_setup
+from ..bench.setup import BenchSetup, effective_setup, field_psf_for
 from ..coded_aperture import MaskConfig, load_mask, make_mask
 from ..config import config_hash, dump_toml, load_toml, to_dict
 from ..provenance import software_versions
@@ -136,7 +136,7 @@ def reconstruct_command(
     truth: Path | None = None,
     calibration: Path | None = None,
     dark: list[Path] | None = None,
-    field_psf: bool = False,
+    field_psf: bool | None = None,
     overwrite: bool = False,
     log=print,
 ) -> dict:
@@ -153,7 +153,8 @@ def reconstruct_command(
     (``mask_path`` None: the mask that ``lab.toml`` records for the frame); the
     operator's own error measured on a mask frame of that mask, if any, enters the damping
     (``metrics.json``: ``model_error``);
-    ``field_psf`` blurs with the calibrated blur across the field (``CameraConfig.field_psf``).
+    ``field_psf`` blurs with the calibrated blur across the field, or not; None: as the
+    method asks (``CameraConfig.field_psf``).
     """
     import reconstruct
 
@@ -180,6 +181,7 @@ def reconstruct_command(
             y = _run_measurement(Path(measurement), cal)
         else:
             y = lab_measurement(measurement, cal, dark=dark, led_relative_power=power, log=log)
+        field_psf = field_psf_for(field_psf, recon.method)
         operator = cal.operator(mask, field_psf=field_psf)
         if operator.model_error:
             log(f"the operator's own error, measured on the mask frame: {operator.model_error:.2%} of the signal")
@@ -188,6 +190,7 @@ def reconstruct_command(
             raise ParameterError("dark", [str(d) for d in dark], "only with a calibration (--calibration)")
         if field_psf:
             raise ParameterError("field_psf", True, "only with a calibration (--calibration)")
+        field_psf = False
         y = load_measurement(measurement)
         if y.shape[0] != H or y.shape[1] < W:
             raise ParameterError("mask", str(mask_path), f"shape {mask.shape} does not match the measurement "

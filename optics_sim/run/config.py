@@ -16,7 +16,7 @@ from physics._validate import ParameterError, check_choice, check_int, check_ran
 from physics.noise import NoiseConfig
 from reconstruct.metrics import SSIM_MIN_SIDE
 
-from ..bench.setup import BenchSetup, CameraConfig
+from ..bench.setup import BenchSetup, CameraConfig, field_psf_for
 from ..coded_aperture import MAX_SIDE, MaskConfig
 from ..config import get_dotted
 from ..exposure import ExposureConfig
@@ -216,5 +216,7 @@ class RunConfig:
 
     @property
     def bench_setup(self) -> BenchSetup:
-        """The bench-side settings as a :class:`~optics_sim.bench.setup.BenchSetup`."""
-        return BenchSetup(self.bench, self.render, self.exposure, self.sensor, self.camera)
+        """The bench-side settings as a :class:`~optics_sim.bench.setup.BenchSetup`, with
+        ``camera.field_psf`` as the run's method asks where it is not set."""
+        camera = dataclasses.replace(self.camera, field_psf=field_psf_for(self.camera.field_psf, self.recon.method))
+        return BenchSetup(self.bench, self.render, self.exposure, self.sensor, camera)

@@ -35,6 +35,18 @@ def test_a_saved_configuration_holds_no_derived_setting():
     assert "rows" in saved["scene"] and "T" in saved["mask"] and "pitch_um" in saved["sensor"]
 
 
+def test_the_blur_across_the_field_follows_the_method_unless_set():
+    """camera.field_psf unset: the measured kernels for GAP-TV (it gains 0.4-1.2 dB with them on
+    bench shots), the median Gaussian for the others; set, it stands for every method, and the
+    saved configuration keeps it unset."""
+    for method, expected in (("gaptv", True), ("nni", False), ("auto", False), ("inr-physics", False)):
+        config = replace_dotted(SMALL, "recon.method", method)
+        assert config.bench_setup.camera.field_psf is expected
+        for value in (True, False):
+            assert replace_dotted(config, "camera.field_psf", value).bench_setup.camera.field_psf is value
+    assert "field_psf" not in tomllib.loads(dump_toml(SMALL))["camera"]
+
+
 def test_derived_settings_follow_their_sources():
     config = replace_dotted(replace_dotted(SMALL, "mask.T", 12), "sensor.pitch_um", 6.0)
     setup = _effective(config)

@@ -101,6 +101,20 @@ def test_a_galvo_sweeping_towards_column_0_reconstructs_as_well(lab, tmp_path):
     assert psnr == pytest.approx(lab["metrics"]["psnr_db"], abs=0.1)
 
 
+def test_gaptv_blurs_with_the_measured_blur_unless_told_not_to(lab, tmp_path):
+    """``reconstruct --calibration``: GAP-TV's operator blurs with the calibrated blur across the
+    field by default, NNI's with the median Gaussian, and ``--[no-]field-psf`` overrides both."""
+    root = lab["root"]
+    common = ["reconstruct", str(root / "lab" / "streak.png"), "--calibration", str(root / "cal" / "calibration.npz"),
+              "--option", "iterations=2"]
+    for method, extra, expected in (("gaptv", [], True), ("gaptv", ["--no-field-psf"], False),
+                                    ("nni", [], False), ("nni", ["--field-psf"], True)):
+        out = tmp_path / f"{method}{len(extra)}"
+        options = common if method == "gaptv" else common[:-2]
+        assert main([*options, "--method", method, *extra, "--out", str(out)]) == 0
+        assert json.loads((out / "metrics.json").read_text())["field_psf"] is expected, (method, extra)
+
+
 def test_a_camera_mirrored_against_the_dmd_is_named_and_read_turned(lab, tmp_path):
     """Its dots calibrated as well as a right camera's (the grid is symmetric) and gave a
     mirrored video 3 dB down; the grid's missing corner now shows that a spot is lacking, the
