@@ -44,8 +44,10 @@ INITS = ("expand", "nni", "linear", "cubic", "motion")
 SOLVERS = ("fista", "gap")
 
 
-def initial_estimate(y: np.ndarray, operator, init: str) -> np.ndarray:
+def initial_estimate(y: np.ndarray, operator, init: str, *, samples=None) -> np.ndarray:
     """A video (T, H, W) from the samples: the expansion (eq. 6) or one of its interpolations.
+
+    ``samples``: ``operator.expand(y)`` when the caller has it already (None: computed here).
 
     The expansion without its frame-to-frame prior (:meth:`physics.ForwardOperator.expand`'s
     ``temporal``), also for the interpolations that ask for it when they are the method:
@@ -56,7 +58,7 @@ def initial_estimate(y: np.ndarray, operator, init: str) -> np.ndarray:
     (docs/benchmarks.md).
     """
     check_choice("init", init, INITS)
-    samples = operator.expand(y)
+    samples = operator.expand(y) if samples is None else samples
     if init == "expand":
         return samples.values.astype(np.float32)
     if init == "nni":
@@ -161,11 +163,11 @@ def gaptv(
     init = (anchor if solver == "fista" else "cubic") if init is None else check_choice("init", init, INITS)
     tv = {"n_iter": check_int("tv_iterations", tv_iterations, low=1, high=MAX_TV_ITERATIONS), "space_time": space_time,
           "temporal_weight": check_positive("temporal_weight", temporal_weight)}
-    centre = None
+    centre, samples = None, operator.expand(y)  # one expansion for the anchor and the start
     if solver == "fista" and anchor_weight > 0:
-        centre = torch.from_numpy(np.ascontiguousarray(initial_estimate(y, operator, anchor)))
+        centre = torch.from_numpy(np.ascontiguousarray(initial_estimate(y, operator, anchor, samples=samples)))
     x = centre.clone() if centre is not None and init == anchor else torch.from_numpy(
-        np.ascontiguousarray(initial_estimate(y, operator, init)))
+        np.ascontiguousarray(initial_estimate(y, operator, init, samples=samples)))
     init_seconds = time.perf_counter() - start
     target = torch.from_numpy(y)
     diag = operator.row_sums_AAt(target)

@@ -75,3 +75,14 @@ def test_an_option_of_the_other_solver_is_refused_by_name(options, name):
 
     with pytest.raises(ParameterError, match=rf"^options.{name}=.*only solver ="):
         check_options("gaptv", options)
+
+
+def test_the_anchor_and_the_start_share_one_expansion(monkeypatch):
+    """From another start than its anchor GAP-TV expanded the measurement twice (eq. 6, the costliest
+    part of its start on a bench operator)."""
+    video, operator, y = setup("spca", T=8, size=32)
+    calls = []
+    expand = operator.expand
+    monkeypatch.setattr(operator, "expand", lambda *args, **kwargs: calls.append(1) or expand(*args, **kwargs))
+    out = reconstruct(y, operator, "gaptv", init="expand", anchor="cubic", iterations=2, progress=False)
+    assert len(calls) == 1 and out.info["iterations"] == 2
