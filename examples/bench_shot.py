@@ -12,6 +12,7 @@ import argparse
 import reconstruct
 import scenes
 from optics_sim.bench import BenchSetup, CameraConfig, take_shot
+from optics_sim.bench.setup import field_psf_for
 from optics_sim.coded_aperture import MaskConfig, make_mask
 
 
@@ -29,7 +30,9 @@ def main(argv=None) -> dict:
           f"{shot.calibration.magnification_px:.3f} sensor px per DMD px")
     results = {}
     for method in ("nni", "gaptv"):
-        result = reconstruct.reconstruct(shot.measurement, shot.operator, method)
+        # as a run does: GAP-TV's operator blurs with the measured kernels (CameraConfig.field_psf)
+        operator = shot.calibration.operator(mask, field_psf=field_psf_for(setup.camera.field_psf, method))
+        result = reconstruct.reconstruct(shot.measurement, operator, method)
         results[method] = reconstruct.video_metrics(video, result.video)["psnr_db"]
         print(f"{method:>6}: PSNR {results[method]:.2f} dB")
     return results

@@ -14,6 +14,7 @@ import reconstruct
 import scenes
 from optics_sim import io
 from optics_sim.bench import BenchSetup, take_shot
+from optics_sim.bench.setup import field_psf_for
 from optics_sim.coded_aperture import MaskConfig, load_mask, make_mask
 from optics_sim.lab import calibrate_lab, lab_measurement, read_manifest
 from optics_sim.lab.export import export_lab
@@ -39,13 +40,16 @@ def main(argv=None) -> dict:
     calibration = calibrate_lab(args.out)
     recorded = read_manifest(args.out).shots[0]
     y = lab_measurement(args.out / recorded.file, calibration)
-    operator = calibration.operator(load_mask(args.out / recorded.mask))
+    lab_mask = load_mask(args.out / recorded.mask)
     print(f"lab calibration: {calibration.magnification_px:.4f} sensor px per DMD px, residual "
           f"{calibration.residual_px:.3f} px")
     results = {}
     for method in ("nni", "gaptv"):
-        from_lab = reconstruct.reconstruct(y, operator, method).video
-        simulated = reconstruct.reconstruct(shot.measurement, shot.operator, method).video
+        # as a run does: GAP-TV's operator blurs with the measured kernels (CameraConfig.field_psf)
+        field_psf = field_psf_for(None, method)
+        from_lab = reconstruct.reconstruct(y, calibration.operator(lab_mask, field_psf=field_psf), method).video
+        simulated = reconstruct.reconstruct(shot.measurement, shot.calibration.operator(mask, field_psf=field_psf),
+                                            method).video
         results[method] = (reconstruct.video_metrics(video, from_lab)["psnr_db"],
                            reconstruct.video_metrics(video, simulated)["psnr_db"])
         print(f"{method:>6}: {results[method][0]:.2f} dB from the lab files, {results[method][1]:.2f} dB from the "

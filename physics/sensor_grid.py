@@ -57,8 +57,8 @@ def _gaussian_taps(sigma_px: float) -> np.ndarray:
 BLUR_LEVEL_STEP_PX = 1.0
 
 #: Taps times pixels from which one Gaussian blurs the sensor by FFT rather than by two 1-D
-#: filters (2 cores: 29 taps on 766 x 991 pixels 6.6 against 16.6 ms, 7 taps 5.0 against
-#: 7.8 ms; 13 taps on 340 x 420 1.8 against 1.3 ms).
+#: filters (2 cores, the operator's blur in one run: 29 taps on 766 x 991 pixels 8.3 against
+#: 29.5 ms; a bare FFT against the filters: 13 taps on 340 x 420 pixels 1.8 against 1.3 ms).
 FFT_BLUR_WORK = 4_000_000
 
 
@@ -125,7 +125,7 @@ class _Blur:
         levels = np.linspace(low, high, count)
         self.taps = [_gaussian_taps(levels[0])] + [_gaussian_taps(float(np.sqrt(b * b - a * a)))
                                                    for a, b in zip(levels[:-1], levels[1:], strict=True)]
-        if count == 1 and len(self.taps[0]) * shape[0] * shape[1] >= FFT_BLUR_WORK:
+        if 1 < len(self.taps[0]) and count == 1 and len(self.taps[0]) * shape[0] * shape[1] >= FFT_BLUR_WORK:
             self.gaussian = _GaussianFFT(self.taps[0], shape)
             self.support = np.ones((len(self.taps[0]),) * 2, bool)
         if count > 1:
@@ -527,8 +527,9 @@ def distortion_design(u, v, order: int) -> np.ndarray:
     return np.stack([u**i * v**j for i, j in distortion_terms(order)], axis=-1)
 
 
-#: Row sums ``A A^T 1`` below this fraction of the largest are FFT rounding and are taken as 0
-#: (:meth:`SensorGridOperator.row_sums_AAt` with measured kernels).
+#: Row sums ``A A^T 1`` below this fraction of the largest are taken as 0 where the blur is
+#: computed by FFT (:meth:`SensorGridOperator.row_sums_AAt`): its rounding reaches 4e-7 of the
+#: largest there, some of it negative, as large as the true sums of a Gaussian's far corners.
 ROW_SUM_FLOOR = 1e-6
 
 
@@ -655,8 +656,9 @@ class SensorGridOperator(ForwardOperator):
     def row_sums_AAt(self, reference=None):
         """``A A^T 1`` (:meth:`~physics.ForwardOperator.row_sums_AAt`). With measured kernels,
         or a wide Gaussian (:data:`FFT_BLUR_WORK`), which blur by FFT, values below
-        :data:`ROW_SUM_FLOOR` of the largest are the FFTs' rounding (1e-8 where the sum is 0)
-        and are 0: GAP divides by them."""
+        :data:`ROW_SUM_FLOOR` of the largest are 0: there the FFTs' rounding (1e-8 where the
+        sum is 0, up to 4e-7 of the largest) is as large as the sum (a Gaussian's far corners
+        keep less than 1e-6 of it), and GAP divides by them."""
         sums = super().row_sums_AAt(reference)
         if self.blur.support is None:
             return sums

@@ -212,7 +212,7 @@ def _fista(x, operator, target, inverse, centre, anchor_weight, tv_weight, tv, t
 
     # In-place arithmetic on two scratch videos: a fresh (T, H, W) tensor per operation
     # cost a page fault per 4 KiB, a fifth of a 714 x 574 x 31 fit.
-    difference, step = torch.empty_like(x), torch.empty_like(x)
+    difference, step = (None if centre is None else torch.empty_like(x)), torch.empty_like(x)
     Ax = operator.forward(x)
     best, _ = objective(x, Ax, tv_norm(x, space_time=tv["space_time"], temporal_weight=tv["temporal_weight"]))
     t, v, Av = 1.0, x, Ax

@@ -100,6 +100,10 @@ def test_a_wide_gaussian_blurs_by_fft_as_the_filters_do(monkeypatch):
     x = np.random.default_rng(5).random(A.video_shape).astype(np.float32)
     np.testing.assert_allclose(A.forward(x).ravel(), blur @ (A.sampling @ x.ravel()), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(A.forward(torch.from_numpy(x)).numpy(), A.forward(x), atol=1e-6)
+    image = np.random.default_rng(6).random(shape).astype(np.float32)
+    on_torch = A.blur._apply(torch.from_numpy(image), False)  # the path a GPU takes
+    assert isinstance(on_torch, torch.Tensor) and on_torch.is_contiguous()
+    np.testing.assert_allclose(on_torch.numpy(), A.blur(image), atol=1e-6)
     assert A.adjointness_error() < 1e-6
     exact = filters.row_sums_AAt()
     sums = A.row_sums_AAt()

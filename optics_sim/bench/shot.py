@@ -90,6 +90,10 @@ def take_shot(setup: BenchSetup, video: np.ndarray, mask: np.ndarray, *, seed: i
     Returns
     -------
     BenchShot
+        Its ``operator`` blurs with the measured kernels if ``setup.camera.field_psf``, with
+        the median Gaussian if it is false or unset (no method is known here; a run resolves
+        it for its method, :func:`~optics_sim.bench.setup.field_psf_for`, and
+        ``calibration.operator(mask, field_psf=...)`` builds either).
     """
 
     video, mask = _check_scene(video, mask, setup)

@@ -115,6 +115,8 @@ def point_row(point: Point) -> dict[str, Any]:
     """The identifying columns of a point's row: key, grid values, configuration, host, versions."""
     row = {"key": point.key, **grid_columns(point)}
     row.update(flatten_config(point.config))
+    # as the point's run resolves it (unset: by its method)
+    row["camera.field_psf"] = point.config.bench_setup.camera.field_psf
     row.update({"host": socket.gethostname(), "pid": os.getpid()})
     row.update({f"versions.{k}": v for k, v in software_versions().items()})
     return row

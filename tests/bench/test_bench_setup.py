@@ -36,7 +36,7 @@ def test_a_saved_configuration_holds_no_derived_setting():
 
 
 def test_the_blur_across_the_field_follows_the_method_unless_set():
-    """camera.field_psf unset: the measured kernels for GAP-TV (it gains 0.4-1.2 dB with them on
+    """camera.field_psf unset: the measured kernels for GAP-TV (it gains 0.5-1.2 dB with them on
     bench shots), the median Gaussian for the others; set, it stands for every method, and the
     saved configuration keeps it unset."""
     for method, expected in (("gaptv", True), ("nni", False), ("auto", False), ("inr-physics", False)):
