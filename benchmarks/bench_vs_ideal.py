@@ -3,7 +3,8 @@
 For each CACTI video and T, the same SPCA and scene are measured twice: by eq. 1
 (noise-free, the DMD and sensor grids identical) and by the bench model (LED-lit DMD,
 real doublets, galvo sweep, CMV4000 sensor noise, calibration from simulated captures,
-sensor-grid operator). The difference in PSNR is the cost of the aberrations, the
+sensor-grid operator, with the blur model a run of the method takes: the measured kernels
+for GAP-TV, the median Gaussian for the others). The difference in PSNR is the cost of the aberrations, the
 pixel mismatch and the noise. Bench rows also list the calibration residual and the
 per-stage seconds.
 
@@ -27,6 +28,7 @@ import numpy as np
 from _common import VIDEOS, load_cacti, machine_line, quiet
 
 from optics_sim.bench import BenchSetup, CameraConfig, take_shot
+from optics_sim.bench.setup import field_psf_for
 from optics_sim.coded_aperture import MaskConfig, make_mask
 from optics_sim.render.config import ENGINES, RenderConfig
 from physics import StreakOperator
@@ -73,8 +75,10 @@ def main() -> None:
                 "still": still_metrics(video),
             }
             for method in methods:
+                # the blur model a run of this method takes (CameraConfig.field_psf unset)
+                operator = shot.calibration.operator(mask, field_psf=field_psf_for(setup.camera.field_psf, method))
                 row[f"ideal/{method}"] = score(video, ideal.forward(video), ideal, method, args.budget_s)
-                row[f"bench/{method}"] = score(video, shot.measurement, shot.operator, method, args.budget_s)
+                row[f"bench/{method}"] = score(video, shot.measurement, operator, method, args.budget_s)
             rows.append(row)
             print(json.dumps(row), flush=True)
 
