@@ -262,7 +262,13 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
                   else float(np.sqrt(np.median(dark_variance) * darks.frames)))
     _check_dark_frames(darks)
     captures, peak = {}, 0.0
+    dot_frames = sorted(c.frame for c in manifest.captures if c.kind == "dots")
+    if unused := [frame for frame in dot_frames if frame not in (0, dot_frames[-1])]:
+        log(f"calibration: the dots captures at frames {unused} are not used, nor read (the calibration reads "
+            f"frames 0 and T - 1 = {dot_frames[-1]})")
     for capture in manifest.captures:
+        if capture.kind == "dots" and capture.frame in unused:
+            continue
         pattern = read_pattern(folder / capture.pattern, dmd.shape, name=f"{capture.kind} pattern")
         if capture.kind == "open" and not np.all(pattern > 0):
             raise ParameterError("open pattern", capture.pattern, "every mirror on")
@@ -300,9 +306,6 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         raise ParameterError("lab.toml captures", [f"{k}@{f}" for k, f in captures],
                              "an 'open' and a 'dots' capture at frame 0")
     T = dot_frames[-1] + 1
-    if unused := [frame for frame in dot_frames if frame not in (0, T - 1)]:
-        log(f"calibration: the dots captures at frames {unused} are not used (the calibration reads frames 0 and "
-            f"T - 1 = {T - 1})")
     flat_frames = captures["open", 0][2]
     for k, shot in enumerate(manifest.shots):
         if shot.T != T:

@@ -814,7 +814,7 @@ def test_a_mask_array_of_8_bit_values_is_refused(tmp_path):
 
 def test_a_capture_that_would_go_unused_is_refused_or_noted(lab, tmp_path):
     """An open capture from a later frame was read and never used: refused by name before any
-    file is read; a dots capture between frame 0 and T - 1 is calibrated without, with a note."""
+    file is read; a dots capture between frame 0 and T - 1 is neither read nor used, with a note."""
     folder = tmp_path / "lab"
     shutil.copytree(lab["root"] / "lab", folder)
     manifest = read_manifest(folder)
@@ -830,11 +830,12 @@ def test_a_capture_that_would_go_unused_is_refused_or_noted(lab, tmp_path):
     assert info.value.name == f"lab.toml captures[{k}].frame"
     for name in manifest.captures[k].files:
         shutil.copy(lab["root"] / "lab" / name, folder / name)
-    middle = dataclasses.replace(manifest.captures[d], frame=3)
+    (folder / "unused.png").write_bytes(b"not an image: never read")
+    middle = dataclasses.replace(manifest.captures[d], frame=3, files=("unused.png",))
     write_manifest(folder, dataclasses.replace(manifest, captures=(*manifest.captures, middle)))
     notes = []
     calibrate_lab(folder, log=notes.append)
-    assert any("dots captures at frames [3] are not used" in note for note in notes)
+    assert any("dots captures at frames [3] are not used, nor read" in note for note in notes)
 
 
 def test_the_open_captures_span_is_one_frame_or_the_exposure(lab, tmp_path, monkeypatch):
