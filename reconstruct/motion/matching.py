@@ -161,6 +161,10 @@ def _matching_costs(frames, where, dense, moves, scale, distances, shape, needed
     T, C, B = shape
     lo, hi = distances
     costs = torch.zeros(shape)
+    # Samples in chunks of about CHUNK_ENTRIES candidate-sample pairs: at 714 x 574 a frame's
+    # 13 000 samples against 289 candidates made 15-31 MB tensors per frame and offset, each
+    # on fresh pages; a chunk's stay in the heap and the cache.
+    chunk = max(1, CHUNK_ENTRIES // C)
     for t, ((points, values), blocks) in enumerate(zip(frames, where, strict=True)):
         if not len(points):
             continue
@@ -176,20 +180,28 @@ def _matching_costs(frames, where, dense, moves, scale, distances, shape, needed
             candidates = order[:, blocks]  # (K, N): the needed candidates first, padded with others
             valid = torch.arange(candidates.shape[0])[:, None] < count[blocks]
             shifts = moves[candidates]  # (K, N, 2)
-        error = torch.zeros(shifts.shape[0], len(points))
-        for k in range(max(-hi, t - T + 1), min(hi, t) + 1):  # the frames there are: reach 1e12 looped on
-            if not lo < abs(k):
-                continue
-            grid = torch.sub(base[None], shifts, alpha=k)[None]  # (1, C or K, N, 2)
-            predicted = F.grid_sample(
-                dense[t - k : t - k + 1], grid, mode="bilinear", padding_mode="border", align_corners=True
-            )
-            error += (predicted[0, 0] - x).abs_()
-        if needed is None:
-            costs[t].index_add_(1, blocks, error)
-        else:
-            costs[t].view(-1).index_add_(0, (candidates * B + blocks).ravel(), (error * valid).ravel())
+        for start in range(0, len(points), chunk):
+            part = slice(start, start + chunk)
+            moved = shifts if needed is None else shifts[:, part]
+            error = torch.zeros(moved.shape[0], len(x[part]))
+            for k in range(max(-hi, t - T + 1), min(hi, t) + 1):  # the frames there are: reach 1e12 looped on
+                if not lo < abs(k):
+                    continue
+                grid = torch.sub(base[None, part], moved, alpha=k)[None]  # (1, C or K, n, 2)
+                predicted = F.grid_sample(
+                    dense[t - k : t - k + 1], grid, mode="bilinear", padding_mode="border", align_corners=True
+                )
+                error += (predicted[0, 0] - x[part]).abs_()
+            if needed is None:
+                costs[t].index_add_(1, blocks[part], error)
+            else:
+                costs[t].view(-1).index_add_(0, (candidates[:, part] * B + blocks[part]).ravel(),
+                                             (error * valid[:, part]).ravel())
     return costs
+
+
+#: Candidate-sample pairs per chunk of :func:`_matching_costs` (4 MB of float32 per tensor).
+CHUNK_ENTRIES = 1 << 20
 
 
 def _window_sums(values: torch.Tensor, window: int) -> torch.Tensor:

@@ -70,6 +70,22 @@ def test_refinement_over_distant_frames_finds_velocities_between_candidates():
     assert error(refine_reach=8, subpixel=True) < 0.1
 
 
+def test_the_costs_do_not_depend_on_the_chunks_of_samples(monkeypatch):
+    """The matching costs are summed over chunks of samples (a large frame's tensors stay small);
+    chunks of a few samples, splitting blocks and the refinement's candidate lists, give the
+    same velocities bit for bit."""
+    import reconstruct.motion.matching as matching
+
+    video = texture_video(12, 48, (0.75, -1.25), seed=3)
+    _, _, samples = spca_case(video)
+    cubic = scattered_interpolation(samples, "cubic")
+    options = {"block": 8, "refine_reach": 6, "subpixel": True}
+    whole = estimate_motion(samples, cubic, **options)
+    monkeypatch.setattr(matching, "CHUNK_ENTRIES", 7 * 289)  # 7 samples per chunk
+    np.testing.assert_array_equal(estimate_motion(samples, cubic, **options), whole)
+    assert np.abs(whole).max() > 0.5
+
+
 def test_static_content_stays_static_with_subpixel_refinement():
     video = np.repeat(texture_video(1, 48, (0.0, 0.0)), 8, axis=0)
     _, _, samples = spca_case(video)
