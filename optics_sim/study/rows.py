@@ -115,8 +115,8 @@ def point_row(point: Point) -> dict[str, Any]:
     """The identifying columns of a point's row: key, grid values, configuration, host, versions."""
     row = {"key": point.key, **grid_columns(point)}
     row.update(flatten_config(point.config))
-    # as the point's run resolves it (unset: by its method)
-    row["camera.field_psf"] = point.config.bench_setup.camera.field_psf
+    # as the point's run resolves it (unset: by its method); the ideal model has no blur to choose
+    row["camera.field_psf"] = point.config.bench_setup.camera.field_psf if point.config.model == "bench" else None
     row.update({"host": socket.gethostname(), "pid": os.getpid()})
     row.update({f"versions.{k}": v for k, v in software_versions().items()})
     return row
