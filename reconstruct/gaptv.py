@@ -44,10 +44,9 @@ INITS = ("expand", "nni", "linear", "cubic", "motion")
 SOLVERS = ("fista", "gap")
 
 
-def initial_estimate(y: np.ndarray, operator, init: str, *, samples=None) -> np.ndarray:
-    """A video (T, H, W) from the samples: the expansion (eq. 6) or one of its interpolations.
-
-    ``samples``: ``operator.expand(y)`` when the caller has it already (None: computed here).
+def initial_estimate(y: np.ndarray, operator, init: str) -> np.ndarray:
+    """A video (T, H, W) from the samples: the expansion (eq. 6) or one of its interpolations
+    (:func:`estimate_from_samples` of ``operator.expand(y)``).
 
     The expansion without its frame-to-frame prior (:meth:`physics.ForwardOperator.expand`'s
     ``temporal``), also for the interpolations that ask for it when they are the method:
@@ -58,7 +57,12 @@ def initial_estimate(y: np.ndarray, operator, init: str, *, samples=None) -> np.
     (docs/benchmarks.md).
     """
     check_choice("init", init, INITS)
-    samples = operator.expand(y) if samples is None else samples
+    return estimate_from_samples(operator.expand(y), init)
+
+
+def estimate_from_samples(samples, init: str) -> np.ndarray:
+    """The video (T, H, W) that ``init`` (one of :data:`INITS`) makes of expanded ``samples``."""
+    check_choice("init", init, INITS)
     if init == "expand":
         return samples.values.astype(np.float32)
     if init == "nni":
@@ -165,9 +169,9 @@ def gaptv(
           "temporal_weight": check_positive("temporal_weight", temporal_weight)}
     centre, samples = None, operator.expand(y)  # one expansion for the anchor and the start
     if solver == "fista" and anchor_weight > 0:
-        centre = torch.from_numpy(np.ascontiguousarray(initial_estimate(y, operator, anchor, samples=samples)))
+        centre = torch.from_numpy(np.ascontiguousarray(estimate_from_samples(samples, anchor)))
     x = centre.clone() if centre is not None and init == anchor else torch.from_numpy(
-        np.ascontiguousarray(initial_estimate(y, operator, init, samples=samples)))
+        np.ascontiguousarray(estimate_from_samples(samples, init)))
     init_seconds = time.perf_counter() - start
     target = torch.from_numpy(y)
     diag = operator.row_sums_AAt(target)

@@ -816,6 +816,7 @@ def calibrate(
     # the model belongs to the gain down to the light's edges; a shorter one's edges lie
     # inside the shots' light, and its ratio there is the model's edge, not the pixels'.
     lit_fraction = FLAT_LIT_FRACTION if flat_frames == T else PARTIAL_FLAT_LIT_FRACTION
+    open_model = blur(geometry, open_sharp)
 
     if max_light_ratio is not None and edge <= MAX_EDGE_FRACTION:  # windows that hold their spots
         frame_0 = open_image
@@ -823,9 +824,8 @@ def calibrate(
             # frame 0's share of the swept flat, by the model (near the sweep's ends fewer
             # frames than flat_frames light a pixel)
             share = open_response(unblurred, dmd_shape, sensor_shape, footprint_samples=footprint_samples)
-            swept = blur(geometry, open_sharp)
-            frame_0 = np.divide(open_image * blur(geometry, share), swept, out=np.zeros(swept.shape),
-                                where=swept > 1e-6 * swept.max())
+            frame_0 = np.divide(open_image * blur(geometry, share), open_model, out=np.zeros(open_model.shape),
+                                where=open_model > 1e-6 * open_model.max())
         ratio = dot_light_ratio(first, light, frame_0 / response[channels] if colour else frame_0,
                                 fields["matrix"], radius)
         if not within_factor(ratio, 1.0, max_light_ratio):
@@ -835,8 +835,9 @@ def calibrate(
                                  "them (its led_relative_power) is wrong, or a frame of another capture is among "
                                  "its files")
 
-    def flat_field(geometry: Geometry) -> tuple[np.ndarray, np.ndarray, float]:
-        model = blur(geometry, open_sharp)
+    def flat_field(model: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """Gain, lit area and throughput from the open capture against ``model``, the open DMD
+        blurred as the operator blurs it."""
         # Pixels the open DMD barely reaches keep their channel's response (their ratio is
         # noise; 1 on a monochrome sensor). The median over the lit area (of the most
         # responsive colour channel) is the overall throughput, which the measurement
@@ -854,7 +855,7 @@ def calibrate(
         gain[lit] /= throughput
         return gain, lit, throughput
 
-    gain, lit, throughput = flat_field(geometry)
+    gain, lit, throughput = flat_field(open_model)
     psf_errors = None
     if T > 1 and measure_psf:
         # The dot captures in the flat field's units (divided by it and the throughput, a
@@ -865,7 +866,7 @@ def calibrate(
         kernels, psf_errors = choose_psf(sharp, captures, lit, geometry)
         if kernels:
             geometry = dataclasses.replace(geometry, psf_kernels=kernels)
-            gain, lit, throughput = flat_field(geometry)
+            gain, lit, throughput = flat_field(blur(geometry, open_sharp))
     white_balance = None
     if colour:
         # White balance: a Bayer frame divided by its channels' responses is one image, and

@@ -299,7 +299,6 @@ def calibrate_lab(folder: str | Path, *, flat_smoothing_px: float = 4.0, distort
         channels = camera.channels(dark.shape)
         pixel_response = flat / np.array([flat[channels == c].mean() if np.any(channels == c) else 1.0
                                           for c in range(int(channels.max()) + 1)])[channels]
-    dot_frames = sorted(frame for kind, frame in captures if kind == "dots")
     if ("open", 0) in captures:
         _check_mosaic(captures["open", 0][1], camera)
     if ("open", 0) not in captures or 0 not in dot_frames:
@@ -472,13 +471,14 @@ def uniform_image(calibration: Calibration, mask: np.ndarray, *, field_psf: bool
 def _check_captures(manifest: LabManifest) -> None:
     """The open capture from frame 0 (one at a later frame was read and never used), over one
     frame window or the whole exposure (T: the dots' last frame + 1)."""
-    for k, c in enumerate(manifest.captures):
-        if c.kind == "open" and c.frame != 0:
-            raise ParameterError(f"lab.toml captures[{k}].frame", c.frame, "0 for the 'open' capture (the flat "
-                                 "field, from the exposure's start)")
     last = max((c.frame for c in manifest.captures if c.kind == "dots"), default=None)
     for k, c in enumerate(manifest.captures):
-        if c.kind == "open" and last is not None and (c.frames not in (1, last + 1) or c.frame + c.frames > last + 1):
+        if c.kind != "open":
+            continue
+        if c.frame != 0:
+            raise ParameterError(f"lab.toml captures[{k}].frame", c.frame, "0 for the 'open' capture (the flat "
+                                 "field, from the exposure's start)")
+        if last is not None and c.frames not in (1, last + 1):
             raise ParameterError(f"lab.toml captures[{k}].frames", c.frames, f"1, or T = {last + 1} from frame 0 (the "
                                  "whole exposure; T is the dots' last frame + 1)")
 
